@@ -1,33 +1,59 @@
-"""The `mamihoi` command line.
+"""The ``mamihoi`` command (also ``python -m mamihoi``).
 
-For now it only prints the version and a help text; the LightningCLI subcommands
-(`fit`, `validate`, `test`, `predict`) are wired in by the Lightning issue.
+``mamihoi fit|validate|test|predict ...`` runs the LightningCLI of :mod:`mamihoi.lightning.cli`; ``mamihoi demo``
+runs the offline demo (:mod:`mamihoi.lightning.demo`). ``--version`` and the top-level help answer at once:
+Lightning (a few seconds to import) is only imported for the subcommands that need it.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
 from mamihoi import __version__
 
+SUBCOMMANDS = ("fit", "validate", "test", "predict")
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="mamihoi",
-        description="MaMi-HOI: human-object interaction synthesis by diffusion (text, object geometry, waypoints).",
-    )
-    parser.add_argument("--version", action="version", version=f"mamihoi {__version__}")
-    return parser
+HELP = f"""usage: mamihoi [-h] [--version] {{fit,validate,test,predict,demo}} ...
+
+MaMi-HOI {__version__}: text-, geometry- and waypoint-conditioned human-object interaction synthesis by diffusion.
+
+subcommands:
+  fit        train a model:            mamihoi fit --config configs/mamihoi.yaml
+  validate   validation losses/metrics: mamihoi validate --config configs/mamihoi.yaml --ckpt_path last.ckpt
+  test       the paper's metric table: mamihoi test --config configs/mamihoi.yaml --ckpt_path best.ckpt
+  predict    write samples (npz/GIF):  mamihoi predict --config configs/mamihoi.yaml --ckpt_path best.ckpt
+  demo       offline demo on synthetic data (CPU, a few minutes): mamihoi demo --output outputs/demo
+
+`mamihoi <subcommand> --help` lists every option; `--print_config` prints the full resolved config.
+
+options:
+  -h, --help  show this help message and exit
+  --version   show the version and exit
+"""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Parse `argv` (default: sys.argv[1:]); returns the process exit code."""
+    """Run the command on ``argv`` (default: ``sys.argv[1:]``); returns the process exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
-    parser = _parser()
-    if not args:
-        parser.print_help()
+    if not args or args[0] in ("-h", "--help"):
+        sys.stdout.write(HELP)
         return 0
-    parser.parse_args(args)
+    if args[0] == "--version":
+        sys.stdout.write(f"mamihoi {__version__}\n")
+        return 0
+    if args[0] == "demo":
+        from mamihoi.lightning.demo import main as demo_main
+
+        return demo_main(args[1:])
+    if args[0] not in SUBCOMMANDS:
+        sys.stderr.write(f"mamihoi: unknown subcommand {args[0]!r}; choose from "
+                         f"{', '.join((*SUBCOMMANDS, 'demo'))} (see `mamihoi --help`)\n")
+        return 2
+    from mamihoi.lightning.cli import cli_main
+
+    try:
+        cli_main(args)
+    except SystemExit as exit_:  # argument errors exit through jsonargparse
+        return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
     return 0

@@ -1,0 +1,86 @@
+"""Shared benchmark helpers: repeated timing with median and spread, peak RSS, markdown tables, JSON output.
+
+Every benchmark reports ratios against a baseline measured in the same run, because these machines are noisy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def timeit(fn: Callable[[], Any], *, repeats: int = 5, warmup: int = 1) -> dict[str, float]:
+    """Run `fn` `warmup` times untimed, then `repeats` times; seconds as median, min, max and IQR-style spread."""
+    for _ in range(warmup):
+        fn()
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        samples.append(time.perf_counter() - start)
+    samples.sort()
+    return {
+        "median_s": statistics.median(samples),
+        "min_s": samples[0],
+        "max_s": samples[-1],
+        "spread": (samples[-1] - samples[0]) / statistics.median(samples) if samples[0] > 0 else 0.0,
+        "repeats": repeats,
+    }
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far, MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
+    """This CPU's fp32 matmul rate (GFLOP/s) on large square matrices, measured now."""
+    a = torch.randn(size, size)
+    b = torch.randn(size, size)
+    timing = timeit(lambda: torch.matmul(a, b), repeats=repeats, warmup=2)
+    return 2.0 * size**3 / timing["median_s"] / 1e9
+
+
+def machine() -> dict[str, Any]:
+    """A short description of the machine the numbers come from."""
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
+def markdown_table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
+    """Rows of dicts as a markdown table with the given column order; floats to 4 significant digits."""
+
+    def cell(value: Any) -> str:
+        if isinstance(value, float):
+            return f"{value:.4g}"
+        return str(value)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(cell(row.get(c, "")) for c in columns) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def write_results(name: str, payload: dict[str, Any]) -> Path:
+    """Write `payload` (plus the machine description) to benchmarks/results/<name>.json atomically."""
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    path = RESULTS_DIR / f"{name}.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"machine": machine(), **payload}, indent=2, default=float))
+    os.replace(tmp, path)
+    return path

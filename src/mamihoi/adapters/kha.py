@@ -1,0 +1,320 @@
+"""KHA: the Kinematic Harmony Adapter (MaMi-HOI, Sec. 3.3, Eq. 6).
+
+A ControlNet-style trainable copy of a stack of transformer blocks. The copy stack's input is the main stack's
+input plus a per-token embedding of the hint (the waypoint condition), added on frame tokens only; the output of
+copy block l passes a zero-initialised Linear(dim, dim) and, times ``scale``, is added to main block l's output:
+
+    h_0 = x_0 + [0_prefix ; hint_encoder(hint)]          h_{l+1} = copy_l(h_l, *block_args, **block_kwargs)
+    F_main^(l) <- F_main^(l) + scale * Z_l(h_{l+1})                                                   (Eq. 6)
+
+The copy starts from the given blocks' current weights (so a trained DiT gives a trained copy), and the copy
+branch does not read the main branch after its input, so all residuals can be computed up front
+(``kha(x_0, hint, *block_args)``) or block by block through hooks (``kha.attach(blocks)``). The timestep reaches
+the copy through the blocks' own inputs (adaLN conditioning ``c``, or a time token among the prefix tokens).
+Unlike the released code, which used the hint embedding of frame 0 only, every frame's hint is used.
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from mamihoi.adapters._hooks import (
+    AttachableAdapter,
+    HookBinding,
+    check_finite,
+    check_layout,
+    frame_count,
+    from_batch_first,
+    module_sequence,
+    to_batch_first,
+)
+
+
+def _infer_width(block: nn.Module) -> int | None:
+    """The token width of a transformer block: an attention's embed_dim, else its first 1-D LayerNorm."""
+    for module in block.modules():
+        if isinstance(module, nn.MultiheadAttention):
+            return module.embed_dim
+    for module in block.modules():
+        if isinstance(module, nn.LayerNorm) and len(module.normalized_shape) == 1:
+            return module.normalized_shape[0]
+    return None
+
+
+def _reinitialise(block: nn.Module) -> list[str]:
+    """Call reset_parameters (or MultiheadAttention's _reset_parameters) throughout; return names left as copied."""
+    reset: set[int] = set()
+    for module in block.modules():
+        method = getattr(module, "reset_parameters", None) or getattr(module, "_reset_parameters", None)
+        if callable(method):
+            method()
+            reset.update(id(p) for p in module.parameters(recurse=False))
+    return [name for name, p in block.named_parameters() if id(p) not in reset]
+
+
+class KHA(AttachableAdapter):
+    """Kinematic Harmony Adapter: a trainable copy of transformer blocks, injected through zero linears.
+
+    Build it with :meth:`from_blocks`. Args (of the constructor, which takes the already-copied blocks):
+        copy_blocks: the trainable copy, one per main block.
+        dim: token width of the blocks.
+        hint_dim: feature size of the hint (e.g. 220 for the masked waypoint condition).
+        hint_hidden: hidden width of the hint encoder (hint_dim -> hint_hidden -> ReLU -> dim); None: dim.
+        scale: conditioning scale multiplying every residual (a float attribute; also settable per
+            ``condition(..., scale=...)`` and per ``forward(..., scale=...)``).
+        check_inputs: check that the hint is finite (one host sync per call).
+    """
+
+    def __init__(
+        self,
+        copy_blocks: nn.ModuleList,
+        *,
+        dim: int,
+        hint_dim: int,
+        hint_hidden: int | None = None,
+        scale: float = 1.0,
+        check_inputs: bool = True,
+    ) -> None:
+        super().__init__()
+        for name, value in (("dim", dim), ("hint_dim", hint_dim), ("hint_hidden", hint_hidden or dim)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"KHA: {name} must be a positive int, got {value!r}")
+        self.blocks = nn.ModuleList(module_sequence(copy_blocks, what="KHA copy_blocks"))
+        self.dim, self.hint_dim = dim, hint_dim
+        self.scale = float(scale)
+        self.check_inputs = check_inputs
+        reference = next(self.blocks.parameters(), None)
+        factory = {"device": reference.device, "dtype": reference.dtype} if reference is not None else {}
+        hidden = hint_hidden or dim
+        self.hint_encoder = nn.Sequential(
+            nn.Linear(hint_dim, hidden, **factory), nn.ReLU(), nn.Linear(hidden, dim, **factory)
+        )
+        self.zero_linears = nn.ModuleList(nn.Linear(dim, dim, **factory) for _ in self.blocks)
+        for linear in self.zero_linears:
+            nn.init.zeros_(linear.weight)
+            nn.init.zeros_(linear.bias)
+
+    @classmethod
+    def from_blocks(
+        cls,
+        blocks: Any,
+        *,
+        hint_dim: int,
+        copy_weights: bool = True,
+        hint_hidden: int | None = None,
+        dim: int | None = None,
+        scale: float = 1.0,
+        check_inputs: bool = True,
+    ) -> KHA:
+        """Build a KHA whose copy mirrors ``blocks`` (nn.ModuleList / nn.Sequential / list of blocks).
+
+        Args:
+            blocks: the main stack's transformer blocks; left untouched (deep-copied).
+            hint_dim: hint feature size.
+            copy_weights: start the copy from the blocks' current weights (True), or re-initialise it with each
+                submodule's ``reset_parameters`` (False; parameters of modules without one stay copied, with a
+                warning).
+            hint_hidden: hidden width of the hint encoder; None: dim.
+            dim: token width; None infers it from the first block (MultiheadAttention.embed_dim, else its first
+                LayerNorm).
+            scale: conditioning scale.
+            check_inputs: check that the hint is finite.
+        """
+        modules = module_sequence(blocks, what="KHA.from_blocks(blocks)")
+        if dim is None:
+            dim = _infer_width(modules[0])
+            if dim is None:
+                raise ValueError(
+                    f"KHA.from_blocks: cannot infer the token width of {type(modules[0]).__name__} "
+                    "(no MultiheadAttention or LayerNorm inside); pass dim=..."
+                )
+        copies = [copy.deepcopy(block) for block in modules]
+        for index, block in enumerate(copies):
+            block.requires_grad_(True)
+            if not copy_weights:
+                left = _reinitialise(block)
+                if left:
+                    warnings.warn(
+                        f"KHA.from_blocks(copy_weights=False): block {index} parameters {left} have no "
+                        "reset_parameters and keep the copied values",
+                        stacklevel=2,
+                    )
+        return cls(nn.ModuleList(copies), dim=dim, hint_dim=hint_dim, hint_hidden=hint_hidden, scale=scale,
+                   check_inputs=check_inputs)
+
+    # -- the module ----------------------------------------------------------------------------------------------
+    def copy_stack_input(self, stack_input: Tensor, hint: Tensor, *, prefix_tokens: int = 0,
+                         layout: str = "btd") -> Tensor:
+        """h_0 = stack_input + hint_encoder(hint) on frame tokens (prefix tokens unchanged).
+
+        Args:
+            stack_input: the main stack's input, [B, N, dim] ("btd") or [N, B, dim] ("tbd").
+            hint: [B, N - prefix_tokens, hint_dim], one hint per frame token.
+        Returns:
+            h_0 in stack_input's layout and dtype.
+        """
+        check_layout(layout, prefix_tokens)
+        tokens = to_batch_first(stack_input, layout, what="KHA: the stack input")
+        frames = frame_count(tokens, prefix_tokens, what="KHA: the stack input")
+        if tokens.shape[-1] != self.dim:
+            raise ValueError(
+                f"KHA(dim={self.dim}): the stack input has {tokens.shape[-1]} features "
+                f"(shape {tuple(stack_input.shape)}, layout={layout!r})"
+            )
+        if not isinstance(hint, Tensor) or hint.dim() != 3:
+            got = tuple(hint.shape) if isinstance(hint, Tensor) else type(hint).__name__
+            raise ValueError(f"KHA: hint must have rank 3, [B, frames, hint_dim={self.hint_dim}], got {got}")
+        if hint.shape[0] != tokens.shape[0]:
+            raise ValueError(f"KHA: hint batch size {hint.shape[0]} does not match the blocks' batch size "
+                             f"{tokens.shape[0]}")
+        if hint.shape[1] != frames:
+            raise ValueError(
+                f"KHA: hint has {hint.shape[1]} tokens but the blocks see {frames} frame tokens "
+                f"({tokens.shape[1]} tokens - prefix_tokens={prefix_tokens})"
+            )
+        if hint.shape[2] != self.hint_dim:
+            raise ValueError(f"KHA: hint has {hint.shape[2]} features, expected hint_dim={self.hint_dim}")
+        if self.check_inputs:
+            check_finite(hint, what="KHA: hint")
+        embedding = self.hint_encoder(hint).to(tokens.dtype)  # [B, frames, dim]
+        if prefix_tokens:
+            embedding = torch.cat([embedding.new_zeros(tokens.shape[0], prefix_tokens, self.dim), embedding], dim=1)
+        return from_batch_first(tokens + embedding, layout)
+
+    def residual(self, index: int, copy_output: Tensor, *, scale: float | None = None) -> Tensor:
+        """scale * Z_index(copy_output): what is added to main block ``index``'s output (same shape)."""
+        factor = self.scale if scale is None else float(scale)
+        return self.zero_linears[index](copy_output) * factor
+
+    def forward(
+        self,
+        stack_input: Tensor,
+        hint: Tensor,
+        *block_args: Any,
+        prefix_tokens: int = 0,
+        layout: str = "btd",
+        scale: float | None = None,
+        **block_kwargs: Any,
+    ) -> list[Tensor]:
+        """Run the copy stack; return one residual per block (scaled, through its zero linear).
+
+        Args:
+            stack_input: the main stack's input (what main block 0 receives), layout as given.
+            hint: [B, N - prefix_tokens, hint_dim].
+            *block_args, **block_kwargs: the extra arguments every main block receives (adaLN ``c``, masks...);
+                the names ``prefix_tokens``, ``layout`` and ``scale`` are taken by this method.
+        Returns:
+            residuals[l], the same shape as stack_input, to add to main block l's output.
+        """
+        state = self.copy_stack_input(stack_input, hint, prefix_tokens=prefix_tokens, layout=layout)
+        residuals = []
+        for index, block in enumerate(self.blocks):
+            state = _block_tensor(block(state, *block_args, **block_kwargs), index)
+            residuals.append(self.residual(index, state, scale=scale))
+        return residuals
+
+    # -- attach / condition ----------------------------------------------------------------------------------
+    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd"):  # type: ignore[override]
+        """Hook the copy into the main ``blocks`` (the sequence it mirrors, called in order once per forward).
+
+        Each main block's input tensor must be its first positional argument; its other arguments are passed to
+        the copy block unchanged. Hint comes from ``with kha.condition(hint, scale=None): model(...)``.
+        Returns a handle whose ``remove()`` restores the model exactly.
+        """
+        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout)
+
+    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str]:
+        main = module_sequence(target, what="KHA.attach(blocks)")
+        if len(main) != len(self.blocks):
+            raise ValueError(f"KHA.attach: got {len(main)} blocks but the copy has {len(self.blocks)}")
+        for index, (block, twin) in enumerate(zip(main, self.blocks)):
+            shapes = [tuple(p.shape) for p in block.parameters()]
+            if type(block) is not type(twin) or shapes != [tuple(p.shape) for p in twin.parameters()]:
+                raise ValueError(
+                    f"KHA.attach: block {index} ({type(block).__name__}) does not match the copy "
+                    f"({type(twin).__name__}): attach to the blocks KHA was built from"
+                )
+        binding = _KHABinding(self, prefix_tokens=prefix_tokens, layout=layout)
+        binding.handles.append(main[0].register_forward_pre_hook(binding.before_stack, with_kwargs=True))
+        for index, block in enumerate(main):
+            hook = _BlockHook(binding, index)
+            # prepend: the residual is part of the layer's own output, before any other forward hook (e.g. GAPA).
+            binding.handles.append(block.register_forward_hook(hook, with_kwargs=True, prepend=True))
+        return binding, f"KHA on {len(main)} x {type(main[0]).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}"
+
+    def _pack_condition(self, hint: Tensor, *, scale: float | None = None) -> tuple[Tensor, float | None]:
+        """``condition(hint [B, frames, hint_dim], scale=None)``."""
+        if not isinstance(hint, Tensor) or hint.dim() != 3 or hint.shape[-1] != self.hint_dim:
+            got = tuple(hint.shape) if isinstance(hint, Tensor) else type(hint).__name__
+            raise ValueError(f"KHA.condition: hint must be [B, frames, hint_dim={self.hint_dim}], got {got}")
+        return hint, scale
+
+
+def _block_tensor(output: Any, index: int) -> Tensor:
+    if not isinstance(output, Tensor):
+        raise TypeError(f"KHA: copy block {index} returned {type(output).__name__}; blocks must return a tensor")
+    return output
+
+
+@dataclass
+class _CopyRun:
+    """Copy-branch state inside one forward of the hooked stack."""
+
+    state: Tensor
+    next_block: int
+    scale: float | None
+
+
+class _KHABinding(HookBinding):
+    adapter: KHA
+
+    def __init__(self, adapter: KHA, *, prefix_tokens: int, layout: str) -> None:
+        super().__init__(adapter, prefix_tokens=prefix_tokens, layout=layout)
+        self.run: _CopyRun | None = None
+
+    def reset(self) -> None:
+        self.run = None
+
+    def before_stack(self, module: nn.Module, args: tuple, kwargs: dict) -> None:
+        hint, scale = self.adapter._current_condition()
+        if not args or not isinstance(args[0], Tensor):
+            raise TypeError(
+                f"KHA: main block 0 ({type(module).__name__}) must receive its input tensor as the first "
+                "positional argument"
+            )
+        state = self.adapter.copy_stack_input(args[0], hint, prefix_tokens=self.prefix_tokens, layout=self.layout)
+        self.run = _CopyRun(state=state, next_block=0, scale=scale)
+
+    def after_block(self, index: int, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor:
+        run = self.run
+        if run is None or run.next_block != index:
+            expected = "block 0" if run is None else f"block {run.next_block}"
+            raise RuntimeError(f"KHA: main block {index} ran when {expected} was expected; the hooked blocks must "
+                               "be called in order, once each per forward")
+        if not isinstance(output, Tensor):
+            raise TypeError(f"KHA: main block {index} returned {type(output).__name__}; a tensor is required")
+        run.state = _block_tensor(self.adapter.blocks[index](run.state, *args[1:], **kwargs), index)
+        residual = self.adapter.residual(index, run.state, scale=run.scale)
+        if residual.shape != output.shape:
+            raise ValueError(f"KHA: copy block {index} residual {tuple(residual.shape)} does not match the main "
+                             f"block output {tuple(output.shape)}")
+        run.next_block = index + 1
+        if run.next_block == len(self.adapter.blocks):
+            self.run = None  # free the copy's activations reference
+        return output + residual.to(output.dtype)
+
+
+class _BlockHook:
+    """Picklable/deep-copyable forward hook of main block ``index``."""
+
+    def __init__(self, binding: _KHABinding, index: int) -> None:
+        self.binding, self.index = binding, index
+
+    def __call__(self, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor:
+        return self.binding.after_block(self.index, module, args, kwargs, output)

@@ -1,0 +1,182 @@
+"""Basis Point Set (BPS) encoding of object geometry.
+
+A fixed set of ``n = 1024`` basis points, uniform inside a ball of radius 1 m (seed :data:`BPS_SEED`), is
+placed at the object's centre ``c`` (its vertex mean). The feature of basis point ``b`` is the offset from it to
+the nearest object surface point: ``offset(b) = nearest(c + b) - (c + b)``, metres, ``[n, 3]``.
+The surface is represented by a dense, seeded sample of the mesh surface plus its vertices.
+
+For many poses of the same object (one per training window), :func:`bps_offsets_posed` uses that the posed
+object is a similarity transform ``q = s R v + t`` of its rest mesh: it queries ONE k-d tree of the rest-frame
+sample with the basis points mapped into the rest frame, ``v_b = R^T (c + b - t) / s``, and maps the offsets back,
+``offset = s R (nearest_rest(v_b) - v_b)``. Nearest neighbours are preserved by similarity transforms, so this
+equals posing the sample and querying directly (tested), at the cost of one vectorised query per object.
+"""
+
+from __future__ import annotations
+
+from typing import Union
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "BPS_SEED", "BPS_NUM_POINTS", "BPS_RADIUS", "basis_points", "dense_surface_sample", "bps_offsets",
+    "bps_offsets_posed", "RestFrameBPS", "bps_dense_features",
+]
+
+BPS_SEED = 20240
+BPS_NUM_POINTS = 1024
+BPS_RADIUS = 1.0
+SURFACE_SAMPLES = 10000
+
+ArrayLike = Union[np.ndarray, torch.Tensor]
+
+
+def basis_points(n: int = BPS_NUM_POINTS, radius: float = BPS_RADIUS, seed: int = BPS_SEED) -> torch.Tensor:
+    """``[n, 3]`` float32 points uniform inside the ball of ``radius`` metres (deterministic for a seed)."""
+    if n < 1 or radius <= 0:
+        raise ValueError(f"basis_points: need n >= 1 and radius > 0, got n={n}, radius={radius}")
+    g = torch.Generator().manual_seed(seed)
+    direction = torch.nn.functional.normalize(torch.randn(n, 3, generator=g, dtype=torch.float64), dim=-1)
+    r = radius * torch.rand(n, 1, generator=g, dtype=torch.float64) ** (1.0 / 3.0)
+    return (direction * r).float()
+
+
+def dense_surface_sample(mesh, count: int = SURFACE_SAMPLES, *, seed: int = 0) -> np.ndarray:
+    """``[count + V, 3]`` float64: ``count`` area-uniform surface samples (seeded) followed by the vertices."""
+    import trimesh
+
+    samples = trimesh.sample.sample_surface(mesh, count, seed=seed)[0]
+    return np.concatenate([np.asarray(samples, np.float64), np.asarray(mesh.vertices, np.float64)], axis=0)
+
+
+def _as_points(surface, name: str = "surface") -> np.ndarray:
+    if hasattr(surface, "faces") and hasattr(surface, "vertices"):
+        return dense_surface_sample(surface)
+    pts = surface.detach().cpu().double().numpy() if isinstance(surface, torch.Tensor) else np.asarray(surface,
+                                                                                                          np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+        raise ValueError(f"{name}: expected a trimesh mesh or points [M, 3] with M >= 1, got shape {list(pts.shape)}")
+    return pts
+
+
+def _np(x: ArrayLike, shape_tail: tuple[int, ...], name: str) -> np.ndarray:
+    a = x.detach().cpu().double().numpy() if isinstance(x, torch.Tensor) else np.asarray(x, np.float64)
+    if a.shape[a.ndim - len(shape_tail):] != shape_tail or a.ndim < len(shape_tail):
+        raise ValueError(f"{name}: expected shape [..., {', '.join(map(str, shape_tail))}], got {list(a.shape)}")
+    return a
+
+
+def bps_offsets(surface, basis: ArrayLike, centre: ArrayLike, *, workers: int = 1) -> torch.Tensor:
+    """Nearest surface point minus basis point, for one posed object.
+
+    Args:
+        surface: a trimesh mesh (densely sampled with :func:`dense_surface_sample`) or points ``[M, 3]``, metres.
+        basis: ``[n, 3]`` basis points relative to the centre (:func:`basis_points`).
+        centre: ``[3]`` where the basis is placed (the object's vertex mean), same frame as ``surface``.
+        workers: threads for the k-d tree query (-1: all cores).
+
+    Returns:
+        ``[n, 3]`` float32 offsets, metres.
+    """
+    points = _as_points(surface)
+    b = _np(basis, (3,), "basis").reshape(-1, 3)
+    c = _np(centre, (3,), "centre").reshape(3)
+    query = b + c
+    _, idx = cKDTree(points).query(query, workers=workers)
+    return torch.from_numpy(points[idx] - query).float()
+
+
+class RestFrameBPS:
+    """BPS of many poses of one object from one k-d tree of its rest-frame surface sample.
+
+    Args:
+        rest_surface: the rest mesh (sampled with :func:`dense_surface_sample`) or rest points ``[M, 3]``.
+        workers: threads for the k-d tree query (-1: all cores).
+        chunk_windows: windows per query call (bounds memory: ``chunk * n * 3`` doubles).
+    """
+
+    def __init__(self, rest_surface, *, workers: int = -1, chunk_windows: int = 2048) -> None:
+        self.points = _as_points(rest_surface, "rest_surface")
+        self.tree = cKDTree(self.points)
+        self.workers = workers
+        self.chunk_windows = chunk_windows
+
+    def posed(
+        self,
+        basis: ArrayLike,
+        rotation: ArrayLike,
+        translation: ArrayLike,
+        centre: ArrayLike,
+        scale: ArrayLike | None = None,
+    ) -> torch.Tensor:
+        """Offsets for W poses ``q = s R v + t`` of the object.
+
+        Args:
+            basis: ``[n, 3]`` basis relative to the centre.
+            rotation: ``[W, 3, 3]`` rest -> posed rotations R.
+            translation: ``[W, 3]`` translations t, metres.
+            centre: ``[W, 3]`` basis centres in the posed frame (normally ``s R m + t``, m the rest vertex mean).
+            scale: ``[W]`` uniform scales s (default 1).
+
+        Returns:
+            ``[W, n, 3]`` float32 offsets in the posed frame, metres.
+        """
+        b = _np(basis, (3,), "basis").reshape(-1, 3)
+        rot = _np(rotation, (3, 3), "rotation").reshape(-1, 3, 3)
+        w = len(rot)
+        t = _np(translation, (3,), "translation").reshape(-1, 3)
+        c = _np(centre, (3,), "centre").reshape(-1, 3)
+        s = np.ones(w) if scale is None else np.asarray(
+            scale.detach().cpu() if isinstance(scale, torch.Tensor) else scale, np.float64).reshape(-1)
+        for name, arr in (("translation", t), ("centre", c), ("scale", s)):
+            if len(arr) != w:
+                raise ValueError(f"{name}: expected {w} rows (one per rotation), got {len(arr)}")
+        if (s <= 0).any():
+            raise ValueError(f"scale: must be positive, got min {s.min()}")
+        out = np.empty((w, len(b), 3), np.float32)
+        for start in range(0, w, self.chunk_windows):
+            sl = slice(start, start + self.chunk_windows)
+            # Row-vector form: R^T x == x @ R and R x == x @ R^T.
+            v_b = ((c[sl, None, :] + b[None] - t[sl, None, :]) @ rot[sl]) / s[sl, None, None]
+            _, idx = self.tree.query(v_b.reshape(-1, 3), workers=self.workers)
+            nearest = self.points[idx].reshape(v_b.shape)
+            out[sl] = (s[sl, None, None] * ((nearest - v_b) @ rot[sl].transpose(0, 2, 1))).astype(np.float32)
+        return torch.from_numpy(out)
+
+
+def bps_offsets_posed(
+    rest_surface,
+    basis: ArrayLike,
+    rotation: ArrayLike,
+    translation: ArrayLike,
+    centre: ArrayLike,
+    scale: ArrayLike | None = None,
+    *,
+    workers: int = -1,
+) -> torch.Tensor:
+    """Functional form of :meth:`RestFrameBPS.posed` (builds the tree once). Returns ``[W, n, 3]``."""
+    return RestFrameBPS(rest_surface, workers=workers).posed(basis, rotation, translation, centre, scale)
+
+
+def bps_dense_features(
+    basis: torch.Tensor, offsets: torch.Tensor, centre: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Per-basis-point features for dense geometry tokens: ``[basis position relative to the object | offset]``.
+
+    Args:
+        basis: ``[n, 3]`` (or ``[..., n, 3]``) basis points. Relative to the object centre, unless ``centre``
+            is given, in which case they are absolute positions and ``centre`` is subtracted.
+        offsets: ``[..., n, 3]`` BPS offsets (nearest surface point minus basis point), metres.
+        centre: optional ``[..., 3]`` object centre.
+
+    Returns:
+        ``[..., n, 6]``: channels 0:3 the basis point relative to the object centre, 3:6 the offset.
+        (So ``feature[..., :3] + feature[..., 3:]`` is the nearest surface point relative to the centre.)
+    """
+    if offsets.shape[-1] != 3 or basis.shape[-1] != 3 or basis.shape[-2] != offsets.shape[-2]:
+        raise ValueError(f"bps_dense_features: basis [..., n, 3] and offsets [..., n, 3] must agree, got "
+                         f"{list(basis.shape)} and {list(offsets.shape)}")
+    rel = basis.to(offsets) if centre is None else basis.to(offsets) - centre.to(offsets)[..., None, :]
+    return torch.cat(torch.broadcast_tensors(rel, offsets), dim=-1)

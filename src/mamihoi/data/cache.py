@@ -1,0 +1,111 @@
+"""Keyed, atomically written caches.
+
+A cache entry is one ``torch.save`` file ``{folder}/{name}-{key}.pt`` whose payload holds plain tensors,
+lists, dicts, strings and numbers (so it loads with ``weights_only=True``). The key is a hash of everything the
+entry depends on: the input files' sizes and modification times, the settings, and :data:`CACHE_VERSION`
+(bumped whenever the code that builds an entry changes its output). Touching an input therefore changes the key
+and the entry is rebuilt; entries of the same name with another key are deleted when a new one is written.
+Writes go to a temporary file in the same folder, then ``os.replace``: a reader never sees half a file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable, Iterable, TypeVar
+
+import torch
+
+import mamihoi
+
+__all__ = ["CACHE_VERSION", "fingerprint_files", "cache_key", "atomic_save", "KeyedCache"]
+
+logger = logging.getLogger(__name__)
+CACHE_VERSION = f"{mamihoi.__version__}/data-1"
+T = TypeVar("T")
+
+
+def fingerprint_files(paths: Iterable[Path | str], root: Path | str | None = None) -> list[list[Any]]:
+    """``[[relative path, size in bytes, mtime in ns], ...]`` of existing files, sorted by path."""
+    out = []
+    for p in paths:
+        p = Path(p)
+        st = p.stat()
+        name = os.path.relpath(p, root) if root is not None else str(p)
+        out.append([name, st.st_size, st.st_mtime_ns])
+    return sorted(out)
+
+
+def cache_key(parts: dict[str, Any]) -> str:
+    """16 hex digits of the SHA-256 of ``parts`` (JSON with sorted keys) and :data:`CACHE_VERSION`."""
+    text = json.dumps({"version": CACHE_VERSION, **parts}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def atomic_save(obj: Any, path: Path | str) -> Path:
+    """``torch.save`` to a temporary file next to ``path``, then rename it onto ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+class KeyedCache:
+    """A folder of keyed entries.
+
+    Args:
+        folder: where the entries live (created on the first write).
+    """
+
+    def __init__(self, folder: Path | str) -> None:
+        self.folder = Path(folder)
+
+    def path(self, name: str, key: str) -> Path:
+        return self.folder / f"{name}-{key}.pt"
+
+    def load(self, name: str, key: str) -> Any | None:
+        """The payload of entry ``name`` with ``key``, or None when it is absent, unreadable or mismatched."""
+        path = self.path(name, key)
+        if not path.is_file():
+            return None
+        try:
+            content = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # a corrupt entry is rebuilt, never trusted
+            logger.warning("cache entry %s is unreadable (%s: %s); rebuilding it", path, type(exc).__name__, exc)
+            return None
+        if not isinstance(content, dict) or content.get("key") != key:
+            return None
+        return content["payload"]
+
+    def save(self, name: str, key: str, payload: Any, *, describe: dict[str, Any] | None = None) -> Path:
+        """Write entry ``name`` atomically and delete its entries with other keys."""
+        path = atomic_save({"key": key, "describe": describe or {}, "payload": payload}, self.path(name, key))
+        for stale in self.folder.glob(f"{name}-*.pt"):
+            if stale != path and stale.name[len(name) + 1:-3].isalnum():
+                stale.unlink(missing_ok=True)
+        return path
+
+    def get_or_build(self, name: str, parts: dict[str, Any], build: Callable[[], T]) -> tuple[T, bool]:
+        """Load entry ``name`` keyed by ``parts``, or ``build()`` and save it. Returns ``(payload, built)``."""
+        key = cache_key(parts)
+        payload = self.load(name, key)
+        if payload is not None:
+            return payload, False
+        payload = build()
+        self.save(name, key, payload, describe=parts)
+        return payload, True
+
+    def exists(self, name: str, parts: dict[str, Any]) -> bool:
+        return self.path(name, cache_key(parts)).is_file()

@@ -1,0 +1,305 @@
+"""``HOIDataModule``: FullBodyManipulation (or synthetic data in the same format) as Lightning dataloaders.
+
+``prepare_data`` (rank 0 only) validates the whole dataset, then builds every cache that is missing or stale:
+windows of each split (features, canonical transforms, BPS), min-max statistics of the training windows and text
+embeddings; SDF grids are cached by :class:`~mamihoi.data.objects.ObjectLibrary`. ``setup`` only loads caches.
+Cache entries are keyed by the input files' sizes and mtimes, the settings and the code version, so changing
+any of them rebuilds exactly what depends on it. They live in ``cache_dir`` (default ``root/.mamihoi_cache``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Literal
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from mamihoi.data.cache import KeyedCache, cache_key, fingerprint_files
+from mamihoi.data.dataset import HOIWindowDataset, SplitArrays, build_split, collate_hoi
+from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
+from mamihoi.data.objects import ObjectLibrary
+from mamihoi.data.representation import MinMaxStats, Representation
+from mamihoi.data.windows import WindowConfig, window_stats
+
+__all__ = ["HOIDataModule"]
+
+logger = logging.getLogger(__name__)
+_SPLITS = ("train", "val", "test")
+
+
+class HOIDataModule(L.LightningDataModule):
+    """Windows of FullBodyManipulation as batches (the ``HOIBatch`` table of ``docs/internals.md``).
+
+    Args:
+        root: dataset folder (the layout of ``mamihoi.data.fullbody``).
+        window: frames per window.
+        stride: frames between training window starts.
+        min_window_length: fewest valid frames of a (padded) window; shorter sequences are an error.
+        tail_windows: keep padded training windows that run past a sequence's end.
+        waypoint_frames: frames whose object COM x, y is given in the waypoint condition.
+        batch_size: training batch size.
+        eval_batch_size: validation / test / predict batch size (default ``batch_size``).
+        num_workers: dataloader worker processes.
+        pin_memory: pin batches in page-locked memory (for GPU training).
+        body_model_folder: folder holding ``smplx/SMPLX_*.npz`` (optional); only passed through to consumers
+            (``datamodule.body_model_folder``): the data themselves never need a body model.
+        text_model_name: open_clip architecture of the frozen text encoder.
+        text_pretrained: CLIP weights (local file or open_clip tag); None = random tower (not semantic).
+        text_normalize: L2-normalise text embeddings.
+        text_device: where the text tower runs while caches are built.
+        cache_dir: cache folder (default ``root/.mamihoi_cache``).
+        generate_synthetic: when > 0 and ``root`` is missing or empty, ``prepare_data`` writes that many
+            synthetic sequences there first (``mamihoi.data.synthetic.generate_dataset``).
+        val_split: ``"test"`` (validate on the test windows, as the reference does), ``"holdout"`` (hold out
+            ``val_fraction`` of the training sequences, chosen with ``seed``) or ``"none"``.
+        val_fraction: fraction of training sequences held out when ``val_split="holdout"``.
+        train_subjects: subject numbers of the training split.
+        test_subjects: subject numbers of the test split.
+        skip_objects: objects whose sequences are skipped.
+        sdf_grid_dim: resolution of SDF grids computed when the dataset ships none.
+        bps_workers: threads for BPS k-d tree queries (-1: all cores).
+        shuffle: shuffle the training windows (with a generator seeded by ``seed``).
+        drop_last: drop the last incomplete training batch.
+        seed: seed of the holdout choice and of the training shuffle.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        *,
+        window: int = 120,
+        stride: int = 30,
+        min_window_length: int = 30,
+        tail_windows: bool = True,
+        waypoint_frames: tuple[int, ...] = (29, 59, 89),
+        batch_size: int = 32,
+        eval_batch_size: int | None = None,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+        body_model_folder: str | Path | None = None,
+        text_model_name: str = "ViT-B-32",
+        text_pretrained: str | None = None,
+        text_normalize: bool = False,
+        text_device: str = "cpu",
+        cache_dir: str | Path | None = None,
+        generate_synthetic: int = 0,
+        val_split: Literal["test", "holdout", "none"] = "test",
+        val_fraction: float = 0.1,
+        train_subjects: tuple[int, ...] = tuple(range(1, 16)),
+        test_subjects: tuple[int, ...] = (16, 17),
+        skip_objects: tuple[str, ...] = ("vacuum", "mop"),
+        sdf_grid_dim: int = 64,
+        bps_workers: int = -1,
+        shuffle: bool = True,
+        drop_last: bool = False,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        if val_split not in ("test", "holdout", "none"):
+            raise ValueError(f"val_split must be 'test', 'holdout' or 'none', got {val_split!r}")
+        if val_split == "holdout" and not 0 < val_fraction < 1:
+            raise ValueError(f"val_fraction must be in (0, 1) with val_split='holdout', got {val_fraction}")
+        if batch_size < 1 or (eval_batch_size is not None and eval_batch_size < 1):
+            raise ValueError(f"batch sizes must be >= 1, got {batch_size}, {eval_batch_size}")
+        if generate_synthetic < 0:
+            raise ValueError(f"generate_synthetic must be >= 0, got {generate_synthetic}")
+        self.save_hyperparameters()
+        self.root = Path(root).expanduser()
+        self.window_config = WindowConfig(window=window, stride=stride, min_length=min_window_length,
+                                          tail_windows=tail_windows, waypoint_frames=tuple(waypoint_frames))
+        self.reader_config = ReaderConfig(train_subjects=tuple(train_subjects), test_subjects=tuple(test_subjects),
+                                          skip_objects=tuple(skip_objects), min_length=min_window_length)
+        self.cache_dir = Path(cache_dir).expanduser() if cache_dir is not None else self.root / ".mamihoi_cache"
+        self.cache = KeyedCache(self.cache_dir)
+        self.body_model_folder = Path(body_model_folder).expanduser() if body_model_folder is not None else None
+        self.batch_size, self.eval_batch_size = batch_size, eval_batch_size or batch_size
+        self.num_workers, self.pin_memory, self.shuffle, self.drop_last = num_workers, pin_memory, shuffle, drop_last
+        self.generate_synthetic, self.val_split, self.val_fraction, self.seed = (
+            generate_synthetic, val_split, val_fraction, seed)
+        self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
+                              "normalize": text_normalize}
+        self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
+        self.representation: Representation | None = None
+        self.object_library: ObjectLibrary | None = None
+        self.datasets: dict[str, HOIWindowDataset] = {}
+        self._files_fingerprint: list | None = None  # computed once per prepare_data / setup call
+
+    # ------------------------------------------------------------------------------------------ cache keys
+    def _check_root(self) -> None:
+        if not self.root.is_dir() or not any(self.root.iterdir()):
+            raise FileNotFoundError(
+                f"HOIDataModule: dataset root {self.root} is missing or empty. Download FullBodyManipulation "
+                f"(see the README), create synthetic data with `python -m mamihoi.data.synthetic --root "
+                f"{self.root}`, or pass generate_synthetic=N to let prepare_data write N synthetic sequences there."
+            )
+
+    def _key_parts(self, entry: str) -> dict:
+        """What cache entry ``entry`` (meta, train, val, test, stats, text-<split>) depends on."""
+        if self._files_fingerprint is None:
+            self._files_fingerprint = fingerprint_files(input_files(self.root), self.root)
+        base = {
+            "files": self._files_fingerprint,
+            "reader": vars(self.reader_config), "window": vars(self.window_config),
+            "holdout": [self.val_split == "holdout", self.val_fraction, self.seed],
+        }
+        if entry.startswith("text-"):
+            return {"windows": cache_key(self._key_parts(entry[5:])), "text": self._text_identity()}
+        if entry == "stats":
+            return {"windows": cache_key(self._key_parts("train"))}
+        return {**base, "entry": entry}
+
+    def _text_identity(self) -> dict:
+        settings = dict(self.text_settings)
+        path = Path(str(settings["pretrained"])).expanduser() if settings["pretrained"] else None
+        if path is not None and path.is_file():
+            settings["pretrained_file"] = fingerprint_files([path])
+        return settings
+
+    def _entries(self) -> list[str]:
+        splits = ["train", "test"] + (["val"] if self.val_split == "holdout" else [])
+        return ["meta", *splits, "stats", *(f"text-{s}" for s in splits)]
+
+    # -------------------------------------------------------------------------------------------- building
+    def prepare_data(self) -> None:
+        """Generate synthetic data if asked, validate the dataset, and build the missing or stale caches."""
+        if self.generate_synthetic > 0 and (not self.root.is_dir() or not any(self.root.iterdir())):
+            from mamihoi.data.synthetic import generate_dataset
+
+            logger.info("writing %d synthetic sequences to %s", self.generate_synthetic, self.root)
+            generate_dataset(self.root, self.generate_synthetic, seed=self.seed)
+        self._check_root()
+        self._files_fingerprint = None
+        missing = [e for e in self._entries() if not self.cache.exists(e, self._key_parts(e))]
+        if not missing:
+            return
+        clock = time.perf_counter()
+        data = read_fullbody(self.root, config=self.reader_config)  # validates everything before any build
+        logger.info("read and validated %s in %.1f s", self.root, time.perf_counter() - clock)
+        records = self._split_records(data)
+        if not records["train"] or not records["test"]:
+            raise ValueError(f"HOIDataModule: {self.root} has {len(records['train'])} training and "
+                             f"{len(records['test'])} test sequences; both splits need at least one")
+        names = data.object_names
+        self.cache.get_or_build("meta", self._key_parts("meta"), lambda: {"object_names": names})
+        clock = time.perf_counter()
+        library = self._library(names)
+        logger.info("loaded %d objects (meshes, SDF grids) in %.1f s", len(names), time.perf_counter() - clock)
+        built: dict[str, SplitArrays] = {}
+        for split in [s for s in ("train", "val", "test") if s in missing or f"text-{s}" in missing]:
+            payload, _ = self.cache.get_or_build(split, self._key_parts(split), lambda s=split: build_split(
+                records[s], library, self.window_config, train=s == "train", bps_workers=self.bps_workers,
+            ).to_payload())
+            built[split] = SplitArrays.from_payload(payload)
+            logger.info("%s windows: %d, ready in %.1f s", split, len(built[split]), time.perf_counter() - clock)
+            clock = time.perf_counter()
+        if "stats" in missing:
+            train = built.get("train") or self._load_split("train")
+            self.cache.get_or_build("stats", self._key_parts("stats"), lambda: window_stats(
+                train.frames, train.windows, window=self.window_config.window).to_dict())
+        encoder = None
+        for split, arrays in built.items():
+            if f"text-{split}" in missing:
+                encoder = encoder or self._text_encoder()
+                self.cache.get_or_build(f"text-{split}", self._key_parts(f"text-{split}"),
+                                        lambda a=arrays: encoder.encode(a.texts).float())
+
+    def _split_records(self, data: FullBodyData) -> dict[str, list]:
+        train, test = data.splits["train"], data.splits["test"]
+        if self.val_split != "holdout":
+            return {"train": train, "test": test, "val": []}
+        rng = np.random.default_rng(self.seed)
+        count = max(1, int(round(self.val_fraction * len(train))))
+        if count >= len(train):
+            raise ValueError(f"val_fraction={self.val_fraction} leaves no training sequence of {len(train)}")
+        held = set(rng.choice(len(train), size=count, replace=False).tolist())
+        return {"train": [r for i, r in enumerate(train) if i not in held],
+                "val": [r for i, r in enumerate(train) if i in held], "test": test}
+
+    def _library(self, names: list[str]) -> ObjectLibrary:
+        return ObjectLibrary.from_root(self.root, names, sdf_grid_dim=self.sdf_grid_dim,
+                                       cache_dir=self.cache_dir / "sdf")
+
+    def _text_encoder(self):
+        from mamihoi.models.text_encoder import CLIPTextEncoder
+
+        return CLIPTextEncoder(self.text_settings["model_name"], pretrained=self.text_settings["pretrained"],
+                               cache_dir=self.cache_dir / "text", normalize=self.text_settings["normalize"],
+                               device=self.text_device)
+
+    def _load(self, entry: str):
+        payload = self.cache.load(entry, cache_key(self._key_parts(entry)))
+        if payload is None:
+            raise RuntimeError(f"HOIDataModule: cache entry {entry!r} is missing or stale in {self.cache_dir} "
+                               f"(did the data change after prepare_data?); run prepare_data() again")
+        return payload
+
+    def _load_split(self, split: str) -> SplitArrays:
+        return SplitArrays.from_payload(self._load(split))
+
+    # ------------------------------------------------------------------------------------------------ setup
+    def setup(self, stage: str | None = None) -> None:
+        """Load the caches needed for ``stage`` (``fit``, ``validate``, ``test``, ``predict`` or None = all)."""
+        self._check_root()
+        self._files_fingerprint = None
+        if any(not self.cache.exists(e, self._key_parts(e)) for e in self._entries()):
+            self.prepare_data()  # direct use without a Trainer
+        if self.object_library is None:
+            self.object_library = self._library(self._load("meta")["object_names"])
+        if self.representation is None:
+            self.representation = Representation(MinMaxStats.from_dict(self._load("stats")))
+        wanted = {"fit": ["train", "val"], "validate": ["val"], "test": ["test"], "predict": ["test"],
+                  None: ["train", "val", "test"]}.get(stage)
+        if wanted is None:
+            raise ValueError(f"setup: unknown stage {stage!r}")
+        for split in wanted:
+            source = self._val_source() if split == "val" else split
+            if source is None or split in self.datasets:
+                continue
+            self.datasets[split] = HOIWindowDataset(
+                self._load_split(source), self.representation, self._load(f"text-{source}"),
+                self.object_library, self.window_config)
+
+    def _val_source(self) -> str | None:
+        return {"test": "test", "holdout": "val", "none": None}[self.val_split]
+
+    # ------------------------------------------------------------------------------------------ dataloaders
+    def _loader(self, split: str, *, train: bool) -> DataLoader:
+        if split not in self.datasets:
+            self.setup({"train": "fit", "val": "validate", "test": "test"}[split])
+        generator = torch.Generator().manual_seed(self.seed) if train and self.shuffle else None
+        return DataLoader(
+            self.datasets[split], batch_size=self.batch_size if train else self.eval_batch_size,
+            shuffle=train and self.shuffle, drop_last=train and self.drop_last, num_workers=self.num_workers,
+            collate_fn=collate_hoi, pin_memory=self.pin_memory, generator=generator,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", train=True)
+
+    def val_dataloader(self) -> DataLoader | list:
+        if self.val_split == "none":
+            return []
+        return self._loader("val", train=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", train=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader("test", train=False)
+
+    def state_dict(self) -> dict:
+        return {"stats": self.representation.stats.to_dict()} if self.representation is not None else {}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        if "stats" in state_dict:
+            stats = MinMaxStats.from_dict(state_dict["stats"])
+            if self.representation is None:
+                self.representation = Representation(stats)
+            else:
+                self.representation.set_stats(stats)

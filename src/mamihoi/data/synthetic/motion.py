@@ -1,0 +1,151 @@
+"""Pose synthesis: from a :class:`~mamihoi.data.synthetic.plan.SequencePlan` to joint rotations, all frames at once.
+
+Order: torso (root path, gait bob/sway, posture) -> forward kinematics for hips and shoulders -> root lowered
+where the legs would over-stretch -> leg IK to the pinned/swinging ankles (knees forward, feet flat) -> object
+pose (static, or rigidly following the body frame while held) -> hand targets (natural swing blended through a
+pre-grasp point onto the palm-on-surface grasp) -> arm IK (elbows out and down) -> hand rotation (slerp onto
+the grasp orientation) -> local rotations -> forward kinematics of :mod:`mamihoi.body` for the final joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.ndimage import gaussian_filter1d
+
+from mamihoi.body import rotations as R
+from mamihoi.body import skeleton as S
+from mamihoi.data.synthetic.body import BodyGeometry
+from mamihoi.data.synthetic.gait import forward_of_heading, left_of_heading
+from mamihoi.data.synthetic.ik import apply, normalize, rot_z, smoothstep, two_bone_ik
+from mamihoi.data.synthetic.plan import SequencePlan
+
+__all__ = ["SynthesizedMotion", "synthesize_motion"]
+
+_LEG_STRETCH = 0.975
+_PREGRASP_OUT, _PREGRASP_UP = 0.10, 0.03
+_ARM_REACH = 0.96  # hanging arm length as a fraction of the full arm
+
+
+@dataclass
+class SynthesizedMotion:
+    """Joint rotations and positions of a sequence, plus the object trajectory.
+
+    Attributes:
+        local_rot: ``[T, 22, 3, 3]`` parent-relative rotations (joint 0: global root orientation).
+        root: ``[T, 3]`` root joint positions, metres.
+        joints: ``[T, 24, 3]`` joints from :func:`mamihoi.body.forward_kinematics`; global_rot: ``[T, 24, 3, 3]``.
+        obj_trans: ``[T, 3]`` object rest origin in the world; obj_rot: ``[T, 3, 3]`` rest -> world.
+        ik_targets: joint index -> ``[T, 3]`` positions the IK aimed at (ankles, wrists, knees, elbows).
+        in_contact: ``[T]`` bool, palms on the grasps (hand weight 1).
+    """
+
+    local_rot: np.ndarray
+    root: np.ndarray
+    joints: np.ndarray
+    global_rot: np.ndarray
+    obj_trans: np.ndarray
+    obj_rot: np.ndarray
+    ik_targets: dict[int, np.ndarray]
+    in_contact: np.ndarray
+
+
+def _lift3(xy: np.ndarray, z: np.ndarray | float = 0.0) -> np.ndarray:
+    z = np.broadcast_to(np.asarray(z, np.float64), xy.shape[:-1])
+    return np.concatenate([xy, z[..., None]], axis=-1)
+
+
+def _slerp_matrices(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    qa, qb = R.matrix_to_quaternion(torch.from_numpy(a)), R.matrix_to_quaternion(torch.from_numpy(b))
+    q = R.quaternion_slerp(qa, qb, torch.from_numpy(np.ascontiguousarray(weight)))
+    return R.quaternion_to_matrix(q).numpy()
+
+
+def _object_pose(plan: SequencePlan) -> tuple[np.ndarray, np.ndarray]:
+    """Object origin ``[T, 3]`` and rotation ``[T, 3, 3]``: static, or following the body frame while held."""
+    ch = plan.channels
+    T = ch.num_frames
+    body_rot = rot_z(ch.body_yaw)
+    follow = _lift3(ch.body_xy) + apply(body_rot, ch.object_offset)
+    trans = np.broadcast_to(_lift3(plan.object_xy), (T, 3)).copy()
+    rot = np.broadcast_to(rot_z(np.array(plan.object_yaw)), (T, 3, 3)).copy()
+    held = np.flatnonzero(ch.attached)
+    trans[held], rot[held] = follow[held], body_rot[held]
+    after = np.arange(T) > held[-1]
+    trans[after], rot[after] = follow[held[-1]], body_rot[held[-1]]
+    return trans, rot
+
+
+def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMotion:
+    """Joint rotations reproducing the plan's ankle and wrist targets exactly (where reachable)."""
+    ch = plan.channels
+    T = ch.num_frames
+    up = np.array([0.0, 0.0, 1.0])
+    yaw = ch.body_yaw
+    forward = _lift3(forward_of_heading(yaw))
+    left = _lift3(left_of_heading(yaw))
+
+    # ---- torso and root
+    root_local = body.root_in_body_frame(ch.posture)
+    root_local[:, 0] += ch.sway
+    root_local[:, 2] -= ch.bob
+    root = _lift3(ch.body_xy) + apply(rot_z(yaw), root_local)
+    torso_local = body.torso_local(yaw, ch.posture)
+    torso_global, torso_joints = body.fk(torso_local, root)
+    ankles = _lift3(np.moveaxis(ch.foot_xy, 0, 1), body.ankle_height + ch.foot_lift.T)  # [T, 2, 3]
+    hips = torso_joints[:, [S.LEFT_HIP, S.RIGHT_HIP]]
+    limit = body.max_root_height(hips, root[:, 2], ankles, stretch=_LEG_STRETCH)
+    lowered = np.minimum(root[:, 2], limit - 0.004)
+    smooth = np.minimum(gaussian_filter1d(lowered, sigma=2.0, mode="nearest"), limit)
+    shift = (smooth - root[:, 2])[:, None] * up
+    root = root + shift
+    torso_joints = torso_joints + shift[:, None, :]
+
+    global_rot = np.array(torso_global[:, :S.NUM_ROT_JOINTS])
+    targets: dict[int, np.ndarray] = {}
+
+    # ---- legs: knees point along the foot, feet flat with their footprint yaw
+    rest_knee_pole = np.array([0.0, -1.0, 0.0])
+    for side, (hip, knee, ankle, toe) in enumerate(((1, 4, 7, 10), (2, 5, 8, 11))):
+        foot_rot = rot_z(ch.foot_yaw[side])
+        pole = _lift3(forward_of_heading(ch.foot_yaw[side]))
+        upper, lower, mid, end = two_bone_ik(torso_joints[:, hip], ankles[:, side], pole, body.leg_upper[side],
+                                             body.leg_lower[side], rest_knee_pole)
+        global_rot[:, hip], global_rot[:, knee] = upper, lower
+        global_rot[:, ankle], global_rot[:, toe] = foot_rot, foot_rot
+        targets[ankle], targets[knee] = ankles[:, side], mid
+
+    # ---- object and grasp targets
+    obj_trans, obj_rot = _object_pose(plan)
+    g = plan.grasp
+    points = obj_trans[:, None] + plan.scale * np.einsum("tij,hj->thi", obj_rot, g.points)
+    normals = np.einsum("tij,hj->thi", obj_rot, g.normals)
+    fingers = np.einsum("tij,hj->thi", obj_rot, g.fingers)
+    grasp_wrist, grasp_rot = body.hand_targets(points, normals, fingers)
+    pregrasp = grasp_wrist + _PREGRASP_OUT * normals + _PREGRASP_UP * up
+
+    # ---- arms: swing opposite to the legs when free, blend onto the grasp
+    w = ch.hand_weight
+    approach_w = smoothstep(w / 0.7)[:, None]
+    final_w = smoothstep((w - 0.7) / 0.3)[:, None]
+    rest_elbow_pole = np.array([0.0, 1.0, 0.0])
+    for side, (shoulder, elbow, wrist, other_ankle) in enumerate(((16, 18, 20, 8), (17, 19, 21, 7))):
+        out = left if side == 0 else -left
+        swing = np.clip(1.1 * np.sum((ankles[:, 1 - side] - root) * forward, axis=-1), -0.45, 0.45)
+        del other_ankle
+        hang = normalize(-up + 0.13 * out + swing[:, None] * forward)
+        free = torso_joints[:, shoulder] + _ARM_REACH * body.arm_length[side] * hang
+        target = (1 - approach_w) * free + approach_w * ((1 - final_w) * pregrasp[:, side] + final_w * grasp_wrist[:, side])
+        pole = normalize(0.7 * out - 0.35 * forward - 0.6 * up)
+        upper, lower, mid, end = two_bone_ik(torso_joints[:, shoulder], target, pole, body.arm_upper[side],
+                                             body.arm_lower[side], rest_elbow_pole)
+        global_rot[:, shoulder], global_rot[:, elbow] = upper, lower
+        global_rot[:, wrist] = _slerp_matrices(lower, grasp_rot[:, side], approach_w[:, 0])
+        targets[wrist], targets[elbow] = target, mid
+
+    local_rot = S.global_to_local(torch.from_numpy(global_rot)).numpy()
+    final_global, joints = body.fk(local_rot, root)
+    return SynthesizedMotion(local_rot=local_rot, root=root, joints=joints, global_rot=final_global,
+                             obj_trans=obj_trans, obj_rot=obj_rot, ik_targets=targets, in_contact=w >= 1.0)

@@ -1,0 +1,154 @@
+"""Sampling one sequence's plan: where the object and person start, the paths, the phase timing.
+
+Phases: stand -> walk to the object -> reach (hands blend onto the grasps while bending) -> [carry: lift ->
+walk carrying -> put down] or [push / pull: walk holding it on the floor] -> release -> stand.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mamihoi.data.synthetic.body import BodyGeometry
+from mamihoi.data.synthetic.gait import Path, forward_of_heading
+from mamihoi.data.synthetic.ik import rot_z
+from mamihoi.data.synthetic.objects import Grasp, ObjectSpec
+from mamihoi.data.synthetic.posture import Placement, solve_carry, solve_pick
+from mamihoi.data.synthetic.timeline import Channels, Timeline
+
+__all__ = ["SequencePlan", "plan_sequence"]
+
+
+@dataclass
+class SequencePlan:
+    """A sampled sequence before pose synthesis.
+
+    Attributes:
+        spec, action, scale, grasp: the object, the action, ``obj_scale`` and the hands' grasp.
+        pick, carry: placements on the floor and while carrying (``None`` unless ``action == "carry"``).
+        object_xy, object_yaw: the object's initial floor position ``[2]`` and yaw.
+        channels: the per-frame control channels.
+        transport_start, transport_end: body ``(x, y, yaw)`` when the object starts / stops moving.
+        fps: frames per second.
+    """
+
+    spec: ObjectSpec
+    action: str
+    scale: float
+    grasp: Grasp
+    pick: Placement
+    carry: Placement | None
+    object_xy: np.ndarray
+    object_yaw: float
+    channels: Channels
+    transport_start: np.ndarray
+    transport_end: np.ndarray
+    fps: int
+
+
+def _rotate2(yaw: float, v) -> np.ndarray:
+    return rot_z(np.array(yaw))[:2, :2] @ np.asarray(v, np.float64)
+
+
+def _steps(length: float, step: float) -> int:
+    return max(2, int(round(length / step)) + 1)
+
+
+def _transport_path(start: np.ndarray, direction: np.ndarray, length: float, turn: float) -> Path:
+    """A path of chord ``length`` leaving ``start`` along ``direction`` and ending turned by ``turn``."""
+    chord = _rotate2(turn / 2.0, direction)
+    return Path(start, start + length * chord, direction, _rotate2(turn, direction))
+
+
+def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.random.Generator, *,
+                  fps: int = 30, max_seconds: float = 12.0) -> SequencePlan:
+    """Sample the object placement, paths and timing of one ``action`` on ``spec`` for ``body``.
+
+    Raises :class:`~mamihoi.data.synthetic.posture.PlacementError` when the body cannot hold the object
+    (the caller picks another combination).
+    """
+    if action not in spec.actions:
+        raise ValueError(f"object {spec.name!r} supports {spec.actions}, not {action!r}")
+    s = body.height_scale
+    scale = float(rng.uniform(*spec.scale_range))
+    grasp = spec.grasp(action)
+    walk_step = {"carry": rng.uniform(0.36, 0.44), "push": rng.uniform(0.28, 0.34),
+                 "pull": rng.uniform(0.26, 0.32)}[action] * s
+    transport_slot = rng.uniform(0.55, 0.68) if action == "carry" else rng.uniform(0.62, 0.75)
+    pick = solve_pick(body, spec, scale, grasp, walk_step=None if action == "carry" else walk_step)
+    carry = solve_carry(body, spec, scale, grasp, walk_step=walk_step) if action == "carry" else None
+
+    object_yaw = float(rng.uniform(-np.pi, np.pi))
+    object_xy = rng.uniform(-0.5, 0.5, size=2)
+    # Object rest axes = body frame axes at the pick, so the body yaw equals the object yaw there.
+    pick_yaw = object_yaw
+    pick_xy = object_xy - _rotate2(pick_yaw, pick.offset[:2])
+    start_xy = pick_xy + _rotate2(pick_yaw, [rng.uniform(-1.0, 1.0), rng.uniform(1.3, 2.3)])
+    to_pick = pick_xy - start_xy
+    start_dir = _rotate2(rng.uniform(-0.35, 0.35), to_pick / np.linalg.norm(to_pick))
+    approach = Path(start_xy, pick_xy, start_dir, forward_of_heading(np.array(pick_yaw)))
+
+    approach_step, approach_slot = rng.uniform(0.5, 0.62) * s, rng.uniform(0.5, 0.6)
+    direction = forward_of_heading(np.array(pick_yaw)) * (-1.0 if action == "pull" else 1.0)
+    length = rng.uniform(1.0, 2.2) * (0.8 if action == "pull" else 1.0)
+    turn = float(rng.choice([0.0, 1.0, 1.0]) * rng.uniform(-np.pi / 2, np.pi / 2))
+    durations = {
+        "idle_start": rng.uniform(0.3, 0.6), "reach": rng.uniform(0.9, 1.2), "hold": rng.uniform(0.1, 0.25),
+        "lift": rng.uniform(0.9, 1.15), "put": rng.uniform(0.9, 1.15), "release": rng.uniform(0.7, 0.95),
+        "idle_end": rng.uniform(0.3, 0.6),
+    }
+    fixed = sum(durations.values()) - (0.0 if action == "carry" else durations["lift"] + durations["put"])
+    approach_steps = _steps(approach.length, approach_step)
+    for _ in range(8):  # shorten the transport until the whole sequence fits in max_seconds
+        transport = _transport_path(pick_xy, direction, length, turn)
+        transport_steps = _steps(transport.length, walk_step)
+        total = fixed + approach_steps * approach_slot + transport_steps * transport_slot
+        if total <= max_seconds - 0.1:
+            break
+        length *= 0.8
+    else:
+        raise ValueError(f"plan_sequence: cannot fit a {action} of {spec.name} into {max_seconds} s")
+
+    def frames(seconds: float) -> int:
+        return max(2, int(round(seconds * fps)))
+
+    tl = Timeline(start_xy, float(approach.angle[0] + np.pi / 2.0), half_width=body.half_width)
+    zero, hands_off = np.zeros(5), 0.0
+    tl.stand(frames(durations["idle_start"]), "idle_start")
+    tl.walk(approach, frames(approach_steps * approach_slot), approach_steps, first_foot=int(rng.integers(2)),
+            backward=False, name="approach")
+    reach0, reach1 = tl.stand(frames(durations["reach"]), "reach")
+    tl.posture.add(reach0, zero)
+    tl.posture.add(reach1, pick.posture)
+    tl.hand.add(reach0 + 0.1 * (reach1 - reach0), hands_off)
+    tl.hand.add(reach1 - 1, 1.0)
+    attach_start = reach1 - 1
+    tl.offset.add(attach_start, pick.offset)
+    tl.stand(frames(durations["hold"]), "hold")
+    if carry is not None:
+        lift0, lift1 = tl.stand(frames(durations["lift"]), "lift")
+        tl.posture.add(lift0, pick.posture)
+        tl.posture.add(lift1, carry.posture)
+        tl.offset.add(lift0, pick.offset)
+        tl.offset.add(lift1, carry.offset)
+    transport_start = np.array([*tl.xy, tl.yaw])
+    tl.walk(transport, frames(transport_steps * transport_slot), transport_steps, first_foot=int(rng.integers(2)),
+            backward=action == "pull", name="transport")
+    transport_end = np.array([*tl.xy, tl.yaw])
+    if carry is not None:
+        put0, put1 = tl.stand(frames(durations["put"]), "put")
+        tl.posture.add(put0, carry.posture)
+        tl.posture.add(put1, pick.posture)
+        tl.offset.add(put0, carry.offset)
+        tl.offset.add(put1, pick.offset)
+    release0, release1 = tl.stand(frames(durations["release"]), "release")
+    tl.attach(attach_start, release0 + 1)
+    tl.hand.add(release0, 1.0)
+    tl.hand.add(release0 + 0.7 * (release1 - release0), hands_off)
+    tl.posture.add(release0, pick.posture)
+    tl.posture.add(release1, zero)
+    tl.stand(frames(durations["idle_end"]), "idle_end")
+    return SequencePlan(spec=spec, action=action, scale=scale, grasp=grasp, pick=pick, carry=carry,
+                        object_xy=object_xy, object_yaw=object_yaw, channels=tl.channels(),
+                        transport_start=transport_start, transport_end=transport_end, fps=fps)

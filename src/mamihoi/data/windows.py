@@ -1,0 +1,294 @@
+"""Windows of sequences: world-frame per-frame features, window slicing, canonicalisation and masks.
+
+The per-frame features of many sequences are computed once (forward kinematics over all frames at once) and
+kept in world coordinates in a :class:`FrameStore`; a window is then just ``(sequence, start, length)`` plus its
+world -> canonical transform (:class:`WindowIndex`), and :func:`gather_windows` builds the raw 220-d canonical
+frames of any set of windows in one vectorised pass (a gather over frame indices, no loop over frames).
+
+Canonical frame of a window (``canonical = canon_rot @ world + canon_trans``): rotate about z so that the
+frame-0 direction root -> left hip, projected on xy, points along +x; then translate so that the frame-0 root
+joint has x = y = 0 (z kept). Because ``canon_rot`` is a rotation about z, the first two rows of
+``canon_rot @ G`` only depend on the first two rows of ``G``, so 6D rotations are canonicalised directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from mamihoi.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rotation_z
+from mamihoi.body.skeleton import LEFT_HIP, NUM_JOINTS, NUM_ROT_JOINTS, PELVIS, forward_kinematics
+from mamihoi.data.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, MinMaxStats
+
+__all__ = [
+    "WindowConfig", "FrameStore", "WindowIndex", "compute_frames", "window_starts", "make_window_index",
+    "canonical_transform", "to_canonical", "from_canonical", "rotations_to_canonical", "rotations_from_canonical",
+    "frame_indices", "gather_windows", "waypoint_mask", "padding_mask", "window_stats",
+]
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """How sequences are cut into windows.
+
+    Attributes:
+        window: frames per window (120 = 4 s at 30 fps).
+        stride: frames between training window starts.
+        min_length: fewest valid frames a (padded tail) training window may have.
+        tail_windows: keep the padded windows that run past a sequence's end (starts every ``stride`` frames
+            while at least ``min_length`` frames remain); False keeps only full windows (plus one padded window
+            for a sequence shorter than ``window``).
+        waypoint_frames: frames whose object COM x, y is given in the waypoint condition.
+    """
+
+    window: int = 120
+    stride: int = 30
+    min_length: int = 30
+    tail_windows: bool = True
+    waypoint_frames: tuple[int, ...] = (29, 59, 89)
+
+    def __post_init__(self) -> None:
+        if self.window < 2 or self.stride < 1:
+            raise ValueError(f"WindowConfig: need window >= 2 and stride >= 1, got {self.window}, {self.stride}")
+        if not 1 <= self.min_length <= self.window:
+            raise ValueError(f"WindowConfig: min_length must be in [1, window={self.window}], got {self.min_length}")
+        bad = [f for f in self.waypoint_frames if not 0 < f < self.window]
+        if bad:
+            raise ValueError(f"WindowConfig: waypoint_frames {bad} are outside (0, window={self.window})")
+
+
+@dataclass
+class FrameStore:
+    """World-frame features of S sequences concatenated along F frames (float32, metres).
+
+    Attributes:
+        joints: ``[F, 24, 3]`` global joint positions.
+        joint_rot6d: ``[F, 22, 6]`` global joint rotations, 6D (first two rows).
+        object_com: ``[F, 3]`` posed rest-vertex mean ``s R m + t``.
+        object_rot: ``[F, 3, 3]`` object rotation, rest -> world.
+        contacts: ``[F, 4]`` labels (left hand, right hand, left foot, right foot).
+        seq_offset: ``[S]`` long, first frame of each sequence; seq_length: ``[S]`` long.
+    """
+
+    joints: torch.Tensor
+    joint_rot6d: torch.Tensor
+    object_com: torch.Tensor
+    object_rot: torch.Tensor
+    contacts: torch.Tensor
+    seq_offset: torch.Tensor
+    seq_length: torch.Tensor
+
+    def to_dict(self) -> dict[str, torch.Tensor]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass
+class WindowIndex:
+    """N windows: ``seq_index``, ``start``, ``length`` (valid frames), all ``[N]`` long, and the world ->
+    canonical transforms ``canon_rot [N, 3, 3]``, ``canon_trans [N, 3]``."""
+
+    seq_index: torch.Tensor
+    start: torch.Tensor
+    length: torch.Tensor
+    canon_rot: torch.Tensor
+    canon_trans: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.seq_index.shape[0])
+
+    def to_dict(self) -> dict[str, torch.Tensor]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def compute_frames(
+    records: Sequence, object_rest_mean: dict[str, torch.Tensor | np.ndarray], *, chunk: int = 65536
+) -> FrameStore:
+    """World-frame features of ``records`` (:class:`~mamihoi.data.fullbody.SequenceRecord`).
+
+    FK runs once over all frames of all sequences (in float64, chunks of ``chunk`` frames); the root joint is
+    ``trans - trans2joint``. ``object_rest_mean[name]`` is the mean ``m [3]`` of the rest-pose vertices.
+    """
+    if len(records) == 0:
+        raise ValueError("compute_frames: no records")
+    lengths = np.array([r.num_frames for r in records], dtype=np.int64)
+    seq_of_frame = np.repeat(np.arange(len(records)), lengths)
+    cat = lambda name: np.concatenate([getattr(r, name) for r in records])  # noqa: E731
+    trans = torch.from_numpy(cat("trans"))
+    local_aa = torch.from_numpy(np.concatenate([cat("root_orient"), cat("pose_body")], axis=1)).reshape(-1, 22, 3)
+    rest = torch.from_numpy(np.stack([r.rest_offsets for r in records]))[seq_of_frame]
+    trans2joint = torch.from_numpy(np.stack([r.trans2joint for r in records]))[seq_of_frame]
+    F = trans.shape[0]
+    joints = torch.empty(F, NUM_JOINTS, 3, dtype=torch.float32)
+    rot6d = torch.empty(F, NUM_ROT_JOINTS, 6, dtype=torch.float32)
+    for lo in range(0, F, chunk):
+        hi = min(lo + chunk, F)
+        glob, pos = forward_kinematics(axis_angle_to_matrix(local_aa[lo:hi]), rest[lo:hi],
+                                       trans[lo:hi] - trans2joint[lo:hi])
+        joints[lo:hi] = pos.float()
+        rot6d[lo:hi] = matrix_to_rot6d(glob[:, :NUM_ROT_JOINTS]).float()
+    missing = sorted({r.object_name for r in records} - set(object_rest_mean))
+    if missing:
+        raise KeyError(f"compute_frames: object_rest_mean has no entry for object(s) {missing}")
+    means = torch.stack([torch.as_tensor(np.asarray(object_rest_mean[r.object_name]), dtype=torch.float64)
+                         for r in records])[seq_of_frame]
+    scale = torch.tensor([r.obj_scale for r in records], dtype=torch.float64)[seq_of_frame]
+    obj_rot = torch.from_numpy(cat("obj_rot"))
+    com = scale[:, None] * (obj_rot @ means[:, :, None])[..., 0] + torch.from_numpy(cat("obj_trans"))
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    return FrameStore(
+        joints=joints, joint_rot6d=rot6d, object_com=com.float(), object_rot=obj_rot.float(),
+        contacts=torch.from_numpy(cat("contacts")).float(),
+        seq_offset=torch.from_numpy(offsets), seq_length=torch.from_numpy(lengths),
+    )
+
+
+def window_starts(
+    lengths: Sequence[int] | np.ndarray | torch.Tensor, config: WindowConfig, *, train: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Windows of sequences with ``lengths`` frames: ``(seq_index, start, valid_length)``, ``[N]`` int64 each.
+
+    Training: starts ``0, stride, 2 stride, ...`` (see :class:`WindowConfig` for the tail rule). Test: the first
+    window of each sequence (full, or the whole sequence padded when it is shorter than ``window``).
+    Sequences shorter than ``min_length`` give no window.
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    W, stride, min_len = config.window, config.stride, config.min_length
+    if not train:
+        keep = np.nonzero(lengths >= min_len)[0]
+        return keep, np.zeros_like(keep), np.minimum(lengths[keep], W)
+    last_start = np.where(lengths >= W, lengths - W, 0) if not config.tail_windows else lengths - min_len
+    counts = np.where(lengths >= min_len, last_start // stride + 1, 0)
+    seq_index = np.repeat(np.arange(len(lengths)), counts)
+    first = np.repeat(np.cumsum(counts) - counts, counts)
+    start = (np.arange(len(seq_index)) - first) * stride
+    return seq_index, start, np.minimum(lengths[seq_index] - start, W)
+
+
+def frame_indices(store: FrameStore, seq_index: torch.Tensor, start: torch.Tensor, length: torch.Tensor,
+                  window: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Global frame indices ``[N, W]`` (padded frames repeat the last valid one) and the valid mask ``[N, W]``."""
+    steps = torch.arange(window)
+    valid = steps[None, :] < length[:, None]
+    local = torch.minimum(steps[None, :], (length - 1)[:, None])
+    return store.seq_offset[seq_index][:, None] + start[:, None] + local, valid
+
+
+def canonical_transform(joints0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """World -> canonical transform from frame-0 joints ``[N, 24, 3]``: ``canon_rot [N,3,3]``, ``canon_trans [N,3]``."""
+    root, hip = joints0[:, PELVIS], joints0[:, LEFT_HIP]
+    direction = hip - root
+    angle = torch.atan2(direction[:, 1], direction[:, 0])
+    rot = rotation_z(-angle)
+    rotated_root = (rot @ root[:, :, None])[..., 0]
+    trans = torch.stack([-rotated_root[:, 0], -rotated_root[:, 1], torch.zeros_like(angle)], dim=-1)
+    return rot, trans
+
+
+def _expand(rot: torch.Tensor, trans: torch.Tensor, ndim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    shape = (rot.shape[0],) + (1,) * (ndim - 2)
+    return rot.reshape(*shape, 3, 3), trans.reshape(*shape, 3)
+
+
+def to_canonical(points: torch.Tensor, canon_rot: torch.Tensor, canon_trans: torch.Tensor) -> torch.Tensor:
+    """World points ``[N, ..., 3]`` -> canonical, with ``canon_rot [N,3,3]``, ``canon_trans [N,3]``."""
+    rot, trans = _expand(canon_rot.to(points.dtype), canon_trans.to(points.dtype), points.dim())
+    return (rot @ points[..., None])[..., 0] + trans
+
+
+def from_canonical(points: torch.Tensor, canon_rot: torch.Tensor, canon_trans: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`to_canonical`: ``world = canon_rot^T (p - canon_trans)``."""
+    rot, trans = _expand(canon_rot.to(points.dtype), canon_trans.to(points.dtype), points.dim())
+    return (rot.transpose(-1, -2) @ (points - trans)[..., None])[..., 0]
+
+
+def rotations_to_canonical(rot: torch.Tensor, canon_rot: torch.Tensor) -> torch.Tensor:
+    """World rotations ``[N, ..., 3, 3]`` -> canonical: ``canon_rot @ rot``."""
+    r, _ = _expand(canon_rot.to(rot.dtype), canon_rot.new_zeros(canon_rot.shape[0], 3), rot.dim() - 1)
+    return r @ rot
+
+
+def rotations_from_canonical(rot: torch.Tensor, canon_rot: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`rotations_to_canonical`: ``canon_rot^T @ rot``."""
+    r, _ = _expand(canon_rot.to(rot.dtype), canon_rot.new_zeros(canon_rot.shape[0], 3), rot.dim() - 1)
+    return r.transpose(-1, -2) @ rot
+
+
+def make_window_index(store: FrameStore, config: WindowConfig, *, train: bool) -> WindowIndex:
+    """All windows of the sequences in ``store`` with their canonical transforms."""
+    seq_index, start, length = (torch.from_numpy(a) for a in window_starts(store.seq_length, config, train=train))
+    first_frame = store.seq_offset[seq_index] + start
+    rot, trans = canonical_transform(store.joints[first_frame])
+    return WindowIndex(seq_index=seq_index, start=start, length=length, canon_rot=rot, canon_trans=trans)
+
+
+def gather_windows(store: FrameStore, index: WindowIndex, rows: torch.Tensor | None = None, *,
+                   window: int) -> dict[str, torch.Tensor]:
+    """Raw canonical 220-d frames of windows ``rows`` (default all) of ``index``.
+
+    Returns a dict with ``features [n, W, 220]`` (zeros on padded frames), ``mask [n, W]``,
+    ``obj_rot_ref [n, 3, 3]`` (object rotation rest -> canonical at window frame 0), ``object_com0 [n, 3]``.
+    """
+    rows = torch.arange(len(index)) if rows is None else torch.as_tensor(rows, dtype=torch.long)
+    rot, trans = index.canon_rot[rows], index.canon_trans[rows]
+    frames, valid = frame_indices(store, index.seq_index[rows], index.start[rows], index.length[rows], window)
+    n = rows.shape[0]
+    joints = to_canonical(store.joints[frames], rot, trans)
+    com = to_canonical(store.object_com[frames], rot, trans)
+    obj_rot = rotations_to_canonical(store.object_rot[frames], rot)
+    ref = obj_rot[:, 0]
+    rel = obj_rot @ ref[:, None].transpose(-1, -2)
+    six = store.joint_rot6d[frames].reshape(n, window, NUM_ROT_JOINTS, 2, 3)
+    six = rot[:, None, None, :2, :2] @ six  # rows 0, 1 of canon_rot @ G (canon_rot is a z rotation)
+    features = torch.cat([
+        com, rel.reshape(n, window, 9), joints.reshape(n, window, 72), six.reshape(n, window, 132),
+        store.contacts[frames],
+    ], dim=-1)
+    features = features * valid[..., None]
+    return {"features": features, "mask": valid, "obj_rot_ref": ref, "object_com0": com[:, 0]}
+
+
+def padding_mask(lengths: torch.Tensor, window: int) -> torch.Tensor:
+    """``[N, W]`` bool, True on the first ``lengths[n]`` frames."""
+    return torch.arange(window)[None, :] < lengths[:, None]
+
+
+def waypoint_mask(lengths: torch.Tensor, window: int, waypoint_frames: Sequence[int] = (29, 59, 89)) -> torch.Tensor:
+    """Where the waypoint condition is given: ``[N, W, 220]`` bool.
+
+    Frame 0: all object (12) and human (204) channels. Each waypoint frame before the last valid frame: object
+    COM x, y. The last valid frame: object COM x, y, z. Contacts and everything else: never.
+    """
+    lengths = torch.as_tensor(lengths, dtype=torch.long)
+    N = lengths.shape[0]
+    mask = torch.zeros(N, window, FEATURE_DIM, dtype=torch.bool)
+    mask[:, 0, OBJECT] = True
+    mask[:, 0, HUMAN] = True
+    for f in waypoint_frames:
+        if not 0 < f < window:
+            raise ValueError(f"waypoint_mask: waypoint frame {f} is outside (0, window={window})")
+        mask[:, f, 0:2] = (f < lengths - 1)[:, None]
+    mask[torch.arange(N), lengths - 1, OBJ_COM] = True
+    return mask
+
+
+def window_stats(store: FrameStore, index: WindowIndex, *, window: int, chunk: int = 2048) -> MinMaxStats:
+    """Min-max statistics of the COM and joint channels over the valid frames of all windows in ``index``."""
+    if len(index) == 0:
+        raise ValueError("window_stats: no windows")
+    lo = torch.full((75,), float("inf"))
+    hi = torch.full((75,), float("-inf"))
+    for first in range(0, len(index), chunk):
+        rows = torch.arange(first, min(first + chunk, len(index)))
+        rot, trans = index.canon_rot[rows], index.canon_trans[rows]
+        frames, valid = frame_indices(store, index.seq_index[rows], index.start[rows], index.length[rows], window)
+        frames = frames[valid]  # [M] valid frames; each keeps its window's transform
+        owner = torch.arange(rows.shape[0])[:, None].expand(-1, window)[valid]
+        com = to_canonical(store.object_com[frames], rot[owner], trans[owner])
+        joints = to_canonical(store.joints[frames], rot[owner], trans[owner]).reshape(-1, 72)
+        values = torch.cat([com, joints], dim=-1)
+        lo = torch.minimum(lo, values.amin(0))
+        hi = torch.maximum(hi, values.amax(0))
+    return MinMaxStats(min=lo, max=hi)

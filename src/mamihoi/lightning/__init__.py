@@ -1,0 +1,17 @@
+"""Lightning integration: the LightningModule, the CLI, callbacks (prediction and metrics writers) and the demo.
+
+``from mamihoi.lightning import HOIDiffusionModule, HOIPredictionWriter, MetricsWriter, cli_main``.
+"""
+
+from mamihoi.lightning.callbacks import HOIPredictionWriter, MetricsWriter, metrics_markdown
+from mamihoi.lightning.module import HOIDiffusionModule
+
+
+def cli_main(*args, **kwargs):
+    """:func:`mamihoi.lightning.cli.cli_main` (imported on use: it pulls in the datamodule)."""
+    from mamihoi.lightning.cli import cli_main as run
+
+    return run(*args, **kwargs)
+
+
+__all__ = ["HOIDiffusionModule", "HOIPredictionWriter", "MetricsWriter", "cli_main", "metrics_markdown"]

@@ -1,0 +1,122 @@
+"""Glue of the LightningModule: step-seeded randomness, datamodule look-ups, baseline checkpoints, guidance.
+
+Kept apart from :mod:`mamihoi.lightning.module` so that file reads as the training/evaluation story only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import hashlib
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+from torch import Tensor, nn
+
+from mamihoi.data.representation import MinMaxStats
+
+__all__ = [
+    "GUIDANCE_NAMES", "GuidanceName", "step_seed", "seeded", "build_guidance", "read_baseline_checkpoint",
+    "datamodule_objects", "datamodule_representation", "to_plain_config",
+]
+
+GuidanceName = Literal["hand_contact", "feet_on_floor", "object_above_floor"]
+GUIDANCE_NAMES: tuple[str, ...] = ("hand_contact", "feet_on_floor", "object_above_floor")
+#: where the module keeps its own entries in a Lightning checkpoint
+CHECKPOINT_KEY = "mamihoi"
+
+
+def step_seed(*parts: int) -> int:
+    """A 63-bit seed from integers (seed, stage, epoch, batch index, rank...): stable across runs and resumes."""
+    digest = hashlib.blake2b(",".join(str(int(p)) for p in parts).encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") & ((1 << 63) - 1)
+
+
+@contextlib.contextmanager
+def seeded(seed: int, device: torch.device) -> Iterator[None]:
+    """Run the body with the global CPU (and current CUDA device) RNG seeded by ``seed``, then restore it.
+
+    Timesteps, noise, condition dropout and network dropout of a step then depend on the step only, so a run
+    resumed from a checkpoint draws exactly what the uninterrupted run drew.
+    """
+    devices = [device] if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices, device_type="cuda"):
+        torch.manual_seed(seed)
+        yield
+
+
+def build_guidance(
+    names: Sequence[str], batch: Mapping[str, Any], denormalize, *, step_size: float, iterations: int,
+) -> list:
+    """Reconstruction-guidance callables for ``batch`` (see :mod:`mamihoi.diffusion.guidance`)."""
+    from mamihoi.diffusion import FeetOnFloorGuidance, HandObjectContactGuidance, ObjectAboveFloorGuidance
+
+    kinds = {"hand_contact": HandObjectContactGuidance, "feet_on_floor": FeetOnFloorGuidance,
+             "object_above_floor": ObjectAboveFloorGuidance}
+    return [kinds[name].from_batch(batch, denormalize, step_size=step_size, num_iterations=iterations)
+            for name in names]
+
+
+def read_baseline_checkpoint(path: str | Path) -> tuple[dict[str, Tensor], MinMaxStats | None]:
+    """The denoiser weights (and normalisation statistics, when stored) of a trained baseline.
+
+    Accepts a Lightning checkpoint of :class:`~mamihoi.lightning.HOIDiffusionModule` (its ``state_dict`` holds
+    the EMA weights when training used ``EMAWeightAveraging``) or a plain ``MaMiHOI.state_dict()`` file.
+    """
+    file = Path(path).expanduser()
+    if not file.is_file():
+        raise FileNotFoundError(f"init_from_baseline: no checkpoint at {file}")
+    payload = torch.load(file, map_location="cpu", weights_only=True)
+    if not isinstance(payload, Mapping):
+        raise TypeError(f"init_from_baseline: {file} holds a {type(payload).__name__}, expected a checkpoint dict")
+    stats = None
+    if "state_dict" in payload:
+        state = {k[len("denoiser."):]: v for k, v in payload["state_dict"].items() if k.startswith("denoiser.")}
+        if not state:
+            raise KeyError(f"init_from_baseline: {file} has no 'denoiser.*' weights (not a HOIDiffusionModule "
+                           "checkpoint?)")
+        extra = payload.get(CHECKPOINT_KEY, {})
+        if "normalisation" in extra:
+            stats = MinMaxStats.from_dict(extra["normalisation"])
+    else:
+        state = dict(payload)
+    return state, stats
+
+
+def datamodule_representation(datamodule: Any):
+    """The datamodule's ``Representation`` (what its batches are normalised with), or None."""
+    return getattr(datamodule, "representation", None) if datamodule is not None else None
+
+
+def datamodule_objects(datamodule: Any, device: torch.device):
+    """A copy of the datamodule's ``ObjectLibrary`` on ``device`` (the datamodule's own stays where it is)."""
+    library = getattr(datamodule, "object_library", None) if datamodule is not None else None
+    if library is None:
+        return None
+    if device.type == "cpu":
+        return library
+    return copy.copy(library).to(device)
+
+
+def to_plain_config(value: Any, name: str) -> Any:
+    """Turn an argument object into what a checkpoint can store and jsonargparse can rebuild.
+
+    ``nn.Module`` s exposing a ``hparams`` dict (``MaMiHOI``) and ``DiffusionSampler`` s become
+    ``{"class_path", "init_args"}``; plain data passes through; anything else raises.
+    """
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [to_plain_config(v, name) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): to_plain_config(v, name) for k, v in value.items()}
+    options = getattr(value, "options", None) if not isinstance(value, nn.Module) else None
+    init_args = getattr(value, "hparams", None) if isinstance(value, nn.Module) else options
+    if isinstance(init_args, Mapping):
+        cls = type(value)
+        return {"class_path": f"{cls.__module__}.{cls.__qualname__}",
+                "init_args": to_plain_config(dict(init_args), name)}
+    raise TypeError(f"{name}: a {type(value).__name__} cannot be stored as a hyperparameter; pass an object with "
+                    "a `hparams` dict (nn.Module) or `options` dict, or build the module through the CLI config")

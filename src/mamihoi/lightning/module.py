@@ -1,0 +1,393 @@
+"""``HOIDiffusionModule``: train, validate, test and sample any MaMi-HOI denoiser with Lightning.
+
+One module for every paper configuration (CHOIS baseline, +GAPA, +KHA, MaMi-HOI, dense GAPA): the denoiser is
+injected (a ``MaMiHOI`` or any ``nn.Module`` with the same call, ``model(x_t, t, conditions) -> x0_hat``).
+
+- fit: the diffusion objective (x0 L1 + contact / FK / object-point L1, :class:`~mamihoi.diffusion.DiffusionObjective`)
+  with step-seeded randomness, so a resumed run repeats the uninterrupted one exactly.
+- validate: losses every epoch; every ``sample_every_n_epochs`` epochs the first ``val_sample_batches`` batches
+  are also sampled with ``val_sampler`` (fast, DPM-Solver++ by default) and scored with ``HOIMetrics``.
+- test: one sample per test window with ``test_sampler`` (the paper's 1000-step DDPM by default), the whole
+  paper table logged under ``test/``.
+- predict: samples returned for :class:`~mamihoi.lightning.callbacks.HOIPredictionWriter`.
+
+EMA is Lightning's ``EMAWeightAveraging`` callback (configs add it); validation, test and predict then run on the
+averaged weights. The normalisation statistics come from the datamodule at ``setup("fit")`` and travel in the
+checkpoint (``checkpoint["mamihoi"]``), so ``load_from_checkpoint`` + predict needs no recomputation.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import lightning as L
+import torch
+from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
+from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
+from torch import Tensor, nn
+
+from mamihoi.data.batch import HOIMotion
+from mamihoi.data.representation import MinMaxStats, Representation
+from mamihoi.diffusion import DiffusionObjective, DiffusionSampler, conditions_from_batch
+from mamihoi.lightning._support import (
+    CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
+    read_baseline_checkpoint, seeded, step_seed, to_plain_config,
+)
+from mamihoi.metrics import HOIMetrics
+
+__all__ = ["HOIDiffusionModule"]
+
+_STAGE_CODES = {"train": 0, "val": 1, "test": 2, "predict": 3}
+
+
+class HOIDiffusionModule(L.LightningModule):
+    """Diffusion training and sampling of an HOI denoiser.
+
+    Args:
+        denoiser: the x0 denoiser; None builds ``MaMiHOI.paper("full")`` (paper sizes).
+        contact_weight: weight of the contact-label L1 (paper 1).
+        fk_weight: weight of the FK hand/foot L1 in metres (paper 0.5).
+        object_points_weight: weight of the object-point L1 in metres (paper 1).
+        text_dropout: per-sample probability of dropping the text in training (classifier-free guidance).
+        geometry_dropout: the same for the BPS geometry.
+        waypoint_dropout: the same for the waypoints.
+        num_train_timesteps: diffusion steps T of the cosine schedule.
+        val_sampler: sampler of the validation samples (default DPM-Solver++, 20 steps).
+        test_sampler: sampler of ``test`` (default ancestral DDPM, 1000 steps: the paper's protocol).
+        predict_sampler: sampler of ``predict`` (default: ``test_sampler``).
+        inpaint_conditions: also impose the waypoint condition by inpainting at every step (default: the
+            condition is only an input, as in the paper).
+        guidance: reconstruction guidance used in test and predict (``"hand_contact"``, ``"feet_on_floor"``,
+            ``"object_above_floor"``), applied in the sampler's last ``guidance_last_k`` steps.
+        guidance_step_size: gradient step of the guidance on x0 (normalised units).
+        guidance_iterations: gradient steps per guided sampling step.
+        sample_every_n_epochs: sample and score validation windows every this many epochs (0: never).
+        val_sample_batches: how many validation batches (per process) are sampled when it is time to.
+        sample_seed: seed of sampling noise (combined with stage, batch index and rank) and of training steps.
+        sampling_progress: show a per-step progress bar while sampling in predict.
+        metric_protocol: ``"paper"`` (hand points within 4 mm, summed penetration) or ``"reference"`` (the
+            released code's joint-based contact and mean penetration), see ``HOIMetrics``.
+        waypoint_frames: frames of the xy waypoints (Txy); linked to ``data.waypoint_frames`` by the CLI.
+        init_from_baseline: checkpoint of a trained baseline (no adapters) to start from: its weights load into
+            every non-adapter module, the adapters start at their identity initialisation
+            (``MaMiHOI.from_baseline``); used by ``fit`` only (a resumed fit restores its own checkpoint).
+        train_only_adapters: freeze every denoiser parameter outside the adapters (KHA, GAPA, geometry tokens).
+        optimizer: optimiser factory (``params -> Optimizer``); default Adam, lr 2e-4.
+        lr_scheduler: learning-rate scheduler factory (``optimizer -> scheduler``), stepped every step.
+    """
+
+    def __init__(
+        self,
+        denoiser: nn.Module | None = None,
+        *,
+        contact_weight: float = 1.0,
+        fk_weight: float = 0.5,
+        object_points_weight: float = 1.0,
+        text_dropout: float = 0.0,
+        geometry_dropout: float = 0.0,
+        waypoint_dropout: float = 0.0,
+        num_train_timesteps: int = 1000,
+        val_sampler: DiffusionSampler | None = None,
+        test_sampler: DiffusionSampler | None = None,
+        predict_sampler: DiffusionSampler | None = None,
+        inpaint_conditions: bool = False,
+        guidance: list[GuidanceName] | None = None,
+        guidance_step_size: float = 0.02,
+        guidance_iterations: int = 1,
+        sample_every_n_epochs: int = 5,
+        val_sample_batches: int = 1,
+        sample_seed: int = 0,
+        sampling_progress: bool = True,
+        metric_protocol: Literal["paper", "reference"] = "paper",
+        waypoint_frames: tuple[int, ...] = (29, 59, 89),
+        init_from_baseline: str | None = None,
+        train_only_adapters: bool = False,
+        optimizer: OptimizerCallable | None = None,
+        lr_scheduler: LRSchedulerCallable | None = None,
+    ) -> None:
+        super().__init__()
+        guidance = list(guidance or [])
+        unknown = [g for g in guidance if g not in GUIDANCE_NAMES]
+        if unknown:
+            raise ValueError(f"guidance: unknown {unknown}; choose from {GUIDANCE_NAMES}")
+        for name, value in (("sample_every_n_epochs", sample_every_n_epochs),
+                            ("val_sample_batches", val_sample_batches)):
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+        if metric_protocol not in ("paper", "reference"):
+            raise ValueError(f"metric_protocol must be 'paper' or 'reference', got {metric_protocol!r}")
+        self.save_hyperparameters()
+        # Objects (a denoiser, samplers) become class_path configs, so load_from_checkpoint can rebuild them;
+        # optimiser factories are code, not data: a reloaded module gets the defaults (they only matter to fit).
+        for key in ("denoiser", "val_sampler", "test_sampler", "predict_sampler"):
+            self.hparams[key] = to_plain_config(self.hparams[key], key)
+        for key in ("optimizer", "lr_scheduler"):
+            if callable(self.hparams.get(key)):
+                self.hparams[key] = None
+        self.hparams.setdefault("_instantiator", "lightning.pytorch.cli.instantiate_module")
+
+        if denoiser is None:
+            from mamihoi.models import MaMiHOI
+
+            denoiser = MaMiHOI.paper("full")
+        if not isinstance(denoiser, nn.Module):
+            raise TypeError(f"denoiser must be an nn.Module, got {type(denoiser).__name__}")
+        self.denoiser = denoiser
+        self.objective = DiffusionObjective(
+            num_train_timesteps=num_train_timesteps, contact_weight=contact_weight, fk_weight=fk_weight,
+            object_points_weight=object_points_weight, text_dropout=text_dropout,
+            geometry_dropout=geometry_dropout, waypoint_dropout=waypoint_dropout)
+        self.val_sampler = val_sampler or DiffusionSampler(sampler="dpmpp", steps=20)
+        self.test_sampler = test_sampler or DiffusionSampler(sampler="ddpm", steps=1000)
+        self.predict_sampler = predict_sampler or self.test_sampler
+        for sampler in (self.val_sampler, self.test_sampler, self.predict_sampler):
+            if sampler.options["num_train_timesteps"] != num_train_timesteps:
+                raise ValueError(f"sampler {sampler} uses num_train_timesteps={sampler.options['num_train_timesteps']}"
+                                 f" but the model is trained with {num_train_timesteps}")
+        self.guidance = guidance
+        self.optimizer_factory, self.scheduler_factory = optimizer, lr_scheduler
+        metrics = HOIMetrics.reference_protocol if metric_protocol == "reference" else HOIMetrics
+        self.val_metrics = metrics(waypoint_frames=tuple(waypoint_frames), prefix="val/")
+        self.test_metrics = metrics(waypoint_frames=tuple(waypoint_frames), prefix="test/")
+        # Plain attributes, not buffers: EMA weight averaging must never average (or swap) the statistics.
+        self._stats: MinMaxStats | None = None
+        self._representations: dict[str, Representation] = {}
+        self._objects = None
+        self._val_sampled = 0
+
+    # ------------------------------------------------------------------------------ normalisation and data
+    @property
+    def representation(self) -> Representation:
+        """The normalisation the model is trained with, on the module's device."""
+        if self._stats is None:
+            raise RuntimeError("HOIDiffusionModule: no normalisation statistics yet (fit on a datamodule, load a "
+                               "checkpoint or call set_normalisation)")
+        key = str(self.device)
+        if key not in self._representations:
+            self._representations[key] = Representation(self._stats).to(self.device)
+        return self._representations[key]
+
+    @property
+    def normalisation(self) -> MinMaxStats | None:
+        """The min-max statistics of the training windows (None before fit / checkpoint loading)."""
+        return self._stats
+
+    def set_normalisation(self, stats: MinMaxStats) -> None:
+        """Use these min-max statistics (normally set from the datamodule at ``setup("fit")``)."""
+        self._stats = MinMaxStats(min=stats.min.detach().cpu().float(), max=stats.max.detach().cpu().float())
+        self._representations = {}
+
+    def setup(self, stage: str) -> None:
+        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        data_rep = datamodule_representation(datamodule)
+        if stage == "fit":
+            if data_rep is None:
+                raise RuntimeError("HOIDiffusionModule: fit needs a datamodule with a `representation` "
+                                   "(normalisation statistics), such as mamihoi.data.datamodule.HOIDataModule")
+            self.set_normalisation(data_rep.stats)
+            if self.hparams.init_from_baseline and self.trainer.ckpt_path is None:
+                self._load_baseline(self.hparams.init_from_baseline)
+            if self.hparams.train_only_adapters:
+                self._freeze_non_adapters()
+
+    def _load_baseline(self, path: str) -> None:
+        from mamihoi.models import MaMiHOI
+
+        if not isinstance(self.denoiser, MaMiHOI):
+            raise TypeError(f"init_from_baseline needs a MaMiHOI denoiser, got {type(self.denoiser).__name__}")
+        state, stats = read_baseline_checkpoint(path)
+        built = MaMiHOI.from_baseline(state, **self.denoiser.hparams)
+        self.denoiser.load_state_dict(built.state_dict(), strict=True)
+        if stats is not None:
+            self.set_normalisation(stats)  # the baseline's weights belong to its statistics
+        rank_zero_info(f"HOIDiffusionModule: backbone initialised from the baseline {path}")
+
+    def _freeze_non_adapters(self) -> None:
+        from mamihoi.adapters import freeze_base
+
+        keep = [m for m in (getattr(self.denoiser, "bps_to_geometry", None),
+                            getattr(self.denoiser, "dense_geometry", None)) if m is not None]
+        frozen = freeze_base(self.denoiser, keep=keep)
+        trainable = sum(p.numel() for p in self.denoiser.parameters() if p.requires_grad)
+        if trainable == 0:
+            raise ValueError("train_only_adapters=True but the denoiser has no adapter (use_kha/use_gapa are off)")
+        rank_zero_info(f"HOIDiffusionModule: training adapters only ({trainable:,} trainable, {frozen:,} frozen)")
+
+    def _start_stage(self) -> None:
+        """Before evaluating: check the statistics, agree with the datamodule, fetch the objects."""
+        datamodule = getattr(self.trainer, "datamodule", None)
+        data_rep = datamodule_representation(datamodule)
+        if self._stats is None:
+            if data_rep is None:
+                raise RuntimeError("HOIDiffusionModule: no normalisation statistics (train first, load a checkpoint "
+                                   "or use a datamodule with a `representation`)")
+            rank_zero_warn("HOIDiffusionModule: evaluating a model that was never fitted; using the datamodule's "
+                           "normalisation statistics")
+            self.set_normalisation(data_rep.stats)
+        elif data_rep is not None and not _same_stats(data_rep.stats, self._stats):
+            rank_zero_warn("HOIDiffusionModule: the datamodule's normalisation statistics differ from the model's; "
+                           "the model's (from its checkpoint) are used for the batches too")
+            data_rep.set_stats(self._stats)
+        self._objects = datamodule_objects(datamodule, self.device)
+
+    def on_validation_start(self) -> None:
+        self._start_stage()
+
+    def on_test_start(self) -> None:
+        self._start_stage()
+
+    def on_predict_start(self) -> None:
+        self._start_stage()
+
+    # ------------------------------------------------------------------------------------------------ steps
+    def forward(self, x_t: Tensor, timesteps: Tensor, conditions: dict[str, Tensor]) -> Tensor:
+        """The denoiser: ``x_t [B,T,220]``, ``timesteps [B]`` -> ``x0_hat [B,T,220]``."""
+        return self.denoiser(x_t, timesteps, conditions)
+
+    def _seed(self, stage: str, batch_idx: int) -> int:
+        epoch = self.current_epoch if stage in ("train", "val") else 0
+        return step_seed(self.hparams.sample_seed, _STAGE_CODES[stage], epoch, batch_idx, self.global_rank)
+
+    def _loss(self, batch: dict, stage: str, batch_idx: int) -> Tensor:
+        with seeded(self._seed(stage, batch_idx), self.device):
+            loss = self.objective(self.denoiser, batch, denormalize=self.representation.denormalize)
+        size = int(batch["motion"].shape[0])
+        on_step = stage == "train"
+        self.log(f"{stage}/loss", loss.total, prog_bar=True, on_step=on_step, on_epoch=True, sync_dist=True,
+                 batch_size=size)
+        for name, value in loss.terms.items():
+            self.log(f"{stage}/loss_{name}", value, on_step=False, on_epoch=True, sync_dist=True, batch_size=size)
+        return loss.total
+
+    def _common_step(self, batch: dict, stage: str, batch_idx: int = 0) -> Tensor | None:
+        """Loss for train/val; plus samples scored by the metrics for val (when due) and test."""
+        self._check_batch(batch)
+        loss = self._loss(batch, stage, batch_idx) if stage in ("train", "val") else None
+        if stage == "val" and self._sampling_due() and batch_idx < self.hparams.val_sample_batches:
+            prediction, target = self.sample_motion(batch, self.val_sampler, batch_idx=batch_idx, stage="val")
+            self.val_metrics.update(prediction, target, objects=self._objects)
+            self._val_sampled += int(batch["motion"].shape[0])
+        elif stage == "test":
+            prediction, target = self.sample_motion(batch, self.test_sampler, batch_idx=batch_idx, stage="test",
+                                                    guided=True)
+            self.test_metrics.update(prediction, target, objects=self._objects)
+        return loss
+
+    def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+        return self._common_step(batch, "train", batch_idx)
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        self._common_step(batch, "val", batch_idx)
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        self._common_step(batch, "test", batch_idx)
+
+    def predict_step(self, batch: dict, batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
+        """Samples of ``batch`` for the prediction writer: ``prediction`` and ``target`` (HOIMotion, canonical
+        frame, on the CPU), the raw normalised ``sample`` [B,T,220], the batch's metadata and the sampler."""
+        self._check_batch(batch)
+        progress = bool(self.hparams.sampling_progress) and self.trainer.is_global_zero and \
+            self.trainer.progress_bar_callback is not None
+        x0 = self.sample(batch, self.predict_sampler, batch_idx=batch_idx, stage="predict", guided=True,
+                         progress=progress)
+        prediction = self.representation.decode(x0, batch).to("cpu")
+        target = self.representation.decode(batch["motion"], batch).to("cpu")
+        keep = ("seq_name", "text", "object_name", "canon_rot", "canon_trans", "window_start", "lengths",
+                "rest_offsets", "cond", "cond_mask", "object_index", "object_scale")
+        meta = {k: (v.detach().cpu() if isinstance(v, Tensor) else v) for k, v in batch.items() if k in keep}
+        meta["cond"] = self.representation.denormalize(batch["cond"]).cpu() * batch["cond_mask"].cpu()
+        return {"prediction": prediction, "target": target, "sample": x0.cpu(), "batch": meta,
+                "sampler": {**self.predict_sampler.options, "guidance": list(self.guidance),
+                            "inpaint_conditions": bool(self.hparams.inpaint_conditions)},
+                "seed": self._seed("predict", batch_idx)}
+
+    # --------------------------------------------------------------------------------------------- sampling
+    def sample(self, batch: dict, sampler: DiffusionSampler, *, batch_idx: int = 0, stage: str = "test",
+               guided: bool = False, progress: bool = False) -> Tensor:
+        """Normalised samples ``[B,T,220]`` for the conditions of ``batch`` (EMA weights when the callback is on)."""
+        conditions = conditions_from_batch(batch)
+        options: dict[str, Any] = {}
+        if sampler.options["guidance_scale"] != 1.0:
+            if not self.objective.cfg_groups:
+                raise ValueError("guidance_scale != 1 needs a model trained with condition dropout "
+                                 "(text_dropout / geometry_dropout / waypoint_dropout > 0)")
+            if sampler.options["cfg_groups"] is None:
+                options["cfg_groups"] = self.objective.cfg_groups
+        if guided and self.guidance:
+            options["guidance"] = build_guidance(self.guidance, batch, self.representation.denormalize,
+                                                 step_size=self.hparams.guidance_step_size,
+                                                 iterations=self.hparams.guidance_iterations)
+        if self.hparams.inpaint_conditions:
+            options["known"], options["known_mask"] = batch["cond"], batch["cond_mask"]
+        generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
+        was_training = self.denoiser.training
+        self.denoiser.eval()
+        try:
+            x0 = sampler(self.denoiser, conditions, tuple(batch["motion"].shape), generator=generator,
+                         device=self.device, progress=progress, **options)
+        finally:
+            self.denoiser.train(was_training)
+        return x0 * batch["mask"][..., None]
+
+    def sample_motion(self, batch: dict, sampler: DiffusionSampler, **kwargs: Any) -> tuple[HOIMotion, HOIMotion]:
+        """Decoded (prediction, ground truth) of ``batch`` in the canonical window frame."""
+        x0 = self.sample(batch, sampler, **kwargs)
+        return self.representation.decode(x0, batch), self.representation.decode(batch["motion"], batch)
+
+    def _sampling_due(self) -> bool:
+        if self.trainer.sanity_checking or self.hparams.sample_every_n_epochs == 0:
+            return False
+        if self.trainer.state.fn == "validate":
+            return True  # `mamihoi validate`: always score
+        return (self.current_epoch + 1) % self.hparams.sample_every_n_epochs == 0
+
+    def _check_batch(self, batch: dict) -> None:
+        text_dim = getattr(self.denoiser, "text_dim", None)
+        if text_dim is not None and batch["text_embedding"].shape[-1] != text_dim:
+            raise ValueError(f"the data's text embeddings have {batch['text_embedding'].shape[-1]} dims but the "
+                             f"denoiser expects text_dim={text_dim}: set model.denoiser.init_args.text_dim")
+        bps_points = getattr(self.denoiser, "bps_points", None)
+        if bps_points is not None and batch["bps"].shape[1] != bps_points:
+            raise ValueError(f"the data's BPS has {batch['bps'].shape[1]} points but the denoiser expects "
+                             f"bps_points={bps_points}")
+
+    # ---------------------------------------------------------------------------------------- epoch ends
+    def on_validation_epoch_start(self) -> None:
+        self._val_sampled = 0
+
+    def on_validation_epoch_end(self) -> None:
+        if not self._sampling_due():
+            return
+        values = self.val_metrics.compute()  # torchmetrics syncs the states across processes
+        self.log_dict(values, sync_dist=True)
+        self.log("val/sampled_windows", float(self._val_sampled), reduce_fx="sum", sync_dist=True)
+        self.val_metrics.reset()
+
+    def on_test_epoch_end(self) -> None:
+        self.log_dict(self.test_metrics.compute(), sync_dist=True)
+        self.test_metrics.reset()
+
+    # ----------------------------------------------------------------------------------------- optimiser
+    def configure_optimizers(self) -> Any:
+        params = [p for p in self.parameters() if p.requires_grad]
+        if not params:
+            raise ValueError("HOIDiffusionModule: no trainable parameters")
+        optimizer = self.optimizer_factory(params) if self.optimizer_factory else torch.optim.Adam(params, lr=2e-4)
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    # ----------------------------------------------------------------------------------------- checkpoints
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self._stats is not None:
+            checkpoint[CHECKPOINT_KEY] = {"normalisation": self._stats.to_dict()}
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        extra = checkpoint.get(CHECKPOINT_KEY, {})
+        if "normalisation" in extra:
+            self.set_normalisation(MinMaxStats.from_dict(extra["normalisation"]))
+
+
+def _same_stats(a: MinMaxStats, b: MinMaxStats) -> bool:
+    return torch.allclose(a.min, b.min, atol=1e-6, rtol=0) and torch.allclose(a.max, b.max, atol=1e-6, rtol=0)

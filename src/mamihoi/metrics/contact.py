@@ -1,0 +1,171 @@
+"""Hand-object interaction metric class: contact precision / recall / F1 / C%, D_hand and TSR."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal
+
+import torch
+from torch import Tensor
+
+from mamihoi.data.batch import HOIMotion
+from mamihoi.metrics._base import SequenceMeanMetric
+from mamihoi.metrics._inputs import (
+    ContactDefinition,
+    ObjectGeometry,
+    centred_vertices,
+    check_motion_pair,
+    paired_hand_points,
+    record_source,
+    resolve_objects,
+)
+from mamihoi.metrics.functional.contact import (
+    PAPER_CONTACT_THRESHOLD,
+    REFERENCE_CONTACT_THRESHOLD,
+    contact_counts,
+    contact_frames,
+    contact_percentage,
+    hand_object_distance,
+    precision_recall_f1,
+)
+from mamihoi.metrics.functional.geometry import DEFAULT_CHUNK_ELEMENTS
+from mamihoi.metrics.functional.task import (
+    FPS,
+    HAND_RADIUS,
+    TARGET_RADIUS,
+    TRANSPORT_SPEED,
+    hand_distance_on_contact,
+    task_success,
+)
+
+ContactAveraging = Literal["sequence", "frame"]
+_POOLED = ("tp", "fp", "fn", "pred", "frames")
+
+
+class HandObjectInteraction(SequenceMeanMetric):
+    """Contact quality of the prediction against the ground truth's contact frames, plus D_hand and TSR.
+
+    A frame is a contact frame when a hand point is closer than ``contact_threshold`` to an object vertex
+    (distances in the object's rest frame, scaled by s). Predicted contact uses the predicted hands and object
+    pose, ground-truth contact the target's, with the same definition.
+
+    Outputs: ``Cprec``, ``Crec``, ``CF1`` (per-sequence precision / recall / F1, each 0 where its denominator
+    is 0), ``Cpct`` (fraction of frames with predicted contact), ``Dhand_cm`` (mean closest-hand distance on
+    ground-truth contact frames; sequences without any are left out) and ``TSR`` (heuristic task success, see
+    :mod:`mamihoi.metrics.functional.task`).
+
+    Args:
+        objects: object geometry (an ``ObjectLibrary``); may instead be passed to ``update``.
+        contact_definition: ``"paper"`` (hand points: SMPL-X vertices when the motion has them, else proxy
+            points; 4 mm) or ``"reference"`` (middle-finger joints 22/23; 5 cm).
+        contact_threshold: override the definition's threshold, metres.
+        contact_averaging: ``"sequence"`` (the reference: scores per sequence, then averaged) or ``"frame"``
+            (frames of all sequences pooled before the ratios).
+        tsr_target_radius, tsr_hand_radius: TSR thresholds, metres.
+        tsr_transport_speed: ground-truth object speed (m/s) above which a frame counts as transport.
+        fps: frame rate used with ``tsr_transport_speed``.
+        chunk_elements: pairwise distances held in memory at once.
+        **kwargs: torchmetrics ``Metric`` options.
+    """
+
+    output_names: ClassVar[tuple[str, ...]] = ("Cprec", "Crec", "CF1", "Cpct", "Dhand_cm", "TSR")
+    output_units: ClassVar[tuple[float, ...]] = (1.0, 1.0, 1.0, 1.0, 100.0, 1.0)
+    higher_is_better_by_key: ClassVar[dict[str, bool | None]] = {
+        "Cprec": True, "Crec": True, "CF1": True, "Cpct": None, "Dhand_cm": False, "TSR": True,
+    }
+
+    def __init__(
+        self,
+        objects: ObjectGeometry | None = None,
+        *,
+        contact_definition: ContactDefinition = "paper",
+        contact_threshold: float | None = None,
+        contact_averaging: ContactAveraging = "sequence",
+        tsr_target_radius: float = TARGET_RADIUS,
+        tsr_hand_radius: float = HAND_RADIUS,
+        tsr_transport_speed: float = TRANSPORT_SPEED,
+        fps: float = FPS,
+        chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if contact_definition not in ("paper", "reference"):
+            raise ValueError(f"contact_definition: expected 'paper' or 'reference', got {contact_definition!r}")
+        if contact_averaging not in ("sequence", "frame"):
+            raise ValueError(f"contact_averaging: expected 'sequence' or 'frame', got {contact_averaging!r}")
+        default = PAPER_CONTACT_THRESHOLD if contact_definition == "paper" else REFERENCE_CONTACT_THRESHOLD
+        self.contact_threshold = float(default if contact_threshold is None else contact_threshold)
+        if self.contact_threshold <= 0:
+            raise ValueError(f"contact_threshold: expected > 0 metres, got {contact_threshold}")
+        self.objects = objects
+        self.contact_definition = contact_definition
+        self.contact_averaging = contact_averaging
+        self.tsr_options = {
+            "target_radius": tsr_target_radius, "hand_radius": tsr_hand_radius,
+            "transport_speed": tsr_transport_speed, "fps": fps,
+        }
+        self.chunk_elements = chunk_elements
+        self.hand_points_source: str | None = None
+        self.add_state("pooled", torch.zeros(len(_POOLED), dtype=torch.float64), dist_reduce_fx="sum")
+
+    @property
+    def body_points(self) -> dict[str, str]:
+        """Which body points each output was computed from (after the first update)."""
+        points = f"hand points: {self.hand_points_source or 'not yet seen'}"
+        return {"Cprec": points, "Crec": points, "CF1": points, "Cpct": points, "Dhand_cm": points,
+                "TSR": f"object centre of mass; {points}"}
+
+    def reset(self) -> None:
+        super().reset()
+        self.hand_points_source = None
+
+    def update(self, prediction: HOIMotion, target: HOIMotion, objects: ObjectGeometry | None = None) -> None:
+        """Add a batch of decoded predictions and their ground truth.
+
+        Args:
+            prediction, target: :class:`HOIMotion` over the same batch (same mask and objects).
+            objects: object geometry for this batch, overriding the one given at construction.
+        """
+        check_motion_pair(prediction, target)
+        geometry = resolve_objects(self.objects, objects)
+        pred_points, target_points, source = paired_hand_points(prediction, target, self.contact_definition)
+        self.hand_points_source = record_source(self.hand_points_source, source)
+        vertices, vertex_mask, _ = centred_vertices(geometry, prediction.object_index, pred_points)
+        mask = prediction.mask
+
+        def distances(motion: HOIMotion, points: Tensor) -> Tensor:
+            return hand_object_distance(
+                points, motion.object_com, motion.object_rot, motion.object_scale, vertices.to(points),
+                mask, vertex_mask=vertex_mask, chunk_elements=self.chunk_elements,
+            )
+
+        pred_distance = distances(prediction, pred_points)
+        target_distance = distances(target, target_points)
+        pred_contact = contact_frames(pred_distance, mask, self.contact_threshold)
+        target_contact = contact_frames(target_distance, mask, self.contact_threshold)
+        counts = contact_counts(pred_contact, target_contact, mask)
+        precision, recall, f1 = precision_recall_f1(counts["tp"], counts["fp"], counts["fn"])
+        self._accumulate(
+            {
+                "Cprec": precision,
+                "Crec": recall,
+                "CF1": f1,
+                "Cpct": contact_percentage(pred_contact, mask),
+                "Dhand_cm": hand_distance_on_contact(pred_distance, target_contact, mask),
+                "TSR": task_success(
+                    prediction.object_com, target.object_com, pred_distance, mask, **self.tsr_options
+                ),
+            }
+        )
+        self.pooled += torch.stack([counts[k].sum() for k in _POOLED]).to(self.pooled)
+
+    def compute(self) -> dict[str, Tensor]:
+        result = super().compute()
+        if self.contact_averaging == "frame":
+            tp, fp, fn, pred, frames = self.pooled
+            precision, recall, f1 = precision_recall_f1(tp, fp, fn)
+            pct = pred / frames.clamp(min=1)
+            dtype = result["Cprec"].dtype
+            result.update(
+                Cprec=precision.to(dtype), Crec=recall.to(dtype), CF1=f1.to(dtype), Cpct=pct.to(dtype)
+            )
+        return result

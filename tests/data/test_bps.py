@@ -1,0 +1,96 @@
+import time
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from mamihoi.body.rotations import axis_angle_to_matrix
+from mamihoi.data.bps import (RestFrameBPS, basis_points, bps_dense_features, bps_offsets, bps_offsets_posed,
+                              dense_surface_sample)
+
+
+def test_basis_points_deterministic_and_in_ball():
+    b = basis_points()
+    assert b.shape == (1024, 3) and b.dtype == torch.float32
+    assert torch.equal(b, basis_points())
+    assert not torch.equal(b, basis_points(seed=1))
+    r = b.norm(dim=-1)
+    assert r.max() <= 1.0 + 1e-6
+    # uniform in volume: fraction inside radius 0.5 is 1/8
+    assert abs((r < 0.5).float().mean().item() - 0.125) < 0.03
+    assert basis_points(16, radius=0.1).norm(dim=-1).max() <= 0.1 + 1e-7
+
+
+def test_dense_sample_contains_vertices_and_is_seeded():
+    mesh = trimesh.creation.box(extents=(0.4, 0.3, 0.2))
+    s = dense_surface_sample(mesh, 500)
+    assert s.shape == (508, 3) and np.allclose(s[500:], mesh.vertices)
+    assert np.array_equal(s, dense_surface_sample(mesh, 500))
+
+
+def test_offsets_match_brute_force():
+    g = torch.Generator().manual_seed(0)
+    surface = torch.randn(700, 3, generator=g, dtype=torch.float64) * 0.3
+    basis = basis_points(128)
+    centre = torch.tensor([0.1, -0.2, 0.3])
+    got = bps_offsets(surface, basis, centre)
+    query = (basis + centre).double()
+    nearest = surface[torch.cdist(query, surface).argmin(dim=1)]
+    assert torch.allclose(got.double(), nearest - query, atol=1e-6)
+    # a mesh works too (dense sample)
+    mesh = trimesh.creation.box(extents=(0.4, 0.3, 0.2))
+    off = bps_offsets(mesh, basis, mesh.vertices.mean(0))
+    assert off.shape == (128, 3)
+    with pytest.raises(ValueError, match="surface"):
+        bps_offsets(np.zeros((5, 2)), basis, centre)
+
+
+def test_rest_frame_trick_equals_direct_posing():
+    mesh = trimesh.creation.cylinder(radius=0.15, height=0.5, sections=10)
+    rest = dense_surface_sample(mesh, 800)
+    basis = basis_points(64)
+    g = torch.Generator().manual_seed(1)
+    W = 6
+    rot = axis_angle_to_matrix(torch.randn(W, 3, generator=g, dtype=torch.float64))
+    trans = torch.randn(W, 3, generator=g, dtype=torch.float64)
+    scale = torch.rand(W, generator=g, dtype=torch.float64) + 0.5
+    m = torch.from_numpy(np.asarray(mesh.vertices)).mean(0)
+    centre = scale[:, None] * (rot @ m) + trans
+    got = bps_offsets_posed(rest, basis, rot, trans, centre, scale)
+    assert got.shape == (W, 64, 3)
+    for w in range(W):
+        posed = scale[w] * torch.from_numpy(rest) @ rot[w].T + trans[w]
+        direct = bps_offsets(posed, basis, centre[w])
+        assert torch.allclose(got[w], direct, atol=1e-5)
+    # chunking does not change the answer
+    chunked = RestFrameBPS(rest, chunk_windows=4).posed(basis, rot, trans, centre, scale)
+    assert torch.equal(chunked, got)
+    with pytest.raises(ValueError, match="translation"):
+        bps_offsets_posed(rest, basis, rot, trans[:2], centre)
+
+
+def test_dense_features():
+    basis = basis_points(10)
+    offsets = torch.randn(4, 10, 3)
+    f = bps_dense_features(basis, offsets)
+    assert f.shape == (4, 10, 6)
+    assert torch.equal(f[2, :, :3], basis) and torch.equal(f[..., 3:], offsets)
+    centre = torch.randn(4, 3)
+    f2 = bps_dense_features(basis + centre[:, None], offsets, centre)
+    assert torch.allclose(f2[..., :3], basis.expand(4, 10, 3), atol=1e-6)
+    with pytest.raises(ValueError, match="bps_dense_features"):
+        bps_dense_features(basis, torch.zeros(4, 9, 3))
+
+
+def test_posed_speed_many_windows():
+    # 500 windows x 1024 basis points on a 10k-point sample; the full dataset (~28.9k windows) is ~58x this.
+    mesh = trimesh.creation.box(extents=(0.6, 0.4, 0.8))
+    bps = RestFrameBPS(mesh)
+    W = 500
+    rot = axis_angle_to_matrix(torch.randn(W, 3, generator=torch.Generator().manual_seed(0)))
+    t0 = time.perf_counter()
+    out = bps.posed(basis_points(), rot, torch.zeros(W, 3), torch.zeros(W, 3))
+    elapsed = time.perf_counter() - t0
+    assert out.shape == (W, 1024, 3) and torch.isfinite(out).all()
+    assert elapsed < 5.0, f"{elapsed:.1f} s for {W} windows"

@@ -1,0 +1,105 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from mamihoi.data.sdf_grid import (SDFGrid, SDFLayoutError, check_sdf_grid, compute_sdf_grid, grid_points,
+                                   load_sdf_grid, save_sdf_grid)
+
+
+@pytest.fixture(scope="module")
+def box():
+    return trimesh.creation.box(extents=(0.6, 0.4, 0.3))
+
+
+@pytest.fixture(scope="module")
+def box_grid(box):
+    return compute_sdf_grid(box, 20, padding=0.1)
+
+
+def test_query_is_exact_on_linear_field_and_axis_order():
+    lo, hi = torch.tensor([-1.0, 0.0, 2.0]), torch.tensor([1.0, 3.0, 5.0])
+    pts = grid_points(lo, hi, 5).float()
+    # values = x + 10 y + 100 z: trilinear interpolation reproduces it exactly; axis order must be (x, y, z).
+    values = pts[..., 0] + 10 * pts[..., 1] + 100 * pts[..., 2]
+    grid = SDFGrid(values, lo, hi)
+    assert torch.allclose(grid.values[1, 0, 0] - grid.values[0, 0, 0], torch.tensor(0.5))
+    q = torch.rand(2, 50, 3) * (hi - lo) + lo
+    expected = q[..., 0] + 10 * q[..., 1] + 100 * q[..., 2]
+    assert torch.allclose(grid.query(q), expected, atol=1e-3)
+    # samples sit exactly on the bounds (align_corners=True)
+    assert torch.allclose(grid.query(torch.stack([lo, hi])), torch.stack([(lo * torch.tensor([1, 10, 100.])).sum(),
+                                                                         (hi * torch.tensor([1, 10, 100.])).sum()]))
+
+
+def test_query_outside_adds_distance_to_box():
+    lo, hi = torch.zeros(3), torch.ones(3)
+    grid = SDFGrid(torch.full((4, 4, 4), -0.2), lo, hi)
+    p = torch.tensor([[2.0, 0.5, 0.5], [-3.0, -4.0, 0.5], [0.5, 0.5, 0.5]])
+    assert torch.allclose(grid.query(p), torch.tensor([-0.2 + 1.0, -0.2 + 5.0, -0.2]))
+
+
+@pytest.mark.parametrize("make", [lambda: trimesh.creation.box(extents=(0.6, 0.4, 0.3)),
+                                  lambda: trimesh.creation.cylinder(radius=0.2, height=0.5, sections=16)])
+def test_computed_grid_matches_trimesh_within_half_voxel(make):
+    mesh = make()
+    grid = compute_sdf_grid(mesh, 20, padding=0.1)
+    rng = np.random.default_rng(0)
+    p = rng.uniform(grid.bounds_min.numpy(), grid.bounds_max.numpy(), size=(1500, 3))
+    truth = -trimesh.proximity.signed_distance(mesh, p)  # trimesh is positive inside; ours negative
+    got = grid.query(torch.from_numpy(p).float()).numpy()
+    voxel = float(grid.voxel_size.max())
+    assert np.abs(got - truth).max() < 0.5 * voxel
+    assert grid.query(torch.zeros(1, 3)).item() < -0.1  # centre of the box / cylinder is inside
+    side = float((grid.bounds_max - grid.bounds_min)[0])
+    assert side == pytest.approx(float(mesh.extents.max()) * 1.2, rel=1e-5)
+
+
+def test_save_load_round_trip(tmp_path, box, box_grid):
+    save_sdf_grid(box_grid, tmp_path, "box", extra={"note": "x"})
+    meta = json.loads((tmp_path / "box.ply.json").read_text())
+    assert meta["grid_dim"] == 20 and len(meta["centroid"]) == 3 and meta["note"] == "x"
+    assert np.load(tmp_path / "box.ply.npy").dtype == np.float32
+    loaded = load_sdf_grid(tmp_path, "box", mesh=box)
+    assert torch.equal(loaded.values, box_grid.values)
+    assert torch.allclose(loaded.bounds_min, box_grid.bounds_min, atol=1e-6)
+    assert torch.allclose(loaded.bounds_max, box_grid.bounds_max, atol=1e-6)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_real_format_reading_rule(tmp_path):
+    # A release-style json: mesh extents (not a cube); the grid is the cube of side max(extents).
+    values = np.zeros((3, 3, 3), np.float32)
+    np.save(tmp_path / "obj.ply.npy", values)
+    (tmp_path / "obj.ply.json").write_text(json.dumps({"centroid": [1, 2, 3], "extents": [0.5, 2.0, 1.0],
+                                                       "grid_dim": 3}))
+    grid = load_sdf_grid(tmp_path, "obj")
+    assert torch.allclose(grid.bounds_min, torch.tensor([0.0, 1.0, 2.0]))
+    assert torch.allclose(grid.bounds_max, torch.tensor([2.0, 3.0, 4.0]))
+
+
+def test_check_catches_transposed_and_flipped_grids(tmp_path, box, box_grid):
+    check_sdf_grid(box_grid, box)  # the right grid passes
+    transposed = SDFGrid(box_grid.values.permute(2, 1, 0).contiguous(), box_grid.bounds_min, box_grid.bounds_max)
+    save_sdf_grid(transposed, tmp_path, "box")
+    with pytest.raises(SDFLayoutError, match="axis order"):
+        load_sdf_grid(tmp_path, "box", mesh=box)
+    load_sdf_grid(tmp_path, "box", mesh=box, check=False)  # opt-out
+    flipped = SDFGrid(-box_grid.values, box_grid.bounds_min, box_grid.bounds_max)
+    with pytest.raises(SDFLayoutError, match="signs agree"):
+        check_sdf_grid(flipped, box)
+
+
+def test_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothing.ply.npy"):
+        load_sdf_grid(tmp_path, "nothing")
+    np.save(tmp_path / "bad.ply.npy", np.zeros(10, np.float32))
+    (tmp_path / "bad.ply.json").write_text(json.dumps({"centroid": [0, 0, 0], "extents": [1, 1, 1], "grid_dim": 4}))
+    with pytest.raises(ValueError, match="grid_dim=4"):
+        load_sdf_grid(tmp_path, "bad")
+    with pytest.raises(ValueError, match=r"SDFGrid.values"):
+        SDFGrid(torch.zeros(3, 4, 3), torch.zeros(3), torch.ones(3))
+    with pytest.raises(ValueError, match="points"):
+        SDFGrid(torch.zeros(3, 3, 3), torch.zeros(3), torch.ones(3)).query(torch.zeros(5, 2))

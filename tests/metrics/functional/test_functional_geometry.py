@@ -1,0 +1,70 @@
+"""World -> rest frame mapping and the chunked nearest-vertex distance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mamihoi.body.rotations import axis_angle_to_matrix
+from mamihoi.metrics.functional import nearest_vertex_distance, world_to_object
+
+
+def _pose(batch: int = 2, frames: int = 3):
+    torch.manual_seed(0)
+    rot = axis_angle_to_matrix(torch.randn(batch, frames, 3, dtype=torch.float64))
+    com = torch.randn(batch, frames, 3, dtype=torch.float64)
+    scale = torch.tensor([0.7, 1.3], dtype=torch.float64)[:batch]
+    mean = torch.randn(batch, 3, dtype=torch.float64)
+    return rot, com, scale, mean
+
+
+def test_world_to_object_inverts_the_object_pose() -> None:
+    rot, com, scale, mean = _pose()
+    rest = torch.randn(2, 3, 5, 3, dtype=torch.float64)
+    # p = c + R s (v - m), row vectors
+    world = com[:, :, None] + scale[:, None, None, None] * (rest - mean[:, None, None]) @ rot.transpose(-1, -2)
+    back = world_to_object(world, com, rot, scale, vertex_mean=mean)
+    torch.testing.assert_close(back, rest)
+    centred = world_to_object(world, com, rot, scale)
+    torch.testing.assert_close(centred, rest - mean[:, None, None])
+
+
+def test_released_rotation_bug_applies_r_instead_of_r_transpose() -> None:
+    rot, com, scale, mean = _pose()
+    world = torch.randn(2, 3, 4, 3, dtype=torch.float64)
+    buggy = world_to_object(world, com, rot, scale, vertex_mean=mean, released_rotation_bug=True)
+    expected = torch.einsum("btij,btnj->btni", rot, world - com[:, :, None]) / scale[:, None, None, None]
+    torch.testing.assert_close(buggy, expected + mean[:, None, None])
+    correct = world_to_object(world, com, rot, scale, vertex_mean=mean)
+    assert not torch.allclose(buggy, correct)
+
+
+@pytest.mark.parametrize("chunk_elements", [7, 64, 1 << 20])
+def test_nearest_vertex_distance_matches_brute_force_with_padding(chunk_elements: int) -> None:
+    rng = np.random.default_rng(1)
+    points = rng.normal(size=(3, 11, 3))
+    vertices = rng.normal(size=(3, 9, 3))
+    counts = [9, 4, 6]
+    mask = np.arange(9)[None, :] < np.array(counts)[:, None]
+    vertices[~mask] = 0.0  # padding at the origin must never be the nearest vertex
+    expected = np.stack(
+        [np.linalg.norm(points[b][:, None] - vertices[b, : counts[b]][None], axis=-1).min(1) for b in range(3)]
+    )
+    got = nearest_vertex_distance(
+        torch.from_numpy(points), torch.from_numpy(vertices), torch.from_numpy(mask), chunk_elements=chunk_elements
+    )
+    np.testing.assert_allclose(got.numpy(), expected, rtol=0, atol=1e-12)
+
+
+def test_nearest_vertex_distance_is_exact_close_to_a_vertex() -> None:
+    # coordinates ~1 m away from the origin, offsets of micrometres: matrix-multiply distances alone would be
+    # off by ~1e-4 m in fp32; the recomputation keeps them exact
+    far = 1.0 + torch.rand(1, 40, 3) + 0.1  # > 25 vertices: cdist switches to matrix-multiply mode
+    vertices = torch.cat([torch.tensor([[[1.0, 1.0, 1.0]]]), far], dim=1)
+    points = torch.tensor([[[1.0, 1.0, 1.0 + 3e-6], [1.0, 1.0 + 1e-3, 1.0]]])
+    got = nearest_vertex_distance(points, vertices)
+    exact = torch.linalg.vector_norm(points.double() - vertices[:, :1].double(), dim=-1)  # the fp32 inputs
+    torch.testing.assert_close(got.double(), exact, rtol=1e-6, atol=1e-12)
+    plain = torch.cdist(points, vertices, compute_mode="use_mm_for_euclid_dist").amin(dim=-1)
+    assert (plain.double() - exact).abs().max() > 100 * (got.double() - exact).abs().max()

@@ -1,0 +1,104 @@
+"""Backbone: attention against a slow reference, post-LN block, padding, sizes of the released backbone."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from mamihoi.models.denoiser import SelfAttention, TransformerBackbone, TransformerBlock
+
+
+def count(module: torch.nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def reference_attention(attn: SelfAttention, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Loop over batch and heads, explicit softmax."""
+    batch, length, _ = x.shape
+    out = torch.zeros(batch, length, attn.heads * attn.dim_head)
+    for b in range(batch):
+        q = attn.to_q(x[b]).view(length, attn.heads, attn.dim_head)
+        k = attn.to_k(x[b]).view(length, attn.heads, attn.dim_head)
+        v = attn.to_v(x[b]).view(length, attn.heads, attn.dim_head)
+        for h in range(attn.heads):
+            scores = q[:, h] @ k[:, h].T / math.sqrt(attn.dim_head)
+            if mask is not None:
+                scores = scores.masked_fill(~mask[b][None, :], float("-inf"))
+            out[b, :, h * attn.dim_head:(h + 1) * attn.dim_head] = scores.softmax(-1) @ v[:, h]
+    return attn.to_out(out)
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_attention_matches_reference(masked: bool) -> None:
+    torch.manual_seed(0)
+    attn = SelfAttention(12, heads=3, dim_head=5, dropout=0.5).eval()
+    x = torch.randn(2, 7, 12)
+    mask = torch.tensor([[True] * 7, [True] * 4 + [False] * 3]) if masked else None
+    assert torch.allclose(attn(x, mask), reference_attention(attn, x, mask), atol=1e-5)
+
+
+def test_block_is_post_layernorm() -> None:
+    torch.manual_seed(0)
+    block = TransformerBlock(12, heads=2, dim_head=4, ff_dim=9, dropout=0.3).eval()
+    x = torch.randn(2, 5, 12)
+    h = block.attn_norm(x + block.attn(x))
+    expected = block.ff_norm(h + block.ff(h))
+    assert torch.allclose(block(x), expected, atol=1e-6)
+    # post-LN: every output token is normalised (zero mean, unit variance before the affine, which is 1/0 at init)
+    out = block(x)
+    assert torch.allclose(out.mean(-1), torch.zeros(2, 5), atol=1e-5)
+
+
+def test_released_backbone_sizes() -> None:
+    block = TransformerBlock(512, heads=4, dim_head=256, ff_dim=512)
+    assert count(block) == 2_624_512
+    assert count(block.attn) == 4 * 512 * 1024 and all(lin.bias is None for lin in
+                                                       (block.attn.to_q, block.attn.to_k, block.attn.to_v,
+                                                        block.attn.to_out))
+    backbone = TransformerBackbone(696, 220, depth=1)
+    assert count(backbone.input_proj) == 356_864
+    assert count(backbone.output_proj) == 112_860
+    assert "positions" not in backbone.state_dict()  # a buffer rebuilt from the sizes
+
+
+def test_padded_frames_do_not_reach_valid_outputs() -> None:
+    torch.manual_seed(0)
+    backbone = TransformerBackbone(6, 4, dim=16, depth=2, heads=2, dim_head=8, ff_dim=16).eval()
+    frames = torch.randn(2, 9, 6)
+    prefix = torch.randn(2, 1, 16)
+    mask = torch.ones(2, 9, dtype=torch.bool)
+    mask[0, 5:] = False
+    out = backbone(frames, prefix, mask)
+    changed = frames.clone()
+    changed[0, 5:] = 1e3
+    out2 = backbone(changed, prefix, mask)
+    assert torch.allclose(out[0, :5], out2[0, :5], atol=1e-6)
+    assert torch.equal(out[1], out2[1])
+    assert not torch.allclose(backbone(changed, prefix, None)[0, :5], out[0, :5])  # the mask is what protects them
+
+
+def test_position_and_shape_errors() -> None:
+    backbone = TransformerBackbone(6, 4, dim=16, depth=1, heads=2, dim_head=8, ff_dim=16, max_tokens=8)
+    prefix = torch.zeros(1, 1, 16)
+    with pytest.raises(ValueError, match="max_tokens=8"):
+        backbone(torch.zeros(1, 8, 6), prefix)
+    with pytest.raises(ValueError, match=r"frames must have shape \[B, T, 6\]"):
+        backbone(torch.zeros(1, 4, 5), prefix)
+    with pytest.raises(ValueError, match="prefix must have shape"):
+        backbone(torch.zeros(1, 4, 6), torch.zeros(1, 16))
+    with pytest.raises(ValueError, match="bool tensor"):
+        backbone(torch.zeros(1, 4, 6), prefix, torch.ones(1, 4))
+    with pytest.raises(ValueError, match="activation"):
+        TransformerBlock(8, activation="swish")  # type: ignore[arg-type]
+
+
+def test_positions_make_the_model_order_aware() -> None:
+    torch.manual_seed(0)
+    backbone = TransformerBackbone(3, 3, dim=16, depth=1, heads=2, dim_head=8, ff_dim=16).eval()
+    frames = torch.randn(1, 5, 3)
+    prefix = torch.randn(1, 1, 16)
+    out = backbone(frames, prefix)
+    flipped = backbone(frames.flip(1), prefix).flip(1)
+    assert not torch.allclose(out, flipped, atol=1e-4)
