@@ -153,6 +153,8 @@ def test_fully_masked_row_gives_zero_context() -> None:
     assert torch.equal(attention[0], torch.zeros_like(attention[0]))
     # zero context -> only the output bias is added
     torch.testing.assert_close(out[0], motion[0] + gapa.to_out.bias.detach())
+    out.square().sum().backward()
+    assert all(torch.isfinite(p.grad).all() for p in gapa.parameters())
 
 
 def test_large_inputs_stay_finite() -> None:

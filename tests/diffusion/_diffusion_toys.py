@@ -34,7 +34,10 @@ def make_raw(batch_size: int, frames: int, *, seed: int = 0) -> dict[str, Tensor
     obj_rot_ref = axis_angle_to_matrix(torch.randn(batch_size, 3, generator=g))
     rot_rel = axis_angle_to_matrix(0.5 * time[..., 0] * torch.randn(batch_size, 1, 3, generator=g))
     com = joints[:, :, 21] + torch.tensor([0.0, -0.2, 0.0])  # in front of the right hand
-    contacts = (torch.rand(batch_size, frames, 4, generator=g) > 0.5).float()
+    start = torch.randint(0, max(1, frames // 2), (batch_size, 1, 4), generator=g)
+    span = torch.randint(1, max(2, frames // 2), (batch_size, 1, 4), generator=g)
+    frame = torch.arange(frames)[None, :, None]
+    contacts = ((frame >= start) & (frame < start + span)).float()  # one contact interval per channel
     raw = pack_features(com, rot_rel, joints, global_rot[:, :, :22], contacts)
     points = 0.15 * torch.randn(batch_size, 100, 3, generator=g)
     return {"raw": raw, "rest_offsets": rest.contiguous(), "obj_rot_ref": obj_rot_ref, "object_points": points}

@@ -150,9 +150,9 @@ def _sdf_interpolator(grid: SDFGrid):
     axes = [np.linspace(lo[d], hi[d], values.shape[d]) for d in range(3)]
     interp = RegularGridInterpolator(axes, values, method="linear")
 
-    def query(p: np.ndarray) -> float:
+    def query(p: np.ndarray) -> np.ndarray:
         clamped = np.clip(p, lo, hi)
-        return float(interp(clamped[None])[0] + np.linalg.norm(p - clamped))
+        return interp(clamped) + np.linalg.norm(p - clamped, axis=-1)
 
     return query
 
@@ -249,10 +249,8 @@ def reference_metrics(
         for t in range(length):
             rot = p["object_rot"][t]
             rot = rot if released_rotation_bug else rot.T
-            depth = []
-            for v in hand_pts[t]:
-                rest = rot @ (v - p["object_com"][t]) / s_pred + mean
-                depth.append(abs(min(query(rest) * s_pred, 0.0)))
+            rest = (hand_pts[t] - p["object_com"][t]) @ rot.T / s_pred + mean
+            depth = np.abs(np.minimum(query(rest) * s_pred, 0.0))
             per_frame.append(np.sum(depth) if penetration_reduction == "paper" else np.mean(depth))
         add("Phand_cm", 100 * float(np.mean(per_frame)))
 

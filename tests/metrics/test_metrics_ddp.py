@@ -1,8 +1,13 @@
-"""Two CPU processes (gloo) holding different sequences reduce to the same values as one process."""
+"""Two CPU processes (gloo) holding different sequences reduce to the same values as one process.
+
+The processes are started by ``torch.multiprocessing`` with the ``fork`` method where the platform has it
+(children inherit the imported modules, so the test takes seconds instead of re-importing torch twice), else
+``spawn``.
+"""
 
 from __future__ import annotations
 
-import os
+import multiprocessing
 from pathlib import Path
 
 import pytest
@@ -15,45 +20,49 @@ from mamihoi.metrics import HOIMetrics
 
 LENGTHS = [40, 33, 12, 40, 27]
 ROWS = ([0, 1, 2], [3, 4])  # uneven on purpose
+AVERAGING = ("sequence", "frame")
 
 
-def _metric_on(rows: list[int]) -> tuple[HOIMetrics, dict[str, torch.Tensor]]:
+def _values(rows: list[int]) -> dict[str, dict[str, torch.Tensor]]:
+    """Both contact averagings of HOIMetrics on the sequences ``rows`` (synchronised when a group exists)."""
     library = box_library(names=("box_small", "box_large"))
     prediction, target = random_motion_pair(library, LENGTHS, 40, seed=11, points_per_hand=3)
-    metric = HOIMetrics(library, contact_averaging="sequence")
-    metric.update(select(prediction, rows), select(target, rows))
-    return metric, metric.compute()
+    out = {}
+    for averaging in AVERAGING:
+        metric = HOIMetrics(library, contact_averaging=averaging)
+        metric.update(select(prediction, rows), select(target, rows))
+        out[averaging] = metric.compute()
+    return out
 
 
 def _worker(rank: int, world_size: int, init_file: str, out_dir: str) -> None:
     torch.set_num_threads(1)
     dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=world_size)
     try:
-        metric, values = _metric_on(ROWS[rank])
-        frame = HOIMetrics(metric["interaction"].objects, contact_averaging="frame")
-        library = metric["interaction"].objects
-        prediction, target = random_motion_pair(library, LENGTHS, 40, seed=11, points_per_hand=3)
-        frame.update(select(prediction, ROWS[rank]), select(target, ROWS[rank]))
-        torch.save({"sequence": values, "frame": frame.compute()}, os.path.join(out_dir, f"rank{rank}.pt"))
+        torch.save(_values(ROWS[rank]), Path(out_dir) / f"rank{rank}.pt")
     finally:
         dist.destroy_process_group()
 
 
 @pytest.mark.skipif(not dist.is_available(), reason="torch.distributed is not available")
 def test_two_process_ddp_equals_one_process(tmp_path: Path) -> None:
-    mp.spawn(_worker, args=(2, str(tmp_path / "init"), str(tmp_path)), nprocs=2, join=True)
-    _, single = _metric_on(ROWS[0] + ROWS[1])
-    library = box_library(names=("box_small", "box_large"))
-    prediction, target = random_motion_pair(library, LENGTHS, 40, seed=11, points_per_hand=3)
-    frame = HOIMetrics(library, contact_averaging="frame")
-    frame.update(prediction, target)
-    single_frame = frame.compute()
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    context = mp.start_processes(
+        _worker, args=(2, str(tmp_path / "init"), str(tmp_path)), nprocs=2, join=False, start_method=method
+    )
+    for _ in range(120):  # at most 120 s, then fail instead of hanging
+        if context.join(timeout=1):
+            break
+    else:
+        for process in context.processes:
+            process.kill()
+        pytest.fail("DDP workers did not finish within 120 s")
+    single = _values(ROWS[0] + ROWS[1])
     for rank in (0, 1):
         got = torch.load(tmp_path / f"rank{rank}.pt")
-        for key, value in single.items():
-            torch.testing.assert_close(got["sequence"][key], value, rtol=1e-6, atol=1e-7, msg=key)
-        for key, value in single_frame.items():
-            torch.testing.assert_close(got["frame"][key], value, rtol=1e-6, atol=1e-7, msg=key)
-    # one rank alone would give different numbers: the reduction really happened
-    _, alone = _metric_on(ROWS[0])
-    assert any(not torch.allclose(alone[k], single[k]) for k in single)
+        for averaging in AVERAGING:
+            for key, value in single[averaging].items():
+                torch.testing.assert_close(got[averaging][key], value, rtol=1e-6, atol=1e-7, msg=key)
+    # one rank alone gives different numbers: the reduction really happened
+    alone = _values(ROWS[0])["sequence"]
+    assert any(not torch.allclose(alone[k], single["sequence"][k]) for k in alone)

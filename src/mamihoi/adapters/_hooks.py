@@ -40,7 +40,8 @@ def to_batch_first(tokens: Tensor, layout: str, *, what: str) -> Tensor:
         raise TypeError(f"{what} must be a torch.Tensor, got {type(tokens).__name__}")
     if tokens.dim() != 3:
         raise ValueError(
-            f"{what} must have rank 3 ([B, N, D] for layout 'btd', [N, B, D] for 'tbd'), got shape {tuple(tokens.shape)}"
+            f"{what} must have rank 3 ([B, N, D] for layout 'btd', [N, B, D] for 'tbd'), "
+            f"got shape {tuple(tokens.shape)}"
         )
     return tokens if layout == "btd" else tokens.transpose(0, 1)
 

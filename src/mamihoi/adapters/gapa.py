@@ -31,6 +31,7 @@ from torch.utils.checkpoint import checkpoint
 
 from mamihoi.adapters._hooks import (
     AttachableAdapter,
+    AttachmentHandle,
     HookBinding,
     check_finite,
     frame_count,
@@ -140,7 +141,8 @@ class GAPA(AttachableAdapter):
                 raise TypeError(f"GAPA: geometry_mask must be a bool tensor (True = valid token), got {got}")
             if tuple(geometry_mask.shape) != tuple(geometry.shape[:2]):
                 raise ValueError(
-                    f"GAPA: geometry_mask must be [B, K] = {tuple(geometry.shape[:2])}, got {tuple(geometry_mask.shape)}"
+                    f"GAPA: geometry_mask must be [B, K] = {tuple(geometry.shape[:2])}, "
+                    f"got {tuple(geometry_mask.shape)}"
                 )
 
     # -- the module ----------------------------------------------------------------------------------------------
@@ -239,7 +241,7 @@ class GAPA(AttachableAdapter):
         return pooled @ w2.T + weights.sum(-1, keepdim=True) * b2
 
     # -- attach / condition ----------------------------------------------------------------------------------
-    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd"):  # type: ignore[override]
+    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd") -> AttachmentHandle:
         """Refine the output of ``module_or_blocks`` (a block; for a list/ModuleList of blocks, its last block).
 
         The hooked module's output must be a tensor of ``layout`` ("btd": [B, N, dim]; "tbd": [N, B, dim]);
@@ -270,7 +272,7 @@ class GAPA(AttachableAdapter):
 
 def _weighted_relu_sum(weights: Tensor, from_motion: Tensor, from_object: Tensor) -> Tensor:
     """sum_j a_ij relu(A_i - B_j): weights [B,h,t,K], A [B,h,t,H], B [B,h,K,H] -> [B,h,t,H]."""
-    hidden = torch.relu(from_motion.unsqueeze(-2) - from_object.unsqueeze(-3))  # [B, h, t, K, H]
+    hidden = (from_motion.unsqueeze(-2) - from_object.unsqueeze(-3)).relu_()  # [B, h, t, K, H], one buffer
     return (weights.unsqueeze(-2) @ hidden).squeeze(-2)
 
 

@@ -26,6 +26,7 @@ from torch import Tensor, nn
 
 from mamihoi.adapters._hooks import (
     AttachableAdapter,
+    AttachmentHandle,
     HookBinding,
     check_finite,
     check_layout,
@@ -220,7 +221,7 @@ class KHA(AttachableAdapter):
         return residuals
 
     # -- attach / condition ----------------------------------------------------------------------------------
-    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd"):  # type: ignore[override]
+    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd") -> AttachmentHandle:
         """Hook the copy into the main ``blocks`` (the sequence it mirrors, called in order once per forward).
 
         Each main block's input tensor must be its first positional argument; its other arguments are passed to
@@ -246,7 +247,8 @@ class KHA(AttachableAdapter):
             hook = _BlockHook(binding, index)
             # prepend: the residual is part of the layer's own output, before any other forward hook (e.g. GAPA).
             binding.handles.append(block.register_forward_hook(hook, with_kwargs=True, prepend=True))
-        return binding, f"KHA on {len(main)} x {type(main[0]).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}"
+        description = f"KHA on {len(main)} x {type(main[0]).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}"
+        return binding, description
 
     def _pack_condition(self, hint: Tensor, *, scale: float | None = None) -> tuple[Tensor, float | None]:
         """``condition(hint [B, frames, hint_dim], scale=None)``."""

@@ -3,7 +3,7 @@
 ``mamihoi.body.smplx_body`` (which imports ``smplx``) is not imported here; import it explicitly.
 """
 
-from mamihoi.body import rotations, skeleton
+from mamihoi.body import proxies, rotations, skeleton
 from mamihoi.body.skeleton import (
     DEFAULT_REST_OFFSETS,
     JOINT_NAMES,
@@ -15,6 +15,7 @@ from mamihoi.body.skeleton import (
 )
 
 __all__ = [
+    "proxies",
     "rotations",
     "skeleton",
     "DEFAULT_REST_OFFSETS",

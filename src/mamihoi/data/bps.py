@@ -95,13 +95,21 @@ class RestFrameBPS:
         rest_surface: the rest mesh (sampled with :func:`dense_surface_sample`) or rest points ``[M, 3]``.
         workers: threads for the k-d tree query (-1: all cores).
         chunk_windows: windows per query call (bounds memory: ``chunk * n * 3`` doubles).
+        eps: approximate search (``cKDTree.query(eps=...)``): the returned point is at most ``1 + eps`` times
+            farther than the nearest. 0 (default) is exact. Exact queries deep inside round objects (spheres,
+            cylinders) are the slow case, since many surface points are almost equidistant there.
     """
 
-    def __init__(self, rest_surface, *, workers: int = -1, chunk_windows: int = 2048) -> None:
+    def __init__(
+        self, rest_surface, *, workers: int = -1, chunk_windows: int = 2048, eps: float = 0.0
+    ) -> None:
+        if eps < 0:
+            raise ValueError(f"eps: must be >= 0, got {eps}")
         self.points = _as_points(rest_surface, "rest_surface")
         self.tree = cKDTree(self.points)
         self.workers = workers
         self.chunk_windows = chunk_windows
+        self.eps = eps
 
     def posed(
         self,
@@ -140,7 +148,7 @@ class RestFrameBPS:
             sl = slice(start, start + self.chunk_windows)
             # Row-vector form: R^T x == x @ R and R x == x @ R^T.
             v_b = ((c[sl, None, :] + b[None] - t[sl, None, :]) @ rot[sl]) / s[sl, None, None]
-            _, idx = self.tree.query(v_b.reshape(-1, 3), workers=self.workers)
+            _, idx = self.tree.query(v_b.reshape(-1, 3), eps=self.eps, workers=self.workers)
             nearest = self.points[idx].reshape(v_b.shape)
             out[sl] = (s[sl, None, None] * ((nearest - v_b) @ rot[sl].transpose(0, 2, 1))).astype(np.float32)
         return torch.from_numpy(out)
@@ -155,9 +163,10 @@ def bps_offsets_posed(
     scale: ArrayLike | None = None,
     *,
     workers: int = -1,
+    eps: float = 0.0,
 ) -> torch.Tensor:
     """Functional form of :meth:`RestFrameBPS.posed` (builds the tree once). Returns ``[W, n, 3]``."""
-    return RestFrameBPS(rest_surface, workers=workers).posed(basis, rotation, translation, centre, scale)
+    return RestFrameBPS(rest_surface, workers=workers, eps=eps).posed(basis, rotation, translation, centre, scale)
 
 
 def bps_dense_features(

@@ -38,7 +38,8 @@ class SynthesizedMotion:
         root: ``[T, 3]`` root joint positions, metres.
         joints: ``[T, 24, 3]`` joints from :func:`mamihoi.body.forward_kinematics`; global_rot: ``[T, 24, 3, 3]``.
         obj_trans: ``[T, 3]`` object rest origin in the world; obj_rot: ``[T, 3, 3]`` rest -> world.
-        ik_targets: joint index -> ``[T, 3]`` positions the IK aimed at (ankles, wrists, knees, elbows).
+        ik_targets: joint index -> ``[T, 3]`` positions the IK solved for (ankles, wrists, knees, elbows; a
+            target out of reach is pulled in along the limb, which only happens away from contact).
         in_contact: ``[T]`` bool, palms on the grasps (hand weight 1).
     """
 
@@ -115,7 +116,7 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
                                              body.leg_lower[side], rest_knee_pole)
         global_rot[:, hip], global_rot[:, knee] = upper, lower
         global_rot[:, ankle], global_rot[:, toe] = foot_rot, foot_rot
-        targets[ankle], targets[knee] = ankles[:, side], mid
+        targets[ankle], targets[knee] = end, mid
 
     # ---- object and grasp targets
     obj_trans, obj_rot = _object_pose(plan)
@@ -131,10 +132,10 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
     approach_w = smoothstep(w / 0.7)[:, None]
     final_w = smoothstep((w - 0.7) / 0.3)[:, None]
     rest_elbow_pole = np.array([0.0, 1.0, 0.0])
-    for side, (shoulder, elbow, wrist, other_ankle) in enumerate(((16, 18, 20, 8), (17, 19, 21, 7))):
+    for side, (shoulder, elbow, wrist) in enumerate(((16, 18, 20), (17, 19, 21))):
         out = left if side == 0 else -left
-        swing = np.clip(1.1 * np.sum((ankles[:, 1 - side] - root) * forward, axis=-1), -0.45, 0.45)
-        del other_ankle
+        swing = np.clip(  # the arm swings forward with the opposite leg
+            1.1 * np.sum((ankles[:, 1 - side] - root) * forward, axis=-1), -0.45, 0.45)
         hang = normalize(-up + 0.13 * out + swing[:, None] * forward)
         free = torso_joints[:, shoulder] + _ARM_REACH * body.arm_length[side] * hang
         target = (1 - approach_w) * free + approach_w * ((1 - final_w) * pregrasp[:, side] + final_w * grasp_wrist[:, side])
@@ -143,7 +144,7 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
                                              body.arm_lower[side], rest_elbow_pole)
         global_rot[:, shoulder], global_rot[:, elbow] = upper, lower
         global_rot[:, wrist] = _slerp_matrices(lower, grasp_rot[:, side], approach_w[:, 0])
-        targets[wrist], targets[elbow] = target, mid
+        targets[wrist], targets[elbow] = end, mid
 
     local_rot = S.global_to_local(torch.from_numpy(global_rot)).numpy()
     final_global, joints = body.fk(local_rot, root)
