@@ -1,3 +1,5 @@
+"""The `mamihoi` entry point: version and help answer without importing Lightning; subcommands dispatch."""
+
 import subprocess
 import sys
 
@@ -6,13 +8,23 @@ from mamihoi.cli import main
 
 
 def test_version_flag(capsys) -> None:
-    try:
-        main(["--version"])
-    except SystemExit as exit_:
-        assert exit_.code == 0
+    assert main(["--version"]) == 0
     assert __version__ in capsys.readouterr().out
 
 
 def test_module_entry_point_prints_help() -> None:
     out = subprocess.run([sys.executable, "-m", "mamihoi"], capture_output=True, text=True, check=True).stdout
     assert "usage: mamihoi" in out
+    assert all(name in out for name in ("fit", "validate", "test", "predict", "demo"))
+
+
+def test_help_and_version_do_not_import_lightning() -> None:
+    code = ("import sys; from mamihoi.cli import main; main(['--help']); main(['--version']); "
+            "print('LOADED' if 'lightning' in sys.modules or 'torch' in sys.modules else 'LEAN')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().endswith("LEAN")
+
+
+def test_unknown_subcommand_is_an_error(capsys) -> None:
+    assert main(["train"]) == 2
+    assert "unknown subcommand 'train'" in capsys.readouterr().err

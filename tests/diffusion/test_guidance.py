@@ -103,3 +103,13 @@ def test_bad_guidance_arguments_are_named() -> None:
         ObjectAboveFloorGuidance(rep.denormalize, batch["object_points"][0], batch["obj_rot_ref"])
     with pytest.raises(KeyError, match="object_points"):
         HandObjectContactGuidance.from_batch({"mask": batch["mask"]}, rep.denormalize)
+
+
+def test_guidance_works_under_inference_mode() -> None:
+    """Lightning's predict/test loops run under torch.inference_mode; guidance must still differentiate."""
+    with torch.inference_mode():
+        batch, rep, x0 = toy(seed=4)
+        x0[..., [LHAND, RHAND]] = 1.0
+        guide = HandObjectContactGuidance.from_batch(batch, rep.denormalize, step_size=0.01)
+        moved = guide(x0)
+    assert guide.cost(moved).sum() < guide.cost(x0.clone()).sum()

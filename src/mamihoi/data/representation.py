@@ -179,26 +179,25 @@ class Representation(nn.Module):
         self.stat_min.copy_(stats.min)
         self.stat_max.copy_(stats.max)
 
-    def _centre_half(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        centre = ((self.stat_max + self.stat_min) / 2).to(x.dtype)
-        half = ((self.stat_max - self.stat_min) / 2).clamp_min(self.eps).to(x.dtype)
-        return centre, half
+    def _shift_scale(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``[220]`` shift (centre; 0 on other channels) and scale (half range; 1 on other channels)."""
+        shift = torch.zeros(FEATURE_DIM, dtype=x.dtype, device=x.device)
+        scale = torch.ones(FEATURE_DIM, dtype=x.dtype, device=x.device)
+        shift[self.channels] = ((self.stat_max + self.stat_min) / 2).to(x.dtype)
+        scale[self.channels] = ((self.stat_max - self.stat_min) / 2).clamp_min(self.eps).to(x.dtype)
+        return shift, scale
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        """Raw ``[..., 220]`` -> normalised (COM and joint channels to [-1, 1]); a new tensor."""
+        """Raw ``[..., 220]`` -> normalised (COM and joint channels to [-1, 1]; other channels unchanged)."""
         _check_features(x)
-        centre, half = self._centre_half(x)
-        out = x.clone()
-        out[..., self.channels] = (x[..., self.channels] - centre) / half
-        return out
+        shift, scale = self._shift_scale(x)
+        return (x - shift) / scale
 
     def denormalize(self, x: torch.Tensor) -> torch.Tensor:
-        """Inverse of :meth:`normalize`; a new tensor."""
+        """Inverse of :meth:`normalize`."""
         _check_features(x)
-        centre, half = self._centre_half(x)
-        out = x.clone()
-        out[..., self.channels] = x[..., self.channels] * half + centre
-        return out
+        shift, scale = self._shift_scale(x)
+        return x * scale + shift
 
     # slicing helpers on (raw or normalised) frames
     @staticmethod

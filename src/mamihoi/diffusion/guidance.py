@@ -75,9 +75,17 @@ class ReconstructionGuidance:
     def cost(self, x0: Tensor) -> Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def _leave_inference_mode(self) -> None:
+        """Replace stored inference-mode tensors (e.g. a batch moved under Lightning's ``inference_mode``) by
+        normal copies, which autograd may save for backward."""
+        for name, value in vars(self).items():
+            if isinstance(value, Tensor) and value.is_inference():
+                setattr(self, name, value.clone())
+
     def __call__(self, x0: Tensor) -> Tensor:
-        x = x0.detach()
-        with torch.enable_grad():
+        with torch.inference_mode(False), torch.enable_grad():
+            self._leave_inference_mode()
+            x = x0.detach().clone()  # a normal tensor even when x0 was made under inference_mode
             for _ in range(self.num_iterations):
                 x = x.clone().requires_grad_(True)
                 (grad,) = torch.autograd.grad(self.cost(x).sum(), x)

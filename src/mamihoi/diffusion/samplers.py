@@ -163,7 +163,7 @@ def sample(
     steps = DEFAULT_STEPS[sampler] if steps is None else steps
     if device is None:
         device = next(iter(conditions.values())).device if conditions else torch.device("cpu")
-    scheduler = make_sampling_scheduler(sampler, steps, num_train_timesteps=num_train_timesteps)
+    scheduler = make_sampling_scheduler(sampler, steps, num_train_timesteps=num_train_timesteps, device=device)
     noiser = make_train_scheduler(num_train_timesteps)
     groups = tuple(CONDITION_GROUPS) if cfg_groups is None else check_groups(cfg_groups)
     null = null_conditions(conditions, groups) if guidance_scale != 1.0 else None
@@ -186,8 +186,9 @@ def sample(
         from tqdm.auto import tqdm
 
         iterator = tqdm(iterator, total=len(timesteps), desc=f"sampling ({sampler})")
-    for i, t in iterator:
-        t_batch = torch.full((bsz,), int(t), dtype=torch.long, device=device)
+    for i, t_tensor in iterator:
+        t = int(t_tensor)  # plain ints index the schedulers' CPU tables on any device
+        t_batch = torch.full((bsz,), t, dtype=torch.long, device=device)
         if known is not None:
             x = torch.where(known_mask, add_noise(noiser, known, randn(), t_batch), x)
         with torch.no_grad():
@@ -204,7 +205,7 @@ def sample(
             x0 = torch.where(known_mask, known, x0)
         x = scheduler.step(x0, t, x, **step_kwargs).prev_sample
         if callback is not None:
-            callback(i, int(t), x0)
+            callback(i, t, x0)
     # The last update of each scheduler returns x0 (up to rounding); return x0 itself so that clamping,
     # guidance and the known entries hold exactly.
     return x0

@@ -42,6 +42,7 @@ def make_sampling_scheduler(
     num_inference_steps: int,
     *,
     num_train_timesteps: int = NUM_TRAIN_TIMESTEPS,
+    device: torch.device | str | None = None,
 ) -> DDPMScheduler | DDIMScheduler | DPMSolverMultistepScheduler:
     """A fresh scheduler of the named kind with its timesteps set.
 
@@ -92,7 +93,7 @@ def make_sampling_scheduler(
             thresholding=False,
             **_COMMON,
         )
-    scheduler.set_timesteps(num_inference_steps)
+    scheduler.set_timesteps(num_inference_steps, device=device)
     return scheduler
 
 

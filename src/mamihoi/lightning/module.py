@@ -18,6 +18,7 @@ checkpoint (``checkpoint["mamihoi"]``), so ``load_from_checkpoint`` + predict ne
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Literal
 
 import lightning as L
@@ -116,7 +117,9 @@ class HOIDiffusionModule(L.LightningModule):
                 raise ValueError(f"{name} must be >= 0, got {value}")
         if metric_protocol not in ("paper", "reference"):
             raise ValueError(f"metric_protocol must be 'paper' or 'reference', got {metric_protocol!r}")
-        self.save_hyperparameters()
+        with warnings.catch_warnings():  # the denoiser is stored as its config just below, not pickled
+            warnings.filterwarnings("ignore", message=".*is an instance of `nn.Module`")
+            self.save_hyperparameters()
         # Objects (a denoiser, samplers) become class_path configs, so load_from_checkpoint can rebuild them;
         # optimiser factories are code, not data: a reloaded module gets the defaults (they only matter to fit).
         for key in ("denoiser", "val_sampler", "test_sampler", "predict_sampler"):

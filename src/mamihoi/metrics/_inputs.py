@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 from mamihoi.data.batch import HOIMotion
+from mamihoi.metrics.functional._checks import check_finite, check_mask, check_scale
 from mamihoi.metrics.functional.contact import MIDDLE_FINGER_JOINTS
 
 ContactDefinition = Literal["paper", "reference"]
@@ -32,9 +33,11 @@ class ObjectGeometry(Protocol):
 
 
 def check_motion_pair(prediction: HOIMotion, target: HOIMotion | None) -> None:
-    """Both are :class:`HOIMotion` over the same batch: same batch size, frames, mask and objects."""
+    """Both are :class:`HOIMotion` over the same batch: same batch size, frames, mask and objects; the mask is
+    a non-empty prefix of every sequence. (Shapes and dtypes were checked when the motions were built.)"""
     if not isinstance(prediction, HOIMotion):
         raise TypeError(f"prediction: expected a HOIMotion, got {type(prediction).__name__}")
+    check_mask(prediction.mask, prediction.batch_size, prediction.num_frames, name="prediction.mask")
     if target is None:
         return
     if not isinstance(target, HOIMotion):
@@ -48,6 +51,15 @@ def check_motion_pair(prediction: HOIMotion, target: HOIMotion | None) -> None:
         raise ValueError("prediction.mask and target.mask differ: both must mark the same valid frames")
     if not torch.equal(prediction.object_index, target.object_index):
         raise ValueError("prediction.object_index and target.object_index differ: both must use the same objects")
+
+
+def check_values(motion: HOIMotion, fields: tuple[str, ...], *, owner: str = "prediction") -> None:
+    """No NaN / inf on the valid frames of the given fields; positive finite scales if ``object_scale`` is named."""
+    for name in fields:
+        if name == "object_scale":
+            check_scale(f"{owner}.object_scale", motion.object_scale, motion.batch_size)
+        else:
+            check_finite(f"{owner}.{name}", getattr(motion, name), motion.mask)
 
 
 def resolve_objects(constructed: ObjectGeometry | None, given: ObjectGeometry | None) -> ObjectGeometry:

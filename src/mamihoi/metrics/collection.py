@@ -13,6 +13,7 @@ from mamihoi.metrics.condition import ConditionMatching
 from mamihoi.metrics.contact import ContactAveraging, HandObjectInteraction
 from mamihoi.metrics.feet import FootQuality
 from mamihoi.metrics.functional.feet import FLOOR_QUANTILE
+from mamihoi.metrics.functional.geometry import NearestBackend
 from mamihoi.metrics.functional.penetration import PenetrationReduction
 from mamihoi.metrics.penetration import HandPenetration
 from mamihoi.metrics.reconstruction import GroundTruthDifference
@@ -36,6 +37,8 @@ class HOIMetrics(MetricCollection):
         contact_definition: ``"paper"`` (hand points within 4 mm) or ``"reference"`` (joints 22/23 within 5 cm).
         contact_threshold: override the definition's contact threshold, metres.
         contact_averaging: ``"sequence"`` (default, the reference) or ``"frame"`` (pooled frames).
+        nearest_backend: exact nearest-vertex search for contact: ``"auto"`` (k-d tree on the CPU, batched
+            matrix multiplies on GPUs), ``"kdtree"`` or ``"brute"``.
         penetration_reduction: ``"paper"`` (sum over hand points per frame) or ``"reference"`` (mean).
         released_rotation_bug: reproduce the released code's ``R (p - c)`` world-to-rest mapping in P_hand.
         floor_height: floor z in metres for Hfeet / FS, or ``None`` to estimate it per sequence.
@@ -52,6 +55,7 @@ class HOIMetrics(MetricCollection):
         contact_definition: ContactDefinition = "paper",
         contact_threshold: float | None = None,
         contact_averaging: ContactAveraging = "sequence",
+        nearest_backend: NearestBackend = "auto",
         penetration_reduction: PenetrationReduction = "paper",
         released_rotation_bug: bool = False,
         floor_height: float | None = None,
@@ -69,6 +73,7 @@ class HOIMetrics(MetricCollection):
                 contact_definition=contact_definition,
                 contact_threshold=contact_threshold,
                 contact_averaging=contact_averaging,
+                nearest_backend=nearest_backend,
                 **metric_kwargs,
             ),
             "penetration": HandPenetration(

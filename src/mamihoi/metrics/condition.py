@@ -7,7 +7,7 @@ from typing import Any, ClassVar
 
 from mamihoi.data.batch import HOIMotion
 from mamihoi.metrics._base import SequenceMeanMetric
-from mamihoi.metrics._inputs import check_motion_pair
+from mamihoi.metrics._inputs import check_motion_pair, check_values
 from mamihoi.metrics.functional.condition import WAYPOINT_FRAMES, object_start_end_error, waypoint_xy_error
 
 
@@ -35,8 +35,9 @@ class ConditionMatching(SequenceMeanMetric):
     def update(self, prediction: HOIMotion, target: HOIMotion) -> None:
         """Add a batch of decoded predictions and their ground truth (same frame, same mask)."""
         check_motion_pair(prediction, target)
-        start, end = object_start_end_error(prediction.object_com, target.object_com, prediction.mask)
-        txy = waypoint_xy_error(
-            prediction.object_com, target.object_com, prediction.mask, frames=self.waypoint_frames
-        )
+        check_values(prediction, ("object_com",))
+        check_values(target, ("object_com",), owner="target")
+        pred, gt, mask = prediction.object_com, target.object_com, prediction.mask
+        start, end = object_start_end_error(pred, gt, mask, validate_args=False)
+        txy = waypoint_xy_error(pred, gt, mask, frames=self.waypoint_frames, validate_args=False)
         self._accumulate({"Ts_cm": start, "Te_cm": end, "Txy_cm": txy})

@@ -14,10 +14,12 @@ from mamihoi.metrics._inputs import (
     ObjectGeometry,
     centred_vertices,
     check_motion_pair,
+    check_values,
     paired_hand_points,
     record_source,
     resolve_objects,
 )
+from mamihoi.metrics.functional._checks import check_finite
 from mamihoi.metrics.functional.contact import (
     PAPER_CONTACT_THRESHOLD,
     REFERENCE_CONTACT_THRESHOLD,
@@ -27,7 +29,7 @@ from mamihoi.metrics.functional.contact import (
     hand_object_distance,
     precision_recall_f1,
 )
-from mamihoi.metrics.functional.geometry import DEFAULT_CHUNK_ELEMENTS
+from mamihoi.metrics.functional.geometry import DEFAULT_CHUNK_ELEMENTS, NearestBackend
 from mamihoi.metrics.functional.task import (
     FPS,
     HAND_RADIUS,
@@ -63,7 +65,9 @@ class HandObjectInteraction(SequenceMeanMetric):
         tsr_target_radius, tsr_hand_radius: TSR thresholds, metres.
         tsr_transport_speed: ground-truth object speed (m/s) above which a frame counts as transport.
         fps: frame rate used with ``tsr_transport_speed``.
-        chunk_elements: pairwise distances held in memory at once.
+        nearest_backend: exact nearest-vertex search: ``"auto"`` (k-d tree on the CPU, batched matrix
+            multiplies on GPUs), ``"kdtree"`` or ``"brute"``.
+        chunk_elements: pairwise distances held in memory at once (brute force).
         **kwargs: torchmetrics ``Metric`` options.
     """
 
@@ -84,6 +88,7 @@ class HandObjectInteraction(SequenceMeanMetric):
         tsr_hand_radius: float = HAND_RADIUS,
         tsr_transport_speed: float = TRANSPORT_SPEED,
         fps: float = FPS,
+        nearest_backend: NearestBackend = "auto",
         chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
         **kwargs: Any,
     ) -> None:
@@ -103,6 +108,9 @@ class HandObjectInteraction(SequenceMeanMetric):
             "target_radius": tsr_target_radius, "hand_radius": tsr_hand_radius,
             "transport_speed": tsr_transport_speed, "fps": fps,
         }
+        if nearest_backend not in ("auto", "kdtree", "brute"):
+            raise ValueError(f"nearest_backend: expected 'auto', 'kdtree' or 'brute', got {nearest_backend!r}")
+        self.nearest_backend = nearest_backend
         self.chunk_elements = chunk_elements
         self.hand_points_source: str | None = None
         self.add_state("pooled", torch.zeros(len(_POOLED), dtype=torch.float64), dist_reduce_fx="sum")
@@ -127,7 +135,12 @@ class HandObjectInteraction(SequenceMeanMetric):
         """
         check_motion_pair(prediction, target)
         geometry = resolve_objects(self.objects, objects)
+        fields = ("joints", "object_com", "object_rot", "object_scale")
+        check_values(prediction, fields)
+        check_values(target, fields, owner="target")
         pred_points, target_points, source = paired_hand_points(prediction, target, self.contact_definition)
+        check_finite("prediction hand points", pred_points, prediction.mask)
+        check_finite("target hand points", target_points, prediction.mask)
         self.hand_points_source = record_source(self.hand_points_source, source)
         vertices, vertex_mask, _ = centred_vertices(geometry, prediction.object_index, pred_points)
         mask = prediction.mask
@@ -135,7 +148,8 @@ class HandObjectInteraction(SequenceMeanMetric):
         def distances(motion: HOIMotion, points: Tensor) -> Tensor:
             return hand_object_distance(
                 points, motion.object_com, motion.object_rot, motion.object_scale, vertices.to(points),
-                mask, vertex_mask=vertex_mask, chunk_elements=self.chunk_elements,
+                mask, vertex_mask=vertex_mask, object_index=prediction.object_index,
+                backend=self.nearest_backend, chunk_elements=self.chunk_elements, validate_args=False,
             )
 
         pred_distance = distances(prediction, pred_points)

@@ -6,7 +6,7 @@ from typing import Any, ClassVar
 
 from mamihoi.data.batch import HOIMotion
 from mamihoi.metrics._base import SequenceMeanMetric
-from mamihoi.metrics._inputs import check_motion_pair
+from mamihoi.metrics._inputs import check_motion_pair, check_values
 from mamihoi.metrics.functional.feet import FLOOR_QUANTILE, estimate_floor_height, foot_height, foot_sliding
 
 
@@ -46,11 +46,15 @@ class FootQuality(SequenceMeanMetric):
     def update(self, prediction: HOIMotion, target: HOIMotion | None = None) -> None:
         """Add a batch of decoded predictions (``target`` is accepted for a uniform signature and ignored)."""
         check_motion_pair(prediction, target)
+        check_values(prediction, ("joints",))
         joints, mask = prediction.joints, prediction.mask
         if self.floor_height is None:
-            floor = estimate_floor_height(joints, mask, quantile=self.floor_quantile)
+            floor = estimate_floor_height(joints, mask, quantile=self.floor_quantile, validate_args=False)
         else:
             floor = float(self.floor_height)
         self._accumulate(
-            {"Hfeet_cm": foot_height(joints, mask, floor), "FS_cm": foot_sliding(joints, mask, floor)}
+            {
+                "Hfeet_cm": foot_height(joints, mask, floor, validate_args=False),
+                "FS_cm": foot_sliding(joints, mask, floor, validate_args=False),
+            }
         )

@@ -13,6 +13,7 @@ from mamihoi.metrics._inputs import (
     ObjectGeometry,
     centred_vertices,
     check_motion_pair,
+    check_values,
     hand_points,
     record_source,
     resolve_objects,
@@ -106,9 +107,11 @@ class HandPenetration(SequenceMeanMetric):
         """Add a batch of decoded predictions (``target`` is accepted for a uniform signature and ignored)."""
         check_motion_pair(prediction, target)
         geometry = resolve_objects(self.objects, objects)
+        check_values(prediction, ("object_com", "object_rot"))
         points, source = hand_points(prediction, "paper")
         self.hand_points_source = record_source(self.hand_points_source, source)
         batch, frames = points.shape[:2]
         flat = points.reshape(batch, frames, -1, 3)
         sdf = hand_signed_distance(flat, prediction, geometry, released_rotation_bug=self.released_rotation_bug)
-        self._accumulate({"Phand_cm": hand_penetration(sdf, prediction.mask, reduction=self.reduction)})
+        depth = hand_penetration(sdf, prediction.mask, reduction=self.reduction, validate_args=False)
+        self._accumulate({"Phand_cm": depth})

@@ -6,7 +6,7 @@ from typing import ClassVar
 
 from mamihoi.data.batch import HOIMotion
 from mamihoi.metrics._base import SequenceMeanMetric
-from mamihoi.metrics._inputs import check_motion_pair
+from mamihoi.metrics._inputs import check_motion_pair, check_values
 from mamihoi.metrics.functional.reconstruction import mpjpe, rotation_error, translation_error
 
 
@@ -31,12 +31,15 @@ class GroundTruthDifference(SequenceMeanMetric):
     def update(self, prediction: HOIMotion, target: HOIMotion) -> None:
         """Add a batch of decoded predictions and their ground truth."""
         check_motion_pair(prediction, target)
-        mask = prediction.mask
+        fields = ("joints", "object_com", "object_rot")
+        check_values(prediction, fields)
+        check_values(target, fields, owner="target")
+        mask, pred, gt = prediction.mask, prediction, target
         self._accumulate(
             {
-                "MPJPE_cm": mpjpe(prediction.joints, target.joints, mask),
-                "Troot_cm": translation_error(prediction.joints[:, :, 0], target.joints[:, :, 0], mask),
-                "Tobj_cm": translation_error(prediction.object_com, target.object_com, mask),
-                "Oobj": rotation_error(prediction.object_rot, target.object_rot, mask),
+                "MPJPE_cm": mpjpe(pred.joints, gt.joints, mask, validate_args=False),
+                "Troot_cm": translation_error(pred.joints[:, :, 0], gt.joints[:, :, 0], mask, validate_args=False),
+                "Tobj_cm": translation_error(pred.object_com, gt.object_com, mask, validate_args=False),
+                "Oobj": rotation_error(pred.object_rot, gt.object_rot, mask, validate_args=False),
             }
         )

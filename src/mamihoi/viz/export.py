@@ -149,7 +149,14 @@ def atomic_path(path: Path) -> Path:
     """A temporary sibling of ``path`` (same folder, so ``os.replace`` is atomic)."""
     handle, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.close(handle)
+    os.chmod(name, 0o666 & ~_umask())  # mkstemp makes 0600 files; outputs get the usual permissions
     return Path(name)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], *, compressed: bool = True) -> Path:
@@ -189,6 +196,7 @@ def write_ply_sequence(folder: str | Path, vertices: np.ndarray, faces: np.ndarr
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
     staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".part", dir=folder.parent))
+    os.chmod(staging, 0o777 & ~_umask())
     try:
         faces = np.asarray(faces)
         for t in range(0, vertices.shape[0], every):

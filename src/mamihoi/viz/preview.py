@@ -19,6 +19,7 @@ from mamihoi.body.skeleton import LEFT_MIDDLE, NUM_JOINTS, PARENTS, RIGHT_MIDDLE
 
 __all__ = ["PreviewPanel", "render_preview", "preview_faces", "panels_from_arrays"]
 
+_OBJECT_COLOUR = (0.95, 0.65, 0.25)
 _SIDES = {"left": (0.12, 0.35, 0.85), "right": (0.85, 0.2, 0.15), "centre": (0.35, 0.35, 0.35)}
 
 
@@ -57,21 +58,40 @@ class PreviewPanel:
             raise ValueError(f"PreviewPanel.contacts: expected [{frames}, 4], got {list(np.shape(self.contacts))}")
 
 
-def preview_faces(rest_vertices: np.ndarray, faces: np.ndarray, *, max_faces: int = 500) -> tuple[np.ndarray, np.ndarray]:
-    """Faces to draw: the mesh's own when it has at most ``max_faces``, else its convex hull's.
+def preview_faces(rest_vertices: np.ndarray, faces: np.ndarray, *, max_faces: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    """Faces to draw: the mesh's own when it has at most ``max_faces``, else a vertex-clustering decimation.
 
-    Returns ``(vertex_index [V'], faces [F', 3])``: the preview mesh uses ``vertices[:, vertex_index]``.
+    The decimation snaps vertices to a grid (coarser until at most ``max_faces`` faces remain), keeps one
+    original vertex per occupied cell and drops the faces that collapse. Winding is kept.
+
+    Returns ``(vertex_index [V'], faces [F', 3])``: the preview mesh is ``vertices[:, vertex_index]`` with
+    ``faces`` indexing into it.
     """
-    faces = np.asarray(faces)
+    vertices = np.asarray(rest_vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
     if len(faces) <= max_faces:
-        return np.arange(len(rest_vertices)), faces
-    from scipy.spatial import ConvexHull
-
-    hull = ConvexHull(np.asarray(rest_vertices, dtype=np.float64))
-    used = np.unique(hull.simplices)
-    remap = np.full(len(rest_vertices), -1)
+        return np.arange(len(vertices)), faces
+    low, extent = vertices.min(axis=0), float(np.ptp(vertices, axis=0).max()) or 1.0
+    for cells in (48, 32, 24, 16, 12, 8, 6, 4):
+        keys = np.floor((vertices - low) / (extent / cells)).astype(np.int64)
+        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        merged = inverse.reshape(-1)[faces]
+        keep = (merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2]) & (merged[:, 0] != merged[:, 2])
+        merged = np.unique(merged[keep], axis=0)
+        if len(merged) <= max_faces:
+            break
+    used = np.unique(merged)
+    remap = np.full(len(first), -1)
     remap[used] = np.arange(len(used))
-    return used, remap[hull.simplices]
+    return first[used], remap[merged]
+
+
+def _shade(triangles: np.ndarray) -> np.ndarray:
+    """Lambert-shaded RGB per triangle ``[F, 3, 3] -> [F, 3]`` (light from above, two-sided)."""
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    light = np.array([-0.4, -0.5, 0.77]) / np.linalg.norm([-0.4, -0.5, 0.77])
+    return np.clip((0.45 + 0.55 * np.abs(normal @ light))[:, None] * np.array(_OBJECT_COLOUR)[None], 0.0, 1.0)
 
 
 def _bone_path(joints: np.ndarray, bones: Sequence[tuple[int, int]]) -> np.ndarray:
@@ -106,11 +126,9 @@ def render_preview(
         panel_size: inches per panel. dpi: resolution. elevation, azimuth: camera angles in degrees.
     """
     import imageio.v3 as iio
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     if not panels:
         raise ValueError("render_preview: no panels")
@@ -122,43 +140,44 @@ def render_preview(
     if any(p.object_vertices is not None for p in panels) and faces is None:
         raise ValueError("render_preview: object vertices given without faces")
 
-    points = [p.joints.reshape(-1, 3)] + [p.object_vertices.reshape(-1, 3) for p in panels
-                                          if p.object_vertices is not None]
+    points = [p.joints.reshape(-1, 3) for p in panels]
+    points += [p.object_vertices.reshape(-1, 3) for p in panels if p.object_vertices is not None]
     cloud = np.concatenate(points)
     lo, hi = np.nanmin(cloud, axis=0), np.nanmax(cloud, axis=0)
     centre = (lo + hi) / 2
-    half = max(float(np.max(hi[:2] - lo[:2])) / 2 + 0.3, 1.0)
-    top = max(float(hi[2]) + 0.1, 2.0)
+    half = max(float(np.max(hi[:2] - lo[:2])) / 2 + 0.2, float(hi[2]) / 2 + 0.05, 1.0)
 
     bones = {side: [(PARENTS[j], j) for j in range(1, NUM_JOINTS) if _side(j) == side] for side in _SIDES}
-    figure = plt.figure(figsize=(panel_size * len(panels), panel_size), dpi=dpi)
+    figure = Figure(figsize=(panel_size * len(panels), panel_size), dpi=dpi)
+    canvas = FigureCanvasAgg(figure)
     heading = figure.suptitle(title, fontsize=8)
+    ticks = np.arange(np.ceil(-half / 0.5), np.floor(half / 0.5) + 1) * 0.5  # 0.5 m floor grid
+    floor = [((centre[0] + x, centre[1] - half, 0.0), (centre[0] + x, centre[1] + half, 0.0)) for x in ticks]
+    floor += [((centre[0] - half, centre[1] + y, 0.0), (centre[0] + half, centre[1] + y, 0.0)) for y in ticks]
     updates = []
     for column, panel in enumerate(panels):
         axis = figure.add_subplot(1, len(panels), column + 1, projection="3d")
-        axis.set_title(panel.title, fontsize=9)
+        axis.set_title(panel.title, fontsize=9, y=0.92)
         axis.view_init(elev=elevation, azim=azimuth)
         axis.set_xlim(centre[0] - half, centre[0] + half)
         axis.set_ylim(centre[1] - half, centre[1] + half)
-        axis.set_zlim(0.0, top)
-        axis.set_box_aspect((1.0, 1.0, top / (2 * half)))
-        axis.tick_params(labelsize=5)
-        grid = np.linspace(-half, half, 9)
-        for offset in grid:
-            axis.plot([centre[0] + offset] * 2, [centre[1] - half, centre[1] + half], [0, 0], color="0.85", lw=0.5)
-            axis.plot([centre[0] - half, centre[0] + half], [centre[1] + offset] * 2, [0, 0], color="0.85", lw=0.5)
+        axis.set_zlim(0.0, 2 * half)
+        axis.set_box_aspect((1.0, 1.0, 1.0))
+        axis.set_axis_off()
+        axis.add_collection3d(Line3DCollection(floor, colors=(0.75, 0.75, 0.75), linewidths=0.5))
         if waypoints is not None and len(waypoints):
             flat = ~np.isfinite(waypoints[:, 2])
             axis.scatter(waypoints[flat, 0], waypoints[flat, 1], np.zeros(flat.sum()), marker="x", color="k", s=18)
             axis.scatter(waypoints[~flat, 0], waypoints[~flat, 1], waypoints[~flat, 2], marker="o", color="k", s=10)
-        lines = {side: (axis.plot([], [], [], color=colour, lw=1.6)[0], _bone_path(panel.joints, bones[side]))
+        lines = {side: (axis.plot([], [], [], color=colour, lw=1.8)[0], _bone_path(panel.joints, bones[side]))
                  for side, colour in _SIDES.items()}
         hands = [axis.plot([], [], [], marker="o", ms=4, ls="", color="0.2")[0] for _ in range(2)]
         mesh = None
         if panel.object_vertices is not None:
-            mesh = Poly3DCollection([], facecolor=(0.95, 0.65, 0.2, 0.55), edgecolor=(0.5, 0.3, 0.1, 0.4), lw=0.3)
+            mesh = Poly3DCollection([], linewidths=0.0, alpha=0.9)
             axis.add_collection3d(mesh)
         updates.append((panel, lines, hands, mesh))
+    figure.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.93, wspace=0.0)
 
     images = []
     for t in range(0, frames, stride):
@@ -171,11 +190,12 @@ def render_preview(
                 touching = panel.contacts is not None and float(panel.contacts[t, side]) > 0.5
                 marker.set_color((0.1, 0.75, 0.2) if touching else (0.2, 0.2, 0.2))
             if mesh is not None:
-                mesh.set_verts(panel.object_vertices[t][faces])
+                triangles = panel.object_vertices[t][faces]
+                mesh.set_verts(triangles)
+                mesh.set_facecolor(_shade(triangles))
         heading.set_text(f"{title}  frame {t}/{frames - 1}".strip())
-        figure.canvas.draw()
-        images.append(np.asarray(figure.canvas.buffer_rgba())[..., :3].copy())
-    plt.close(figure)
+        canvas.draw()
+        images.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

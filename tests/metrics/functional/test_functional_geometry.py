@@ -40,31 +40,50 @@ def test_released_rotation_bug_applies_r_instead_of_r_transpose() -> None:
     assert not torch.allclose(buggy, correct)
 
 
-@pytest.mark.parametrize("chunk_elements", [7, 64, 1 << 20])
-def test_nearest_vertex_distance_matches_brute_force_with_padding(chunk_elements: int) -> None:
+@pytest.mark.parametrize(
+    ("backend", "chunk_elements", "grouped"),
+    [("brute", 7, False), ("brute", 64, True), ("brute", 1 << 20, False), ("kdtree", 0, False), ("kdtree", 0, True)],
+)
+def test_nearest_vertex_distance_matches_numpy_with_padding(backend: str, chunk_elements: int, grouped: bool) -> None:
     rng = np.random.default_rng(1)
     points = rng.normal(size=(3, 11, 3))
     vertices = rng.normal(size=(3, 9, 3))
     counts = [9, 4, 6]
     mask = np.arange(9)[None, :] < np.array(counts)[:, None]
+    if grouped:  # elements 0 and 2 share an object
+        vertices[2], counts[2] = vertices[0], counts[0]
+        mask[2] = mask[0]
     vertices[~mask] = 0.0  # padding at the origin must never be the nearest vertex
     expected = np.stack(
         [np.linalg.norm(points[b][:, None] - vertices[b, : counts[b]][None], axis=-1).min(1) for b in range(3)]
     )
+    groups = torch.tensor([0, 1, 0]) if grouped else None
     got = nearest_vertex_distance(
-        torch.from_numpy(points), torch.from_numpy(vertices), torch.from_numpy(mask), chunk_elements=chunk_elements
+        torch.from_numpy(points), torch.from_numpy(vertices), torch.from_numpy(mask), groups=groups,
+        backend=backend, chunk_elements=max(chunk_elements, 1),
     )
     np.testing.assert_allclose(got.numpy(), expected, rtol=0, atol=1e-12)
 
 
-def test_nearest_vertex_distance_is_exact_close_to_a_vertex() -> None:
+@pytest.mark.parametrize("backend", ["brute", "kdtree"])
+def test_nearest_vertex_distance_is_exact_close_to_a_vertex(backend: str) -> None:
     # coordinates ~1 m away from the origin, offsets of micrometres: matrix-multiply distances alone would be
     # off by ~1e-4 m in fp32; the recomputation keeps them exact
     far = 1.0 + torch.rand(1, 40, 3) + 0.1  # > 25 vertices: cdist switches to matrix-multiply mode
     vertices = torch.cat([torch.tensor([[[1.0, 1.0, 1.0]]]), far], dim=1)
     points = torch.tensor([[[1.0, 1.0, 1.0 + 3e-6], [1.0, 1.0 + 1e-3, 1.0]]])
-    got = nearest_vertex_distance(points, vertices)
+    got = nearest_vertex_distance(points, vertices, backend=backend)
     exact = torch.linalg.vector_norm(points.double() - vertices[:, :1].double(), dim=-1)  # the fp32 inputs
     torch.testing.assert_close(got.double(), exact, rtol=1e-6, atol=1e-12)
     plain = torch.cdist(points, vertices, compute_mode="use_mm_for_euclid_dist").amin(dim=-1)
     assert (plain.double() - exact).abs().max() > 100 * (got.double() - exact).abs().max()
+
+
+def test_auto_backend_agrees_with_brute_force_and_rejects_unknown_names() -> None:
+    torch.manual_seed(0)
+    points, vertices = torch.randn(2, 50, 3), torch.randn(2, 30, 3)
+    torch.testing.assert_close(
+        nearest_vertex_distance(points, vertices), nearest_vertex_distance(points, vertices, backend="brute")
+    )
+    with pytest.raises(ValueError, match="backend"):
+        nearest_vertex_distance(points, vertices, backend="faiss")  # type: ignore[arg-type]

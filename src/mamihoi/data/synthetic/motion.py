@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter1d, grey_erosion
 
 from mamihoi.body import rotations as R
 from mamihoi.body import skeleton as S
@@ -98,8 +98,10 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
     ankles = _lift3(np.moveaxis(ch.foot_xy, 0, 1), body.ankle_height + ch.foot_lift.T)  # [T, 2, 3]
     hips = torso_joints[:, [S.LEFT_HIP, S.RIGHT_HIP]]
     limit = body.max_root_height(hips, root[:, 2], ankles, stretch=_LEG_STRETCH)
-    lowered = np.minimum(root[:, 2], limit - 0.004)
-    smooth = np.minimum(gaussian_filter1d(lowered, sigma=2.0, mode="nearest"), limit)
+    # A smooth lower envelope of the allowed height: erode (min over +-6 frames), then blur; the final min is a
+    # safety net that is rarely active.
+    lowered = grey_erosion(np.minimum(root[:, 2], limit - 0.004), size=13, mode="nearest")
+    smooth = np.minimum(gaussian_filter1d(lowered, sigma=3.0, mode="nearest"), limit)
     shift = (smooth - root[:, 2])[:, None] * up
     root = root + shift
     torso_joints = torso_joints + shift[:, None, :]

@@ -14,7 +14,7 @@ from mamihoi.data.synthetic.body import BodyGeometry
 from mamihoi.data.synthetic.gait import Path, forward_of_heading
 from mamihoi.data.synthetic.ik import rot_z
 from mamihoi.data.synthetic.objects import Grasp, ObjectSpec
-from mamihoi.data.synthetic.posture import Placement, solve_carry, solve_pick
+from mamihoi.data.synthetic.posture import LIFT_XY_SPAN, LIFT_Z_SPAN, Placement, solve_carry, solve_pick
 from mamihoi.data.synthetic.timeline import Channels, Timeline
 
 __all__ = ["SequencePlan", "plan_sequence"]
@@ -77,7 +77,7 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
                  "pull": rng.uniform(0.26, 0.32)}[action] * s
     transport_slot = rng.uniform(0.55, 0.68) if action == "carry" else rng.uniform(0.62, 0.75)
     pick = solve_pick(body, spec, scale, grasp, walk_step=None if action == "carry" else walk_step)
-    carry = solve_carry(body, spec, scale, grasp, walk_step=walk_step) if action == "carry" else None
+    carry = solve_carry(body, spec, scale, grasp, pick, walk_step=walk_step) if action == "carry" else None
 
     object_yaw = float(rng.uniform(-np.pi, np.pi))
     object_xy = rng.uniform(-0.5, 0.5, size=2)
@@ -89,7 +89,7 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     start_dir = _rotate2(rng.uniform(-0.35, 0.35), to_pick / np.linalg.norm(to_pick))
     approach = Path(start_xy, pick_xy, start_dir, forward_of_heading(np.array(pick_yaw)))
 
-    approach_step, approach_slot = rng.uniform(0.5, 0.62) * s, rng.uniform(0.5, 0.6)
+    approach_step, approach_slot = rng.uniform(0.45, 0.56) * s, rng.uniform(0.5, 0.6)
     direction = forward_of_heading(np.array(pick_yaw)) * (-1.0 if action == "pull" else 1.0)
     length = rng.uniform(1.0, 2.2) * (0.8 if action == "pull" else 1.0)
     turn = float(rng.choice([0.0, 1.0, 1.0]) * rng.uniform(-np.pi / 2, np.pi / 2))
@@ -124,14 +124,19 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     tl.hand.add(reach0 + 0.1 * (reach1 - reach0), hands_off)
     tl.hand.add(reach1 - 1, 1.0)
     attach_start = reach1 - 1
-    tl.offset.add(attach_start, pick.offset)
+    tl.offset_xy.add(attach_start, pick.offset[:2])
+    tl.offset_z.add(attach_start, pick.offset[2])
     tl.stand(frames(durations["hold"]), "hold")
     if carry is not None:
         lift0, lift1 = tl.stand(frames(durations["lift"]), "lift")
         tl.posture.add(lift0, pick.posture)
         tl.posture.add(lift1, carry.posture)
-        tl.offset.add(lift0, pick.offset)
-        tl.offset.add(lift1, carry.offset)
+        span = lift1 - lift0
+        for keys, value_from, value_to, (a, b) in (
+                (tl.offset_z, pick.offset[2], carry.offset[2], LIFT_Z_SPAN),
+                (tl.offset_xy, pick.offset[:2], carry.offset[:2], LIFT_XY_SPAN)):
+            keys.add(lift0 + a * span, value_from)
+            keys.add(lift0 + b * span, value_to)
     transport_start = np.array([*tl.xy, tl.yaw])
     tl.walk(transport, frames(transport_steps * transport_slot), transport_steps, first_foot=int(rng.integers(2)),
             backward=action == "pull", name="transport")
@@ -140,8 +145,12 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
         put0, put1 = tl.stand(frames(durations["put"]), "put")
         tl.posture.add(put0, carry.posture)
         tl.posture.add(put1, pick.posture)
-        tl.offset.add(put0, carry.offset)
-        tl.offset.add(put1, pick.offset)
+        span = put1 - put0
+        for keys, value_from, value_to, (a, b) in (  # the lift played backwards
+                (tl.offset_z, carry.offset[2], pick.offset[2], LIFT_Z_SPAN),
+                (tl.offset_xy, carry.offset[:2], pick.offset[:2], LIFT_XY_SPAN)):
+            keys.add(put1 - b * span, value_from)
+            keys.add(put1 - a * span, value_to)
     release0, release1 = tl.stand(frames(durations["release"]), "release")
     tl.attach(attach_start, release0 + 1)
     tl.hand.add(release0, 1.0)

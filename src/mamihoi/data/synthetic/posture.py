@@ -17,10 +17,11 @@ import numpy as np
 
 from mamihoi.body import skeleton as S
 from mamihoi.data.synthetic.body import BodyGeometry
-from mamihoi.data.synthetic.ik import two_bone_ik
+from mamihoi.data.synthetic.ik import smoothstep, two_bone_ik
 from mamihoi.data.synthetic.objects import Grasp, ObjectSpec
 
-__all__ = ["Placement", "solve_pick", "solve_carry", "PlacementError", "TORSO_MARGINS"]
+__all__ = ["Placement", "solve_pick", "solve_carry", "PlacementError", "TORSO_MARGINS", "transition_offset",
+           "LIFT_Z_SPAN", "LIFT_XY_SPAN"]
 
 # Minimum object distance of body joints (metres): joints sit inside the flesh, so keep a margin.
 TORSO_MARGINS = {S.PELVIS: 0.13, S.SPINE1: 0.13, S.SPINE2: 0.13, S.SPINE3: 0.13, S.NECK: 0.08, S.HEAD: 0.11,
@@ -28,6 +29,31 @@ TORSO_MARGINS = {S.PELVIS: 0.13, S.SPINE1: 0.13, S.SPINE2: 0.13, S.SPINE3: 0.13,
 _KNEE_MARGIN = 0.07
 _REACH_MAX, _REACH_MIN = 0.93, 0.30
 _SHOULDERS = (16, 17)
+
+
+# Lifting raises the object first and brings it in later (putting down: out first, then down), as fractions
+# of the phase; the posture changes over the whole phase.
+LIFT_Z_SPAN = (0.0, 1.0)
+LIFT_XY_SPAN = (0.0, 1.0)
+_TRANSITION_SAMPLES = np.linspace(0.1, 0.9, 7)
+
+
+def _ease(alpha: np.ndarray, span: tuple[float, float]) -> np.ndarray:
+    return smoothstep((alpha - span[0]) / (span[1] - span[0]))
+
+
+def transition_offset(floor_offset: np.ndarray, carry_offset: np.ndarray, alpha: np.ndarray, *,
+                      lifting: bool) -> np.ndarray:
+    """Object offset at phase fraction ``alpha`` of a lift (floor -> carry) or a put-down (carry -> floor).
+
+    ``floor_offset``, ``carry_offset`` ``[..., 3]``, ``alpha [...]`` -> ``[..., 3]``.
+    """
+    alpha = np.asarray(alpha, np.float64)[..., None]
+    if not lifting:
+        alpha = 1.0 - alpha  # a put-down is a lift played backwards
+    w_xy, w_z = _ease(alpha, LIFT_XY_SPAN), _ease(alpha, LIFT_Z_SPAN)
+    delta = carry_offset - floor_offset
+    return floor_offset + delta * np.concatenate([w_xy, w_xy, w_z], axis=-1)
 
 
 class PlacementError(RuntimeError):
@@ -114,13 +140,20 @@ def _leg_zone_clear(spec: ObjectSpec, scale: float, offset: np.ndarray, step: fl
 
 def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, postures: np.ndarray,
             posture_index: np.ndarray, offset: np.ndarray, cost: np.ndarray, walk_step: float | None,
-            what: str) -> Placement:
+            what: str, lifted_from: Placement | None = None) -> Placement:
     """The cheapest candidate that passes reach, clearance and (when walking) leg-zone tests.
 
     ``postures [P, 5]`` (distinct postures), ``posture_index [C]``, ``offset [C, 3]``, ``cost [C]``. The
-    expensive tests run only on candidates cheaper than the best found so far, in cost order.
+    expensive tests run only on candidates cheaper than the best found so far, in cost order. With
+    ``lifted_from`` (the floor placement), the lift and put-down transitions between it and the candidate
+    must pass the reach and clearance tests too.
     """
     joints_p, _, knees_p = _pose_candidates(body, postures)
+    if lifted_from is not None:
+        weights = smoothstep(_TRANSITION_SAMPLES)
+        mid = lifted_from.posture + (postures[:, None] - lifted_from.posture) * weights[:, None]  # [P, A, 5]
+        joints_t, _, knees_t = (a.reshape(len(postures), len(weights), *a.shape[1:])
+                                for a in _pose_candidates(body, mid.reshape(-1, mid.shape[-1])))
     wrists = _wrists(body, grasp, scale, offset)
     ok = _reachable(body, joints_p[posture_index], wrists)
     candidates = np.flatnonzero(ok)
@@ -131,6 +164,13 @@ def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, po
         good = _clear(spec, scale, offset[chunk], joints_p[posture_index[chunk]], knees_p[posture_index[chunk]])
         if walk_step is not None:
             good &= _leg_zone_clear(spec, scale, offset[chunk], walk_step, body, _coarse_points(spec))
+        if lifted_from is not None:  # the put-down is the lift reversed: checking the lift covers both
+            path = transition_offset(lifted_from.offset, offset[chunk][:, None], _TRANSITION_SAMPLES, lifting=True)
+            j_t, k_t = joints_t[posture_index[chunk]], knees_t[posture_index[chunk]]
+            flat, j_flat, k_flat = path.reshape(-1, 3), j_t.reshape(-1, *j_t.shape[2:]), k_t.reshape(-1, 2, 3)
+            passed = _reachable(body, j_flat, _wrists(body, grasp, scale, flat)) & _clear(spec, scale, flat, j_flat,
+                                                                                           k_flat)
+            good &= passed.reshape(len(chunk), -1).all(axis=1)
         if good.any():
             best = chunk[int(np.argmax(good))]  # chunk is in cost order
             return Placement(offset[best], postures[posture_index[best]])
@@ -157,11 +197,11 @@ def solve_pick(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp,
     return _choose(body, spec, scale, grasp, postures, ui, offset, cost, walk_step, "pick")
 
 
-def solve_carry(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, *, walk_step: float,
-                preferred_wrist_height: float = 1.0) -> Placement:
+def solve_carry(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, pick: Placement, *,
+                walk_step: float, preferred_wrist_height: float = 1.0) -> Placement:
     """Carrying placement: object lifted off the floor in front of the body, reachable, clear of the torso
-    and of the walking legs; prefers wrists near ``preferred_wrist_height`` (scaled by body size), a close
-    object and little lean."""
+    and of the walking legs, also all along the lift from and the put-down to ``pick``; prefers wrists near
+    ``preferred_wrist_height`` (scaled by body size), a close object and little lean."""
     s = body.height_scale
     leans = np.linspace(0.0, 0.45, 4)
     lifts = np.array([spec.carry_lift]) if spec.carry_lift is not None else np.linspace(0.05, 1.0, 39) * s
@@ -171,4 +211,4 @@ def solve_carry(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp
     offset = np.stack([np.zeros_like(gg), _near_face_offset(spec, scale, gg), hh], axis=-1)
     wrist_height = hh + scale * grasp.points[:, 2].mean()
     cost = np.abs(wrist_height - preferred_wrist_height * s) + 0.5 * gg + 0.8 * leans[li]
-    return _choose(body, spec, scale, grasp, postures, li, offset, cost, walk_step, "carry")
+    return _choose(body, spec, scale, grasp, postures, li, offset, cost, walk_step, "carry", lifted_from=pick)

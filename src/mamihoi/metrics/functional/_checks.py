@@ -52,7 +52,9 @@ def check_mask(mask: Tensor, batch: int, frames: int, *, name: str = "mask") -> 
 
 def check_finite(name: str, x: Tensor, mask: Tensor) -> None:
     """Raise when ``x [B, T, ...]`` holds NaN or inf on a valid frame (padding may hold anything)."""
-    bad = ~torch.isfinite(x).reshape(x.shape[0], x.shape[1], -1).all(dim=-1) & mask
+    # x * 0 is 0 for finite values and NaN otherwise, so a frame's sum is 0 exactly when it is all finite
+    # (much cheaper than torch.isfinite on the CPU, and no overflow is possible)
+    bad = ((x * 0).reshape(x.shape[0], x.shape[1], -1).sum(dim=-1) != 0) & mask
     if bool(bad.any()):
         b, t = torch.nonzero(bad)[0].tolist()
         raise ValueError(f"{name}: non-finite values on valid frame {t} of sequence {b}")
@@ -60,6 +62,8 @@ def check_finite(name: str, x: Tensor, mask: Tensor) -> None:
 
 def zero_padding(x: Tensor, mask: Tensor) -> Tensor:
     """``x [B, T, ...]`` with padded frames set to 0, so padding values (even NaN) can never leak into sums."""
+    if bool(mask.all()):
+        return x
     view = mask.reshape(*mask.shape, *([1] * (x.dim() - 2)))
     return torch.where(view, x, torch.zeros((), dtype=x.dtype, device=x.device))
 

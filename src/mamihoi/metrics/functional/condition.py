@@ -15,7 +15,9 @@ from mamihoi.metrics.functional._checks import check_finite, check_float, check_
 WAYPOINT_FRAMES: tuple[int, ...] = (29, 59, 89)
 
 
-def _checked(pred_com: Tensor, target_com: Tensor, mask: Tensor) -> Tensor:
+def _checked(pred_com: Tensor, target_com: Tensor, mask: Tensor, validate_args: bool) -> Tensor:
+    if not validate_args:
+        return mask.sum(dim=1)
     check_float("pred_com", pred_com, (3,), batch_dims=2)
     check_same_shape("pred_com", pred_com, "target_com", target_com)
     lengths = check_mask(mask, pred_com.shape[0], pred_com.shape[1])
@@ -24,17 +26,20 @@ def _checked(pred_com: Tensor, target_com: Tensor, mask: Tensor) -> Tensor:
     return lengths
 
 
-def object_start_end_error(pred_com: Tensor, target_com: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+def object_start_end_error(
+    pred_com: Tensor, target_com: Tensor, mask: Tensor, *, validate_args: bool = True
+) -> tuple[Tensor, Tensor]:
     """Ts and Te: Euclidean object-COM error at the first and at the last valid frame.
 
     Args:
         pred_com, target_com: ``[B, T, 3]`` object centre of mass, metres.
         mask: ``[B, T]`` bool, valid frames (a prefix of each sequence).
+        validate_args: check shapes, dtypes, the mask and finiteness (skip only for pre-validated inputs).
 
     Returns:
         ``(start [B], end [B])`` in metres.
     """
-    lengths = _checked(pred_com, target_com, mask)
+    lengths = _checked(pred_com, target_com, mask, validate_args)
     batch = torch.arange(pred_com.shape[0], device=pred_com.device)
     start = torch.linalg.vector_norm(pred_com[:, 0] - target_com[:, 0], dim=-1)
     last = lengths - 1
@@ -43,7 +48,12 @@ def object_start_end_error(pred_com: Tensor, target_com: Tensor, mask: Tensor) -
 
 
 def waypoint_xy_error(
-    pred_com: Tensor, target_com: Tensor, mask: Tensor, *, frames: Sequence[int] = WAYPOINT_FRAMES
+    pred_com: Tensor,
+    target_com: Tensor,
+    mask: Tensor,
+    *,
+    frames: Sequence[int] = WAYPOINT_FRAMES,
+    validate_args: bool = True,
 ) -> tuple[Tensor, Tensor]:
     """Txy: mean horizontal (xy) object-COM error over the waypoint frames that lie inside the valid length.
 
@@ -51,12 +61,13 @@ def waypoint_xy_error(
         pred_com, target_com: ``[B, T, 3]`` metres.
         mask: ``[B, T]`` bool prefix mask.
         frames: the waypoint frame indices (the paper's 29, 59, 89).
+        validate_args: check the inputs (see :func:`object_start_end_error`).
 
     Returns:
         ``(error [B] metres, valid [B] bool)``; ``valid`` is False (and the error 0) for a sequence too short
         to contain any waypoint frame.
     """
-    lengths = _checked(pred_com, target_com, mask)
+    lengths = _checked(pred_com, target_com, mask, validate_args)
     if len(frames) == 0:
         raise ValueError("frames: expected at least one waypoint frame index")
     index = torch.as_tensor(list(frames), dtype=torch.long, device=pred_com.device)

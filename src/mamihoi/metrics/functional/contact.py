@@ -11,11 +11,43 @@ import torch
 from torch import Tensor
 
 from mamihoi.metrics.functional._checks import check_finite, check_float, check_mask, check_scale, zero_padding
-from mamihoi.metrics.functional.geometry import DEFAULT_CHUNK_ELEMENTS, nearest_vertex_distance, world_to_object
+from mamihoi.metrics.functional.geometry import (
+    DEFAULT_CHUNK_ELEMENTS,
+    NearestBackend,
+    nearest_vertex_distance,
+    world_to_object,
+)
 
 PAPER_CONTACT_THRESHOLD = 0.004
 REFERENCE_CONTACT_THRESHOLD = 0.05
 MIDDLE_FINGER_JOINTS: tuple[int, int] = (22, 23)
+
+
+def _check_distance_inputs(
+    hand_points: Tensor,
+    object_com: Tensor,
+    object_rot: Tensor,
+    object_scale: Tensor,
+    vertices: Tensor,
+    mask: Tensor,
+    vertex_mask: Tensor | None,
+) -> None:
+    check_float("hand_points", hand_points, (None, None, 3), batch_dims=2)
+    batch, frames = hand_points.shape[:2]
+    check_float("object_com", object_com, (3,), batch_dims=2)
+    check_float("object_rot", object_rot, (3, 3), batch_dims=2)
+    check_float("vertices", vertices, (None, 3), batch_dims=1)
+    for name, x in (("object_com", object_com), ("object_rot", object_rot)):
+        if tuple(x.shape[:2]) != (batch, frames):
+            raise ValueError(f"{name}: expected leading shape [{batch}, {frames}], got {list(x.shape[:2])}")
+    if vertices.shape[0] != batch:
+        raise ValueError(f"vertices: expected batch {batch}, got {vertices.shape[0]}")
+    if vertex_mask is not None and tuple(vertex_mask.shape) != tuple(vertices.shape[:2]):
+        raise ValueError(f"vertex_mask: expected shape {list(vertices.shape[:2])}, got {list(vertex_mask.shape)}")
+    check_scale("object_scale", object_scale, batch)
+    check_mask(mask, batch, frames)
+    for name, x in (("hand_points", hand_points), ("object_com", object_com), ("object_rot", object_rot)):
+        check_finite(name, x, mask)
 
 
 def hand_object_distance(
@@ -27,7 +59,10 @@ def hand_object_distance(
     mask: Tensor,
     *,
     vertex_mask: Tensor | None = None,
+    object_index: Tensor | None = None,
+    backend: NearestBackend = "auto",
     chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+    validate_args: bool = True,
 ) -> Tensor:
     """Per frame and hand, the distance from the hand's closest point to the closest object vertex.
 
@@ -40,27 +75,18 @@ def hand_object_distance(
         vertices: ``[B, V, 3]`` centred rest vertices ``v_rest - m`` (padded), object units.
         mask: ``[B, T]`` bool prefix mask.
         vertex_mask: ``[B, V]`` bool, True on real vertices.
+        object_index: ``[B]`` object ids (sequences with the same id share vertices), to build one k-d tree
+            per object; optional.
+        backend: nearest-vertex search, see :func:`~mamihoi.metrics.functional.geometry.nearest_vertex_distance`.
+        validate_args: check shapes, dtypes, the mask, scales and finiteness.
 
     Returns:
         ``[B, T, H]`` metres.
     """
-    check_float("hand_points", hand_points, (None, None, 3), batch_dims=2)
+    if validate_args:
+        _check_distance_inputs(hand_points, object_com, object_rot, object_scale, vertices, mask, vertex_mask)
     batch, frames, hands, per_hand, _ = hand_points.shape
-    check_float("object_com", object_com, (3,), batch_dims=2)
-    check_float("object_rot", object_rot, (3, 3), batch_dims=2)
-    check_float("vertices", vertices, (None, 3), batch_dims=1)
-    for name, x in (("object_com", object_com), ("object_rot", object_rot)):
-        if tuple(x.shape[:2]) != (batch, frames):
-            raise ValueError(f"{name}: expected leading shape [{batch}, {frames}], got {list(x.shape[:2])}")
-    if vertices.shape[0] != batch:
-        raise ValueError(f"vertices: expected batch {batch}, got {vertices.shape[0]}")
-    if vertex_mask is not None and tuple(vertex_mask.shape) != tuple(vertices.shape[:2]):
-        raise ValueError(f"vertex_mask: expected shape {list(vertices.shape[:2])}, got {list(vertex_mask.shape)}")
-    check_scale("object_scale", object_scale, batch)
-    lengths = check_mask(mask, batch, frames)
-    for name, x in (("hand_points", hand_points), ("object_com", object_com), ("object_rot", object_rot)):
-        check_finite(name, x, mask)
-
+    lengths = mask.sum(dim=1)
     rot = zero_padding(object_rot, mask)
     local = world_to_object(
         zero_padding(hand_points, mask).reshape(batch, frames, hands * per_hand, 3),
@@ -71,7 +97,9 @@ def hand_object_distance(
     # gather the valid frames of each sequence into one point list per sequence: [B, Tmax * H * P, 3]
     max_len = int(lengths.max()) if batch > 0 else 0
     local = local[:, :max_len].reshape(batch, -1, 3)
-    dist = nearest_vertex_distance(local, vertices.to(local), vertex_mask, chunk_elements=chunk_elements)
+    dist = nearest_vertex_distance(
+        local, vertices.to(local), vertex_mask, groups=object_index, backend=backend, chunk_elements=chunk_elements
+    )
     dist = dist.reshape(batch, max_len, hands, per_hand).amin(dim=-1) * object_scale[:, None, None]
     out = dist.new_zeros(batch, frames, hands)
     out[:, :max_len] = dist

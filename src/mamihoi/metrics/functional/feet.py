@@ -20,7 +20,9 @@ STATIC_TOE_STEP = 0.005  # metres per frame (0.15 m/s at 30 fps), the reference'
 FLOOR_QUANTILE = 0.1
 
 
-def _checked_joints(joints: Tensor, mask: Tensor) -> Tensor:
+def _checked_joints(joints: Tensor, mask: Tensor, validate_args: bool) -> Tensor:
+    if not validate_args:
+        return mask.sum(dim=1)
     check_float("joints", joints, (None, 3), batch_dims=2)
     lengths = check_mask(mask, joints.shape[0], joints.shape[1])
     check_finite("joints", joints, mask)
@@ -45,6 +47,7 @@ def estimate_floor_height(
     toe_joints: Sequence[int] = TOE_JOINTS,
     static_step: float = STATIC_TOE_STEP,
     quantile: float = FLOOR_QUANTILE,
+    validate_args: bool = True,
 ) -> Tensor:
     """Per-sequence floor height from the heights of static toes.
 
@@ -56,14 +59,15 @@ def estimate_floor_height(
     Args:
         joints: ``[B, T, J, 3]`` metres, z up.
         mask: ``[B, T]`` bool prefix mask.
+        validate_args: check shapes, dtypes, the mask and finiteness (skip only for pre-validated inputs).
 
     Returns:
         ``[B]`` floor heights, metres.
     """
-    lengths = _checked_joints(joints, mask)
+    lengths = _checked_joints(joints, mask, validate_args)
     if not 0.0 <= quantile <= 1.0:
         raise ValueError(f"quantile: expected a value in [0, 1], got {quantile}")
-    toes = zero_padding(joints, mask)[:, :, list(toe_joints)]  # [B, T, 2, 3]
+    toes = zero_padding(joints[:, :, list(toe_joints)], mask)  # [B, T, 2, 3]
     frames = joints.shape[1]
     if frames < 2:
         return torch.zeros(joints.shape[0], dtype=joints.dtype, device=joints.device)
@@ -85,6 +89,7 @@ def foot_sliding(
     *,
     foot_joints: Sequence[int] = SLIDING_JOINTS,
     height_thresholds: Sequence[float] = SLIDING_HEIGHTS,
+    validate_args: bool = True,
 ) -> Tensor:
     """FS: height-weighted horizontal sliding of the feet, averaged over the four foot joints.
 
@@ -94,16 +99,17 @@ def foot_sliding(
     Args:
         joints: ``[B, T, J, 3]`` metres, z up.
         mask: ``[B, T]`` bool prefix mask.
+        validate_args: check shapes, dtypes, the mask and finiteness (skip only for pre-validated inputs).
         floor_height: a float or ``[B]`` metres.
 
     Returns:
         ``[B]`` metres per frame (x100 for the paper's cm).
     """
-    lengths = _checked_joints(joints, mask)
+    lengths = _checked_joints(joints, mask, validate_args)
     if len(foot_joints) != len(height_thresholds) or len(foot_joints) == 0:
         raise ValueError("foot_joints and height_thresholds must be non-empty and of equal length")
     floor = _floor_tensor(floor_height, joints)
-    feet = zero_padding(joints, mask)[:, :, list(foot_joints)]  # [B, T, F, 3]
+    feet = zero_padding(joints[:, :, list(foot_joints)], mask)  # [B, T, F, 3]
     thresholds = torch.as_tensor(list(height_thresholds), dtype=joints.dtype, device=joints.device)
     height = feet[:, :-1, :, 2] - floor[:, None, None]  # h_t, [B, T-1, F]
     step = torch.linalg.vector_norm(feet[:, 1:, :, :2] - feet[:, :-1, :, :2], dim=-1)
@@ -115,20 +121,26 @@ def foot_sliding(
 
 
 def foot_height(
-    joints: Tensor, mask: Tensor, floor_height: Tensor | float, *, foot_joints: Sequence[int] = TOE_JOINTS
+    joints: Tensor,
+    mask: Tensor,
+    floor_height: Tensor | float,
+    *,
+    foot_joints: Sequence[int] = TOE_JOINTS,
+    validate_args: bool = True,
 ) -> Tensor:
     """Hfeet: mean height of the toe joints above the floor over valid frames (negative below the floor).
 
     Args:
         joints: ``[B, T, J, 3]`` metres, z up.
         mask: ``[B, T]`` bool prefix mask.
+        validate_args: check shapes, dtypes, the mask and finiteness (skip only for pre-validated inputs).
         floor_height: a float or ``[B]`` metres.
 
     Returns:
         ``[B]`` metres.
     """
-    lengths = _checked_joints(joints, mask)
+    lengths = _checked_joints(joints, mask, validate_args)
     floor = _floor_tensor(floor_height, joints)
-    z = zero_padding(joints, mask)[:, :, list(foot_joints), 2] - floor[:, None, None]  # [B, T, F]
+    z = zero_padding(joints[:, :, list(foot_joints), 2], mask) - floor[:, None, None]  # [B, T, F]
     z = torch.where(mask[:, :, None], z, torch.zeros_like(z))
     return z.sum(dim=(1, 2)) / (lengths.to(joints.dtype) * len(foot_joints))

@@ -7,10 +7,14 @@ back by ``s``: the object's vertices never have to be posed per frame.
 
 from __future__ import annotations
 
+from typing import Literal
+
+import numpy as np
 import torch
 from torch import Tensor
 
 DEFAULT_CHUNK_ELEMENTS = 1 << 23  # pairwise distances held in memory at once (~32 MB in fp32)
+NearestBackend = Literal["auto", "kdtree", "brute"]
 
 
 def world_to_object(
@@ -50,29 +54,64 @@ def nearest_vertex_distance(
     vertices: Tensor,
     vertex_mask: Tensor | None = None,
     *,
+    groups: Tensor | None = None,
+    backend: NearestBackend = "auto",
     chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
 ) -> Tensor:
-    """Distance from each point to its nearest vertex, per batch element, chunked over batch and points.
+    """Exact distance from each point to its nearest vertex of the same batch element.
 
-    The nearest vertex is found with one batched matrix multiply per chunk (``|y|^2 - 2 x.y``, the ``|x|^2``
-    term does not change the argmin); the distance to that vertex is then computed directly, so the result is
-    exact to float rounding even very close to a vertex.
+    Two exact backends: ``"kdtree"`` (scipy's cKDTree, one tree per distinct vertex set; the fast choice on
+    the CPU, O(log V) per point) and ``"brute"`` (batched matrix multiplies in chunks, the choice on GPUs).
+    ``"auto"`` picks the k-d tree for CPU tensors and brute force otherwise.
 
     Args:
         points: ``[B, N, 3]``.
         vertices: ``[B, V, 3]`` (padded).
         vertex_mask: ``[B, V]`` bool, True on real vertices; ``None`` means all are real.
+        groups: ``[B]`` integer ids; batch elements with the same id must have the same vertices (e.g. the
+            object index). Lets the k-d tree backend build one tree per object instead of one per element.
+        backend: ``"auto"``, ``"kdtree"`` or ``"brute"``.
+        chunk_elements: pairwise distances held in memory at once (brute force).
 
     Returns:
-        ``[B, N]`` distances (same units as the inputs).
+        ``[B, N]`` distances (same units and dtype as the inputs).
     """
+    if backend not in ("auto", "kdtree", "brute"):
+        raise ValueError(f"backend: expected 'auto', 'kdtree' or 'brute', got {backend!r}")
+    if vertices.shape[1] == 0:
+        raise ValueError("vertices: the object has no vertices")
+    if vertex_mask is not None and bool((vertex_mask.sum(dim=1) == 0).any()):
+        raise ValueError("vertex_mask: a batch element has no real vertex")
+    if points.shape[0] == 0 or points.shape[1] == 0:
+        return points.new_empty(points.shape[:2])
+    if backend == "kdtree" or (backend == "auto" and points.device.type == "cpu"):
+        return _kdtree_distance(points, vertices, vertex_mask, groups)
+    return _brute_distance(points, vertices, vertex_mask, chunk_elements)
+
+
+def _kdtree_distance(points: Tensor, vertices: Tensor, vertex_mask: Tensor | None, groups: Tensor | None) -> Tensor:
+    from scipy.spatial import cKDTree
+
+    ids = torch.arange(points.shape[0]) if groups is None else groups.detach().cpu()
+    query = points.detach().cpu().double().numpy()
+    verts = vertices.detach().cpu().double().numpy()
+    mask = None if vertex_mask is None else vertex_mask.detach().cpu().numpy()
+    out = np.empty(query.shape[:2])
+    workers = max(1, torch.get_num_threads())
+    for group in torch.unique(ids).tolist():  # one tree per distinct object
+        rows = (ids == group).nonzero().flatten().numpy()
+        first = rows[0]
+        tree = cKDTree(verts[first] if mask is None else verts[first][mask[first]])
+        out[rows] = tree.query(query[rows].reshape(-1, 3), workers=workers)[0].reshape(len(rows), -1)
+    return torch.from_numpy(out).to(device=points.device, dtype=points.dtype)
+
+
+def _brute_distance(points: Tensor, vertices: Tensor, vertex_mask: Tensor | None, chunk_elements: int) -> Tensor:
+    # argmin of |y|^2 - 2 x.y (|x|^2 does not change it) by one batched matmul per chunk, then the distance
+    # to the chosen vertex directly, which stays exact to rounding even very close to a vertex
     batch, count, _ = points.shape
     num_vertices = vertices.shape[1]
-    if num_vertices == 0:
-        raise ValueError("vertices: the object has no vertices")
     out = points.new_empty(batch, count)
-    if count == 0 or batch == 0:
-        return out
     squared = (vertices * vertices).sum(dim=-1)  # [B, V]
     if vertex_mask is not None:
         squared = squared.masked_fill(~vertex_mask, float("inf"))
@@ -84,7 +123,7 @@ def nearest_vertex_distance(
         bias = squared[b0 : b0 + b_step, None, :]
         for n0 in range(0, count, n_step):
             chunk = points[b0 : b0 + b_step, n0 : n0 + n_step]
-            nearest = torch.baddbmm(bias, chunk, verts_t, alpha=-2.0).argmin(dim=-1)  # [b, n]
+            nearest = torch.baddbmm(bias, chunk, verts_t, alpha=-2.0).min(dim=-1).indices  # [b, n]
             picked = torch.gather(verts, 1, nearest[..., None].expand(-1, -1, 3))
             out[b0 : b0 + b_step, n0 : n0 + n_step] = torch.linalg.vector_norm(chunk - picked, dim=-1)
     return out

@@ -1,0 +1,19 @@
+"""Synthetic human-object interaction data in the real FullBodyManipulation (OMOMO) on-disk format.
+
+``generate_dataset(root, num_sequences=64, seed=0)`` writes the pickles, object meshes, SDF grids, sentences and
+contact labels; every sequence is a person walking to an object, grasping it with both palms on its surface and
+carrying, pushing or pulling it along a path with turns before setting it down. Motions are built kinematically
+(footstep planning with pinned stance feet, two-bone IK for legs and arms) and stored as local axis-angle
+rotations that :func:`mamihoi.body.forward_kinematics` turns back into the synthesized joints.
+Command line: ``python -m mamihoi.data.synthetic --root DIR --sequences 64 --seed 0``.
+"""
+
+from mamihoi.data.synthetic.dataset import DatasetSummary, generate_dataset, generate_sequences
+from mamihoi.data.synthetic.objects import CATALOG, ObjectSpec, get_object, object_names
+from mamihoi.data.synthetic.sequence import GeneratedSequence, generate_sequence
+from mamihoi.data.synthetic.subjects import Subject, make_subject
+
+__all__ = [
+    "generate_dataset", "generate_sequences", "generate_sequence", "DatasetSummary", "GeneratedSequence",
+    "CATALOG", "ObjectSpec", "get_object", "object_names", "Subject", "make_subject",
+]

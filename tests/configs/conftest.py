@@ -1,0 +1,18 @@
+"""Fixtures of the config tests: the tiny dataset of the Lightning tests."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "lightning"))
+
+from _lt_fixtures import shared_dataset  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def cfg_root(tmp_path_factory) -> Path:
+    """The tiny synthetic dataset (8 sequences, caches built), shared with tests/lightning."""
+    return shared_dataset(tmp_path_factory)

@@ -1,0 +1,14 @@
+"""Diffusion tests run their tiny tensor ops on one thread (faster than two contended ones on CI's 2 cores)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

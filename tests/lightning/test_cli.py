@@ -1,0 +1,60 @@
+"""`mamihoi fit|test|predict` through LightningCLI: linked arguments, saved configs, clear errors, checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import yaml
+
+from _lt_fixtures import tiny_config
+from mamihoi.cli import main
+from mamihoi.viz.export import NPZ_KEYS
+
+
+def test_print_config_shows_linked_values(lt_root, tmp_path, capsys) -> None:
+    config = tiny_config(tmp_path / "c.yaml", lt_root)
+    assert main(["fit", "--config", str(config), "--print_config"]) == 0
+    printed = yaml.safe_load(capsys.readouterr().out)
+    assert printed["model"]["waypoint_frames"] == [8, 16, 24] == printed["data"]["waypoint_frames"]
+    assert printed["model"]["denoiser"]["init_args"]["max_frames"] == 32 == printed["data"]["window"]
+
+
+def test_unknown_key_wrong_type_and_missing_root_are_reported(lt_root, tmp_path, capsys) -> None:
+    config = str(tiny_config(tmp_path / "c.yaml", lt_root))
+    assert main(["fit", "--config", config, "--model.fk_wieght", "1"]) == 2
+    assert "fk_wieght" in capsys.readouterr().err
+    assert main(["fit", "--config", config, "--model.fk_weight", "heavy"]) == 2
+    assert "fk_weight" in capsys.readouterr().err
+    assert main(["fit", "--config", config, "--data.root", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere" in err and "python -m mamihoi.data.synthetic" in err
+
+
+def test_fit_test_predict_from_the_command_line(lt_root, tmp_path) -> None:
+    writer = {"class_path": "mamihoi.lightning.callbacks.HOIPredictionWriter",
+              "init_args": {"output_dir": str(tmp_path / "predict"), "preview": True, "max_previews": 1}}
+    metrics = {"class_path": "mamihoi.lightning.callbacks.MetricsWriter",
+               "init_args": {"output_dir": str(tmp_path / "metrics")}}
+    ema = {"class_path": "lightning.pytorch.callbacks.EMAWeightAveraging", "init_args": {"decay": 0.9}}
+    config = str(tiny_config(tmp_path / "c.yaml", lt_root, trainer={
+        "limit_val_batches": 1, "callbacks": [ema, writer, metrics]}))
+    assert main(["fit", "--config", config]) == 0
+    saved = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
+    assert saved["model"]["denoiser"]["init_args"]["dim"] == 32
+    checkpoint = next((tmp_path / "run" / "checkpoints").glob("*.ckpt"))
+    assert main(["fit", "--config", config]) == 0  # a rerun in the same folder overwrites config.yaml
+
+    assert main(["test", "--config", config, "--ckpt_path", str(checkpoint)]) == 0
+    table = (tmp_path / "metrics" / "metrics.md").read_text()
+    assert "test/Te_cm" in table and "test/CF1" in table
+
+    assert main(["predict", "--config", config, "--ckpt_path", str(checkpoint)]) == 0
+    written = sorted(p.name for p in (tmp_path / "predict").iterdir())
+    npz = [name for name in written if name.endswith(".npz")]
+    assert len(npz) == 4 and sum(name.endswith(".gif") for name in written) == 1
+    arrays = np.load(tmp_path / "predict" / npz[0])
+    assert set(arrays.files) == set(NPZ_KEYS) and arrays["global_jpos"].shape[1:] == (24, 3)
+
+    from mamihoi.lightning import HOIDiffusionModule
+
+    module = HOIDiffusionModule.load_from_checkpoint(checkpoint)  # rebuilt from the CLI's saved config
+    assert module.denoiser.hparams["dim"] == 32 and module.normalisation is not None

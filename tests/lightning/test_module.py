@@ -1,0 +1,148 @@
+"""HOIDiffusionModule: fit/validate/test, checkpoints (EMA, normalisation), fine-tuning adapters, sampling options."""
+
+from __future__ import annotations
+
+import lightning as L
+import pytest
+import torch
+from lightning.pytorch.callbacks import EMAWeightAveraging
+
+from _lt_fixtures import datamodule, tiny_denoiser
+from mamihoi.diffusion import DiffusionSampler
+from mamihoi.lightning import HOIDiffusionModule
+from mamihoi.metrics import COLUMNS
+
+FAST = DiffusionSampler(sampler="dpmpp", steps=3)
+
+
+def _trainer(tmp_path, **kwargs) -> L.Trainer:
+    options = {"accelerator": "cpu", "logger": False, "enable_progress_bar": False, "enable_model_summary": False,
+               "enable_checkpointing": False, "default_root_dir": str(tmp_path), "limit_val_batches": 2,
+               "callbacks": [EMAWeightAveraging(decay=0.9)], "num_sanity_val_steps": 0}
+    return L.Trainer(**{**options, **kwargs})
+
+
+def _module(variant: str = "full", **kwargs) -> HOIDiffusionModule:
+    options = {"val_sampler": FAST, "test_sampler": FAST, "sample_every_n_epochs": 1, "waypoint_frames": (8, 16, 24)}
+    return HOIDiffusionModule(tiny_denoiser(variant), **{**options, **kwargs})
+
+
+@pytest.fixture(scope="module")
+def fitted(lt_root, tmp_path_factory):
+    """(module, datamodule, checkpoint path) after one short epoch with EMA and validation sampling."""
+    torch.manual_seed(0)
+    folder = tmp_path_factory.mktemp("fitted")
+    dm, module = datamodule(lt_root), _module()
+    trainer = _trainer(folder, max_epochs=1, limit_train_batches=3)
+    trainer.fit(module, dm)
+    path = folder / "model.ckpt"
+    trainer.save_checkpoint(path)
+    return module, dm, path, dict(trainer.callback_metrics)
+
+
+def test_validation_logs_losses_and_sampled_metrics(fitted) -> None:
+    _, dm, _, metrics = fitted
+    assert {"val/loss", "val/loss_simple", "val/loss_contact", "val/loss_fk", "val/loss_object_points"} <= set(metrics)
+    assert all(f"val/{column}" in metrics for column in COLUMNS)
+    assert all(torch.isfinite(metrics[f"val/{column}"]) for column in COLUMNS)
+    assert metrics["val/sampled_windows"] == min(len(dm.datasets["val"]), dm.eval_batch_size)
+
+
+def test_checkpoint_holds_ema_weights_and_statistics(fitted) -> None:
+    module, dm, path, _ = fitted
+    checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    stats = dm.representation.stats
+    saved = checkpoint["mamihoi"]["normalisation"]
+    assert torch.equal(torch.tensor(saved["min"]), stats.min) and torch.equal(torch.tensor(saved["max"]), stats.max)
+    assert not any(key.startswith("_representation") for key in checkpoint["state_dict"])
+    ema, current = checkpoint["state_dict"], checkpoint["current_model_state"]
+    assert any(not torch.equal(ema[k], current[k]) for k in ema if k.startswith("denoiser.")) or \
+        all(torch.equal(ema[k], module.state_dict()[k]) for k in ema)  # after fit the EMA was copied in
+
+
+def test_load_from_checkpoint_rebuilds_and_samples_identically(fitted) -> None:
+    module, dm, path, _ = fitted
+    loaded = HOIDiffusionModule.load_from_checkpoint(path, map_location="cpu")
+    checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    for key, value in loaded.state_dict().items():
+        assert torch.equal(value, checkpoint["state_dict"][key]), key
+    assert loaded.denoiser.hparams == module.denoiser.hparams
+    assert loaded.val_sampler.options == module.val_sampler.options
+    assert torch.equal(loaded.normalisation.max, dm.representation.stats.max)
+    batch = next(iter(dm.test_dataloader()))
+    module.load_state_dict(loaded.state_dict())
+    torch.testing.assert_close(loaded.sample(batch, FAST, batch_idx=3), module.sample(batch, FAST, batch_idx=3),
+                               rtol=0, atol=0)
+
+
+def test_test_logs_every_paper_column(fitted, tmp_path) -> None:
+    module, dm, _, _ = fitted
+    trainer = _trainer(tmp_path, callbacks=[])
+    results = trainer.test(module, dm, verbose=False)[0]
+    assert [k for k in results if k.startswith("test/")] == [f"test/{c}" for c in COLUMNS]
+
+
+def test_inpainting_imposes_the_conditions(fitted) -> None:
+    module, dm, _, _ = fitted
+    module.hparams.inpaint_conditions = True
+    try:
+        batch = next(iter(dm.test_dataloader()))
+        x0 = module.sample(batch, FAST)
+    finally:
+        module.hparams.inpaint_conditions = False
+    given = batch["cond_mask"] & batch["mask"][..., None]
+    assert given.any()
+    torch.testing.assert_close(x0[given], batch["cond"][given], rtol=0, atol=0)
+
+
+def test_guidance_reaches_the_sampler(fitted, monkeypatch) -> None:
+    from mamihoi.diffusion import FeetOnFloorGuidance, HandObjectContactGuidance
+
+    module, dm, _, _ = fitted
+    seen = {}
+
+    def spy(model, conditions, shape, **kwargs):
+        seen.update(kwargs)
+        return torch.zeros(shape)
+
+    monkeypatch.setattr(DiffusionSampler, "__call__", lambda self, *a, **k: spy(*a, **{**self.options, **k}))
+    module.guidance = ["hand_contact", "feet_on_floor"]
+    try:
+        module.sample(next(iter(dm.test_dataloader())), FAST, guided=True)
+    finally:
+        module.guidance = []
+    assert [type(g) for g in seen["guidance"]] == [HandObjectContactGuidance, FeetOnFloorGuidance]
+
+
+def test_finetune_adapters_from_a_baseline(lt_root, tmp_path) -> None:
+    dm = datamodule(lt_root)
+    baseline = _module("baseline", sample_every_n_epochs=0)
+    _trainer(tmp_path / "base", max_steps=2, limit_val_batches=0).fit(baseline, dm)
+    checkpoint = tmp_path / "baseline.ckpt"
+    torch.save({"state_dict": baseline.state_dict(), "mamihoi": {"normalisation": baseline.normalisation.to_dict()}},
+               checkpoint)
+    full = _module("full", sample_every_n_epochs=0, init_from_baseline=str(checkpoint), train_only_adapters=True)
+    initial_adapters = {k: v.clone() for k, v in full.denoiser.state_dict().items() if k.startswith(("kha", "gapa"))}
+    _trainer(tmp_path / "full", max_steps=3, limit_val_batches=0, callbacks=[]).fit(full, dm)
+    base_state = baseline.denoiser.state_dict()
+    for key, value in full.denoiser.state_dict().items():
+        if key.startswith(("kha.", "gapa.", "bps_to_geometry.")):
+            continue
+        assert torch.equal(value, base_state[key]), f"{key} changed although the backbone is frozen"
+    assert not any(p.requires_grad for n, p in full.denoiser.named_parameters() if n.startswith("backbone."))
+    changed = [k for k, v in full.denoiser.state_dict().items() if k in initial_adapters
+               and not torch.equal(v, initial_adapters[k])]
+    assert any(k.startswith("kha.zero_linears") for k in changed)
+
+
+def test_bad_arguments_and_mismatched_data_are_named(lt_root) -> None:
+    with pytest.raises(ValueError, match="guidance"):
+        HOIDiffusionModule(tiny_denoiser(), guidance=["gravity"])
+    with pytest.raises(ValueError, match="num_train_timesteps"):
+        HOIDiffusionModule(tiny_denoiser(), num_train_timesteps=100)
+    module = HOIDiffusionModule(tiny_denoiser(text_dim=16))
+    batch = next(iter(datamodule(lt_root).test_dataloader()))
+    with pytest.raises(ValueError, match="text_dim=16"):
+        module._check_batch(batch)
+    with pytest.raises(RuntimeError, match="normalisation"):
+        _ = module.representation

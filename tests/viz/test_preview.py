@@ -1,0 +1,86 @@
+"""Animated previews: frame count, content, argument checks, atomic writing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mamihoi.body.skeleton import rest_pose_joints
+from mamihoi.viz.preview import PreviewPanel, preview_faces, render_preview
+
+
+def _walk(frames: int, offset: float = 0.0) -> np.ndarray:
+    joints = rest_pose_joints().numpy() + np.array([0.0, 0.0, 0.96])
+    steps = np.linspace(0.0, 1.0, frames)[:, None, None] * np.array([1.0, 0.0, 0.0])
+    return (joints[None] + steps + np.array([0.0, offset, 0.0])).astype(np.float32)
+
+
+def _box(frames: int):
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.4, 0.3, 0.5))
+    verts = np.stack([np.asarray(box.vertices) + [0.5 + 0.01 * t, -0.5, 0.25] for t in range(frames)])
+    return verts, np.asarray(box.faces)
+
+
+def test_gif_has_one_image_per_drawn_frame_and_shows_content(tmp_path) -> None:
+    import imageio.v3 as iio
+
+    verts, faces = _box(9)
+    contacts = np.zeros((9, 4))
+    contacts[4:, 0] = 1.0
+    panels = [PreviewPanel("sample", _walk(9), verts, contacts), PreviewPanel("ground truth", _walk(9, 0.5), verts)]
+    waypoints = np.array([[0.5, -0.5, 0.25], [0.6, -0.5, np.nan], [0.6, -0.5, 0.25]])
+    path = render_preview(tmp_path / "p.gif", panels, faces=faces, waypoints=waypoints, stride=4, dpi=40)
+    images = iio.imread(path, index=None)
+    assert images.shape[0] == 3  # frames 0, 4, 8
+    assert images.shape[2] == 2 * images.shape[1]  # two square panels side by side
+    # the skeleton's blue / red bones and the orange object are drawn (not a blank canvas)
+    pixels = images[0].reshape(-1, 3).astype(int)
+    blue = ((pixels[:, 2] > 150) & (pixels[:, 0] < 100)).sum()
+    orange = ((pixels[:, 0] > 180) & (pixels[:, 2] < 120) & (pixels[:, 1] > 80)).sum()
+    assert blue > 20 and orange > 20
+    assert not np.array_equal(images[0], images[2])  # the person walks
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.gif"]
+
+
+def test_preview_argument_checks(tmp_path) -> None:
+    verts, faces = _box(4)
+    with pytest.raises(ValueError, match="joints"):
+        PreviewPanel("x", np.zeros((4, 22, 3)))
+    with pytest.raises(ValueError, match="object_vertices"):
+        PreviewPanel("x", _walk(4), verts[:3])
+    with pytest.raises(ValueError, match="differ in length"):
+        render_preview(tmp_path / "p.gif", [PreviewPanel("a", _walk(4)), PreviewPanel("b", _walk(5))])
+    with pytest.raises(ValueError, match="without faces"):
+        render_preview(tmp_path / "p.gif", [PreviewPanel("a", _walk(4), verts)])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_write_leaves_no_file(tmp_path, monkeypatch) -> None:
+    import imageio.v3 as iio
+
+    def broken(path, images, **kwargs):
+        open(path, "wb").write(b"GIF89a-partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(iio, "imwrite", broken)
+    with pytest.raises(KeyboardInterrupt):
+        render_preview(tmp_path / "p.gif", [PreviewPanel("a", _walk(2))], dpi=30)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_preview_faces_decimates_large_meshes() -> None:
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)  # 1280 faces
+    vertices, faces = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    index, same = preview_faces(vertices, faces, max_faces=len(faces))
+    assert np.array_equal(same, faces) and np.array_equal(index, np.arange(len(vertices)))
+    index, small = preview_faces(vertices, faces, max_faces=300)
+    assert 20 < len(small) <= 300 and small.min() >= 0 and small.max() == len(index) - 1
+    assert len(np.unique(index)) == len(index) and index.max() < len(vertices)
+    kept = vertices[index]  # original vertices: still on the unit sphere, still spanning it
+    np.testing.assert_allclose(np.linalg.norm(kept, axis=1), 1.0, atol=1e-6)
+    assert np.ptp(kept, axis=0).min() > 1.6
+    assert (small[:, 0] != small[:, 1]).all() and (small[:, 1] != small[:, 2]).all()
