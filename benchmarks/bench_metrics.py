@@ -33,12 +33,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sequences", type=int, default=1000)
     parser.add_argument("--frames", type=int, default=120)
-    parser.add_argument("--points-per-hand", type=int, default=16)
+    parser.add_argument("--points-per-hand", type=int, default=8, help="8 = the proxy point count")
     parser.add_argument("--batch-size", type=int, default=100, help="sequences per update() call")
     parser.add_argument("--loop-sequences", type=int, default=10, help="subset run by the per-frame loop")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (1: both implementations on one core, robust on shared machines)")
     args = parser.parse_args()
 
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     start = time.perf_counter()
     library = box_library(subdivisions=3, grid_dim=64, names=("box",))

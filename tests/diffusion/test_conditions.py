@@ -56,8 +56,9 @@ def test_sample_dropout_probabilities() -> None:
     draws = sample_dropout(20000, {"text": 0.3, "waypoints": 0.7}, generator=g)
     assert abs(draws["text"].float().mean().item() - 0.3) < 0.02
     assert abs(draws["waypoints"].float().mean().item() - 0.7) < 0.02
-    again = sample_dropout(16, {"text": 0.5}, generator=torch.Generator().manual_seed(3))
-    assert torch.equal(again["text"], sample_dropout(16, {"text": 0.5}, generator=torch.Generator().manual_seed(3))["text"])
+    first = sample_dropout(16, {"text": 0.5}, generator=torch.Generator().manual_seed(3))
+    second = sample_dropout(16, {"text": 0.5}, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(first["text"], second["text"])
     with pytest.raises(ValueError, match="must be in"):
         sample_dropout(4, {"text": 1.5})
     assert set(CONDITION_GROUPS) == {"text", "geometry", "waypoints"}

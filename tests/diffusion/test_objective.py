@@ -93,8 +93,10 @@ def test_padding_does_not_change_the_loss() -> None:
     for key, value in batch.items():
         if value.ndim >= 2 and value.shape[1] == 8 and key not in ("bps", "rest_offsets", "object_points"):
             extra = torch.zeros(value.shape[0], 4, *value.shape[2:], dtype=value.dtype)
-            if key != "mask":
-                extra = (torch.rand_like(extra.float()) > 0.5) if value.dtype == torch.bool else 50 * torch.randn_like(extra)
+            if key != "mask" and value.dtype == torch.bool:
+                extra = torch.rand_like(extra.float()) > 0.5
+            elif key != "mask":
+                extra = 50 * torch.randn_like(extra)
             value = torch.cat([value, extra], dim=1)
         padded[key] = value
     padded["motion"][1, 5:] = 77.0  # garbage on frames the mask already excludes

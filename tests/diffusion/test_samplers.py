@@ -234,3 +234,5 @@ def test_bad_sampling_input_is_named(setup) -> None:
         sample(model, conditions, SHAPE, known=torch.zeros(SHAPE), known_mask=torch.zeros(SHAPE))
     with pytest.raises(ValueError, match="unknown condition group"):
         sample(model, conditions, SHAPE, guidance_scale=2.0, cfg_groups=["style"])
+    with pytest.raises(ValueError, match="needs at least one condition group"):
+        sample(model, conditions, SHAPE, guidance_scale=2.0, cfg_groups=())

@@ -82,7 +82,7 @@ def tiny_config(path: Path, root: Path, *, variant: str = "full", trainer: dict 
             "accelerator": "cpu", "devices": 1, "max_steps": 2, "logger": False, "enable_progress_bar": False,
             "enable_model_summary": False, "default_root_dir": str(path.parent / "run"),
             "callbacks": [{"class_path": "lightning.pytorch.callbacks.EMAWeightAveraging",
-                           "init_args": {"decay": 0.9}}],
+                           "init_args": {"decay": 0.9, "use_buffers": False}}],
             **(trainer or {}),
         },
         "model": {

@@ -50,24 +50,19 @@ def test_interrupted_predict_leaves_no_half_written_files(lt_root, tmp_path, mon
     def fail_on_second_batch(self, *args, **kwargs):
         calls.append(1)
         if len(calls) == 2:
-            raise KeyboardInterrupt("stopped by the user")
+            raise RuntimeError("machine lost")
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(HOIDiffusionModule, "sample", fail_on_second_batch)
-    from mamihoi.viz import preview
-
-    def preview_dies(path, *args, **kwargs):  # the first window's preview is killed mid-write
-        open(str(path) + ".tmp-by-test", "wb").close()
-        raise KeyboardInterrupt("killed while rendering")
-
     out = tmp_path / "out"
-    writer = HOIPredictionWriter(str(out), preview=True)
-    monkeypatch.setattr(preview, "render_preview", preview_dies)
-    with pytest.raises((KeyboardInterrupt, SystemExit)):
-        _predict(lt_root, tmp_path, writer)
-    files = sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp-by-test"))
-    assert len(files) == 1 and files[0].endswith(".npz")  # the first window's npz, complete
-    assert set(np.load(out / files[0]).files) == set(NPZ_KEYS)
+    with pytest.raises(RuntimeError, match="machine lost"):
+        _predict(lt_root, tmp_path, HOIPredictionWriter(str(out), preview=True, preview_stride=10))
+    files = sorted(p.name for p in out.iterdir())
+    assert len(files) == 2 and files[0].endswith(".gif") and files[1].endswith(".npz")  # window 1, complete
+    assert set(np.load(out / files[1]).files) == set(NPZ_KEYS)
+    import imageio.v3 as iio
+
+    assert iio.imread(out / files[0], index=None).ndim == 4
 
 
 def test_metrics_writer_and_table(tmp_path) -> None:

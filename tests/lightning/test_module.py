@@ -18,7 +18,7 @@ FAST = DiffusionSampler(sampler="dpmpp", steps=3)
 def _trainer(tmp_path, **kwargs) -> L.Trainer:
     options = {"accelerator": "cpu", "logger": False, "enable_progress_bar": False, "enable_model_summary": False,
                "enable_checkpointing": False, "default_root_dir": str(tmp_path), "limit_val_batches": 2,
-               "callbacks": [EMAWeightAveraging(decay=0.9)], "num_sanity_val_steps": 0}
+               "callbacks": [EMAWeightAveraging(decay=0.9, use_buffers=False)], "num_sanity_val_steps": 0}
     return L.Trainer(**{**options, **kwargs})
 
 

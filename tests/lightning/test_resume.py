@@ -18,7 +18,7 @@ def _run(root, folder, *, max_steps: int, ckpt_path=None) -> L.Trainer:
     trainer = L.Trainer(accelerator="cpu", max_steps=max_steps, limit_train_batches=2, limit_val_batches=0,
                         logger=False, enable_progress_bar=False, enable_model_summary=False,
                         default_root_dir=str(folder), deterministic=True,
-                        callbacks=[EMAWeightAveraging(decay=0.8),
+                        callbacks=[EMAWeightAveraging(decay=0.8, use_buffers=False),
                                    ModelCheckpoint(dirpath=folder, filename="{step}", every_n_train_steps=2,
                                                    save_top_k=-1)])
     trainer.fit(module, dm, ckpt_path=ckpt_path)

@@ -23,9 +23,8 @@ CONDITION_GROUPS: dict[str, tuple[str, ...]] = {
 
 def conditions_from_batch(batch: Mapping[str, object]) -> dict[str, Tensor]:
     """The denoiser conditions held by a batch (the keys of :data:`CONDITION_KEYS` that it has)."""
-    missing = [k for k in ("mask",) if k not in batch]
-    if missing:
-        raise KeyError(f"batch lacks the condition key(s) {missing}; it has {sorted(batch)}")
+    if "mask" not in batch:
+        raise KeyError(f"batch lacks the condition key 'mask' (valid frames); it has {sorted(batch)}")
     return {k: batch[k] for k in CONDITION_KEYS if k in batch}  # type: ignore[misc]
 
 

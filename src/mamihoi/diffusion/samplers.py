@@ -166,6 +166,9 @@ def sample(
     scheduler = make_sampling_scheduler(sampler, steps, num_train_timesteps=num_train_timesteps, device=device)
     noiser = make_train_scheduler(num_train_timesteps)
     groups = tuple(CONDITION_GROUPS) if cfg_groups is None else check_groups(cfg_groups)
+    if guidance_scale != 1.0 and not groups:
+        raise ValueError("guidance_scale != 1 needs at least one condition group in cfg_groups to drop, got none "
+                         "(a model trained without condition dropout has no unconditional branch)")
     null = null_conditions(conditions, groups) if guidance_scale != 1.0 else None
     clamp_mask = channel_mask(clamp_channels, dim).to(device) if clamp else None
     if known is not None and known_mask is not None:

@@ -14,7 +14,7 @@ from mamihoi.data.synthetic.body import BodyGeometry
 from mamihoi.data.synthetic.gait import Path, forward_of_heading
 from mamihoi.data.synthetic.ik import rot_z
 from mamihoi.data.synthetic.objects import Grasp, ObjectSpec
-from mamihoi.data.synthetic.posture import LIFT_XY_SPAN, LIFT_Z_SPAN, Placement, solve_carry, solve_pick
+from mamihoi.data.synthetic.posture import LIFT_VIA, LiftPlan, Placement, solve_lift, solve_pick
 from mamihoi.data.synthetic.timeline import Channels, Timeline
 
 __all__ = ["SequencePlan", "plan_sequence"]
@@ -26,7 +26,8 @@ class SequencePlan:
 
     Attributes:
         spec, action, scale, grasp: the object, the action, ``obj_scale`` and the hands' grasp.
-        pick, carry: placements on the floor and while carrying (``None`` unless ``action == "carry"``).
+        pick: placement holding the object on the floor; lift: the lift keyframes (``None`` unless
+            ``action == "carry"``).
         object_xy, object_yaw: the object's initial floor position ``[2]`` and yaw.
         channels: the per-frame control channels.
         transport_start, transport_end: body ``(x, y, yaw)`` when the object starts / stops moving.
@@ -38,7 +39,7 @@ class SequencePlan:
     scale: float
     grasp: Grasp
     pick: Placement
-    carry: Placement | None
+    lift: LiftPlan | None
     object_xy: np.ndarray
     object_yaw: float
     channels: Channels
@@ -77,7 +78,7 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
                  "pull": rng.uniform(0.26, 0.32)}[action] * s
     transport_slot = rng.uniform(0.55, 0.68) if action == "carry" else rng.uniform(0.62, 0.75)
     pick = solve_pick(body, spec, scale, grasp, walk_step=None if action == "carry" else walk_step)
-    carry = solve_carry(body, spec, scale, grasp, pick, walk_step=walk_step) if action == "carry" else None
+    lift = solve_lift(body, spec, scale, grasp, pick, walk_step=walk_step) if action == "carry" else None
 
     object_yaw = float(rng.uniform(-np.pi, np.pi))
     object_xy = rng.uniform(-0.5, 0.5, size=2)
@@ -95,7 +96,7 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     turn = float(rng.choice([0.0, 1.0, 1.0]) * rng.uniform(-np.pi / 2, np.pi / 2))
     durations = {
         "idle_start": rng.uniform(0.3, 0.6), "reach": rng.uniform(0.9, 1.2), "hold": rng.uniform(0.1, 0.25),
-        "lift": rng.uniform(0.9, 1.15), "put": rng.uniform(0.9, 1.15), "release": rng.uniform(0.7, 0.95),
+        "lift": rng.uniform(1.2, 1.5), "put": rng.uniform(1.2, 1.5), "release": rng.uniform(0.7, 0.95),
         "idle_end": rng.uniform(0.3, 0.6),
     }
     fixed = sum(durations.values()) - (0.0 if action == "carry" else durations["lift"] + durations["put"])
@@ -124,33 +125,24 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     tl.hand.add(reach0 + 0.1 * (reach1 - reach0), hands_off)
     tl.hand.add(reach1 - 1, 1.0)
     attach_start = reach1 - 1
-    tl.offset_xy.add(attach_start, pick.offset[:2])
-    tl.offset_z.add(attach_start, pick.offset[2])
+    tl.offset.add(attach_start, pick.offset)
     tl.stand(frames(durations["hold"]), "hold")
-    if carry is not None:
+    if lift is not None:
         lift0, lift1 = tl.stand(frames(durations["lift"]), "lift")
-        tl.posture.add(lift0, pick.posture)
-        tl.posture.add(lift1, carry.posture)
-        span = lift1 - lift0
-        for keys, value_from, value_to, (a, b) in (
-                (tl.offset_z, pick.offset[2], carry.offset[2], LIFT_Z_SPAN),
-                (tl.offset_xy, pick.offset[:2], carry.offset[:2], LIFT_XY_SPAN)):
-            keys.add(lift0 + a * span, value_from)
-            keys.add(lift0 + b * span, value_to)
+        via_frame = lift0 + LIFT_VIA * (lift1 - lift0)
+        for frame, placement in ((lift0, pick), (via_frame, lift.via), (lift1, lift.carry)):
+            tl.posture.add(frame, placement.posture)
+            tl.offset.add(frame, placement.offset)
     transport_start = np.array([*tl.xy, tl.yaw])
     tl.walk(transport, frames(transport_steps * transport_slot), transport_steps, first_foot=int(rng.integers(2)),
             backward=action == "pull", name="transport")
     transport_end = np.array([*tl.xy, tl.yaw])
-    if carry is not None:
+    if lift is not None:
         put0, put1 = tl.stand(frames(durations["put"]), "put")
-        tl.posture.add(put0, carry.posture)
-        tl.posture.add(put1, pick.posture)
-        span = put1 - put0
-        for keys, value_from, value_to, (a, b) in (  # the lift played backwards
-                (tl.offset_z, carry.offset[2], pick.offset[2], LIFT_Z_SPAN),
-                (tl.offset_xy, carry.offset[:2], pick.offset[:2], LIFT_XY_SPAN)):
-            keys.add(put1 - b * span, value_from)
-            keys.add(put1 - a * span, value_to)
+        via_frame = put1 - LIFT_VIA * (put1 - put0)  # the lift played backwards
+        for frame, placement in ((put0, lift.carry), (via_frame, lift.via), (put1, pick)):
+            tl.posture.add(frame, placement.posture)
+            tl.offset.add(frame, placement.offset)
     release0, release1 = tl.stand(frames(durations["release"]), "release")
     tl.attach(attach_start, release0 + 1)
     tl.hand.add(release0, 1.0)
@@ -158,6 +150,6 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     tl.posture.add(release0, pick.posture)
     tl.posture.add(release1, zero)
     tl.stand(frames(durations["idle_end"]), "idle_end")
-    return SequencePlan(spec=spec, action=action, scale=scale, grasp=grasp, pick=pick, carry=carry,
+    return SequencePlan(spec=spec, action=action, scale=scale, grasp=grasp, pick=pick, lift=lift,
                         object_xy=object_xy, object_yaw=object_yaw, channels=tl.channels(),
                         transport_start=transport_start, transport_end=transport_end, fps=fps)

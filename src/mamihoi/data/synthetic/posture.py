@@ -3,9 +3,11 @@
 A :class:`Placement` fixes the object relative to the body frame (object rest axes = body frame axes, the
 object's rest origin at ``offset``) and the body's posture while holding it. :func:`solve_pick` finds the
 least-bent posture and closest stance from which both hands reach their grasps with the object on the floor;
-:func:`solve_carry` chooses a carrying height, distance and slight lean. Both reject candidates where a torso
-joint or knee comes closer to the object than a flesh margin, or (for walking) where the object would meet
-the swinging legs.
+:func:`solve_lift` chooses a carrying height, distance and slight lean, and a via point of the lift (object
+raised straight up above the knees, body partly unbent) so that the whole lift -- and the put-down, its
+reverse -- keeps the hands on the grasps and the body out of the object. Candidates where a torso joint or knee
+comes closer to the object than a flesh margin, or (for walking) where the object would meet the swinging legs,
+are rejected.
 """
 
 from __future__ import annotations
@@ -17,11 +19,10 @@ import numpy as np
 
 from mamihoi.body import skeleton as S
 from mamihoi.data.synthetic.body import BodyGeometry
-from mamihoi.data.synthetic.ik import smoothstep, two_bone_ik
+from mamihoi.data.synthetic.ik import two_bone_ik
 from mamihoi.data.synthetic.objects import Grasp, ObjectSpec
 
-__all__ = ["Placement", "solve_pick", "solve_carry", "PlacementError", "TORSO_MARGINS", "transition_offset",
-           "LIFT_Z_SPAN", "LIFT_XY_SPAN"]
+__all__ = ["Placement", "LiftPlan", "solve_pick", "solve_lift", "PlacementError", "TORSO_MARGINS", "LIFT_VIA"]
 
 # Minimum object distance of body joints (metres): joints sit inside the flesh, so keep a margin.
 TORSO_MARGINS = {S.PELVIS: 0.13, S.SPINE1: 0.13, S.SPINE2: 0.13, S.SPINE3: 0.13, S.NECK: 0.08, S.HEAD: 0.11,
@@ -31,29 +32,9 @@ _REACH_MAX, _REACH_MIN = 0.93, 0.30
 _SHOULDERS = (16, 17)
 
 
-# Lifting raises the object first and brings it in later (putting down: out first, then down), as fractions
-# of the phase; the posture changes over the whole phase.
-LIFT_Z_SPAN = (0.0, 1.0)
-LIFT_XY_SPAN = (0.0, 1.0)
-_TRANSITION_SAMPLES = np.linspace(0.1, 0.9, 7)
-
-
-def _ease(alpha: np.ndarray, span: tuple[float, float]) -> np.ndarray:
-    return smoothstep((alpha - span[0]) / (span[1] - span[0]))
-
-
-def transition_offset(floor_offset: np.ndarray, carry_offset: np.ndarray, alpha: np.ndarray, *,
-                      lifting: bool) -> np.ndarray:
-    """Object offset at phase fraction ``alpha`` of a lift (floor -> carry) or a put-down (carry -> floor).
-
-    ``floor_offset``, ``carry_offset`` ``[..., 3]``, ``alpha [...]`` -> ``[..., 3]``.
-    """
-    alpha = np.asarray(alpha, np.float64)[..., None]
-    if not lifting:
-        alpha = 1.0 - alpha  # a put-down is a lift played backwards
-    w_xy, w_z = _ease(alpha, LIFT_XY_SPAN), _ease(alpha, LIFT_Z_SPAN)
-    delta = carry_offset - floor_offset
-    return floor_offset + delta * np.concatenate([w_xy, w_xy, w_z], axis=-1)
+LIFT_VIA = 0.45  # fraction of the lift phase at which the via placement is reached
+_PATH_SAMPLES = np.linspace(0.1, 0.9, 5)
+_KNEE_CLEARANCE = 0.08
 
 
 class PlacementError(RuntimeError):
@@ -66,6 +47,15 @@ class Placement:
 
     offset: np.ndarray
     posture: np.ndarray
+
+
+@dataclass(frozen=True)
+class LiftPlan:
+    """Keyframes of a lift (and, reversed, of the put-down): ``pick`` -> ``via`` -> ``carry``."""
+
+    pick: Placement
+    via: Placement
+    carry: Placement
 
 
 def _object_sdf(spec: ObjectSpec, scale: float, offset: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -138,42 +128,40 @@ def _leg_zone_clear(spec: ObjectSpec, scale: float, offset: np.ndarray, step: fl
     return ~np.any(feet | knees, axis=-1)
 
 
+def _feasible(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, offset: np.ndarray,
+              postures: np.ndarray) -> np.ndarray:
+    """Reach and clearance for arbitrary (offset ``[C, 3]``, posture ``[C, 5]``) pairs -> ``[C]`` bool."""
+    unique, inverse = np.unique(np.round(postures, 9), axis=0, return_inverse=True)
+    joints_u, _, knees_u = _pose_candidates(body, unique)
+    joints, knees = joints_u[inverse.ravel()], knees_u[inverse.ravel()]
+    ok = _reachable(body, joints, _wrists(body, grasp, scale, offset))
+    if ok.any():
+        ok[ok] = _clear(spec, scale, offset[ok], joints[ok], knees[ok])
+    return ok
+
+
 def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, postures: np.ndarray,
             posture_index: np.ndarray, offset: np.ndarray, cost: np.ndarray, walk_step: float | None,
-            what: str, lifted_from: Placement | None = None) -> Placement:
-    """The cheapest candidate that passes reach, clearance and (when walking) leg-zone tests.
+            what: str, extra=None) -> int:
+    """Index of the cheapest candidate that passes reach, clearance, (when walking) leg-zone tests and
+    ``extra(candidate_indices) -> bool mask``.
 
     ``postures [P, 5]`` (distinct postures), ``posture_index [C]``, ``offset [C, 3]``, ``cost [C]``. The
-    expensive tests run only on candidates cheaper than the best found so far, in cost order. With
-    ``lifted_from`` (the floor placement), the lift and put-down transitions between it and the candidate
-    must pass the reach and clearance tests too.
+    expensive tests run chunk by chunk in cost order, stopping at the first chunk with a valid candidate.
     """
     joints_p, _, knees_p = _pose_candidates(body, postures)
-    if lifted_from is not None:
-        weights = smoothstep(_TRANSITION_SAMPLES)
-        mid = lifted_from.posture + (postures[:, None] - lifted_from.posture) * weights[:, None]  # [P, A, 5]
-        joints_t, _, knees_t = (a.reshape(len(postures), len(weights), *a.shape[1:])
-                                for a in _pose_candidates(body, mid.reshape(-1, mid.shape[-1])))
-    wrists = _wrists(body, grasp, scale, offset)
-    ok = _reachable(body, joints_p[posture_index], wrists)
+    ok = _reachable(body, joints_p[posture_index], _wrists(body, grasp, scale, offset))
     candidates = np.flatnonzero(ok)
     candidates = candidates[np.argsort(cost[candidates], kind="stable")]
-    for chunk in np.array_split(candidates, max(1, len(candidates) // 256)):
-        if len(chunk) == 0:
-            continue
+    for start in range(0, len(candidates), 64):
+        chunk = candidates[start:start + 64]
         good = _clear(spec, scale, offset[chunk], joints_p[posture_index[chunk]], knees_p[posture_index[chunk]])
         if walk_step is not None:
             good &= _leg_zone_clear(spec, scale, offset[chunk], walk_step, body, _coarse_points(spec))
-        if lifted_from is not None:  # the put-down is the lift reversed: checking the lift covers both
-            path = transition_offset(lifted_from.offset, offset[chunk][:, None], _TRANSITION_SAMPLES, lifting=True)
-            j_t, k_t = joints_t[posture_index[chunk]], knees_t[posture_index[chunk]]
-            flat, j_flat, k_flat = path.reshape(-1, 3), j_t.reshape(-1, *j_t.shape[2:]), k_t.reshape(-1, 2, 3)
-            passed = _reachable(body, j_flat, _wrists(body, grasp, scale, flat)) & _clear(spec, scale, flat, j_flat,
-                                                                                           k_flat)
-            good &= passed.reshape(len(chunk), -1).all(axis=1)
+        if extra is not None and good.any():
+            good[good] = extra(chunk[good])
         if good.any():
-            best = chunk[int(np.argmax(good))]  # chunk is in cost order
-            return Placement(offset[best], postures[posture_index[best]])
+            return int(chunk[int(np.argmax(good))])  # chunk is in cost order
     raise PlacementError(f"no reachable {what} placement for {spec.name} (scale {scale:.3f})")
 
 
@@ -194,21 +182,82 @@ def solve_pick(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp,
     gg = gaps[gi]
     offset = np.stack([np.zeros_like(gg), _near_face_offset(spec, scale, gg), np.zeros_like(gg)], axis=-1)
     cost = us[ui] + 0.6 * (gg - base_gap)
-    return _choose(body, spec, scale, grasp, postures, ui, offset, cost, walk_step, "pick")
+    best = _choose(body, spec, scale, grasp, postures, ui, offset, cost, walk_step, "pick")
+    return Placement(offset[best], postures[ui[best]])
 
 
-def solve_carry(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, pick: Placement, *,
-                walk_step: float, preferred_wrist_height: float = 1.0) -> Placement:
-    """Carrying placement: object lifted off the floor in front of the body, reachable, clear of the torso
-    and of the walking legs, also all along the lift from and the put-down to ``pick``; prefers wrists near
-    ``preferred_wrist_height`` (scaled by body size), a close object and little lean."""
+def _via_postures(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, pick: Placement,
+                  heights: np.ndarray) -> np.ndarray:
+    """Least-bent pick-family posture holding the object raised to each of ``heights [H]`` above its pick spot
+    (``[H, 5]``, NaN rows where none works, never more bent than the pick)."""
+    u_pick = pick.posture[0] / body.posture_max()[0]
+    us = np.linspace(0.0, u_pick, 16)
+    hi, ui = (a.ravel() for a in np.meshgrid(np.arange(len(heights)), np.arange(len(us)), indexing="ij"))
+    offset = np.broadcast_to(pick.offset, (len(hi), 3)).copy()
+    offset[:, 2] = heights[hi]
+    postures = us[ui, None] * body.posture_max()[None]
+    ok = _feasible(body, spec, scale, grasp, offset, postures).reshape(len(heights), len(us))
+    first = np.argmax(ok, axis=1)
+    out = us[first, None] * body.posture_max()[None]
+    out[~ok.any(axis=1)] = np.nan
+    return out
+
+
+def _path_ok(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, start: tuple, end: tuple) -> np.ndarray:
+    """Smoothstep-interpolated transitions ``start -> end`` (each ``(offset [C, 3], posture [C, 5])``) keep
+    reach and clearance at the sample fractions. ``-> [C]`` bool."""
+    w = _PATH_SAMPLES[None, :, None]
+    offsets = start[0][:, None] + (end[0] - start[0])[:, None] * w
+    postures = start[1][:, None] + (end[1] - start[1])[:, None] * w
+    ok = _feasible(body, spec, scale, grasp, offsets.reshape(-1, 3), postures.reshape(-1, postures.shape[-1]))
+    return ok.reshape(len(start[0]), -1).all(axis=1)
+
+
+def solve_lift(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, pick: Placement, *,
+               walk_step: float, preferred_wrist_height: float = 1.0) -> LiftPlan:
+    """Carrying placement and lift via point.
+
+    The carrying placement lifts the object in front of the body, reachable, clear of the torso and of the
+    walking legs; it prefers wrists near ``preferred_wrist_height`` (scaled by body size), a close object and
+    little lean. The via point raises the object straight up from ``pick`` until it clears the knees (or to
+    the carrying height if lower), with the least-bent posture that still holds it; both halves of the lift
+    must keep reach and clearance.
+    """
     s = body.height_scale
     leans = np.linspace(0.0, 0.45, 4)
     lifts = np.array([spec.carry_lift]) if spec.carry_lift is not None else np.linspace(0.05, 1.0, 39) * s
     gaps = np.linspace(0.08, 0.6, 27) * s
-    li, hh, gg = (a.ravel() for a in np.meshgrid(np.arange(len(leans)), lifts, gaps, indexing="ij"))
+    li, hi, gi = (a.ravel() for a in np.meshgrid(np.arange(len(leans)), np.arange(len(lifts)), np.arange(len(gaps)),
+                                                 indexing="ij"))
     postures = leans[:, None] * (body.posture_max() * np.array([0.0, 0.0, 1.0, 1.0, 1.0]))[None]
+    hh, gg = lifts[hi], gaps[gi]
     offset = np.stack([np.zeros_like(gg), _near_face_offset(spec, scale, gg), hh], axis=-1)
     wrist_height = hh + scale * grasp.points[:, 2].mean()
     cost = np.abs(wrist_height - preferred_wrist_height * s) + 0.5 * gg + 0.8 * leans[li]
-    return _choose(body, spec, scale, grasp, postures, li, offset, cost, walk_step, "carry", lifted_from=pick)
+
+    knees = _pose_candidates(body, pick.posture[None])[2]
+    clear_height = float(knees[..., 2].max()) + _KNEE_CLEARANCE
+    via_heights = np.minimum(lifts, clear_height)
+    via_postures = _via_postures(body, spec, scale, grasp, pick, via_heights)  # [len(lifts), 5]
+
+    def via(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        off = np.broadcast_to(pick.offset, (len(index), 3)).copy()
+        off[:, 2] = via_heights[hi[index]]
+        return off, via_postures[hi[index]]
+
+    def lift_ok(index: np.ndarray) -> np.ndarray:
+        ok = ~np.isnan(via_postures[hi[index], 0])
+        if not ok.any():
+            return ok
+        index = index[ok]
+        v_off, v_post = via(index)
+        n = len(index)
+        first = _path_ok(body, spec, scale, grasp, (np.broadcast_to(pick.offset, (n, 3)),
+                                                    np.broadcast_to(pick.posture, (n, 5))), (v_off, v_post))
+        second = _path_ok(body, spec, scale, grasp, (v_off, v_post), (offset[index], postures[li[index]]))
+        ok[ok] = first & second
+        return ok
+
+    best = _choose(body, spec, scale, grasp, postures, li, offset, cost, walk_step, "carry", extra=lift_ok)
+    v_off, v_post = via(np.array([best]))
+    return LiftPlan(pick=pick, via=Placement(v_off[0], v_post[0]), carry=Placement(offset[best], postures[li[best]]))

@@ -81,8 +81,7 @@ class Timeline:
         self.segments: list[tuple[str, int, int]] = []
         self.posture = _Keys()
         self.hand = _Keys()
-        self.offset_xy = _Keys()
-        self.offset_z = _Keys()
+        self.offset = _Keys()
         self.attach_ranges: list[tuple[int, int]] = []
         self.posture.add(0, np.zeros(POSTURE_SIZE))
         self.hand.add(0, 0.0)
@@ -140,10 +139,7 @@ class Timeline:
         attached = np.zeros(self.frame, dtype=bool)
         for start, stop in self.attach_ranges:
             attached[start:stop] = True
-        if self.offset_xy.frames and self.offset_z.frames:
-            offset = np.concatenate([self.offset_xy.evaluate(t), self.offset_z.evaluate(t)[:, None]], axis=1)
-        else:
-            offset = np.zeros((self.frame, 3))
+        offset = self.offset.evaluate(t) if self.offset.frames else np.zeros((self.frame, 3))
         return Channels(
             body_xy=cat("body_xy"), body_yaw=cat("body_yaw"), foot_xy=cat("foot_xy", 1),
             foot_yaw=cat("foot_yaw", 1), foot_lift=cat("foot_lift", 1), swinging=cat("swinging", 1),

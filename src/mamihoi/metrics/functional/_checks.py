@@ -52,12 +52,17 @@ def check_mask(mask: Tensor, batch: int, frames: int, *, name: str = "mask") -> 
 
 def check_finite(name: str, x: Tensor, mask: Tensor) -> None:
     """Raise when ``x [B, T, ...]`` holds NaN or inf on a valid frame (padding may hold anything)."""
-    # x * 0 is 0 for finite values and NaN otherwise, so a frame's sum is 0 exactly when it is all finite
-    # (much cheaper than torch.isfinite on the CPU, and no overflow is possible)
-    bad = ((x * 0).reshape(x.shape[0], x.shape[1], -1).sum(dim=-1) != 0) & mask
+    # NaN / inf propagate into a frame's sum; a per-frame sum reads the tensor once and allocates only [B, T]
+    suspect = ~torch.isfinite(x.reshape(x.shape[0], x.shape[1], -1).sum(dim=-1)) & mask
+    if not bool(suspect.any()):
+        return
+    rows, frames = torch.nonzero(suspect, as_tuple=True)
+    bad = ~torch.isfinite(x[rows, frames]).reshape(len(rows), -1).all(dim=-1)  # not just an overflowing sum
     if bool(bad.any()):
-        b, t = torch.nonzero(bad)[0].tolist()
-        raise ValueError(f"{name}: non-finite values on valid frame {t} of sequence {b}")
+        first = int(torch.nonzero(bad)[0])
+        raise ValueError(
+            f"{name}: non-finite values on valid frame {int(frames[first])} of sequence {int(rows[first])}"
+        )
 
 
 def zero_padding(x: Tensor, mask: Tensor) -> Tensor:

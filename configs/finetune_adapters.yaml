@@ -1,0 +1,72 @@
+# Fine-tune the adapters on a trained baseline: the full MaMi-HOI model is built from a CHOIS checkpoint
+# (MaMiHOI.from_baseline: backbone weights loaded, KHA's trainable copy initialised from the loaded blocks, every
+# adapter output zero so the model starts exactly as the baseline) and only the adapters are trained.
+#   mamihoi fit --config configs/chois.yaml                      # or bring your own baseline checkpoint
+#   mamihoi fit --config configs/finetune_adapters.yaml --model.init_from_baseline PATH/TO/baseline.ckpt
+# The denoiser sizes below must be the baseline's (defaults: the paper's). 100k steps is our choice, not the paper's.
+seed_everything: 0
+trainer:
+  accelerator: auto
+  devices: auto
+  precision: 32-true
+  max_steps: 100000
+  accumulate_grad_batches: 2
+  check_val_every_n_epoch: 10
+  log_every_n_steps: 50
+  default_root_dir: outputs/finetune_adapters
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.EMAWeightAveraging
+      init_args:
+        decay: 0.995
+        update_every_n_steps: 10     # the reference updates its EMA every 10 optimiser steps
+        use_buffers: false           # only parameters: the model's buffers are fixed tables
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        filename: "{step}"
+        every_n_train_steps: 10000
+        save_top_k: -1
+        save_last: true
+    - class_path: mamihoi.lightning.callbacks.HOIPredictionWriter
+      init_args:
+        output_dir: outputs/finetune_adapters/predict
+        preview: true
+        max_previews: 16
+    - class_path: mamihoi.lightning.callbacks.MetricsWriter
+      init_args:
+        output_dir: outputs/finetune_adapters
+model:
+  denoiser:
+    class_path: mamihoi.models.MaMiHOI
+    init_args:
+      use_kha: true
+      use_gapa: true
+      gapa_tokens: global
+  init_from_baseline: outputs/chois/checkpoints/last.ckpt
+  train_only_adapters: true
+  contact_weight: 1.0
+  fk_weight: 0.5
+  object_points_weight: 1.0
+  optimizer:
+    class_path: torch.optim.Adam
+    init_args:
+      lr: 0.0002
+  val_sampler:
+    class_path: mamihoi.diffusion.DiffusionSampler
+    init_args:
+      sampler: dpmpp
+      steps: 20
+  test_sampler:
+    class_path: mamihoi.diffusion.DiffusionSampler
+    init_args:
+      sampler: ddpm
+      steps: 1000
+  sample_every_n_epochs: 5
+  val_sample_batches: 1
+data:
+  root: data/FullBodyManipulation
+  window: 120
+  batch_size: 32
+  eval_batch_size: 32
+  num_workers: 4
+  text_model_name: ViT-B-32
+  text_pretrained: null        # path to CLIP ViT-B/32 weights (open_clip_pytorch_model.bin); null = random tower

@@ -1,0 +1,71 @@
+# MaMi-HOI, the paper's full model (CHOIS backbone + KHA + GAPA) on FullBodyManipulation.
+#   mamihoi fit     --config configs/mamihoi.yaml
+#   mamihoi test    --config configs/mamihoi.yaml --ckpt_path outputs/mamihoi/checkpoints/last.ckpt
+#   mamihoi predict --config configs/mamihoi.yaml --ckpt_path outputs/mamihoi/checkpoints/last.ckpt
+# Paper settings: batch 32 x 2 accumulation, Adam 2e-4, EMA 0.995, 400k steps, 1000-step DDPM at test.
+# Several GPUs / machines: add --trainer.devices N --trainer.num_nodes M --trainer.strategy ddp
+# (keep the effective batch of 64 by lowering accumulate_grad_batches or data.batch_size).
+seed_everything: 0
+trainer:
+  accelerator: auto
+  devices: auto
+  precision: 32-true
+  max_steps: 400000
+  accumulate_grad_batches: 2
+  check_val_every_n_epoch: 10
+  log_every_n_steps: 50
+  default_root_dir: outputs/mamihoi
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.EMAWeightAveraging
+      init_args:
+        decay: 0.995
+        update_every_n_steps: 10     # the reference updates its EMA every 10 optimiser steps
+        use_buffers: false           # only parameters: the model's buffers are fixed tables
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        filename: "{step}"
+        every_n_train_steps: 10000
+        save_top_k: -1
+        save_last: true
+    - class_path: mamihoi.lightning.callbacks.HOIPredictionWriter
+      init_args:
+        output_dir: outputs/mamihoi/predict
+        preview: true
+        max_previews: 16
+    - class_path: mamihoi.lightning.callbacks.MetricsWriter
+      init_args:
+        output_dir: outputs/mamihoi
+model:
+  denoiser:
+    class_path: mamihoi.models.MaMiHOI
+    init_args:
+      use_kha: true
+      use_gapa: true
+      gapa_tokens: global
+  contact_weight: 1.0
+  fk_weight: 0.5
+  object_points_weight: 1.0
+  optimizer:
+    class_path: torch.optim.Adam
+    init_args:
+      lr: 0.0002
+  val_sampler:
+    class_path: mamihoi.diffusion.DiffusionSampler
+    init_args:
+      sampler: dpmpp
+      steps: 20
+  test_sampler:
+    class_path: mamihoi.diffusion.DiffusionSampler
+    init_args:
+      sampler: ddpm
+      steps: 1000
+  sample_every_n_epochs: 5
+  val_sample_batches: 1
+data:
+  root: data/FullBodyManipulation
+  window: 120
+  batch_size: 32
+  eval_batch_size: 32
+  num_workers: 4
+  text_model_name: ViT-B-32
+  text_pretrained: null        # path to CLIP ViT-B/32 weights (open_clip_pytorch_model.bin); null = random tower
