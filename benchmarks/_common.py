@@ -44,6 +44,23 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def hwm_rss_mb() -> float:
+    """Peak resident set size of this process's own address space (``VmHWM``), MiB.
+
+    Unlike ``ru_maxrss`` (:func:`peak_rss_mb`), it is not inherited across fork/exec: a child started by a big
+    parent reports the parent's RSS at spawn time as its ``ru_maxrss``, which hides the child's own growth.
+    Falls back to :func:`peak_rss_mb` where ``/proc`` is missing.
+    """
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return peak_rss_mb()
+
+
 def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
     """This CPU's fp32 matmul rate (GFLOP/s) on large square matrices, measured now."""
     a = torch.randn(size, size)

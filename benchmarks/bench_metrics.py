@@ -4,7 +4,7 @@ Data: synthetic but plausible sequences (``tests/metrics/_metrics_testing.py``):
 64^3 SDF grid, walking feet, hands hovering near the object (SMPL-X-sized point sets are not needed for the
 comparison; ``--points-per-hand`` sets them), padded batches. The vectorised suite runs on every sequence in
 batches; the per-frame loop (numpy, one frame at a time, posed object vertices, scipy grid interpolation) runs
-on a subset and is extrapolated linearly in the number of sequences (its cost is per sequence). Both produce
+on a subset spread over the set and is extrapolated linearly in frames (its cost is per frame). Both produce
 the same numbers on that subset (checked here).
 
     .venv/bin/python benchmarks/bench_metrics.py            # 1000 sequences x 120 frames
@@ -14,6 +14,7 @@ the same numbers on that subset (checked here).
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -23,7 +24,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "metrics"))
 
-from _common import machine, markdown_table, peak_rss_mb, timeit, write_results  # noqa: E402
+from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
 from _metrics_testing import box_library, random_motion_pair, reference_metrics, select  # noqa: E402
 
 from mamihoi.metrics import COLUMNS, HOIMetrics  # noqa: E402
@@ -65,46 +66,65 @@ def main() -> None:
             metric.update(pred, tgt)
         return {k: float(v) for k, v in metric.compute().items()}
 
-    fast = timeit(vectorised, repeats=args.repeats, warmup=1)
-
-    subset = list(range(args.loop_sequences))
+    subset = torch.linspace(0, args.sequences - 1, args.loop_sequences).round().long().tolist()  # spread out
     sub_pred, sub_target = select(prediction, subset), select(target, subset)
-    loop_start = time.perf_counter()
-    loop_values = reference_metrics(sub_pred, sub_target, library)
-    loop_s = time.perf_counter() - loop_start
-    loop_total_s = loop_s * args.sequences / args.loop_sequences
+
+    def loop() -> dict[str, float]:
+        return reference_metrics(sub_pred, sub_target, library)
+
+    # interleaved repeats; CPU time of this (single-threaded) process is the primary measure because it does not
+    # depend on what else the machine runs; wall time is reported too
+    vectorised()  # warm-up
+    samples: dict[str, list[tuple[float, float]]] = {"fast": [], "loop": []}
+    for _ in range(args.repeats):
+        for name, fn in (("fast", vectorised), ("loop", loop)):
+            cpu, wall = time.process_time(), time.perf_counter()
+            result = fn()
+            samples[name].append((time.process_time() - cpu, time.perf_counter() - wall))
+            if name == "loop":
+                loop_values = result
+            else:
+                values = result
+    fast_cpu, fast_wall = (statistics.median(x[i] for x in samples["fast"]) for i in (0, 1))
+    loop_cpu, loop_wall = (statistics.median(x[i] for x in samples["loop"]) for i in (0, 1))
+    scale = float(lengths.sum()) / float(lengths[subset].sum())  # the loop's cost is linear in frames
+    loop_total_cpu, loop_total_wall = loop_cpu * scale, loop_wall * scale
 
     check = HOIMetrics(library)
     check.update(sub_pred, sub_target)
     fast_subset = {k: float(v) for k, v in check.compute().items()}
     max_rel = max(abs(fast_subset[k] - loop_values[k]) / max(abs(loop_values[k]), 1e-6) for k in COLUMNS)
 
-    speedup = loop_total_s / fast["median_s"]
+    speedup_cpu, speedup_wall = loop_total_cpu / fast_cpu, loop_total_wall / fast_wall
     rows = [
-        {"implementation": "HOIMetrics (vectorised)", "sequences": args.sequences, "seconds": fast["median_s"],
-         "ms/sequence": 1e3 * fast["median_s"] / args.sequences, "speed-up": speedup},
-        {"implementation": f"per-frame loop ({args.loop_sequences} seq, extrapolated)", "sequences": args.sequences,
-         "seconds": loop_total_s, "ms/sequence": 1e3 * loop_s / args.loop_sequences, "speed-up": 1.0},
+        {"implementation": "HOIMetrics (vectorised)", "sequences": args.sequences, "CPU s": fast_cpu,
+         "wall s": fast_wall, "CPU ms/sequence": 1e3 * fast_cpu / args.sequences, "speed-up (CPU)": speedup_cpu,
+         "speed-up (wall)": speedup_wall},
+        {"implementation": f"per-frame loop ({args.loop_sequences} seq, x{scale:.0f})", "sequences": args.sequences,
+         "CPU s": loop_total_cpu, "wall s": loop_total_wall, "CPU ms/sequence": 1e3 * loop_total_cpu / args.sequences,
+         "speed-up (CPU)": 1.0, "speed-up (wall)": 1.0},
     ]
-    print(markdown_table(rows, ["implementation", "sequences", "seconds", "ms/sequence", "speed-up"]))
-    print(f"\nvectorised: median of {args.repeats} runs (min {fast['min_s']:.3f} s, max {fast['max_s']:.3f} s); "
-          f"per-frame loop measured on {args.loop_sequences} sequences ({loop_s:.2f} s) and scaled by "
-          f"{args.sequences / args.loop_sequences:.0f}; largest relative difference of the two on that subset: "
-          f"{max_rel:.2e}; peak RSS {peak_rss_mb():.0f} MiB")
-    values = vectorised()
+    columns = ["implementation", "sequences", "CPU s", "wall s", "CPU ms/sequence", "speed-up (CPU)", "speed-up (wall)"]
+    print(markdown_table(rows, columns))
+    print(f"\nmedians of {args.repeats} interleaved runs, {args.threads} thread(s); the per-frame loop ran on "
+          f"{args.loop_sequences} sequences spread over the set, scaled by their share of the frames "
+          f"(x{scale:.1f}); largest relative difference of the two on that subset: {max_rel:.2e}; "
+          f"peak RSS {peak_rss_mb():.0f} MiB")
     print(markdown_table([values], list(COLUMNS)))
     path = write_results(
         "metrics",
         {
             "command": " ".join(["benchmarks/bench_metrics.py", *sys.argv[1:]]),
             "config": vars(args) | {"object_vertices": num_vertices, "sdf_grid": 64},
-            "vectorised": fast,
-            "loop": {"subset_sequences": args.loop_sequences, "subset_s": loop_s, "extrapolated_s": loop_total_s},
-            "speedup": speedup,
+            "vectorised": {"cpu_s": fast_cpu, "wall_s": fast_wall, "samples": samples["fast"]},
+            "loop": {"subset_sequences": args.loop_sequences, "cpu_s": loop_cpu, "wall_s": loop_wall,
+                     "extrapolated_cpu_s": loop_total_cpu, "extrapolated_wall_s": loop_total_wall,
+                     "samples": samples["loop"]},
+            "speedup_cpu": speedup_cpu,
+            "speedup_wall": speedup_wall,
             "max_relative_difference_on_subset": max_rel,
             "values": values,
             "peak_rss_mb": peak_rss_mb(),
-            "machine": machine(),
         },
     )
     print(f"wrote {path}")

@@ -150,3 +150,12 @@ def test_state_dict_carries_stats(fb_prepared, fb_tiny_clip, tmp_path):
     other = _make(tmp_path, fb_tiny_clip)
     other.load_state_dict(state)
     torch.testing.assert_close(other.representation.stat_max, fb_prepared.representation.stat_max)
+
+
+def test_generate_synthetic_fills_an_empty_root(tmp_path, fb_tiny_clip):
+    dm = _make(tmp_path / "synthetic", fb_tiny_clip, generate_synthetic=3)
+    dm.setup("fit")  # without a Trainer, setup runs prepare_data itself
+    batch = validate_batch(next(iter(dm.train_dataloader())))
+    assert len(dm.datasets["val"]) == 1 and len(dm.object_library) >= 1
+    assert all(name.startswith("sub") for name in batch["seq_name"])
+    assert (tmp_path / "synthetic" / "train_diffusion_manip_seq_joints24.p").is_file()

@@ -246,3 +246,13 @@ def test_all_problems_reported_together_and_nothing_returned(fb_dataset):
     (root / "contact_labels_w_semantics_npy_files" / "sub16_smalltable_000.npy").unlink()
     error = _raises(root, "3 problem(s)")
     assert len(error.problems) == 3
+
+
+def test_missing_text_skip_mode(fb_dataset, caplog):
+    root, _ = fb_dataset
+    (root / "omomo_text_anno_json_data" / "sub2_smalltable_001.json").unlink()
+    with caplog.at_level(logging.WARNING, logger="mamihoi.data.fullbody"):
+        data = read_fullbody(root, config=ReaderConfig(missing_text="skip"))
+    assert data.without_text == ["sub2_smalltable_001"]
+    assert "sub2_smalltable_001" not in [r.seq_name for r in data.splits["train"]]
+    assert "skipped 1 sequence(s) without a text annotation" in caplog.text

@@ -89,9 +89,12 @@ def random_motion_pair(
     obj_rot = np.einsum("btij,bjk->btik", random_rotations(rng, (batch, frames), 0.2), random_rotations(rng, (batch,)))
     com = np.cumsum(rng.normal(scale=0.01, size=(batch, frames, 3)), axis=1) + np.array([0.5, 0.0, 0.5])
     target_state = {"joints": joints, "object_com": com, "object_rot": obj_rot}
+    drift = 0.3 * np.minimum(np.arange(frames)[None, :] / np.maximum(np.asarray(lengths)[:, None] - 1, 1), 1.0)
     pred_state = {
         "joints": joints + rng.normal(scale=0.02, size=joints.shape),
-        "object_com": com + rng.normal(scale=0.05, size=com.shape),
+        # noise, plus for every third sequence (1, 4, ...) a drift that ends 30 cm off target: fails TSR
+        "object_com": com + rng.normal(scale=0.05, size=com.shape)
+        + (np.arange(batch) % 3 == 1)[:, None, None] * drift[:, :, None] * [1.0, 0, 0],
         "object_rot": np.einsum("btij,btjk->btik", random_rotations(rng, (batch, frames), 0.3), obj_rot),
     }
 

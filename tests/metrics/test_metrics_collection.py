@@ -46,7 +46,9 @@ def test_matches_the_slow_per_frame_reference(boxes, pair, options) -> None:
     assert list(got) == list(COLUMNS)
     expected = reference_metrics(prediction, target, boxes, **options)
     _assert_same(got, {k: expected[k] for k in COLUMNS})
-    assert 0.0 < got["Cprec"] < 1.0 and 0.0 < got["Phand_cm"] and 0.0 < got["FS_cm"]  # the data is not trivial
+    for key in ("Cprec", "Crec", "TSR"):  # the data is not trivial
+        assert 0.0 < got[key] < 1.0, key
+    assert got["Phand_cm"] > 0.0 and got["FS_cm"] > 0.0 and got["Dhand_cm"] > 0.0
 
 
 def test_reference_protocol_sets_the_released_options(boxes, pair) -> None:
@@ -135,3 +137,12 @@ def test_objects_can_be_given_to_update_and_forward_returns_the_batch_value(boxe
         torch.testing.assert_close(total[key], batch_value[key])
     metric.reset()
     assert metric.hand_points_source is None
+
+
+def test_nearest_vertex_backends_agree(boxes, pair) -> None:
+    values = {}
+    for backend in ("kdtree", "brute"):
+        metric = HOIMetrics(boxes, nearest_backend=backend)
+        metric.update(*pair)
+        values[backend] = _values(metric)
+    _assert_same(values["kdtree"], values["brute"], rel=1e-9, abs_=1e-12)

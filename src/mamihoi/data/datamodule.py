@@ -61,6 +61,8 @@ class HOIDataModule(L.LightningDataModule):
         train_subjects: subject numbers of the training split.
         test_subjects: subject numbers of the test split.
         skip_objects: objects whose sequences are skipped.
+        scale_tolerance: largest relative spread of a record's per-frame ``obj_scale`` (it must be constant).
+        missing_text: ``"error"`` or ``"skip"`` (drop sequences without a text annotation, as the reference does).
         sdf_grid_dim: resolution of SDF grids computed when the dataset ships none.
         bps_workers: threads for BPS k-d tree queries (-1: all cores).
         shuffle: shuffle the training windows (with a generator seeded by ``seed``).
@@ -93,6 +95,8 @@ class HOIDataModule(L.LightningDataModule):
         train_subjects: tuple[int, ...] = tuple(range(1, 16)),
         test_subjects: tuple[int, ...] = (16, 17),
         skip_objects: tuple[str, ...] = ("vacuum", "mop"),
+        scale_tolerance: float = 1e-3,
+        missing_text: Literal["error", "skip"] = "error",
         sdf_grid_dim: int = 64,
         bps_workers: int = -1,
         shuffle: bool = True,
@@ -113,10 +117,14 @@ class HOIDataModule(L.LightningDataModule):
         self.window_config = WindowConfig(window=window, stride=stride, min_length=min_window_length,
                                           tail_windows=tail_windows, waypoint_frames=tuple(waypoint_frames))
         self.reader_config = ReaderConfig(train_subjects=tuple(train_subjects), test_subjects=tuple(test_subjects),
-                                          skip_objects=tuple(skip_objects), min_length=min_window_length)
+                                          skip_objects=tuple(skip_objects), min_length=min_window_length,
+                                          scale_tolerance=scale_tolerance, missing_text=missing_text)
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir is not None else self.root / ".mamihoi_cache"
         self.cache = KeyedCache(self.cache_dir)
         self.body_model_folder = Path(body_model_folder).expanduser() if body_model_folder is not None else None
+        if self.body_model_folder is not None and not self.body_model_folder.is_dir():
+            raise FileNotFoundError(f"body_model_folder {self.body_model_folder} does not exist (it should hold "
+                                    f"smplx/SMPLX_NEUTRAL.npz etc.; leave it None to work without SMPL-X)")
         self.batch_size, self.eval_batch_size = batch_size, eval_batch_size or batch_size
         self.num_workers, self.pin_memory, self.shuffle, self.drop_last = num_workers, pin_memory, shuffle, drop_last
         self.generate_synthetic, self.val_split, self.val_fraction, self.seed = (
@@ -171,7 +179,8 @@ class HOIDataModule(L.LightningDataModule):
             from mamihoi.data.synthetic import generate_dataset
 
             logger.info("writing %d synthetic sequences to %s", self.generate_synthetic, self.root)
-            generate_dataset(self.root, self.generate_synthetic, seed=self.seed)
+            generate_dataset(self.root, num_sequences=self.generate_synthetic, seed=self.seed,
+                             sdf_grid_dim=self.sdf_grid_dim)
         self._check_root()
         self._files_fingerprint = None
         missing = [e for e in self._entries() if not self.cache.exists(e, self._key_parts(e))]
@@ -198,13 +207,13 @@ class HOIDataModule(L.LightningDataModule):
             logger.info("%s windows: %d, ready in %.1f s", split, len(built[split]), time.perf_counter() - clock)
             clock = time.perf_counter()
         if "stats" in missing:
-            train = built.get("train") or self._load_split("train")
+            train = built["train"] if "train" in built else self._load_split("train")
             self.cache.get_or_build("stats", self._key_parts("stats"), lambda: window_stats(
                 train.frames, train.windows, window=self.window_config.window).to_dict())
         encoder = None
         for split, arrays in built.items():
             if f"text-{split}" in missing:
-                encoder = encoder or self._text_encoder()
+                encoder = self._text_encoder() if encoder is None else encoder
                 self.cache.get_or_build(f"text-{split}", self._key_parts(f"text-{split}"),
                                         lambda a=arrays: encoder.encode(a.texts).float())
 
@@ -244,10 +253,10 @@ class HOIDataModule(L.LightningDataModule):
     # ------------------------------------------------------------------------------------------------ setup
     def setup(self, stage: str | None = None) -> None:
         """Load the caches needed for ``stage`` (``fit``, ``validate``, ``test``, ``predict`` or None = all)."""
-        self._check_root()
         self._files_fingerprint = None
-        if any(not self.cache.exists(e, self._key_parts(e)) for e in self._entries()):
-            self.prepare_data()  # direct use without a Trainer
+        if not self.root.is_dir() or any(not self.cache.exists(e, self._key_parts(e)) for e in self._entries()):
+            self.prepare_data()  # direct use without a Trainer (generates synthetic data if asked)
+        self._check_root()
         if self.object_library is None:
             self.object_library = self._library(self._load("meta")["object_names"])
         if self.representation is None:

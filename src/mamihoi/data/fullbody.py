@@ -79,6 +79,8 @@ class ReaderConfig:
         min_length: sequences with fewer frames are an error (windows need at least this many valid frames).
         scale_tolerance: largest allowed relative spread ``(max - min) / |mean|`` of a record's ``obj_scale``.
         split_mismatch: ``"error"`` or ``"warn"`` when a record's file disagrees with its subject's split.
+        missing_text: ``"error"``, or ``"skip"`` to drop sequences without a text annotation (with a logged
+            count), which is what the reference code does with the release's unannotated sequences.
     """
 
     train_subjects: tuple[int, ...] = tuple(range(1, 16))
@@ -87,6 +89,7 @@ class ReaderConfig:
     min_length: int = 30
     scale_tolerance: float = 1e-3
     split_mismatch: Literal["error", "warn"] = "error"
+    missing_text: Literal["error", "skip"] = "error"
 
     def __post_init__(self) -> None:
         overlap = set(self.train_subjects) & set(self.test_subjects)
@@ -96,6 +99,8 @@ class ReaderConfig:
             raise ValueError(f"ReaderConfig: min_length must be >= 1, got {self.min_length}")
         if self.split_mismatch not in ("error", "warn"):
             raise ValueError(f"ReaderConfig: split_mismatch must be 'error' or 'warn', got {self.split_mismatch!r}")
+        if self.missing_text not in ("error", "skip"):
+            raise ValueError(f"ReaderConfig: missing_text must be 'error' or 'skip', got {self.missing_text!r}")
 
     def split_of(self, subject: int) -> str | None:
         if subject in self.train_subjects:
@@ -139,6 +144,7 @@ class FullBodyData:
     root: Path
     splits: dict[str, list[SequenceRecord]]
     skipped: dict[str, int] = field(default_factory=dict)  # object name -> skipped sequence count
+    without_text: list[str] = field(default_factory=list)  # sequences dropped by missing_text="skip"
 
     @property
     def object_names(self) -> list[str]:
@@ -281,7 +287,8 @@ def _validate_record(
 def _read_text(root: Path, seq_name: str, problems: list[str]) -> str | None:
     path = root / TEXT_DIR / f"{seq_name}.json"
     if not path.is_file():
-        problems.append(f"{path}: missing text annotation for sequence {seq_name!r}")
+        problems.append(f"{path}: missing text annotation for sequence {seq_name!r} (missing_text='skip' drops "
+                        f"unannotated sequences)")
         return None
     try:
         content = json.loads(path.read_text())
@@ -394,8 +401,12 @@ def read_fullbody(
             problems.append(f"{mesh_path(root, name)}: missing mesh for unknown object {name!r} "
                             f"(used by {len(users)} sequence(s), e.g. {users[0]!r})")
     result: dict[str, list[SequenceRecord]] = {s: [] for s in splits}
+    no_text: list[str] = []
     for split, recs in fields_by_split.items():
         for fields in recs:
+            if config.missing_text == "skip" and not (root / TEXT_DIR / f"{fields['seq_name']}.json").is_file():
+                no_text.append(fields["seq_name"])
+                continue
             text = _read_text(root, fields["seq_name"], problems)
             contacts = _read_contacts(root, fields["seq_name"], fields["trans"].shape[0], problems)
             if text is not None and contacts is not None:
@@ -404,8 +415,11 @@ def read_fullbody(
         raise DatasetFormatError(root, problems)
     if skipped:
         logger.info("skipped %d sequence(s) of two-part objects: %s", sum(skipped.values()), skipped)
+    if no_text:
+        logger.warning("skipped %d sequence(s) without a text annotation (missing_text='skip'), e.g. %s",
+                       len(no_text), no_text[:3])
     if mismatched:
         logger.warning("%d sequence(s) were in the file of the other split; they follow their subject", mismatched)
     for recs in result.values():
         recs.sort(key=lambda r: r.seq_name)
-    return FullBodyData(root=root, splits=result, skipped=skipped)
+    return FullBodyData(root=root, splits=result, skipped=skipped, without_text=no_text)

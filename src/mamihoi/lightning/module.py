@@ -149,14 +149,18 @@ class HOIDiffusionModule(L.LightningModule):
                                  f" but the model is trained with {num_train_timesteps}")
         self.guidance = guidance
         self.optimizer_factory, self.scheduler_factory = optimizer, lr_scheduler
-        metrics = HOIMetrics.reference_protocol if metric_protocol == "reference" else HOIMetrics
-        self.val_metrics = metrics(waypoint_frames=tuple(waypoint_frames), prefix="val/")
-        self.test_metrics = metrics(waypoint_frames=tuple(waypoint_frames), prefix="test/")
+        self.val_metrics = self.make_metrics("val/")
+        self.test_metrics = self.make_metrics("test/")
         # Plain attributes, not buffers: EMA weight averaging must never average (or swap) the statistics.
         self._stats: MinMaxStats | None = None
         self._representations: dict[str, Representation] = {}
         self._objects = None
         self._val_sampled = 0
+
+    def make_metrics(self, prefix: str = "") -> HOIMetrics:
+        """A fresh metrics collection with this module's protocol and waypoint frames (keys ``prefix + column``)."""
+        factory = HOIMetrics.reference_protocol if self.hparams.metric_protocol == "reference" else HOIMetrics
+        return factory(waypoint_frames=tuple(self.hparams.waypoint_frames), prefix=prefix or None)
 
     # ------------------------------------------------------------------------------ normalisation and data
     @property

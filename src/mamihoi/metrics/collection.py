@@ -103,7 +103,9 @@ class HOIMetrics(MetricCollection):
         kwargs = {} if objects is None else {"objects": objects}
         super().update(prediction, target, **kwargs)
 
-    def forward(self, prediction: HOIMotion, target: HOIMotion, objects: ObjectGeometry | None = None) -> dict[str, Tensor]:
+    def forward(
+        self, prediction: HOIMotion, target: HOIMotion, objects: ObjectGeometry | None = None
+    ) -> dict[str, Tensor]:
         """Update with one batch and return that batch's values (columns in :data:`COLUMNS` order)."""
         kwargs = {} if objects is None else {"objects": objects}
         return self._in_column_order(super().forward(prediction, target, **kwargs))

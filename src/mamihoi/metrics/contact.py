@@ -145,15 +145,15 @@ class HandObjectInteraction(SequenceMeanMetric):
         vertices, vertex_mask, _ = centred_vertices(geometry, prediction.object_index, pred_points)
         mask = prediction.mask
 
-        def distances(motion: HOIMotion, points: Tensor) -> Tensor:
+        def distances(motion: HOIMotion, points: Tensor, max_distance: float | None) -> Tensor:
             return hand_object_distance(
                 points, motion.object_com, motion.object_rot, motion.object_scale, vertices.to(points),
-                mask, vertex_mask=vertex_mask, object_index=prediction.object_index,
+                mask, vertex_mask=vertex_mask, object_index=prediction.object_index, max_distance=max_distance,
                 backend=self.nearest_backend, chunk_elements=self.chunk_elements, validate_args=False,
             )
 
-        pred_distance = distances(prediction, pred_points)
-        target_distance = distances(target, target_points)
+        pred_distance = distances(prediction, pred_points, None)  # exact: D_hand and TSR use the values
+        target_distance = distances(target, target_points, self.contact_threshold)  # only "in contact?"
         pred_contact = contact_frames(pred_distance, mask, self.contact_threshold)
         target_contact = contact_frames(target_distance, mask, self.contact_threshold)
         counts = contact_counts(pred_contact, target_contact, mask)

@@ -87,3 +87,16 @@ def test_auto_backend_agrees_with_brute_force_and_rejects_unknown_names() -> Non
     )
     with pytest.raises(ValueError, match="backend"):
         nearest_vertex_distance(points, vertices, backend="faiss")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("backend", ["brute", "kdtree"])
+def test_max_distance_turns_far_points_into_inf(backend: str) -> None:
+    torch.manual_seed(1)
+    points, vertices = torch.randn(2, 40, 3, dtype=torch.float64), torch.randn(2, 30, 3, dtype=torch.float64)
+    exact = nearest_vertex_distance(points, vertices, backend="brute")
+    bound = torch.tensor([0.3, 0.5], dtype=torch.float64)
+    got = nearest_vertex_distance(points, vertices, max_distance=bound, backend=backend)
+    near = exact < bound[:, None]
+    assert near.any() and (~near).any()
+    torch.testing.assert_close(got[near], exact[near])
+    assert torch.isinf(got[~near]).all()

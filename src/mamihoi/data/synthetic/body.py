@@ -52,6 +52,11 @@ class BodyGeometry:
         self.hand_length = np.linalg.norm(hand, axis=1)
         self.finger_axis = normalize(hand)
         self.palm_normal = orthogonalize(np.broadcast_to(-up, (2, 3)), self.finger_axis)  # out of the palm
+        thumb = orthogonalize(orthogonalize(np.broadcast_to(forward, (2, 3)), self.finger_axis), self.palm_normal)
+        axes = np.stack([self.finger_axis, thumb, self.palm_normal], axis=1)  # [2, 3 axes, 3]
+        coeffs = HAND_PROXY_COEFFS.numpy().astype(np.float64)
+        # The proxy points of mamihoi.body.proxies in each hand's rest frame (wrist at the origin): [2, P, 3].
+        self.hand_proxy_offsets = self.hand_length[:, None, None] * np.einsum("pk,hkd->hpd", coeffs, axes)
         toe = off[[S.LEFT_FOOT, S.RIGHT_FOOT]]
         self.toe_offset = toe
         self.ankle_height = TOE_HEIGHT - float(toe[:, 2].mean())
@@ -109,16 +114,17 @@ class BodyGeometry:
         return np.min(ankles[..., 2] + vertical + hip_drop, axis=-1)
 
     # ------------------------------------------------------------------------------------------ hands
-    def hand_targets(self, points: np.ndarray, normals: np.ndarray, fingers: np.ndarray,
-                     clearance: float = PALM_CLEARANCE) -> tuple[np.ndarray, np.ndarray]:
+    def hand_targets(self, points: np.ndarray, normals: np.ndarray, fingers: np.ndarray, *,
+                     hand_point: float = 0.5, clearance: float = PALM_CLEARANCE) -> tuple[np.ndarray, np.ndarray]:
         """Wrist positions and hand rotations that put the palm flat on a surface.
 
-        The palm centre proxy lands ``clearance`` outside ``points`` along the outward ``normals``; the
-        fingers point along ``fingers`` (made tangent). ``[..., 2, 3]`` each (left, right) ->
-        ``(wrist [..., 2, 3], hand_rot [..., 2, 3, 3])``.
+        The palm skin point ``hand_point`` hand lengths along the fingers (0.5: the palm-centre proxy of
+        :mod:`mamihoi.body.proxies`, 1.0: the knuckle line) lands ``clearance`` outside ``points`` along the
+        outward ``normals``; the fingers point along ``fingers`` (made tangent). ``[..., 2, 3]`` each
+        (left, right) -> ``(wrist [..., 2, 3], hand_rot [..., 2, 3, 3])``.
         """
         tangent = orthogonalize(fingers, normals)
         hand_rot = align(self.finger_axis, self.palm_normal, tangent, -normals)
         length = self.hand_length[:, None]
-        wrist = points + normals * (_PALM_DEPTH * length + clearance) - 0.5 * length * tangent
+        wrist = points + normals * (_PALM_DEPTH * length + clearance) - hand_point * length * tangent
         return wrist, hand_rot

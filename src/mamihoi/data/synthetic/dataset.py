@@ -60,6 +60,8 @@ def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[s
     for name in names:
         get_object(name)  # raises a KeyError naming the valid objects
     is_test = _split_plan(num_sequences, test_fraction, seed)
+    # Objects in a seeded round robin, so that every object appears once there are enough sequences.
+    order = np.random.default_rng([int(seed), 15485863]).permutation(len(names))
     bodies: dict[int, tuple] = {}
     out = []
     for i in range(num_sequences):
@@ -70,7 +72,8 @@ def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[s
             subject = make_subject(subject_id, seed)
             bodies[subject_id] = (subject, BodyGeometry(subject.rest_offsets))
         subject, body = bodies[subject_id]
-        out.append(generate_sequence(i, subject, body, rng, names, fps=fps))
+        first = names[int(order[i % len(names)])]
+        out.append(generate_sequence(i, subject, body, rng, names, first_object=first, fps=fps))
     return out
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mamihoi.data.synthetic.ik import smoothstep
+from mamihoi.data.synthetic.ik import smootherstep, smoothstep
 
 __all__ = ["Path", "WalkTracks", "plan_walk", "heading_of_direction", "forward_of_heading", "left_of_heading"]
 
@@ -148,7 +148,7 @@ def plan_walk(
         foot = first_foot if j % 2 == 1 else 1 - first_foot
         begin = (j - 1) * slot
         u = (t - begin) / slot
-        horizontal = smoothstep((u - 0.15) / 0.7)[:, None]
+        horizontal = smootherstep((u - 0.15) / 0.7)[:, None]
         arc = np.clip((u - 0.1) / 0.8, 0.0, 1.0)
         new = place(s_j, foot)
         old = prints[foot][-1]

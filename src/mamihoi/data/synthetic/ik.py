@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "normalize", "orthogonalize", "frame", "align", "rot_x", "rot_z", "smoothstep", "keyframes",
+    "normalize", "orthogonalize", "frame", "align", "rot_x", "rot_z", "smoothstep", "smootherstep", "keyframes",
     "two_bone_ik", "apply",
 ]
 
@@ -60,6 +60,12 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
     """``3x^2 - 2x^3`` on ``x`` clipped to [0, 1]: 0 -> 1 with zero slope at both ends."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+def smootherstep(x: np.ndarray) -> np.ndarray:
+    """``6x^5 - 15x^4 + 10x^3`` on ``x`` clipped to [0, 1]: zero slope and zero curvature at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
 def keyframes(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:

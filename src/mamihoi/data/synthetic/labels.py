@@ -1,7 +1,7 @@
 """Contact labels from distances, with hysteresis (vectorised: no loop over frames).
 
-Hands: distance from the palm-centre proxy (:func:`mamihoi.body.proxies.hand_proxy_points`) to the object's
-surface; contact starts below 1 cm and ends above 3 cm. Feet: height of the toe joint above its standing height;
+Hands: distance from the nearest palm-side proxy point (palm centre, thumb and little-finger sides, knuckle
+line of :func:`mamihoi.body.proxies.hand_proxy_points`) to the object's surface; contact starts below 5 mm and ends above 15 mm. Feet: height of the toe joint above its standing height;
 contact starts below 5 mm and ends above 15 mm. Columns: left hand, right hand, left foot, right foot.
 """
 
@@ -15,11 +15,13 @@ from mamihoi.body.proxies import HAND_PROXY_NAMES, hand_proxy_points
 from mamihoi.data.synthetic.body import TOE_HEIGHT
 from mamihoi.data.synthetic.objects import ObjectSpec
 
-__all__ = ["hysteresis", "object_distance", "contact_labels", "HAND_ON", "HAND_OFF", "FOOT_ON", "FOOT_OFF"]
+__all__ = ["hysteresis", "object_distance", "contact_labels", "HAND_ON", "HAND_OFF", "FOOT_ON", "FOOT_OFF",
+           "PALM_PROXIES"]
 
-HAND_ON, HAND_OFF = 0.01, 0.03
+HAND_ON, HAND_OFF = 0.005, 0.015
 FOOT_ON, FOOT_OFF = 0.005, 0.015
-_PALM_CENTRE = HAND_PROXY_NAMES.index("palm_centre")
+PALM_PROXIES = tuple(HAND_PROXY_NAMES.index(n) for n in ("palm_centre", "palm_thumb_side", "palm_little_side",
+                                                          "knuckles_palm"))
 
 
 def hysteresis(distance: np.ndarray, on: float, off: float) -> np.ndarray:
@@ -49,8 +51,9 @@ def contact_labels(spec: ObjectSpec, scale: float, joints: np.ndarray, global_ro
     """``[T, 4]`` float32 labels (lhand, rhand, lfoot, rfoot) from ``joints [T, 24, 3]``, ``global_rot
     [T, 24, 3, 3]`` and the object pose."""
     hands = hand_proxy_points(torch.from_numpy(joints), torch.from_numpy(global_rot[:, :S.NUM_ROT_JOINTS])).numpy()
-    palm = hands[:, :, _PALM_CENTRE]  # [T, 2, 3]
-    hand_on = hysteresis(object_distance(spec, scale, obj_trans, obj_rot, palm), HAND_ON, HAND_OFF)
+    palm = hands[:, :, list(PALM_PROXIES)]  # [T, 2, 4, 3]
+    distance = object_distance(spec, scale, obj_trans, obj_rot, palm).min(axis=-1)
+    hand_on = hysteresis(distance, HAND_ON, HAND_OFF)
     toe_clearance = joints[:, [S.LEFT_FOOT, S.RIGHT_FOOT], 2] - TOE_HEIGHT
     foot_on = hysteresis(toe_clearance, FOOT_ON, FOOT_OFF)
     return np.concatenate([hand_on, foot_on], axis=1).astype(np.float32)

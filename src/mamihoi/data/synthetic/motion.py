@@ -2,8 +2,8 @@
 
 Order: torso (root path, gait bob/sway, posture) -> forward kinematics for hips and shoulders -> root lowered
 where the legs would over-stretch -> leg IK to the pinned/swinging ankles (knees forward, feet flat) -> object
-pose (static, or rigidly following the body frame while held) -> hand targets (natural swing blended through a
-pre-grasp point onto the palm-on-surface grasp) -> arm IK (elbows out and down) -> hand rotation (slerp onto
+pose (static, or rigidly following the body frame while held) -> hand targets (natural swing, then a curve
+that ends along the surface normal on the palm-on-surface grasp) -> arm IK (elbows out and down) -> hand rotation (slerp onto
 the grasp orientation) -> local rotations -> forward kinematics of :mod:`mamihoi.body` for the final joints.
 """
 
@@ -20,13 +20,15 @@ from mamihoi.body import skeleton as S
 from mamihoi.data.synthetic.body import BodyGeometry
 from mamihoi.data.synthetic.gait import forward_of_heading, left_of_heading
 from mamihoi.data.synthetic.ik import apply, normalize, rot_z, smoothstep, two_bone_ik
+from mamihoi.data.synthetic.labels import object_distance
 from mamihoi.data.synthetic.plan import SequencePlan
 
 __all__ = ["SynthesizedMotion", "synthesize_motion"]
 
 _LEG_STRETCH = 0.975
-_PREGRASP_OUT, _PREGRASP_UP = 0.10, 0.03
+_PREGRASP_OUT, _PREGRASP_UP = 0.16, 0.04  # Bezier control point off the grasp, metres
 _ARM_REACH = 0.96  # hanging arm length as a fraction of the full arm
+_FREE_HAND_CLEARANCE = 0.2  # a free (not grasping) wrist keeps this far from the object, metres
 
 
 @dataclass
@@ -58,10 +60,50 @@ def _lift3(xy: np.ndarray, z: np.ndarray | float = 0.0) -> np.ndarray:
     return np.concatenate([xy, z[..., None]], axis=-1)
 
 
-def _slerp_matrices(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    qa, qb = R.matrix_to_quaternion(torch.from_numpy(a)), R.matrix_to_quaternion(torch.from_numpy(b))
-    q = R.quaternion_slerp(qa, qb, torch.from_numpy(np.ascontiguousarray(weight)))
-    return R.quaternion_to_matrix(q).numpy()
+def _hand_rotation(forearm: np.ndarray, grasp: np.ndarray, hand_weight: np.ndarray, contact: np.ndarray) -> np.ndarray:
+    """Hand rotations ``[T, 3, 3]`` while reaching (hand weight 0 -> 1) and releasing (1 -> 0).
+
+    Below weight 0.6 the hand is the forearm's rotation times a wrist rotation growing towards the wrist
+    rotation of the nearest contact frame (the first one before the contact interval's middle, the last one
+    after it): interpolating the wrist's own rotation stays continuous even where hand and forearm are half
+    a turn apart. From 0.3 to 0.6 it blends into the grasp rotation, which it keeps from 0.6 on (the final
+    approach along the surface normal) and on contact frames.
+    """
+    frames = np.flatnonzero(contact)
+    wrist = np.einsum("tji,tjk->tik", forearm[frames[[0, -1]]], grasp[frames[[0, -1]]])
+    log = R.matrix_to_axis_angle(torch.from_numpy(wrist)).numpy()  # [2, 3]
+    before = np.arange(len(forearm)) <= 0.5 * (frames[0] + frames[-1])
+    scaled = np.where(before[:, None], log[0], log[1]) * smoothstep(hand_weight / 0.6)[:, None]
+    turned = forearm @ R.axis_angle_to_matrix(torch.from_numpy(scaled)).numpy()
+    blend = torch.from_numpy(smoothstep((hand_weight - 0.3) / 0.3))
+    q = R.quaternion_slerp(R.matrix_to_quaternion(torch.from_numpy(turned)),
+                           R.matrix_to_quaternion(torch.from_numpy(grasp)), blend)
+    out = R.quaternion_to_matrix(q).numpy()
+    out[contact] = grasp[contact]
+    return out
+
+
+def _hand_push(plan: SequencePlan, obj_trans: np.ndarray, obj_rot: np.ndarray, points: np.ndarray,
+               clearance: float = 0.01) -> np.ndarray:
+    """Shift ``[T, 3]`` that moves hand points ``[T, P, 3]`` out of the object (to ``clearance``) along the
+    SDF gradient at the deepest point; zero where no point is closer than ``clearance``."""
+    depth = clearance - object_distance(plan.spec, plan.scale, obj_trans, obj_rot, points)  # [T, P]
+    deepest = np.argmax(depth, axis=1)
+    worst = points[np.arange(len(points)), deepest]
+    pushed = _push_out(plan, obj_trans, obj_rot, worst, clearance)
+    return pushed - worst
+
+
+def _push_out(plan: SequencePlan, obj_trans: np.ndarray, obj_rot: np.ndarray, points: np.ndarray,
+              clearance: float) -> np.ndarray:
+    """Move points ``[T, 3]`` that are closer than ``clearance`` to the object out along the SDF gradient."""
+    def sdf(p: np.ndarray) -> np.ndarray:
+        return object_distance(plan.spec, plan.scale, obj_trans, obj_rot, p[:, None])[:, 0]
+
+    eps = 1e-3
+    grad = np.stack([sdf(points + eps * e) - sdf(points - eps * e) for e in np.eye(3)], axis=-1) / (2 * eps)
+    depth = np.maximum(0.0, clearance - sdf(points))
+    return points + depth[:, None] * normalize(grad)
 
 
 def _object_pose(plan: SequencePlan) -> tuple[np.ndarray, np.ndarray]:
@@ -126,29 +168,34 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
     points = obj_trans[:, None] + plan.scale * np.einsum("tij,hj->thi", obj_rot, g.points)
     normals = np.einsum("tij,hj->thi", obj_rot, g.normals)
     fingers = np.einsum("tij,hj->thi", obj_rot, g.fingers)
-    grasp_wrist, grasp_rot = body.hand_targets(points, normals, fingers)
+    grasp_wrist, grasp_rot = body.hand_targets(points, normals, fingers, hand_point=g.hand_point)
     pregrasp = grasp_wrist + _PREGRASP_OUT * normals + _PREGRASP_UP * up
 
-    # ---- arms: swing opposite to the legs when free, blend onto the grasp
-    w = ch.hand_weight
-    approach_w = smoothstep(w / 0.7)[:, None]
-    final_w = smoothstep((w - 0.7) / 0.3)[:, None]
-    rest_elbow_pole = np.array([0.0, 1.0, 0.0])
+    # ---- arms: swing opposite to the legs when free; reach along a quadratic Bezier curve (free -> control
+    # point off the surface -> grasp) so the last part of the approach runs along the surface normal.
+    w = smoothstep(ch.hand_weight)[:, None]
+    contact = ch.hand_weight >= 1.0
     for side, (shoulder, elbow, wrist) in enumerate(((16, 18, 20), (17, 19, 21))):
         out = left if side == 0 else -left
         swing = np.clip(  # the arm swings forward with the opposite leg
             1.1 * np.sum((ankles[:, 1 - side] - root) * forward, axis=-1), -0.45, 0.45)
         hang = normalize(-up + 0.13 * out + swing[:, None] * forward)
         free = torso_joints[:, shoulder] + _ARM_REACH * body.arm_length[side] * hang
-        target = (1 - approach_w) * free + approach_w * ((1 - final_w) * pregrasp[:, side] + final_w * grasp_wrist[:, side])
+        free = _push_out(plan, obj_trans, obj_rot, free, _FREE_HAND_CLEARANCE)
+        target = (1 - w) ** 2 * free + 2 * w * (1 - w) * pregrasp[:, side] + w ** 2 * grasp_wrist[:, side]
         pole = normalize(0.7 * out - 0.35 * forward - 0.6 * up)
-        upper, lower, mid, end = two_bone_ik(torso_joints[:, shoulder], target, pole, body.arm_upper[side],
-                                             body.arm_lower[side], rest_elbow_pole)
-        global_rot[:, shoulder], global_rot[:, elbow] = upper, lower
-        global_rot[:, wrist] = _slerp_matrices(lower, grasp_rot[:, side], approach_w[:, 0])
+        for attempt in range(2):
+            upper, lower, mid, end = two_bone_ik(torso_joints[:, shoulder], target, pole, body.arm_upper[side],
+                                                 body.arm_lower[side], np.array([0.0, 1.0, 0.0]))
+            hand = _hand_rotation(lower, grasp_rot[:, side], ch.hand_weight, contact)
+            if attempt == 0:  # lift a reaching hand whose fingers would dip into the object, and solve again
+                points = end[:, None] + np.einsum("tij,pj->tpi", hand, body.hand_proxy_offsets[side])
+                target = target + np.where(contact[:, None], 0.0, _hand_push(plan, obj_trans, obj_rot, points))
+        global_rot[:, shoulder], global_rot[:, elbow], global_rot[:, wrist] = upper, lower, hand
         targets[wrist], targets[elbow] = end, mid
 
     local_rot = S.global_to_local(torch.from_numpy(global_rot)).numpy()
     final_global, joints = body.fk(local_rot, root)
     return SynthesizedMotion(local_rot=local_rot, root=root, joints=joints, global_rot=final_global,
-                             obj_trans=obj_trans, obj_rot=obj_rot, ik_targets=targets, in_contact=w >= 1.0)
+                             obj_trans=obj_trans, obj_rot=obj_rot, ik_targets=targets,
+                             in_contact=ch.hand_weight >= 1.0)

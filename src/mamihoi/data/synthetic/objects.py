@@ -31,11 +31,15 @@ class Grasp:
         points: ``[2, 3]`` contact points on the surface, metres.
         normals: ``[2, 3]`` outward unit surface normals there.
         fingers: ``[2, 3]`` unit finger directions, tangent to the surface.
+        hand_point: where on the palm the contact is, as a fraction of the wrist -> middle-finger length along
+            the fingers (0.5: palm centre on flat surfaces; 1.0: the knuckle line, for thin poles that the
+            fingers would wrap).
     """
 
     points: np.ndarray
     normals: np.ndarray
     fingers: np.ndarray
+    hand_point: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,8 @@ class GraspSpec:
         height_right: right-hand height for ``pole``.
         lateral: |x| of the contacts for ``front`` / ``top`` (from the object's axis).
         inset: distance from the part's +y face along -y, for ``sides`` / ``top`` on boxes.
+        hand_point: the palm point placed on the surface, in hand lengths along the fingers from the wrist
+            (0.5 palm centre; 1.0 the knuckle line, for thin parts).
     """
 
     kind: str
@@ -59,6 +65,7 @@ class GraspSpec:
     height_right: float = 0.0
     lateral: float = 0.0
     inset: float = 0.0
+    hand_point: float = 0.5
 
 
 def _unit(v) -> np.ndarray:
@@ -75,8 +82,8 @@ class ObjectSpec:
         display: the name used in sentences ("large box").
         parts: disjoint primitives whose union is the solid.
         grasps: action (``carry`` / ``push`` / ``pull``) -> where the hands go.
-        carry_lift: fixed lift height for ``carry`` (tall objects are lifted a little); ``None`` lets the
-            planner choose a comfortable carrying height.
+        carry_lift: typical lift height for ``carry`` of tall objects (lifted a little: the planner tries 0.7,
+            1 and 1.4 times it); ``None`` lets the planner choose any comfortable carrying height.
         scale_range: range of the per-sequence ``obj_scale``.
     """
 
@@ -137,7 +144,8 @@ class ObjectSpec:
             points.append(point)
             normals.append(_unit(normal))
             fingers.append(_unit(finger))
-        return Grasp(np.asarray(points, np.float64), np.stack(normals), np.stack(fingers))
+        return Grasp(np.asarray(points, np.float64), np.stack(normals), np.stack(fingers),
+                     hand_point=g.hand_point)
 
 
 def _box(x: float, y: float, z0: float, z1: float, sx: float, sy: float) -> Box:
@@ -204,7 +212,7 @@ def _catalog() -> dict[str, ObjectSpec]:
                    + (_box(0.19, 0.18, 0.47 + g, 0.90, 0.035, 0.035), _box(-0.19, 0.18, 0.47 + g, 0.90, 0.035, 0.035),
                       _box(0, 0.18, 0.72, 0.88, 2 * (0.19 - 0.0175 - g), 0.02)),
                    {"carry": GraspSpec("sides", parts=(5, 6), height=0.82, inset=0.0175),
-                    "push": GraspSpec("top", parts=(5, 6), lateral=0.19, inset=0.0175),
+                    "push": GraspSpec("top", parts=(5, 6), lateral=0.19, inset=0.0175, hand_point=0.8),
                     "pull": GraspSpec("sides", parts=(5, 6), height=0.82, inset=0.0175)}),
         ObjectSpec("whitechair", "white chair",
                    (_box(0, 0, 0.42, 0.47, 0.46, 0.44),) + _legs(0.19, 0.18, 0.42 - g, 0.045)
@@ -215,18 +223,18 @@ def _catalog() -> dict[str, ObjectSpec]:
         ObjectSpec("floorlamp", "floor lamp",
                    (Cylinder(0, 0, 0.0, 0.03, 0.14), Cylinder(0, 0, 0.03 + g, 1.45, 0.015),
                     Cylinder(0, 0, 1.45 + g, 1.70, 0.20)),
-                   {"carry": GraspSpec("pole", parts=(1, 1), height=0.85, height_right=1.02)}, carry_lift=0.18),
+                   {"carry": GraspSpec("pole", parts=(1, 1), height=0.85, height_right=1.02, hand_point=1.0)}, carry_lift=0.18),
         ObjectSpec("clothesstand", "clothes stand",
                    (Cylinder(0, 0, 0.0, 0.035, 0.20), Cylinder(0, 0, 0.035 + g, 1.70, 0.02),
                     Cylinder(0, 0, 1.70 + g, 1.74, 0.035),
                     Box((0.0805, 0, 1.56), (0.12, 0.02, 0.02)), Box((-0.0805, 0, 1.56), (0.12, 0.02, 0.02))),
-                   {"carry": GraspSpec("pole", parts=(1, 1), height=0.85, height_right=1.02)}, carry_lift=0.18),
+                   {"carry": GraspSpec("pole", parts=(1, 1), height=0.85, height_right=1.02, hand_point=1.0)}, carry_lift=0.18),
         ObjectSpec("tripod", "tripod",
                    tuple(_tripod_leg(a) for a in (math.pi / 2, math.pi / 2 + 2 * math.pi / 3,
                                                   math.pi / 2 + 4 * math.pi / 3))
                    + (Cylinder(0, 0, 0.90, 1.0, 0.05), Cylinder(0, 0, 1.0 + g, 1.35, 0.015),
                       _box(0, 0, 1.35 + g, 1.43, 0.12, 0.08)),
-                   {"carry": GraspSpec("pole", parts=(4, 4), height=1.06, height_right=1.22)}, carry_lift=0.18),
+                   {"carry": GraspSpec("pole", parts=(4, 4), height=1.06, height_right=1.22, hand_point=1.0)}, carry_lift=0.18),
     ]
     return {s.name: s for s in specs}
 

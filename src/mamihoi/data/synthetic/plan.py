@@ -77,7 +77,10 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     walk_step = {"carry": rng.uniform(0.36, 0.44), "push": rng.uniform(0.28, 0.34),
                  "pull": rng.uniform(0.26, 0.32)}[action] * s
     transport_slot = rng.uniform(0.55, 0.68) if action == "carry" else rng.uniform(0.62, 0.75)
-    pick = solve_pick(body, spec, scale, grasp, walk_step=None if action == "carry" else walk_step)
+    if action == "carry":
+        pick = solve_pick(body, spec, scale, grasp, knees_behind=0.08)
+    else:
+        pick = solve_pick(body, spec, scale, grasp, walk_step=walk_step)
     lift = solve_lift(body, spec, scale, grasp, pick, walk_step=walk_step) if action == "carry" else None
 
     object_yaw = float(rng.uniform(-np.pi, np.pi))

@@ -35,6 +35,7 @@ _SHOULDERS = (16, 17)
 LIFT_VIA = 0.45  # fraction of the lift phase at which the via placement is reached
 _PATH_SAMPLES = np.linspace(0.1, 0.9, 5)
 _KNEE_CLEARANCE = 0.08
+_TRANSIENT_MARGIN_SCALE = 0.75  # flesh margins while passing (lift / put-down) relative to held poses
 
 
 class PlacementError(RuntimeError):
@@ -68,7 +69,7 @@ def _wrists(body: BodyGeometry, grasp: Grasp, scale: float, offset: np.ndarray) 
     points = offset[:, None, :] + scale * grasp.points[None]
     shape = points.shape
     wrist, _ = body.hand_targets(points, np.broadcast_to(grasp.normals, shape),
-                                 np.broadcast_to(grasp.fingers, shape))
+                                 np.broadcast_to(grasp.fingers, shape), hand_point=grasp.hand_point)
     return wrist
 
 
@@ -97,11 +98,12 @@ def _reachable(body: BodyGeometry, joints: np.ndarray, wrists: np.ndarray) -> np
     return np.all((dist <= _REACH_MAX * body.arm_length) & (dist >= _REACH_MIN * body.arm_length), axis=-1)
 
 
-def _clear(spec: ObjectSpec, scale: float, offset: np.ndarray, joints: np.ndarray, knees: np.ndarray) -> np.ndarray:
+def _clear(spec: ObjectSpec, scale: float, offset: np.ndarray, joints: np.ndarray, knees: np.ndarray,
+           margin_scale: float = 1.0) -> np.ndarray:
     ids = list(TORSO_MARGINS)
-    margins = np.array([TORSO_MARGINS[i] for i in ids])
+    margins = np.array([TORSO_MARGINS[i] for i in ids]) * margin_scale
     torso_ok = np.all(_object_sdf(spec, scale, offset, joints[:, ids]) > margins, axis=-1)
-    knees_ok = np.all(_object_sdf(spec, scale, offset, knees) > _KNEE_MARGIN, axis=-1)
+    knees_ok = np.all(_object_sdf(spec, scale, offset, knees) > _KNEE_MARGIN * margin_scale, axis=-1)
     return torso_ok & knees_ok
 
 
@@ -122,27 +124,27 @@ def _leg_zone_clear(spec: ObjectSpec, scale: float, offset: np.ndarray, step: fl
     pts = offset[:, None, :] + scale * samples[None]
     forward, lateral, z = -pts[..., 1], np.abs(pts[..., 0]), pts[..., 2]
     s = body.height_scale
-    # Relative to the body frame a foot lands at most half a step ahead; toes reach ~0.12 m further.
-    feet = (forward < 0.5 * step + 0.22 * s) & (forward > -0.5 * step - 0.2) & (lateral < 0.26 * s) & (z < 0.16 * s)
-    knees = (forward < 0.5 * step + 0.12 * s) & (forward > -0.3) & (lateral < 0.26 * s) & (z < 0.62 * s)
+    # Relative to the body frame a foot lands about half a step ahead; toes reach ~0.17 m further.
+    feet = (forward < 0.5 * step + 0.3 * s) & (forward > -0.5 * step - 0.25) & (lateral < 0.28 * s) & (z < 0.16 * s)
+    knees = (forward < 0.5 * step + 0.18 * s) & (forward > -0.3) & (lateral < 0.28 * s) & (z < 0.62 * s)
     return ~np.any(feet | knees, axis=-1)
 
 
 def _feasible(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, offset: np.ndarray,
-              postures: np.ndarray) -> np.ndarray:
+              postures: np.ndarray, margin_scale: float = 1.0) -> np.ndarray:
     """Reach and clearance for arbitrary (offset ``[C, 3]``, posture ``[C, 5]``) pairs -> ``[C]`` bool."""
     unique, inverse = np.unique(np.round(postures, 9), axis=0, return_inverse=True)
     joints_u, _, knees_u = _pose_candidates(body, unique)
     joints, knees = joints_u[inverse.ravel()], knees_u[inverse.ravel()]
     ok = _reachable(body, joints, _wrists(body, grasp, scale, offset))
     if ok.any():
-        ok[ok] = _clear(spec, scale, offset[ok], joints[ok], knees[ok])
+        ok[ok] = _clear(spec, scale, offset[ok], joints[ok], knees[ok], margin_scale)
     return ok
 
 
 def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, postures: np.ndarray,
             posture_index: np.ndarray, offset: np.ndarray, cost: np.ndarray, walk_step: float | None,
-            what: str, extra=None) -> int:
+            what: str, extra=None, knees_behind: float | None = None) -> int:
     """Index of the cheapest candidate that passes reach, clearance, (when walking) leg-zone tests and
     ``extra(candidate_indices) -> bool mask``.
 
@@ -156,6 +158,13 @@ def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, po
     for start in range(0, len(candidates), 64):
         chunk = candidates[start:start + 64]
         good = _clear(spec, scale, offset[chunk], joints_p[posture_index[chunk]], knees_p[posture_index[chunk]])
+        if knees_behind is not None:
+            # The knees of this posture and of every less bent one of the family (postures are sorted from
+            # straight to bent) stay behind the object's near side (+y is backwards), so that standing up
+            # with the object never pushes a knee into it.
+            knee_back = np.minimum.accumulate(knees_p[..., 1].min(axis=-1))
+            face = offset[chunk, 1] + scale * spec.bounds()[1, 1]
+            good &= knee_back[posture_index[chunk]] > face + knees_behind
         if walk_step is not None:
             good &= _leg_zone_clear(spec, scale, offset[chunk], walk_step, body, _coarse_points(spec))
         if extra is not None and good.any():
@@ -166,13 +175,15 @@ def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, po
 
 
 def solve_pick(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, *,
-               walk_step: float | None = None) -> Placement:
+               walk_step: float | None = None, knees_behind: float | None = None) -> Placement:
     """Stance and posture for holding the object on the floor (to lift it, or to push/pull it): the least
     bent posture of the pick-up family, then the closest stance.
 
     Args:
         walk_step: step length when the person will walk while holding it on the floor (push/pull): the
             object then keeps clear of the walking legs; ``None`` for a stationary pick-up.
+        knees_behind: when given, the knees must stay this far behind the object's near side (before a lift,
+            so that the object can rise straight up past them).
     """
     us = np.linspace(0.0, 1.0, 26)
     base_gap = 0.17 * body.height_scale
@@ -182,23 +193,22 @@ def solve_pick(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp,
     gg = gaps[gi]
     offset = np.stack([np.zeros_like(gg), _near_face_offset(spec, scale, gg), np.zeros_like(gg)], axis=-1)
     cost = us[ui] + 0.6 * (gg - base_gap)
-    best = _choose(body, spec, scale, grasp, postures, ui, offset, cost, walk_step, "pick")
+    best = _choose(body, spec, scale, grasp, postures, ui, offset, cost, walk_step, "pick", knees_behind=knees_behind)
     return Placement(offset[best], postures[ui[best]])
 
 
 def _via_postures(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, pick: Placement,
-                  heights: np.ndarray) -> np.ndarray:
-    """Least-bent pick-family posture holding the object raised to each of ``heights [H]`` above its pick spot
-    (``[H, 5]``, NaN rows where none works, never more bent than the pick)."""
+                  heights: np.ndarray, leans: np.ndarray) -> np.ndarray:
+    """Posture holding the object raised to each of ``heights [H]`` above its pick spot: the least bent of the
+    pick-up family up to the pick's own bend, else the least lean of ``leans [L, 5]`` (``[H, 5]``, NaN rows
+    where none works)."""
     u_pick = pick.posture[0] / body.posture_max()[0]
-    us = np.linspace(0.0, u_pick, 16)
-    hi, ui = (a.ravel() for a in np.meshgrid(np.arange(len(heights)), np.arange(len(us)), indexing="ij"))
+    options = np.concatenate([np.linspace(0.0, u_pick, 16)[:, None] * body.posture_max()[None], leans])
+    hi, oi = (a.ravel() for a in np.meshgrid(np.arange(len(heights)), np.arange(len(options)), indexing="ij"))
     offset = np.broadcast_to(pick.offset, (len(hi), 3)).copy()
     offset[:, 2] = heights[hi]
-    postures = us[ui, None] * body.posture_max()[None]
-    ok = _feasible(body, spec, scale, grasp, offset, postures).reshape(len(heights), len(us))
-    first = np.argmax(ok, axis=1)
-    out = us[first, None] * body.posture_max()[None]
+    ok = _feasible(body, spec, scale, grasp, offset, options[oi]).reshape(len(heights), len(options))
+    out = options[np.argmax(ok, axis=1)].copy()
     out[~ok.any(axis=1)] = np.nan
     return out
 
@@ -209,7 +219,8 @@ def _path_ok(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, s
     w = _PATH_SAMPLES[None, :, None]
     offsets = start[0][:, None] + (end[0] - start[0])[:, None] * w
     postures = start[1][:, None] + (end[1] - start[1])[:, None] * w
-    ok = _feasible(body, spec, scale, grasp, offsets.reshape(-1, 3), postures.reshape(-1, postures.shape[-1]))
+    ok = _feasible(body, spec, scale, grasp, offsets.reshape(-1, 3), postures.reshape(-1, postures.shape[-1]),
+                   margin_scale=_TRANSIENT_MARGIN_SCALE)
     return ok.reshape(len(start[0]), -1).all(axis=1)
 
 
@@ -224,8 +235,11 @@ def solve_lift(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp,
     must keep reach and clearance.
     """
     s = body.height_scale
-    leans = np.linspace(0.0, 0.45, 4)
-    lifts = np.array([spec.carry_lift]) if spec.carry_lift is not None else np.linspace(0.05, 1.0, 39) * s
+    leans = np.linspace(0.0, 0.6, 5)
+    if spec.carry_lift is not None:
+        lifts = spec.carry_lift * np.array([0.7, 1.0, 1.4])
+    else:
+        lifts = np.linspace(0.05, 1.0, 39) * s
     gaps = np.linspace(0.08, 0.6, 27) * s
     li, hi, gi = (a.ravel() for a in np.meshgrid(np.arange(len(leans)), np.arange(len(lifts)), np.arange(len(gaps)),
                                                  indexing="ij"))
@@ -238,7 +252,7 @@ def solve_lift(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp,
     knees = _pose_candidates(body, pick.posture[None])[2]
     clear_height = float(knees[..., 2].max()) + _KNEE_CLEARANCE
     via_heights = np.minimum(lifts, clear_height)
-    via_postures = _via_postures(body, spec, scale, grasp, pick, via_heights)  # [len(lifts), 5]
+    via_postures = _via_postures(body, spec, scale, grasp, pick, via_heights, postures)  # [len(lifts), 5]
 
     def via(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         off = np.broadcast_to(pick.offset, (len(index), 3)).copy()

@@ -3,8 +3,8 @@
 These are the generator's self-checks (its tests keep thresholds on them); the library's metrics package gives
 the official numbers. Units: centimetres unless the key says otherwise.
 
-* ``hand_surface_cm``: on frames where a hand's contact label is on, mean distance of its palm-centre proxy to
-  the object surface; ``middle_joint_cm``: same for the middle-finger joint.
+* ``hand_surface_cm``: on frames where a hand's contact label is on, mean distance of its nearest palm-side
+  proxy point to the object surface; ``middle_joint_cm``: same for the middle-finger joint.
 * ``middle_joint_vertex_cm``: on those frames, the largest distance from a middle-finger joint to its nearest
   mesh vertex (the reference code calls a frame "in contact" below 5 cm).
 * ``penetration_cm``: mean over frames of the summed depth of hand proxy points inside the object;
@@ -12,7 +12,7 @@ the official numbers. Units: centimetres unless the key says otherwise.
 * ``foot_sliding_cm``: REFERENCE.md's FS (ankles H = 8 cm, toes H = 4 cm, weight 2 - 2^(h/H)), per frame.
 * ``foot_height_cm``: mean height of the lower foot joint above the floor (toe joint minus its standing height).
 * ``object_min_z_cm``: lowest object vertex over the sequence. ``body_object_min_cm``: smallest distance of any
-  non-hand, non-elbow joint to the object surface, cm (negative: a joint inside).
+  non-hand, non-elbow joint or foot proxy point (heel, toe tip) to the object surface (negative: inside).
 * ``max_joint_speed``: m/s; ``max_joint_accel``: m/s^2 (second differences).
 """
 
@@ -23,14 +23,14 @@ import torch
 from scipy.spatial import cKDTree
 
 from mamihoi.body import skeleton as S
-from mamihoi.body.proxies import HAND_PROXY_NAMES, hand_proxy_points
+from mamihoi.body.proxies import foot_proxy_points, hand_proxy_points
 from mamihoi.data.synthetic.body import TOE_HEIGHT
-from mamihoi.data.synthetic.labels import object_distance
+from mamihoi.data.synthetic.labels import PALM_PROXIES, object_distance
 from mamihoi.data.synthetic.objects import ObjectSpec
 
 __all__ = ["foot_sliding", "sequence_quality"]
 
-_PALM = HAND_PROXY_NAMES.index("palm_centre")
+_PALM = list(PALM_PROXIES)
 _HAND_JOINTS = set(S.HAND_JOINTS)
 
 
@@ -66,14 +66,16 @@ def sequence_quality(spec: ObjectSpec, scale: float, joints: np.ndarray, global_
     vertex_dist = vertex_dist.reshape(T, 2) * scale
     inside = np.clip(-hand_sdf, 0.0, None)
     body_ids = [j for j in range(S.NUM_JOINTS) if j not in _HAND_JOINTS and j not in (18, 19)]
-    body_sdf = object_distance(spec, scale, obj_trans, obj_rot, joints[:, body_ids])
+    feet = foot_proxy_points(torch.from_numpy(joints), torch.from_numpy(global_rot[:, :S.NUM_ROT_JOINTS])).numpy()
+    body_points = np.concatenate([joints[:, body_ids], feet.reshape(T, -1, 3)], axis=1)
+    body_sdf = object_distance(spec, scale, obj_trans, obj_rot, body_points)
     world_vertices = scale * np.einsum("tij,vj->tvi", obj_rot, mesh_vertices) + obj_trans[:, None]
     lower_foot = np.minimum(joints[:, S.LEFT_FOOT, 2], joints[:, S.RIGHT_FOOT, 2]) - TOE_HEIGHT
     velocity = np.diff(joints, axis=0) * fps
     accel = np.diff(joints, n=2, axis=0) * fps * fps
     nan = float("nan")
     return {
-        "hand_surface_cm": 100 * float(hand_sdf[:, :, _PALM][on].mean()) if on.any() else nan,
+        "hand_surface_cm": 100 * float(hand_sdf[:, :, _PALM].min(-1)[on].mean()) if on.any() else nan,
         "middle_joint_cm": 100 * float(middle_sdf[on].mean()) if on.any() else nan,
         "middle_joint_vertex_cm": 100 * float(vertex_dist[on].max()) if on.any() else nan,
         "penetration_cm": 100 * float(inside.sum(axis=(1, 2)).mean()),

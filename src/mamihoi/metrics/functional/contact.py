@@ -60,6 +60,7 @@ def hand_object_distance(
     *,
     vertex_mask: Tensor | None = None,
     object_index: Tensor | None = None,
+    max_distance: float | None = None,
     backend: NearestBackend = "auto",
     chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
     validate_args: bool = True,
@@ -77,6 +78,8 @@ def hand_object_distance(
         vertex_mask: ``[B, V]`` bool, True on real vertices.
         object_index: ``[B]`` object ids (sequences with the same id share vertices), to build one k-d tree
             per object; optional.
+        max_distance: metres; distances at or beyond it are returned as ``inf`` (faster when only a contact
+            decision is needed). ``None``: every distance exact.
         backend: nearest-vertex search, see :func:`~mamihoi.metrics.functional.geometry.nearest_vertex_distance`.
         validate_args: check shapes, dtypes, the mask, scales and finiteness.
 
@@ -97,8 +100,10 @@ def hand_object_distance(
     # gather the valid frames of each sequence into one point list per sequence: [B, Tmax * H * P, 3]
     max_len = int(lengths.max()) if batch > 0 else 0
     local = local[:, :max_len].reshape(batch, -1, 3)
+    bound = None if max_distance is None else float(max_distance) / object_scale.detach().double()
     dist = nearest_vertex_distance(
-        local, vertices.to(local), vertex_mask, groups=object_index, backend=backend, chunk_elements=chunk_elements
+        local, vertices.to(local), vertex_mask, groups=object_index, max_distance=bound, backend=backend,
+        chunk_elements=chunk_elements,
     )
     dist = dist.reshape(batch, max_len, hands, per_hand).amin(dim=-1) * object_scale[:, None, None]
     out = dist.new_zeros(batch, frames, hands)

@@ -55,6 +55,7 @@ def nearest_vertex_distance(
     vertex_mask: Tensor | None = None,
     *,
     groups: Tensor | None = None,
+    max_distance: Tensor | float | None = None,
     backend: NearestBackend = "auto",
     chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
 ) -> Tensor:
@@ -70,6 +71,8 @@ def nearest_vertex_distance(
         vertex_mask: ``[B, V]`` bool, True on real vertices; ``None`` means all are real.
         groups: ``[B]`` integer ids; batch elements with the same id must have the same vertices (e.g. the
             object index). Lets the k-d tree backend build one tree per object instead of one per element.
+        max_distance: a float or ``[B]``; distances at or beyond it come back as ``inf`` (the k-d tree then
+            prunes its search, much faster when only "closer than a threshold?" matters). ``None``: all exact.
         backend: ``"auto"``, ``"kdtree"`` or ``"brute"``.
         chunk_elements: pairwise distances held in memory at once (brute force).
 
@@ -84,25 +87,38 @@ def nearest_vertex_distance(
         raise ValueError("vertex_mask: a batch element has no real vertex")
     if points.shape[0] == 0 or points.shape[1] == 0:
         return points.new_empty(points.shape[:2])
+    bound = None
+    if max_distance is not None:
+        bound = torch.as_tensor(max_distance, dtype=torch.float64).expand(points.shape[0]).detach().cpu()
     if backend == "kdtree" or (backend == "auto" and points.device.type == "cpu"):
-        return _kdtree_distance(points, vertices, vertex_mask, groups)
-    return _brute_distance(points, vertices, vertex_mask, chunk_elements)
+        return _kdtree_distance(points, vertices, vertex_mask, groups, bound)
+    out = _brute_distance(points, vertices, vertex_mask, chunk_elements)
+    if bound is not None:
+        out = out.masked_fill(out >= bound.to(out)[:, None], float("inf"))
+    return out
 
 
-def _kdtree_distance(points: Tensor, vertices: Tensor, vertex_mask: Tensor | None, groups: Tensor | None) -> Tensor:
+def _kdtree_distance(
+    points: Tensor, vertices: Tensor, vertex_mask: Tensor | None, groups: Tensor | None, bound: Tensor | None
+) -> Tensor:
     from scipy.spatial import cKDTree
 
     ids = torch.arange(points.shape[0]) if groups is None else groups.detach().cpu()
     query = points.detach().cpu().double().numpy()
     verts = vertices.detach().cpu().double().numpy()
     mask = None if vertex_mask is None else vertex_mask.detach().cpu().numpy()
+    limit = None if bound is None else bound.numpy()
     out = np.empty(query.shape[:2])
     workers = max(1, torch.get_num_threads())
     for group in torch.unique(ids).tolist():  # one tree per distinct object
         rows = (ids == group).nonzero().flatten().numpy()
         first = rows[0]
         tree = cKDTree(verts[first] if mask is None else verts[first][mask[first]])
-        out[rows] = tree.query(query[rows].reshape(-1, 3), workers=workers)[0].reshape(len(rows), -1)
+        upper = np.inf if limit is None else float(limit[rows].max())
+        found = tree.query(query[rows].reshape(-1, 3), workers=workers, distance_upper_bound=upper)[0]
+        out[rows] = found.reshape(len(rows), -1)
+    if limit is not None:
+        out[out >= limit[:, None]] = np.inf
     return torch.from_numpy(out).to(device=points.device, dtype=points.dtype)
 
 
