@@ -99,8 +99,8 @@ def forward_fn(name: str, gapa: GAPA):
     raise ValueError(f"unknown implementation {name!r}")
 
 
-def step_fn(name: str, gapa: GAPA, motion: Tensor, geometry: Tensor, cotangent: Tensor):
-    forward = forward_fn(name, gapa)
+def step_fn(name: str, gapa: GAPA, motion: Tensor, geometry: Tensor, cotangent: Tensor, forward=None):
+    forward = forward or forward_fn(name, gapa)
 
     def run() -> None:
         gapa.zero_grad(set_to_none=True)
@@ -157,11 +157,9 @@ def profile_table(run, rows: int = 14) -> str:
     return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=rows)
 
 
-def compiled_error(gapa: GAPA, motion: Tensor, geometry: Tensor) -> float:
-    """Largest |compiled - eager| on the outputs (run after compilation)."""
-    compiled = torch.compile(gapa)
-    with torch.no_grad():
-        return float((compiled(motion, geometry) - gapa(motion, geometry)).abs().max())
+def compiled_error(compiled, gapa: GAPA, motion: Tensor, geometry: Tensor) -> float:
+    """Largest |compiled - eager| on the outputs (grad mode on, so the compiled training graph is reused)."""
+    return float((compiled(motion, geometry) - gapa(motion, geometry)).detach().abs().max())
 
 
 def check_naive(args: argparse.Namespace, tokens: int) -> float:
@@ -219,7 +217,8 @@ def main() -> None:
                 rows.append(row)
                 continue
             gapa, motion, geometry, cotangent = build(args, tokens)
-            run = step_fn(name, gapa, motion, geometry, cotangent)
+            forward = forward_fn(name, gapa)
+            run = step_fn(name, gapa, motion, geometry, cotangent, forward)
             if name == "gapa+compile":
                 start = time.perf_counter()
                 try:
@@ -230,7 +229,7 @@ def main() -> None:
                     rows.append(row)
                     continue
                 compile_info[str(tokens)] = {"ok": True, "compile_s": time.perf_counter() - start,
-                                             "max_abs_diff_vs_eager": compiled_error(gapa, motion, geometry)}
+                                             "max_abs_diff_vs_eager": compiled_error(forward, gapa, motion, geometry)}
             timing = timeit(run, repeats=args.repeats, warmup=1)
             row.update(ms=timing["median_s"] * 1e3, spread=timing["spread"])
             if name == "sdpa":

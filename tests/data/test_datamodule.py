@@ -159,3 +159,14 @@ def test_generate_synthetic_fills_an_empty_root(tmp_path, fb_tiny_clip):
     assert len(dm.datasets["val"]) == 1 and len(dm.object_library) >= 1
     assert all(name.startswith("sub") for name in batch["seq_name"])
     assert (tmp_path / "synthetic" / "train_diffusion_manip_seq_joints24.p").is_file()
+
+
+def test_worker_processes_give_the_same_batches(fb_prepared, fb_tiny_clip):
+    dm = _make(fb_prepared.root, fb_tiny_clip, num_workers=1, eval_batch_size=3)
+    dm.setup("test")
+    in_workers = list(dm.test_dataloader())
+    dm.num_workers = 0
+    in_process = list(dm.test_dataloader())
+    assert [len(b["seq_name"]) for b in in_workers] == [3, 1]
+    for a, b in zip(in_workers, in_process):
+        assert a["seq_name"] == b["seq_name"] and torch.equal(a["motion"], b["motion"])

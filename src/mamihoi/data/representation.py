@@ -96,12 +96,14 @@ def unpack_features(x: torch.Tensor) -> dict[str, torch.Tensor]:
 
 
 def project_to_rotation(matrix: torch.Tensor) -> torch.Tensor:
-    """Nearest rotation (Frobenius) of ``[..., 3, 3]`` matrices via SVD, determinant +1."""
+    """Nearest rotation (Frobenius) of ``[..., 3, 3]`` matrices via SVD, determinant +1 (computed in >= fp32)."""
+    dtype = matrix.dtype
+    matrix = matrix.to(torch.promote_types(dtype, torch.float32))
     u, _, vh = torch.linalg.svd(matrix)
     det = torch.linalg.det(u @ vh)
     fix = torch.ones_like(matrix[..., 0, :])
     fix[..., 2] = torch.sign(det) + (det == 0).to(det.dtype)
-    return (u * fix[..., None, :]) @ vh
+    return ((u * fix[..., None, :]) @ vh).to(dtype)
 
 
 @dataclass

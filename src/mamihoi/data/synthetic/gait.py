@@ -74,7 +74,9 @@ class WalkTracks:
     Attributes:
         body_xy: ``[N, 2]`` body frame origin (between the feet); ``body_yaw``: ``[N]`` body yaw.
         foot_xy: ``[2, N, 2]`` ankle floor positions (left, right); ``foot_yaw``: ``[2, N]``;
-            ``foot_lift``: ``[2, N]`` swing height above the standing height, metres.
+            ``foot_lift``: ``[2, N]`` swing height above the standing height, metres; ``foot_pitch``: ``[2, N]``
+            heel-off angle, radians (the foot turns about its toe joint before lifting off, back to flat in
+            the swing).
         swinging: ``[2, N]`` bool, foot in its swing phase.
         bob: ``[N]`` pelvis drop from the gait, metres (>= 0); ``sway``: ``[N]`` pelvis shift to the left.
         footprints: per foot, the ``[K, 3]`` (x, y, yaw) stance placements in order (the first is the start).
@@ -85,6 +87,7 @@ class WalkTracks:
     foot_xy: np.ndarray
     foot_yaw: np.ndarray
     foot_lift: np.ndarray
+    foot_pitch: np.ndarray
     swinging: np.ndarray
     bob: np.ndarray
     sway: np.ndarray
@@ -101,6 +104,7 @@ def plan_walk(
     backward: bool = False,
     yaw_offset: float = 0.0,
     swing_height: float = 0.07,
+    heel_off: float = 0.35,
     bob: float = 0.012,
     sway: float = 0.015,
 ) -> WalkTracks:
@@ -120,6 +124,7 @@ def plan_walk(
         backward: walk backwards (facing against the path direction).
         yaw_offset: added to every yaw (multiples of 2 pi).
         swing_height: peak ankle lift during a swing, metres.
+        heel_off: peak heel-off angle at lift-off, radians.
         bob, sway: pelvis vertical dip at double support and lateral shift towards the stance foot, metres.
     """
     if num_steps < 2:
@@ -141,6 +146,7 @@ def plan_walk(
     prints = [[place(0.0, 0)], [place(0.0, 1)]]
     foot_pose = np.stack([np.broadcast_to(prints[f][0], (num_frames, 3)).copy() for f in range(2)])
     lift = np.zeros((2, num_frames))
+    pitch = np.zeros((2, num_frames))
     swinging = np.zeros((2, num_frames), dtype=bool)
     feet_s = [0.0, 0.0]
     body_s = np.zeros(num_frames)
@@ -156,6 +162,12 @@ def plan_walk(
         foot_pose[foot, active] = old + (new - old) * horizontal[active]
         in_swing = (arc > 0.0) & (arc < 1.0)
         lift[foot] += swing_height * np.sin(np.pi * arc) ** 2
+        # Heel-off: rises during the preceding double support (from the walk's start for the first step),
+        # peaks as the foot leaves the floor and is gone by mid-swing.
+        rise_start = max(-0.3, -begin / slot)
+        rise = smoothstep((u - rise_start) / (0.15 - rise_start))
+        fall = 1.0 - smoothstep((u - 0.15) / 0.45)
+        pitch[foot] += heel_off * np.minimum(rise, fall) * (0.5 if j in (1, num_steps) else 1.0)
         swinging[foot] |= in_swing
         prints[foot].append(new)
         # The body frame advances by the change of the feet's mean arc length, eased over two slots.
@@ -176,6 +188,7 @@ def plan_walk(
         foot_xy=foot_pose[..., :2],
         foot_yaw=foot_pose[..., 2],
         foot_lift=lift,
+        foot_pitch=pitch,
         swinging=swinging,
         bob=bob * envelope * (0.5 + 0.5 * np.cos(2.0 * np.pi * phase)),
         sway=-side_first * sway * envelope * np.sin(np.pi * phase),

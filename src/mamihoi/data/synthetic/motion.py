@@ -19,7 +19,7 @@ from mamihoi.body import rotations as R
 from mamihoi.body import skeleton as S
 from mamihoi.data.synthetic.body import BodyGeometry
 from mamihoi.data.synthetic.gait import forward_of_heading, left_of_heading
-from mamihoi.data.synthetic.ik import apply, normalize, rot_z, smoothstep, two_bone_ik
+from mamihoi.data.synthetic.ik import apply, normalize, rot_x, rot_z, smoothstep, two_bone_ik
 from mamihoi.data.synthetic.labels import object_distance
 from mamihoi.data.synthetic.plan import SequencePlan
 
@@ -137,7 +137,12 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
     root = _lift3(ch.body_xy) + apply(rot_z(yaw), root_local)
     torso_local = body.torso_local(yaw, ch.posture)
     torso_global, torso_joints = body.fk(torso_local, root)
-    ankles = _lift3(np.moveaxis(ch.foot_xy, 0, 1), body.ankle_height + ch.foot_lift.T)  # [T, 2, 3]
+    # Ankles: the flat foot's ankle, turned about the toe joint by the heel-off pitch (toes stay put).
+    flat = _lift3(np.moveaxis(ch.foot_xy, 0, 1), body.ankle_height + ch.foot_lift.T)  # [T, 2, 3]
+    foot_yaw_rot = rot_z(ch.foot_yaw.T)  # [T, 2, 3, 3]
+    foot_rot = foot_yaw_rot @ rot_x(ch.foot_pitch.T)
+    toes = flat + apply(foot_yaw_rot, body.toe_offset)
+    ankles = toes - apply(foot_rot, body.toe_offset)
     hips = torso_joints[:, [S.LEFT_HIP, S.RIGHT_HIP]]
     limit = body.max_root_height(hips, root[:, 2], ankles, stretch=_LEG_STRETCH)
     # A smooth lower envelope of the allowed height: erode (min over +-6 frames), then blur; the final min is a
@@ -151,15 +156,14 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
     global_rot = np.array(torso_global[:, :S.NUM_ROT_JOINTS])
     targets: dict[int, np.ndarray] = {}
 
-    # ---- legs: knees point along the foot, feet flat with their footprint yaw
+    # ---- legs: knees point along the foot; feet take their footprint yaw and heel-off pitch
     rest_knee_pole = np.array([0.0, -1.0, 0.0])
     for side, (hip, knee, ankle, toe) in enumerate(((1, 4, 7, 10), (2, 5, 8, 11))):
-        foot_rot = rot_z(ch.foot_yaw[side])
         pole = _lift3(forward_of_heading(ch.foot_yaw[side]))
         upper, lower, mid, end = two_bone_ik(torso_joints[:, hip], ankles[:, side], pole, body.leg_upper[side],
                                              body.leg_lower[side], rest_knee_pole)
         global_rot[:, hip], global_rot[:, knee] = upper, lower
-        global_rot[:, ankle], global_rot[:, toe] = foot_rot, foot_rot
+        global_rot[:, ankle], global_rot[:, toe] = foot_rot[:, side], foot_yaw_rot[:, side]  # toes stay flat
         targets[ankle], targets[knee] = end, mid
 
     # ---- object and grasp targets
@@ -177,8 +181,9 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
     contact = ch.hand_weight >= 1.0
     for side, (shoulder, elbow, wrist) in enumerate(((16, 18, 20), (17, 19, 21))):
         out = left if side == 0 else -left
-        swing = np.clip(  # the arm swings forward with the opposite leg
-            1.1 * np.sum((ankles[:, 1 - side] - root) * forward, axis=-1), -0.45, 0.45)
+        # The arm swings forward with the opposite leg: a smoothed, softly bounded copy of that foot's lead.
+        lead = gaussian_filter1d(np.sum((ankles[:, 1 - side] - root) * forward, axis=-1), sigma=4.0, mode="nearest")
+        swing = 0.4 * np.tanh(lead / 0.4)
         hang = normalize(-up + 0.13 * out + swing[:, None] * forward)
         free = torso_joints[:, shoulder] + _ARM_REACH * body.arm_length[side] * hang
         free = _push_out(plan, obj_trans, obj_rot, free, _FREE_HAND_CLEARANCE)

@@ -144,7 +144,7 @@ def _feasible(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, 
 
 def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, postures: np.ndarray,
             posture_index: np.ndarray, offset: np.ndarray, cost: np.ndarray, walk_step: float | None,
-            what: str, extra=None, knees_behind: float | None = None) -> int:
+            what: str, extra=None, knees_behind: float | None = None, family: np.ndarray | None = None) -> int:
     """Index of the cheapest candidate that passes reach, clearance, (when walking) leg-zone tests and
     ``extra(candidate_indices) -> bool mask``.
 
@@ -159,10 +159,12 @@ def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, po
         chunk = candidates[start:start + 64]
         good = _clear(spec, scale, offset[chunk], joints_p[posture_index[chunk]], knees_p[posture_index[chunk]])
         if knees_behind is not None:
-            # The knees of this posture and of every less bent one of the family (postures are sorted from
+            # The knees of this posture and of every less bent one of its family (each family is sorted from
             # straight to bent) stay behind the object's near side (+y is backwards), so that standing up
             # with the object never pushes a knee into it.
-            knee_back = np.minimum.accumulate(knees_p[..., 1].min(axis=-1))
+            knee_y = knees_p[..., 1].min(axis=-1)
+            knee_back = np.concatenate([np.minimum.accumulate(knee_y[f == family])
+                                        for f in np.unique(family)]) if family is not None else knee_y
             face = offset[chunk, 1] + scale * spec.bounds()[1, 1]
             good &= knee_back[posture_index[chunk]] > face + knees_behind
         if walk_step is not None:
@@ -174,10 +176,26 @@ def _choose(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, po
     raise PlacementError(f"no reachable {what} placement for {spec.name} (scale {scale:.3f})")
 
 
+def pick_postures(body: BodyGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate postures for holding an object on the floor, two families each sorted from straight to bent:
+    squatting (``u * posture_max``, knees bent) and stooping (trunk pitch only, legs straight).
+
+    Returns ``(postures [P, 5], family [P] (0 squat, 1 stoop), effort [P])``, effort in [0, 2.5] preferring a
+    stoop over a squat of the same trunk pitch.
+    """
+    us = np.linspace(0.0, 1.0, 26)
+    leans = np.linspace(0.0, 0.8, 17)
+    stoop = body.posture_max() * np.array([0.0, 0.0, 1.0, 1.0, 1.0])
+    postures = np.concatenate([us[:, None] * body.posture_max()[None], leans[:, None] * stoop[None]])
+    family = np.concatenate([np.zeros(len(us), int), np.ones(len(leans), int)])
+    effort = np.concatenate([2.5 * us, leans])
+    return postures, family, effort
+
+
 def solve_pick(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, *,
                walk_step: float | None = None, knees_behind: float | None = None) -> Placement:
     """Stance and posture for holding the object on the floor (to lift it, or to push/pull it): the least
-    bent posture of the pick-up family, then the closest stance.
+    effort posture of :func:`pick_postures`, then the closest stance.
 
     Args:
         walk_step: step length when the person will walk while holding it on the floor (push/pull): the
@@ -185,25 +203,24 @@ def solve_pick(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp,
         knees_behind: when given, the knees must stay this far behind the object's near side (before a lift,
             so that the object can rise straight up past them).
     """
-    us = np.linspace(0.0, 1.0, 26)
+    postures, family, effort = pick_postures(body)
     base_gap = 0.17 * body.height_scale
     gaps = base_gap + np.linspace(0.0, 0.45, 10)
-    ui, gi = (a.ravel() for a in np.meshgrid(np.arange(len(us)), np.arange(len(gaps)), indexing="ij"))
-    postures = us[:, None] * body.posture_max()[None]
+    pi, gi = (a.ravel() for a in np.meshgrid(np.arange(len(postures)), np.arange(len(gaps)), indexing="ij"))
     gg = gaps[gi]
     offset = np.stack([np.zeros_like(gg), _near_face_offset(spec, scale, gg), np.zeros_like(gg)], axis=-1)
-    cost = us[ui] + 0.6 * (gg - base_gap)
-    best = _choose(body, spec, scale, grasp, postures, ui, offset, cost, walk_step, "pick", knees_behind=knees_behind)
-    return Placement(offset[best], postures[ui[best]])
+    cost = effort[pi] + 0.6 * (gg - base_gap)
+    best = _choose(body, spec, scale, grasp, postures, pi, offset, cost, walk_step, "pick", knees_behind=knees_behind,
+                   family=family)
+    return Placement(offset[best], postures[pi[best]])
 
 
 def _via_postures(body: BodyGeometry, spec: ObjectSpec, scale: float, grasp: Grasp, pick: Placement,
                   heights: np.ndarray, leans: np.ndarray) -> np.ndarray:
-    """Posture holding the object raised to each of ``heights [H]`` above its pick spot: the least bent of the
-    pick-up family up to the pick's own bend, else the least lean of ``leans [L, 5]`` (``[H, 5]``, NaN rows
-    where none works)."""
-    u_pick = pick.posture[0] / body.posture_max()[0]
-    options = np.concatenate([np.linspace(0.0, u_pick, 16)[:, None] * body.posture_max()[None], leans])
+    """Posture holding the object raised to each of ``heights [H]`` above its pick spot: the least bent
+    fraction of the pick's own posture, else the least lean of ``leans [L, 5]`` (``[H, 5]``, NaN rows where
+    none works)."""
+    options = np.concatenate([np.linspace(0.0, 1.0, 16)[:, None] * pick.posture[None], leans])
     hi, oi = (a.ravel() for a in np.meshgrid(np.arange(len(heights)), np.arange(len(options)), indexing="ij"))
     offset = np.broadcast_to(pick.offset, (len(hi), 3)).copy()
     offset[:, 2] = heights[hi]

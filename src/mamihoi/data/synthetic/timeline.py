@@ -24,7 +24,8 @@ class Channels:
 
     Attributes:
         body_xy: ``[T, 2]``; body_yaw: ``[T]``; foot_xy: ``[2, T, 2]`` ankle floor positions (left, right);
-        foot_yaw: ``[2, T]``; foot_lift: ``[2, T]`` metres; swinging: ``[2, T]`` bool; bob, sway: ``[T]`` metres;
+        foot_yaw: ``[2, T]``; foot_lift: ``[2, T]`` metres; foot_pitch: ``[2, T]`` heel-off radians;
+        swinging: ``[2, T]`` bool; bob, sway: ``[T]`` metres;
         posture: ``[T, 5]``; hand_weight: ``[T]`` in [0, 1] (1 = palms on the grasps); object_offset:
         ``[T, 3]`` object origin in the body frame while attached; attached: ``[T]`` bool.
         segments: ``(name, start, stop)`` frame ranges in order.
@@ -35,6 +36,7 @@ class Channels:
     foot_xy: np.ndarray
     foot_yaw: np.ndarray
     foot_lift: np.ndarray
+    foot_pitch: np.ndarray
     swinging: np.ndarray
     bob: np.ndarray
     sway: np.ndarray
@@ -97,7 +99,7 @@ class Timeline:
         self._pieces.append({
             "body_xy": np.broadcast_to(self.xy, (n, 2)), "body_yaw": np.full(n, self.yaw),
             "foot_xy": np.broadcast_to(feet[:, None, :], (2, n, 2)), "foot_yaw": np.full((2, n), self.yaw),
-            "foot_lift": np.zeros((2, n)), "swinging": np.zeros((2, n), bool), "bob": np.zeros(n),
+            "foot_lift": np.zeros((2, n)), "foot_pitch": np.zeros((2, n)), "swinging": np.zeros((2, n), bool), "bob": np.zeros(n),
             "sway": np.zeros(n),
         })
         return self._advance(n, name)
@@ -115,7 +117,8 @@ class Timeline:
         tracks = plan_walk(path, num_frames, num_steps, first_foot=first_foot, half_width=self.half_width,
                            backward=backward, yaw_offset=yaw_offset)
         self._pieces.append({k: getattr(tracks, k) for k in ("body_xy", "body_yaw", "foot_xy", "foot_yaw",
-                                                            "foot_lift", "swinging", "bob", "sway")})
+                                                            "foot_lift", "foot_pitch", "swinging", "bob",
+                                                            "sway")})
         self.xy = tracks.body_xy[-1].copy()
         self.yaw = float(tracks.body_yaw[-1])  # the last frame stands at the path end, feet together
         return self._advance(num_frames, name)
@@ -142,7 +145,8 @@ class Timeline:
         offset = self.offset.evaluate(t) if self.offset.frames else np.zeros((self.frame, 3))
         return Channels(
             body_xy=cat("body_xy"), body_yaw=cat("body_yaw"), foot_xy=cat("foot_xy", 1),
-            foot_yaw=cat("foot_yaw", 1), foot_lift=cat("foot_lift", 1), swinging=cat("swinging", 1),
+            foot_yaw=cat("foot_yaw", 1), foot_lift=cat("foot_lift", 1), foot_pitch=cat("foot_pitch", 1),
+            swinging=cat("swinging", 1),
             bob=cat("bob"), sway=cat("sway"), posture=self.posture.evaluate(t),
             hand_weight=self.hand.evaluate(t), object_offset=offset, attached=attached,
             segments=list(self.segments),

@@ -1,0 +1,232 @@
+"""Window + BPS cache build at the size of FullBodyManipulation train vs per-window BPS recomputation.
+
+    .venv/bin/python benchmarks/bench_data.py [--train-windows 28900] [--pool 40] [--repeats 2]
+
+Data ("fast raw records", not 3000 freshly synthesised sequences, which would take ~25 min here): a pool of
+``--pool`` sequences from the synthetic generator (``mamihoi.data.synthetic.generate_dataset``, real on-disk
+format, its objects, meshes and SDF grids) is expanded into a folder of ~``--train-windows`` training windows:
+copy i of a pool sequence is cropped to a random sub-range (start 0-29 frames, end trimmed 0-29 frames), so
+window starts and lengths vary, and written with the synthetic writer under a new ``seq_name`` with its own
+sentence file and contact labels. Test: ~10 % as many sequences, built the same way.
+
+Ours ("the real code path"): ``HOIDataModule(root).prepare_data()`` on a fresh cache folder: read and validate
+the pickles, load objects, build the windows of each split (FK over all frames at once, canonical transforms,
+BPS from one rest-frame k-d tree per object and one batched query), the min-max statistics and the text
+embeddings (a random CLIP tower: no weights are available offline), all written as keyed cache files.
+Median of ``--repeats`` builds. The phase breakdown comes from the data module's own log lines.
+
+Reference: the BPS as the released pipelines compute it, one window at a time: pose the object's surface sample
+(the same dense sample) at the window's first frame, build a fresh k-d tree, query the 1024 basis points.
+Run on ``--reference-windows`` windows and extrapolated linearly to every training window (its cost is per
+window); its offsets are checked against the cached ones on those windows. Goal: ours <= 60 s in total.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import re
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import joblib
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
+
+from mamihoi.data.bps import RestFrameBPS, basis_points  # noqa: E402
+from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
+from mamihoi.data.fullbody import (  # noqa: E402
+    CONTACT_DIR, MESH_DIR, SDF_DIR, TEST_FILE, TEXT_DIR, TRAIN_FILE, parse_seq_name,
+)
+from mamihoi.data.synthetic import generate_dataset  # noqa: E402
+from mamihoi.data.synthetic.writer import write_annotations, write_split  # noqa: E402
+from mamihoi.data.windows import WindowConfig, window_starts  # noqa: E402
+
+GOAL_S = 60.0
+FULLBODY_TRAIN_WINDOWS = 28900
+TIME_KEYS = ("trans", "root_orient", "pose_body", "obj_trans", "obj_rot", "obj_scale")
+
+
+def load_pool(root: Path) -> dict[str, list[dict]]:
+    """Records of the pool, with their ``text`` and ``contacts`` attached, by split."""
+    out = {}
+    for split, name in (("train", TRAIN_FILE), ("test", TEST_FILE)):
+        records = list(joblib.load(root / name).values())
+        for record in records:
+            seq = record["seq_name"]
+            record["text"] = json.loads((root / TEXT_DIR / f"{seq}.json").read_text())[seq]
+            record["contacts"] = np.load(root / CONTACT_DIR / f"{seq}.npy")
+        out[split] = records
+    return out
+
+
+def expand(pool: list[dict], target_windows: int, config: WindowConfig, rng: np.random.Generator,
+           first_index: int, *, train: bool) -> list[dict]:
+    """Cropped copies of pool records until ``target_windows`` windows (train) or sequences (test) exist."""
+    out, windows = [], 0
+    while windows < target_windows:
+        base = pool[len(out) % len(pool)]
+        frames = len(base["trans"])
+        start = int(rng.integers(0, 30))
+        stop = frames - int(rng.integers(0, 30))
+        subject, object_name, _ = parse_seq_name(base["seq_name"])
+        record = {k: (v[start:stop] if k in TIME_KEYS or k == "contacts" else v) for k, v in base.items()}
+        record["seq_name"] = f"sub{subject}_{object_name}_{first_index + len(out)}"
+        out.append(record)
+        windows += len(window_starts([stop - start], config, train=True)[0]) if train else 1
+    return out
+
+
+def write_dataset(root: Path, splits: dict[str, list[dict]]) -> None:
+    for split, records in splits.items():
+        for record in records:
+            write_annotations(root, record["seq_name"], record["text"], record["contacts"])
+        write_split(root, split, [{k: v for k, v in r.items() if k not in ("text", "contacts")} for r in records])
+
+
+class PhaseLog(logging.Handler):
+    """Collects the data module's "... in X s" log lines as the phase breakdown."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(record.getMessage())
+
+
+def build_once(root: Path, cache_dir: Path, workers: int) -> tuple[float, list[str]]:
+    """One ``prepare_data`` on a fresh cache folder: seconds and the module's log lines."""
+    shutil.rmtree(cache_dir, ignore_errors=True)
+    handler = PhaseLog()
+    log = logging.getLogger("mamihoi.data")
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers)
+        start = time.perf_counter()
+        data.prepare_data()
+        return time.perf_counter() - start, handler.lines
+    finally:
+        log.removeHandler(handler)
+
+
+def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: int) -> dict:
+    """Per-window BPS on ``count`` random training windows: seconds per window and the offset check."""
+    data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers)
+    data.setup("fit")
+    split = data.datasets["train"].split
+    library = data.object_library
+    rows = torch.from_numpy(np.random.default_rng(seed).choice(len(split), size=min(count, len(split)),
+                                                               replace=False))
+    basis = basis_points().double().numpy()
+    seq = split.windows.seq_index[rows]
+    obj, scale = split.object_index[seq], split.object_scale[seq].double()
+    rot, centre = split.obj_rot_ref[rows].double(), split.bps_centre[rows].double()
+    surfaces = {int(o): RestFrameBPS(library.meshes[int(o)]).points for o in torch.unique(obj)}  # sampled once
+    offsets = np.empty((len(rows), len(basis), 3))
+    start = time.perf_counter()
+    for i in range(len(rows)):  # the reference's loop over windows
+        o, s, r = int(obj[i]), float(scale[i]), rot[i].numpy()
+        mean = library.rest_means[o].double().numpy()
+        posed = s * (surfaces[o] - mean) @ r.T + centre[i].numpy()  # the object at the window's first frame
+        query = basis + centre[i].numpy()
+        _, idx = cKDTree(posed).query(query, workers=workers)
+        offsets[i] = posed[idx] - query
+    seconds = time.perf_counter() - start
+    cached = split.bps[rows].double().numpy()
+    # Ties between equidistant surface points may pick different points: compare the distances.
+    distance_error = np.abs(np.linalg.norm(offsets, axis=-1) - np.linalg.norm(cached, axis=-1)).max()
+    return {"windows": len(rows), "seconds": seconds, "s_per_window": seconds / len(rows),
+            "max_distance_error_m": float(distance_error), "train_windows": len(split)}
+
+
+def parse_args() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--train-windows", type=int, default=FULLBODY_TRAIN_WINDOWS)
+    parser.add_argument("--pool", type=int, default=40, help="freshly synthesised sequences to copy from")
+    parser.add_argument("--reference-windows", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=-1, help="k-d tree query threads (both pipelines)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--keep", type=Path, default=None, help="write the dataset here and keep it")
+    return parser.parse_args()
+
+
+def main() -> None:
+    args = parse_args()
+    work = Path(tempfile.mkdtemp(prefix="mamihoi_bench_data_"))
+    root = args.keep or work / "data"
+    try:
+        clock = time.perf_counter()
+        pool_root = work / "pool"
+        generate_dataset(pool_root, num_sequences=args.pool, seed=args.seed)
+        pool = load_pool(pool_root)
+        pool_s = time.perf_counter() - clock
+        clock = time.perf_counter()
+        rng = np.random.default_rng(args.seed)
+        config = WindowConfig()
+        train = expand(pool["train"], args.train_windows, config, rng, 100000, train=True)
+        test = expand(pool["test"], max(1, len(train) // 10), config, rng, 900000, train=False)
+        root.mkdir(parents=True, exist_ok=True)
+        for folder in (MESH_DIR, SDF_DIR):  # the pool's objects: meshes and SDF grids
+            shutil.copytree(pool_root / folder, root / folder, dirs_exist_ok=True)
+        write_dataset(root, {"train": train, "test": test})
+        frames = sum(len(r["trans"]) for r in train + test)
+        write_s = time.perf_counter() - clock
+        print(f"data: {len(train)} train + {len(test)} test sequences ({frames} frames) from a pool of {args.pool} "
+              f"synthetic sequences ({pool_s:.0f} s) expanded and written in {write_s:.0f} s", flush=True)
+
+        samples, logs = [], []
+        for repeat in range(args.repeats):
+            seconds, lines = build_once(root, work / "cache", args.workers)
+            samples.append(seconds)
+            logs.append(lines)
+            print(f"build {repeat + 1}/{args.repeats}: {seconds:.1f} s", flush=True)
+        ours = statistics.median(samples)
+        reference = reference_bps(root, work / "cache", args.reference_windows, args.workers, args.seed)
+        windows = reference["train_windows"]
+        reference_total = reference["s_per_window"] * windows
+        phases = [line for line in logs[-1] if re.search(r"in \d+(\.\d+)? s", line)]
+
+        rows = [
+            {"pipeline": "ours: HOIDataModule.prepare_data (all caches)", "train_windows": windows,
+             "seconds": ours, "spread": (max(samples) - min(samples)) / ours, "ms_per_window": 1e3 * ours / windows,
+             "speed_up": reference_total / ours},
+            {"pipeline": f"reference BPS, tree per window ({reference['windows']} windows, extrapolated)",
+             "train_windows": windows, "seconds": reference_total, "spread": "",
+             "ms_per_window": 1e3 * reference["s_per_window"], "speed_up": 1.0},
+        ]
+        goals = {"data_cache_build_s": {"value": ours, "goal": f"<= {GOAL_S:.0f}", "met": ours <= GOAL_S}}
+        print(f"\n## Data: window + BPS cache build, {windows} training windows (median of {args.repeats})\n")
+        print(markdown_table(rows, ["pipeline", "train_windows", "seconds", "spread", "ms_per_window", "speed_up"]))
+        print("\nphases of ours (the data module's log):\n" + "\n".join(f"- {line}" for line in phases))
+        print(f"\nreference check on {reference['windows']} windows: largest |distance difference| to the cached "
+              f"BPS {reference['max_distance_error_m']:.1e} m; reference total is {reference['s_per_window'] * 1e3:.1f}"
+              f" ms/window x {windows} windows and covers the BPS only (ours covers every cache); peak RSS "
+              f"{peak_rss_mb():.0f} MiB")
+        print("\n## Goals\n")
+        print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
+        path = write_results("data", {
+            "config": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+            "dataset": {"train_sequences": len(train), "test_sequences": len(test), "frames": frames,
+                        "train_windows": windows, "pool_seconds": pool_s, "write_seconds": write_s},
+            "ours": {"samples_s": samples, "median_s": ours, "phases": phases},
+            "reference": {**reference, "extrapolated_s": reference_total}, "rows": rows, "goals": goals,
+        })
+        print(f"\nwrote {path}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
