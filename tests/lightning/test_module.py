@@ -5,7 +5,7 @@ from __future__ import annotations
 import lightning as L
 import pytest
 import torch
-from lightning.pytorch.callbacks import EMAWeightAveraging
+from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 
 from _lt_fixtures import datamodule, tiny_denoiser
 from mamihoi.diffusion import DiffusionSampler
@@ -33,7 +33,9 @@ def fitted(lt_root, tmp_path_factory):
     torch.manual_seed(0)
     folder = tmp_path_factory.mktemp("fitted")
     dm, module = datamodule(lt_root), _module()
-    trainer = _trainer(folder, max_epochs=1, limit_train_batches=3)
+    during = ModelCheckpoint(dirpath=folder, filename="during", every_n_train_steps=3, save_top_k=-1)
+    trainer = _trainer(folder, max_epochs=1, limit_train_batches=3, enable_checkpointing=True,
+                       callbacks=[EMAWeightAveraging(decay=0.9, use_buffers=False), during])
     trainer.fit(module, dm)
     path = folder / "model.ckpt"
     trainer.save_checkpoint(path)
@@ -54,10 +56,13 @@ def test_checkpoint_holds_ema_weights_and_statistics(fitted) -> None:
     stats = dm.representation.stats
     saved = checkpoint["mamihoi"]["normalisation"]
     assert torch.equal(torch.tensor(saved["min"]), stats.min) and torch.equal(torch.tensor(saved["max"]), stats.max)
-    assert not any(key.startswith("_representation") for key in checkpoint["state_dict"])
-    ema, current = checkpoint["state_dict"], checkpoint["current_model_state"]
-    assert any(not torch.equal(ema[k], current[k]) for k in ema if k.startswith("denoiser.")) or \
-        all(torch.equal(ema[k], module.state_dict()[k]) for k in ema)  # after fit the EMA was copied in
+    # saved during training (step 3, the last): the EMA weights differ from the raw ones, and after fit the
+    # module holds the EMA weights (what validation, test and predict use)
+    during = torch.load(path.parent / "during.ckpt", map_location="cpu", weights_only=True)
+    ema, raw = during["state_dict"], during["current_model_state"]
+    assert any(not torch.equal(ema[k], raw[k]) for k in ema)
+    for key, value in module.state_dict().items():
+        assert torch.equal(value, ema[key]), key
 
 
 def test_load_from_checkpoint_rebuilds_and_samples_identically(fitted) -> None:

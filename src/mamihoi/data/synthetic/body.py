@@ -96,7 +96,10 @@ class BodyGeometry:
                          self.stand_height - posture[..., 0]], axis=-1)
 
     def fk(self, local_rot: np.ndarray, root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`mamihoi.body.forward_kinematics` in float64 numpy: ``(global_rot [..., 24, 3, 3], joints [..., 24, 3])``."""
+        """:func:`mamihoi.body.forward_kinematics` on numpy arrays.
+
+        ``local_rot [..., 22, 3, 3]``, ``root [..., 3]`` -> ``(global_rot [..., 24, 3, 3], joints [..., 24, 3])``.
+        """
         g, j = S.forward_kinematics(torch.from_numpy(np.ascontiguousarray(local_rot)), self._offsets_t,
                                     torch.from_numpy(np.ascontiguousarray(root)))
         return g.numpy(), j.numpy()

@@ -111,7 +111,7 @@ def plan_walk(
     """Walk the whole path in ``num_frames`` frames with ``num_steps`` steps (>= 2), feet together at both ends.
 
     Step ``j`` (1-based) moves foot ``first_foot`` for odd ``j`` and the other one for even ``j`` to the arc
-    length ``s_j = min(L, L j / (num_steps - 1))``; it swings during the middle 80 % of its time slot, so both
+    length ``s_j = min(L, L j / (num_steps - 1))``; it swings from 10 % to 95 % of its time slot, so both
     feet are down for the rest (double support). The body yaw follows the path tangent (reversed when
     ``backward``), plus ``yaw_offset`` (used to keep yaw continuous across segments).
 
@@ -154,8 +154,8 @@ def plan_walk(
         foot = first_foot if j % 2 == 1 else 1 - first_foot
         begin = (j - 1) * slot
         u = (t - begin) / slot
-        horizontal = smootherstep((u - 0.15) / 0.7)[:, None]
-        arc = np.clip((u - 0.1) / 0.8, 0.0, 1.0)
+        horizontal = smootherstep((u - 0.15) / 0.7)[:, None]  # done before the foot is back down
+        arc = np.clip((u - 0.1) / 0.85, 0.0, 1.0)
         new = place(s_j, foot)
         old = prints[foot][-1]
         active = u >= 0.0

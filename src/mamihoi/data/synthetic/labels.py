@@ -1,8 +1,9 @@
 """Contact labels from distances, with hysteresis (vectorised: no loop over frames).
 
 Hands: distance from the nearest palm-side proxy point (palm centre, thumb and little-finger sides, knuckle
-line of :func:`mamihoi.body.proxies.hand_proxy_points`) to the object's surface; contact starts below 5 mm and ends above 15 mm. Feet: height of the toe joint above its standing height;
-contact starts below 5 mm and ends above 15 mm. Columns: left hand, right hand, left foot, right foot.
+line of :func:`mamihoi.body.proxies.hand_proxy_points`) to the object's surface; contact starts below 5 mm and
+ends above 15 mm. Feet: height of the toe joint above its standing height; contact starts below 5 mm and ends
+above 10 mm. Columns: left hand, right hand, left foot, right foot.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ __all__ = ["hysteresis", "object_distance", "contact_labels", "HAND_ON", "HAND_O
            "PALM_PROXIES"]
 
 HAND_ON, HAND_OFF = 0.005, 0.015
-FOOT_ON, FOOT_OFF = 0.005, 0.015
+FOOT_ON, FOOT_OFF = 0.005, 0.01
 PALM_PROXIES = tuple(HAND_PROXY_NAMES.index(n) for n in ("palm_centre", "palm_thumb_side", "palm_little_side",
                                                           "knuckles_palm"))
 

@@ -3,8 +3,9 @@
 Order: torso (root path, gait bob/sway, posture) -> forward kinematics for hips and shoulders -> root lowered
 where the legs would over-stretch -> leg IK to the pinned/swinging ankles (knees forward, feet flat) -> object
 pose (static, or rigidly following the body frame while held) -> hand targets (natural swing, then a curve
-that ends along the surface normal on the palm-on-surface grasp) -> arm IK (elbows out and down) -> hand rotation (slerp onto
-the grasp orientation) -> local rotations -> forward kinematics of :mod:`mamihoi.body` for the final joints.
+that ends along the surface normal on the palm-on-surface grasp; reaching fingers kept out of the object) ->
+arm IK (elbows out and down) -> hand rotations (turning onto the grasp orientation) -> local rotations ->
+forward kinematics of :mod:`mamihoi.body` for the final joints.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ __all__ = ["Placement", "LiftPlan", "solve_pick", "solve_lift", "PlacementError"
 TORSO_MARGINS = {S.PELVIS: 0.13, S.SPINE1: 0.13, S.SPINE2: 0.13, S.SPINE3: 0.13, S.NECK: 0.08, S.HEAD: 0.11,
                  S.LEFT_HIP: 0.09, S.RIGHT_HIP: 0.09, 16: 0.06, 17: 0.06, 13: 0.06, 14: 0.06}
 _KNEE_MARGIN = 0.07
-_REACH_MAX, _REACH_MIN = 0.93, 0.30
+_REACH_MAX, _REACH_MIN = 0.96, 0.30
 _SHOULDERS = (16, 17)
 
 

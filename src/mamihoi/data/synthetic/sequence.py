@@ -61,16 +61,12 @@ def to_record(seq_name: str, subject: Subject, plan: SequencePlan, motion: Synth
 def generate_sequence(seq_name_index: int, subject: Subject, body: BodyGeometry, rng: np.random.Generator,
                       objects: tuple[str, ...], *, first_object: str | None = None, fps: int = 30) -> GeneratedSequence:
     """Synthesize one sequence for ``subject`` with ``first_object`` (default: drawn from ``objects``) and a
-    random action it supports; pairs the body cannot perform (no reachable placement) are redrawn, first with
-    the object's other actions, then with other objects."""
-    tried: set[tuple[str, str]] = set()
+    random action it supports; when the body cannot perform the draw (no reachable placement for the sampled
+    scale and step length), it draws again: three times with ``first_object``, then among all ``objects``."""
     for attempt in range(_MAX_ATTEMPTS):
         name = first_object if (first_object is not None and attempt < 3) else objects[int(rng.integers(len(objects)))]
         spec = get_object(name)
         action = spec.actions[int(rng.integers(len(spec.actions)))]
-        if (name, action) in tried:
-            continue
-        tried.add((name, action))
         try:
             plan = plan_sequence(spec, action, body, rng, fps=fps)
         except PlacementError:

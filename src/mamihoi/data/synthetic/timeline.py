@@ -99,7 +99,8 @@ class Timeline:
         self._pieces.append({
             "body_xy": np.broadcast_to(self.xy, (n, 2)), "body_yaw": np.full(n, self.yaw),
             "foot_xy": np.broadcast_to(feet[:, None, :], (2, n, 2)), "foot_yaw": np.full((2, n), self.yaw),
-            "foot_lift": np.zeros((2, n)), "foot_pitch": np.zeros((2, n)), "swinging": np.zeros((2, n), bool), "bob": np.zeros(n),
+            "foot_lift": np.zeros((2, n)), "foot_pitch": np.zeros((2, n)), "swinging": np.zeros((2, n), bool),
+            "bob": np.zeros(n),
             "sway": np.zeros(n),
         })
         return self._advance(n, name)

@@ -10,12 +10,19 @@ from mamihoi.cli import main
 from mamihoi.viz.export import NPZ_KEYS
 
 
-def test_print_config_shows_linked_values(lt_root, tmp_path, capsys) -> None:
+def test_print_config_and_linked_arguments(lt_root, tmp_path, capsys) -> None:
     config = tiny_config(tmp_path / "c.yaml", lt_root)
     assert main(["fit", "--config", str(config), "--print_config"]) == 0
     printed = yaml.safe_load(capsys.readouterr().out)
-    assert printed["model"]["waypoint_frames"] == [8, 16, 24] == printed["data"]["waypoint_frames"]
-    assert printed["model"]["denoiser"]["init_args"]["max_frames"] == 32 == printed["data"]["window"]
+    assert printed["model"]["denoiser"]["class_path"] == "mamihoi.models.MaMiHOI"
+    assert printed["data"]["waypoint_frames"] == [8, 16, 24]
+    assert "waypoint_frames" not in printed["model"]  # a link target: derived from data.waypoint_frames
+
+    from mamihoi.lightning.cli import cli_main
+
+    cli = cli_main(["--config", str(config)], run=False)
+    assert tuple(cli.model.hparams.waypoint_frames) == (8, 16, 24)
+    assert cli.model.denoiser.hparams["max_frames"] == 32 == cli.datamodule.window_config.window
 
 
 def test_unknown_key_wrong_type_and_missing_root_are_reported(lt_root, tmp_path, capsys) -> None:
