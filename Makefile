@@ -20,5 +20,9 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# Offline demo: synthetic data, a small model trained for a few minutes on the CPU, metrics and previews in outputs/demo.
+demo: $(STAMP)
+	$(PY) -m mamihoi.lightning.demo --output outputs/demo
+
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -92,11 +92,15 @@ def test_refuses_to_overwrite_unless_asked(dataset, tmp_path):
     assert (root / "notes.txt").read_text() == "mine"
 
 
-def test_bad_arguments():
+def test_bad_arguments_fail_before_anything_is_written(tmp_path):
+    root = tmp_path / "never"
     with pytest.raises(KeyError, match="unknown synthetic object"):
-        generate_dataset("/nonexistent/never", num_sequences=1, objects=("vacuum",))
+        generate_dataset(root, num_sequences=1, objects=("vacuum",))
     with pytest.raises(ValueError, match="num_sequences"):
-        generate_dataset("/nonexistent/never", num_sequences=0)
+        generate_dataset(root, num_sequences=0)
+    with pytest.raises(ValueError, match="sdf_grid_dim"):
+        generate_dataset(root, num_sequences=1, sdf_grid_dim=1)
+    assert not root.exists()
 
 
 def test_command_line(tmp_path, capsys):

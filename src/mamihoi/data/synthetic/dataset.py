@@ -47,18 +47,23 @@ def _split_plan(num_sequences: int, test_fraction: float, seed: int) -> np.ndarr
     return is_test
 
 
+def _check_arguments(num_sequences: int, objects: Sequence[str] | None, test_fraction: float) -> tuple[str, ...]:
+    if not isinstance(num_sequences, (int, np.integer)) or num_sequences < 1:
+        raise ValueError(f"num_sequences must be an integer >= 1, got {num_sequences!r}")
+    if not 0.0 <= test_fraction <= 1.0:
+        raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    names = tuple(objects) if objects is not None else object_names()
+    if not names:
+        raise ValueError("objects must not be empty")
+    for name in names:
+        get_object(name)  # raises a KeyError naming the valid objects
+    return names
+
+
 def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[str] | None = None,
                        test_fraction: float = 0.2, fps: int = 30) -> list[GeneratedSequence]:
     """Synthesize ``num_sequences`` sequences in memory (sequence ``i`` uses its own seeded stream)."""
-    if num_sequences < 1:
-        raise ValueError(f"generate_sequences: num_sequences must be >= 1, got {num_sequences}")
-    if not 0.0 <= test_fraction <= 1.0:
-        raise ValueError(f"generate_sequences: test_fraction must be in [0, 1], got {test_fraction}")
-    names = tuple(objects) if objects is not None else object_names()
-    if not names:
-        raise ValueError("generate_sequences: objects must not be empty")
-    for name in names:
-        get_object(name)  # raises a KeyError naming the valid objects
+    names = _check_arguments(num_sequences, objects, test_fraction)
     is_test = _split_plan(num_sequences, test_fraction, seed)
     # Objects in a seeded round robin, so that every object appears once there are enough sequences.
     order = np.random.default_rng([int(seed), 15485863]).permutation(len(names))
@@ -94,6 +99,9 @@ def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0
         overwrite: replace dataset files already under ``root`` (otherwise an error).
     """
     start = time.perf_counter()
+    _check_arguments(num_sequences, objects, test_fraction)
+    if sdf_grid_dim < 2:
+        raise ValueError(f"sdf_grid_dim must be >= 2, got {sdf_grid_dim}")
     root = prepare_root(root, overwrite=overwrite)
     sequences = generate_sequences(num_sequences, seed=seed, objects=objects, test_fraction=test_fraction,
                                    fps=fps)
