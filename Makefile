@@ -24,5 +24,9 @@ test: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m mamihoi.lightning.demo --output outputs/demo
 
+# Benchmarks (not tests, not run by CI): tables and goals in benchmarks/results/summary.md (under 30 min on 2 cores).
+bench: $(STAMP)
+	$(PY) benchmarks/run_all.py
+
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -143,10 +143,21 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
         _, idx = cKDTree(posed).query(query, workers=workers)
         offsets[i] = posed[idx] - query
     seconds = time.perf_counter() - start
+    start = time.perf_counter()  # ours on the same windows: one rest-frame tree per object, one batched query
+    ours = torch.empty(len(rows), len(basis), 3)
+    for o in torch.unique(obj).tolist():
+        sel = torch.nonzero(obj == o).flatten()
+        translation = centre[sel] - scale[sel, None] * (rot[sel] @ library.rest_means[o].double())
+        ours[sel] = RestFrameBPS(library.meshes[o], workers=workers).posed(
+            basis, rot[sel], translation, centre[sel], scale[sel])
+    ours_seconds = time.perf_counter() - start
     cached = split.bps[rows].double().numpy()
     # Ties between equidistant surface points may pick different points: compare the distances.
     distance_error = np.abs(np.linalg.norm(offsets, axis=-1) - np.linalg.norm(cached, axis=-1)).max()
+    same_as_cache = float((ours.double().numpy() - cached).__abs__().max())
     return {"windows": len(rows), "seconds": seconds, "s_per_window": seconds / len(rows),
+            "ours_seconds": ours_seconds, "ours_s_per_window": ours_seconds / len(rows),
+            "ours_max_abs_diff_vs_cache_m": same_as_cache,
             "max_distance_error_m": float(distance_error), "train_windows": len(split)}
 
 
@@ -202,6 +213,10 @@ def main() -> None:
             {"pipeline": "ours: HOIDataModule.prepare_data (all caches)", "train_windows": windows,
              "seconds": ours, "spread": (max(samples) - min(samples)) / ours, "ms_per_window": 1e3 * ours / windows,
              "speed_up": reference_total / ours},
+            {"pipeline": f"ours, BPS only ({reference['windows']} windows, extrapolated)", "train_windows": windows,
+             "seconds": reference["ours_s_per_window"] * windows, "spread": "",
+             "ms_per_window": 1e3 * reference["ours_s_per_window"],
+             "speed_up": reference["s_per_window"] / reference["ours_s_per_window"]},
             {"pipeline": f"reference BPS, tree per window ({reference['windows']} windows, extrapolated)",
              "train_windows": windows, "seconds": reference_total, "spread": "",
              "ms_per_window": 1e3 * reference["s_per_window"], "speed_up": 1.0},
@@ -210,7 +225,9 @@ def main() -> None:
         print(f"\n## Data: window + BPS cache build, {windows} training windows (median of {args.repeats})\n")
         print(markdown_table(rows, ["pipeline", "train_windows", "seconds", "spread", "ms_per_window", "speed_up"]))
         print("\nphases of ours (the data module's log):\n" + "\n".join(f"- {line}" for line in phases))
-        print(f"\nreference check on {reference['windows']} windows: largest |distance difference| to the cached "
+        print(f"\nchecks on {reference['windows']} windows: ours recomputed = cached BPS to "
+              f"{reference['ours_max_abs_diff_vs_cache_m']:.1e} m; "
+              f"reference: largest |distance difference| to the cached "
               f"BPS {reference['max_distance_error_m']:.1e} m; reference total is {reference['s_per_window'] * 1e3:.1f}"
               f" ms/window x {windows} windows and covers the BPS only (ours covers every cache); peak RSS "
               f"{peak_rss_mb():.0f} MiB")

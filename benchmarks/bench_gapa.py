@@ -100,7 +100,7 @@ def forward_fn(name: str, gapa: GAPA):
 
 
 def step_fn(name: str, gapa: GAPA, motion: Tensor, geometry: Tensor, cotangent: Tensor, forward=None):
-    forward = forward or forward_fn(name, gapa)
+    forward = forward_fn(name, gapa) if forward is None else forward
 
     def run() -> None:
         gapa.zero_grad(set_to_none=True)
@@ -198,7 +198,7 @@ def main() -> None:
         print(json.dumps({"peak_mb": measure_memory(args, args.measure_memory, args.tokens[0])}))
         return
     names = list(IMPLEMENTATIONS) + (["gapa+compile"] if args.compile else [])
-    check_tokens = min(args.tokens, key=lambda k: abs(k - 64))
+    check_tokens = 64  # small enough for the naive version anywhere
     max_error = check_naive(args, check_tokens)
     print(f"naive vs library GAPA at K={check_tokens}: max |difference| {max_error:.2e}", flush=True)
     if max_error > 1e-4:

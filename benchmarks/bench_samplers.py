@@ -150,6 +150,7 @@ def main() -> int:
         entry = {"sampler": row["sampler"], "time": row["s_per_seq"] / base["s_per_seq"]}
         entry.update({k: ratio(row[k], base[k]) for k in GOAL_METRICS})
         entry["max_dev"] = max(abs(entry[k] - 1.0) for k in GOAL_METRICS)
+        entry["worst"] = max(GOAL_METRICS, key=lambda k: abs(entry[k] - 1.0)) if entry["max_dev"] > 0 else ""
         deviation[row["sampler"]] = entry["max_dev"]
         ratio_rows.append(entry)
     best = min(FAST_SOLVERS, key=lambda name: deviation[name])
@@ -160,7 +161,7 @@ def main() -> int:
     print(f"\n## Samplers on the demo model ({samples} samples of 120 frames, batch {args.batch_size}, CPU)\n")
     print(markdown_table(rows, ["sampler", "steps", "s_per_seq", "spread", "repeats", *GOAL_METRICS]))
     print("\n## Ratios to DDPM-1000 (time and each metric; max_dev = largest |ratio - 1| over the metrics)\n")
-    print(markdown_table(ratio_rows, ["sampler", "time", *GOAL_METRICS, "max_dev"]))
+    print(markdown_table(ratio_rows, ["sampler", "time", *GOAL_METRICS, "max_dev", "worst"]))
     if "ddpm-1000 seed+1" in deviation:
         print(f"\nnoise floor: DDPM-1000 with another seed differs from itself by up to "
               f"{100 * deviation['ddpm-1000 seed+1']:.1f} % on these metrics with {samples} samples.")

@@ -162,9 +162,9 @@ def main() -> None:
           "start-up: setup, dataloader, optimiser; disabled: logger, checkpointing, progress bar, model summary, EMA)")
     print("\n## Goals\n")
     print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
-    path = write_results("training", {"config": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-                                      "data": source, "train_windows": windows, "runs": results, "rows": rows,
-                                      "goals": goals})
+    config = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    path = write_results("training", {"config": config, "data": source, "train_windows": windows, "runs": results,
+                                      "rows": rows, "goals": goals})
     print(f"\nwrote {path}")
 
 

@@ -10,6 +10,7 @@ from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 from _lt_fixtures import datamodule, tiny_denoiser
 from mamihoi.diffusion import DiffusionSampler
 from mamihoi.lightning import HOIDiffusionModule
+from mamihoi.lightning._support import check_batch
 from mamihoi.metrics import COLUMNS
 
 FAST = DiffusionSampler(sampler="dpmpp", steps=3)
@@ -148,6 +149,6 @@ def test_bad_arguments_and_mismatched_data_are_named(lt_root) -> None:
     module = HOIDiffusionModule(tiny_denoiser(text_dim=16))
     batch = next(iter(datamodule(lt_root).test_dataloader()))
     with pytest.raises(ValueError, match="text_dim=16"):
-        module._check_batch(batch)
+        check_batch(module.denoiser, batch)
     with pytest.raises(RuntimeError, match="normalisation"):
         _ = module.representation

@@ -14,6 +14,7 @@ mamihoi depends on which rest frame a record uses.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 __all__ = [
@@ -104,7 +105,8 @@ def forward_kinematics(
     _check_shape(local_rot, (NUM_ROT_JOINTS, 3, 3), "local_rot")
     _check_shape(rest_offsets, (NUM_JOINTS, 3), "rest_offsets")
     _check_shape(root_position, (3,), "root_position")
-    lead = torch.broadcast_shapes(local_rot.shape[:-3], rest_offsets.shape[:-2], root_position.shape[:-1])
+    # numpy's broadcast rule, not torch.broadcast_shapes: the latter imports sympy (~2 s) on first use.
+    lead = np.broadcast_shapes(local_rot.shape[:-3], rest_offsets.shape[:-2], root_position.shape[:-1])
     dtype = torch.promote_types(local_rot.dtype, rest_offsets.dtype)
     local_rot = local_rot.to(dtype).expand(*lead, NUM_ROT_JOINTS, 3, 3)
     rest_offsets = rest_offsets.to(dtype).expand(*lead, NUM_JOINTS, 3)

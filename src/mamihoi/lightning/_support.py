@@ -19,7 +19,7 @@ from mamihoi.data.representation import MinMaxStats
 
 __all__ = [
     "GUIDANCE_NAMES", "GuidanceName", "step_seed", "seeded", "build_guidance", "read_baseline_checkpoint",
-    "datamodule_objects", "datamodule_representation", "to_plain_config",
+    "datamodule_objects", "datamodule_representation", "to_plain_config", "check_batch", "same_stats",
 ]
 
 GuidanceName = Literal["hand_contact", "feet_on_floor", "object_above_floor"]
@@ -120,3 +120,20 @@ def to_plain_config(value: Any, name: str) -> Any:
                 "init_args": to_plain_config(dict(init_args), name)}
     raise TypeError(f"{name}: a {type(value).__name__} cannot be stored as a hyperparameter; pass an object with "
                     "a `hparams` dict (nn.Module) or `options` dict, or build the module through the CLI config")
+
+
+def same_stats(a: MinMaxStats, b: MinMaxStats) -> bool:
+    """Whether two sets of min-max statistics agree (to 1e-6 m)."""
+    return torch.allclose(a.min, b.min, atol=1e-6, rtol=0) and torch.allclose(a.max, b.max, atol=1e-6, rtol=0)
+
+
+def check_batch(denoiser: nn.Module, batch: Mapping[str, Any]) -> None:
+    """The batch's text and BPS sizes are what the denoiser was built for (a readable error otherwise)."""
+    text_dim = getattr(denoiser, "text_dim", None)
+    if text_dim is not None and batch["text_embedding"].shape[-1] != text_dim:
+        raise ValueError(f"the data's text embeddings have {batch['text_embedding'].shape[-1]} dims but the "
+                         f"denoiser expects text_dim={text_dim}: set model.denoiser.init_args.text_dim")
+    bps_points = getattr(denoiser, "bps_points", None)
+    if bps_points is not None and batch["bps"].shape[1] != bps_points:
+        raise ValueError(f"the data's BPS has {batch['bps'].shape[1]} points but the denoiser expects "
+                         f"bps_points={bps_points}: set model.denoiser.init_args.bps_points")

@@ -32,7 +32,7 @@ from mamihoi.data.representation import MinMaxStats, Representation
 from mamihoi.diffusion import DiffusionObjective, DiffusionSampler, conditions_from_batch
 from mamihoi.lightning._support import (
     CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
-    read_baseline_checkpoint, seeded, step_seed, to_plain_config,
+    check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, to_plain_config,
 )
 from mamihoi.metrics import HOIMetrics
 
@@ -155,6 +155,7 @@ class HOIDiffusionModule(L.LightningModule):
         self._stats: MinMaxStats | None = None
         self._representations: dict[str, Representation] = {}
         self._objects = None
+        self._objects_key: tuple[int, str] | None = None
         self._val_sampled = 0
 
     def make_metrics(self, prefix: str = "") -> HOIMetrics:
@@ -185,17 +186,25 @@ class HOIDiffusionModule(L.LightningModule):
         self._representations = {}
 
     def setup(self, stage: str) -> None:
-        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
-        data_rep = datamodule_representation(datamodule)
-        if stage == "fit":
-            if data_rep is None:
-                raise RuntimeError("HOIDiffusionModule: fit needs a datamodule with a `representation` "
-                                   "(normalisation statistics), such as mamihoi.data.datamodule.HOIDataModule")
-            self.set_normalisation(data_rep.stats)
-            if self.hparams.init_from_baseline and self.trainer.ckpt_path is None:
-                self._load_baseline(self.hparams.init_from_baseline)
-            if self.hparams.train_only_adapters:
-                self._freeze_non_adapters()
+        if stage != "fit":
+            return  # evaluation stages check the statistics once the checkpoint is restored (_start_stage)
+        data_rep = datamodule_representation(getattr(self.trainer, "datamodule", None))
+        if data_rep is None:
+            raise RuntimeError("HOIDiffusionModule: fit needs a datamodule with a `representation` "
+                               "(normalisation statistics), such as mamihoi.data.datamodule.HOIDataModule")
+        self.set_normalisation(data_rep.stats)
+        if self.hparams.init_from_baseline and self.trainer.ckpt_path is None:
+            self._load_baseline(self.hparams.init_from_baseline)
+            self._agree_with(data_rep)
+        if self.hparams.train_only_adapters:
+            self._freeze_non_adapters()
+
+    def _agree_with(self, data_rep: Representation | None) -> None:
+        """Make the datamodule normalise its batches with the model's statistics when they differ."""
+        if data_rep is not None and not same_stats(data_rep.stats, self._stats):
+            rank_zero_warn("HOIDiffusionModule: the datamodule's normalisation statistics differ from the model's "
+                           "(from its checkpoint); the model's are used for the batches too")
+            data_rep.set_stats(self._stats)
 
     def _load_baseline(self, path: str) -> None:
         from mamihoi.models import MaMiHOI
@@ -231,11 +240,12 @@ class HOIDiffusionModule(L.LightningModule):
             rank_zero_warn("HOIDiffusionModule: evaluating a model that was never fitted; using the datamodule's "
                            "normalisation statistics")
             self.set_normalisation(data_rep.stats)
-        elif data_rep is not None and not _same_stats(data_rep.stats, self._stats):
-            rank_zero_warn("HOIDiffusionModule: the datamodule's normalisation statistics differ from the model's; "
-                           "the model's (from its checkpoint) are used for the batches too")
-            data_rep.set_stats(self._stats)
-        self._objects = datamodule_objects(datamodule, self.device)
+        else:
+            self._agree_with(data_rep)
+        library = getattr(datamodule, "object_library", None)
+        if self._objects_key != (id(library), str(self.device)):  # move the meshes / SDF grids once per device
+            self._objects = datamodule_objects(datamodule, self.device)
+            self._objects_key = (id(library), str(self.device))
 
     def on_validation_start(self) -> None:
         self._start_stage()
@@ -268,7 +278,7 @@ class HOIDiffusionModule(L.LightningModule):
 
     def _common_step(self, batch: dict, stage: str, batch_idx: int = 0) -> Tensor | None:
         """Loss for train/val; plus samples scored by the metrics for val (when due) and test."""
-        self._check_batch(batch)
+        check_batch(self.denoiser, batch)
         loss = self._loss(batch, stage, batch_idx) if stage in ("train", "val") else None
         if stage == "val" and self._sampling_due() and batch_idx < self.hparams.val_sample_batches:
             prediction, target = self.sample_motion(batch, self.val_sampler, batch_idx=batch_idx, stage="val")
@@ -292,7 +302,7 @@ class HOIDiffusionModule(L.LightningModule):
     def predict_step(self, batch: dict, batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
         """Samples of ``batch`` for the prediction writer: ``prediction`` and ``target`` (HOIMotion, canonical
         frame, on the CPU), the raw normalised ``sample`` [B,T,220], the batch's metadata and the sampler."""
-        self._check_batch(batch)
+        check_batch(self.denoiser, batch)
         progress = bool(self.hparams.sampling_progress) and self.trainer.is_global_zero and \
             self.trainer.progress_bar_callback is not None
         x0 = self.sample(batch, self.predict_sampler, batch_idx=batch_idx, stage="predict", guided=True,
@@ -348,16 +358,6 @@ class HOIDiffusionModule(L.LightningModule):
             return True  # `mamihoi validate`: always score
         return (self.current_epoch + 1) % self.hparams.sample_every_n_epochs == 0
 
-    def _check_batch(self, batch: dict) -> None:
-        text_dim = getattr(self.denoiser, "text_dim", None)
-        if text_dim is not None and batch["text_embedding"].shape[-1] != text_dim:
-            raise ValueError(f"the data's text embeddings have {batch['text_embedding'].shape[-1]} dims but the "
-                             f"denoiser expects text_dim={text_dim}: set model.denoiser.init_args.text_dim")
-        bps_points = getattr(self.denoiser, "bps_points", None)
-        if bps_points is not None and batch["bps"].shape[1] != bps_points:
-            raise ValueError(f"the data's BPS has {batch['bps'].shape[1]} points but the denoiser expects "
-                             f"bps_points={bps_points}")
-
     # ---------------------------------------------------------------------------------------- epoch ends
     def on_validation_epoch_start(self) -> None:
         self._val_sampled = 0
@@ -395,6 +395,3 @@ class HOIDiffusionModule(L.LightningModule):
         if "normalisation" in extra:
             self.set_normalisation(MinMaxStats.from_dict(extra["normalisation"]))
 
-
-def _same_stats(a: MinMaxStats, b: MinMaxStats) -> bool:
-    return torch.allclose(a.min, b.min, atol=1e-6, rtol=0) and torch.allclose(a.max, b.max, atol=1e-6, rtol=0)

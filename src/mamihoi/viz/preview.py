@@ -111,7 +111,7 @@ def render_preview(
     title: str = "",
     fps: int = 15,
     stride: int = 2,
-    panel_size: float = 3.6,
+    panel_size: float = 4.0,
     dpi: int = 80,
     elevation: float = 22.0,
     azimuth: float = -60.0,
