@@ -24,8 +24,12 @@ window); its offsets are checked against the cached ones on those windows. Goal:
 from __future__ import annotations
 
 import argparse
+import cProfile
+import functools
+import io
 import json
 import logging
+import pstats
 import re
 import shutil
 import statistics
@@ -44,9 +48,11 @@ from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
 
 from mamihoi.data.bps import RestFrameBPS, basis_points  # noqa: E402
 from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
+from mamihoi.data.dataset import build_split  # noqa: E402
 from mamihoi.data.fullbody import (  # noqa: E402
-    CONTACT_DIR, MESH_DIR, SDF_DIR, TEST_FILE, TEXT_DIR, TRAIN_FILE, parse_seq_name,
+    CONTACT_DIR, MESH_DIR, SDF_DIR, TEST_FILE, TEXT_DIR, TRAIN_FILE, parse_seq_name, read_fullbody,
 )
+from mamihoi.data.objects import ObjectLibrary  # noqa: E402
 from mamihoi.data.synthetic import generate_dataset  # noqa: E402
 from mamihoi.data.synthetic.writer import write_annotations, write_split  # noqa: E402
 from mamihoi.data.windows import WindowConfig, window_starts  # noqa: E402
@@ -161,6 +167,29 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
             "max_distance_error_m": float(distance_error), "train_windows": len(split)}
 
 
+def profile_build(root: Path, cache_dir: Path, fraction: float, workers: int, rows: int = 14) -> str:
+    """cProfile of ``build_split`` (the window + BPS build) on the first ``fraction`` of the training sequences."""
+    data = read_fullbody(root)
+    records = data.splits["train"][: max(1, int(len(data.splits["train"]) * fraction))]
+    library = ObjectLibrary.from_root(root, data.object_names, cache_dir=cache_dir / "sdf")
+    profiler = cProfile.Profile()
+    profiler.enable()
+    build_split(records, library, WindowConfig(), train=True, bps_workers=workers)
+    profiler.disable()
+    text = io.StringIO()
+    pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(rows)
+    body = text.getvalue()
+    note = "(lock 'acquire' = the main thread waiting for cKDTree.query's worker threads)"
+    return f"{len(records)} sequences {note}\n" + body[body.find("ncalls") if "ncalls" in body else 0:].rstrip()
+
+
+def use_leafsize(leafsize: int | None) -> None:
+    """Experiment: make the library's BPS k-d trees use ``leafsize`` (None: scipy's default, 16); exact either way."""
+    import mamihoi.data.bps as bps_module
+
+    bps_module.cKDTree = cKDTree if leafsize is None else functools.partial(cKDTree, leafsize=leafsize)
+
+
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train-windows", type=int, default=FULLBODY_TRAIN_WINDOWS)
@@ -170,6 +199,11 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=-1, help="k-d tree query threads (both pipelines)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--keep", type=Path, default=None, help="write the dataset here and keep it")
+    parser.add_argument("--profile-fraction", type=float, default=0.1,
+                        help="share of the training sequences profiled when the goal is missed (0: no profile)")
+    parser.add_argument("--try-leafsize", type=int, default=None,
+                        help="experiment: one more build with this k-d tree leaf size in the library's BPS "
+                             "(scipy's default is 16; results are exact either way)")
     return parser.parse_args()
 
 
@@ -205,6 +239,13 @@ def main() -> None:
             print(f"build {repeat + 1}/{args.repeats}: {seconds:.1f} s", flush=True)
         ours = statistics.median(samples)
         reference = reference_bps(root, work / "cache", args.reference_windows, args.workers, args.seed)
+        experiment = None
+        if args.try_leafsize is not None:
+            use_leafsize(args.try_leafsize)
+            seconds, _ = build_once(root, work / "cache", args.workers)
+            use_leafsize(None)
+            experiment = {"leafsize": args.try_leafsize, "seconds": seconds}
+            print(f"build with cKDTree leafsize={args.try_leafsize}: {seconds:.1f} s", flush=True)
         windows = reference["train_windows"]
         reference_total = reference["s_per_window"] * windows
         phases = [line for line in logs[-1] if re.search(r"in \d+(\.\d+)? s", line)]
@@ -221,7 +262,14 @@ def main() -> None:
              "train_windows": windows, "seconds": reference_total, "spread": "",
              "ms_per_window": 1e3 * reference["s_per_window"], "speed_up": 1.0},
         ]
+        if experiment is not None:
+            rows.insert(1, {"pipeline": f"experiment: ours with cKDTree leafsize={experiment['leafsize']}",
+                            "train_windows": windows, "seconds": experiment["seconds"], "spread": "",
+                            "ms_per_window": 1e3 * experiment["seconds"] / windows,
+                            "speed_up": reference_total / experiment["seconds"]})
         goals = {"data_cache_build_s": {"value": ours, "goal": f"<= {GOAL_S:.0f}", "met": ours <= GOAL_S}}
+        profile = profile_build(root, work / "cache", args.profile_fraction, args.workers) \
+            if ours > GOAL_S and args.profile_fraction > 0 else ""
         print(f"\n## Data: window + BPS cache build, {windows} training windows (median of {args.repeats})\n")
         print(markdown_table(rows, ["pipeline", "train_windows", "seconds", "spread", "ms_per_window", "speed_up"]))
         print("\nphases of ours (the data module's log):\n" + "\n".join(f"- {line}" for line in phases))
@@ -233,12 +281,16 @@ def main() -> None:
               f"{peak_rss_mb():.0f} MiB")
         print("\n## Goals\n")
         print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
+        if profile:
+            print(f"\n## Profile: build_split on {args.profile_fraction:.0%} of the training sequences (goal missed)"
+                  f"\n\n```text\n{profile}\n```")
         path = write_results("data", {
             "config": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
             "dataset": {"train_sequences": len(train), "test_sequences": len(test), "frames": frames,
                         "train_windows": windows, "pool_seconds": pool_s, "write_seconds": write_s},
             "ours": {"samples_s": samples, "median_s": ours, "phases": phases},
             "reference": {**reference, "extrapolated_s": reference_total}, "rows": rows, "goals": goals,
+            "profile": profile, "leafsize_experiment": experiment,
         })
         print(f"\nwrote {path}")
     finally:
