@@ -44,6 +44,29 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def interleaved_timeit(
+    fns: dict[str, Callable[[], Any]], *, repeats: int = 5, warmup: int = 1
+) -> dict[str, dict[str, float]]:
+    """Like :func:`timeit` for several functions measured round-robin (a, b, c, a, b, c, ...), so that drifts of a
+    shared, noisy machine hit every candidate alike; returns :func:`timeit`'s statistics per name."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    samples: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            samples[name].append(time.perf_counter() - start)
+    out = {}
+    for name, values in samples.items():
+        values.sort()
+        median = statistics.median(values)
+        out[name] = {"median_s": median, "min_s": values[0], "max_s": values[-1],
+                     "spread": (values[-1] - values[0]) / median if values[0] > 0 else 0.0, "repeats": repeats}
+    return out
+
+
 def hwm_rss_mb() -> float:
     """Peak resident set size of this process's own address space (``VmHWM``), MiB.
 

@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import hwm_rss_mb, markdown_table, timeit, write_results  # noqa: E402
+from _common import hwm_rss_mb, interleaved_timeit, markdown_table, write_results  # noqa: E402
 
 from mamihoi.adapters import GAPA  # noqa: E402
 
@@ -206,15 +206,15 @@ def main() -> None:
 
     rows, notes, profiles, compile_info = [], [], {}, {}
     for tokens in args.tokens:
-        base_s = None
+        runs, rows_here = {}, {}
         for name in names:
             row = {"K": tokens, "implementation": name}
             if name == "gapa+compile" and tokens < args.compile_min_tokens:
                 continue
+            rows_here[name] = row
             if name == "naive" and naive_bytes(args, tokens) > args.naive_max_gb * 2**30:
                 row["note"] = f"skipped: ~{naive_bytes(args, tokens) / 2**30:.1f} GB > --naive-max-gb"
                 notes.append(f"naive at K={tokens} skipped (estimated {naive_bytes(args, tokens) / 2**30:.1f} GB)")
-                rows.append(row)
                 continue
             gapa, motion, geometry, cotangent = build(args, tokens)
             forward = forward_fn(name, gapa)
@@ -226,19 +226,20 @@ def main() -> None:
                 except Exception as exc:  # report, do not hide: the compile path is optional
                     row["note"] = f"compile failed: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}"
                     compile_info[str(tokens)] = {"ok": False, "error": row["note"]}
-                    rows.append(row)
                     continue
                 compile_info[str(tokens)] = {"ok": True, "compile_s": time.perf_counter() - start,
                                              "max_abs_diff_vs_eager": compiled_error(forward, gapa, motion, geometry)}
-            timing = timeit(run, repeats=args.repeats, warmup=1)
-            row.update(ms=timing["median_s"] * 1e3, spread=timing["spread"])
-            if name == "sdpa":
-                base_s = timing["median_s"]
-            row["ratio_to_sdpa"] = timing["median_s"] / base_s
-            if not args.no_memory:
-                row["peak_MB"] = child_memory(args, name, tokens)
+            runs[name] = run
+        timings = interleaved_timeit(runs, repeats=args.repeats, warmup=1)
+        for name, row in rows_here.items():
+            if name in timings:
+                row.update(ms=timings[name]["median_s"] * 1e3, spread=timings[name]["spread"],
+                           ratio_to_sdpa=timings[name]["median_s"] / timings["sdpa"]["median_s"])
+                if not args.no_memory:
+                    row["peak_MB"] = child_memory(args, name, tokens)
+                print(f"K={tokens} {name}: {row['ms']:.1f} ms (x{row['ratio_to_sdpa']:.2f} sdpa)", flush=True)
             rows.append(row)
-            print(f"K={tokens} {name}: {row['ms']:.1f} ms (x{row['ratio_to_sdpa']:.2f} sdpa)", flush=True)
+        del runs
 
     largest = max(args.tokens)
     at_largest = {r["implementation"]: r for r in rows if r["K"] == largest and "ms" in r}
@@ -254,7 +255,8 @@ def main() -> None:
         profiles[f"gapa_K{largest}"] = profile_table(step_fn("gapa", gapa, motion, geometry, cotangent))
 
     print(f"\n## GAPA dense: forward + backward (B={args.batch}, T={args.frames}, dim={args.dim}, "
-          f"geometry_dim={args.geometry_dim}, {args.heads} heads x {args.dim_head}; median of {args.repeats})\n")
+          f"geometry_dim={args.geometry_dim}, {args.heads} heads x {args.dim_head}; median of {args.repeats}, "
+          "measured round-robin)\n")
     print(markdown_table(rows, ["K", "implementation", "ms", "spread", "ratio_to_sdpa", "peak_MB", "note"]))
     print(f"\nnaive vs library at K={check_tokens}: max |difference| {max_error:.1e}. " + " ".join(notes))
     print(f"\npsi term at K={largest}: {cost['psi_elements'] / 1e6:.0f} M elements of [B, heads, T, K, 128]; "
