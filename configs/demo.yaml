@@ -48,7 +48,7 @@ model:
   optimizer:
     class_path: torch.optim.Adam
     init_args:
-      lr: 0.0005
+      lr: 0.001
   test_sampler:
     class_path: mamihoi.diffusion.DiffusionSampler
     init_args:

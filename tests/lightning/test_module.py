@@ -152,3 +152,26 @@ def test_bad_arguments_and_mismatched_data_are_named(lt_root) -> None:
         check_batch(module.denoiser, batch)
     with pytest.raises(RuntimeError, match="normalisation"):
         _ = module.representation
+
+
+class _PlainDenoiser(torch.nn.Module):
+    """A denoiser without a ``hparams`` dict (not rebuildable from a checkpoint's config)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.inner = tiny_denoiser("baseline")
+
+    def forward(self, x_t, timesteps, conditions):
+        return self.inner(x_t, timesteps, conditions)
+
+
+def test_a_denoiser_without_config_is_passed_again_when_loading(lt_root, tmp_path) -> None:
+    with pytest.warns(UserWarning, match="load_from_checkpoint"):
+        module = HOIDiffusionModule(_PlainDenoiser(), val_sampler=FAST, sample_every_n_epochs=0)
+    trainer = _trainer(tmp_path, max_steps=1, limit_val_batches=0, callbacks=[])
+    trainer.fit(module, datamodule(lt_root))
+    trainer.save_checkpoint(tmp_path / "plain.ckpt")
+    loaded = HOIDiffusionModule.load_from_checkpoint(tmp_path / "plain.ckpt", denoiser=_PlainDenoiser())
+    assert loaded.val_sampler.options == FAST.options
+    for key, value in module.state_dict().items():
+        assert torch.equal(loaded.state_dict()[key], value)

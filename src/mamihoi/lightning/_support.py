@@ -20,6 +20,7 @@ from mamihoi.data.representation import MinMaxStats
 __all__ = [
     "GUIDANCE_NAMES", "GuidanceName", "step_seed", "seeded", "build_guidance", "read_baseline_checkpoint",
     "datamodule_objects", "datamodule_representation", "to_plain_config", "check_batch", "same_stats",
+    "as_sampler",
 ]
 
 GuidanceName = Literal["hand_contact", "feet_on_floor", "object_above_floor"]
@@ -137,3 +138,14 @@ def check_batch(denoiser: nn.Module, batch: Mapping[str, Any]) -> None:
     if bps_points is not None and batch["bps"].shape[1] != bps_points:
         raise ValueError(f"the data's BPS has {batch['bps'].shape[1]} points but the denoiser expects "
                          f"bps_points={bps_points}: set model.denoiser.init_args.bps_points")
+
+
+def as_sampler(value: Any, name: str):
+    """A ``DiffusionSampler`` from itself, None, or its stored config ``{"class_path", "init_args"}``."""
+    from mamihoi.diffusion import DiffusionSampler
+
+    if value is None or isinstance(value, DiffusionSampler):
+        return value
+    if isinstance(value, Mapping) and str(value.get("class_path", "")).rsplit(".", 1)[-1] == "DiffusionSampler":
+        return DiffusionSampler(**dict(value.get("init_args", {})))
+    raise TypeError(f"{name}: expected a mamihoi.diffusion.DiffusionSampler, got {type(value).__name__}")

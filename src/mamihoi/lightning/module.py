@@ -32,7 +32,7 @@ from mamihoi.data.representation import MinMaxStats, Representation
 from mamihoi.diffusion import DiffusionObjective, DiffusionSampler, conditions_from_batch
 from mamihoi.lightning._support import (
     CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
-    check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, to_plain_config,
+    as_sampler, check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, to_plain_config,
 )
 from mamihoi.metrics import HOIMetrics
 
@@ -122,12 +122,18 @@ class HOIDiffusionModule(L.LightningModule):
             self.save_hyperparameters()
         # Objects (a denoiser, samplers) become class_path configs, so load_from_checkpoint can rebuild them;
         # optimiser factories are code, not data: a reloaded module gets the defaults (they only matter to fit).
-        for key in ("denoiser", "val_sampler", "test_sampler", "predict_sampler"):
+        for key in ("val_sampler", "test_sampler", "predict_sampler"):
             self.hparams[key] = to_plain_config(self.hparams[key], key)
         for key in ("optimizer", "lr_scheduler"):
             if callable(self.hparams.get(key)):
                 self.hparams[key] = None
-        self.hparams.setdefault("_instantiator", "lightning.pytorch.cli.instantiate_module")
+        try:
+            self.hparams["denoiser"] = to_plain_config(self.hparams["denoiser"], "denoiser")
+            self.hparams.setdefault("_instantiator", "lightning.pytorch.cli.instantiate_module")
+        except TypeError:
+            rank_zero_warn(f"HOIDiffusionModule: the {type(denoiser).__name__} denoiser has no `hparams` dict, so "
+                           "checkpoints cannot rebuild it: pass it again, load_from_checkpoint(path, denoiser=...)")
+            self.hparams["denoiser"] = None
 
         if denoiser is None:
             from mamihoi.models import MaMiHOI
@@ -140,9 +146,9 @@ class HOIDiffusionModule(L.LightningModule):
             num_train_timesteps=num_train_timesteps, contact_weight=contact_weight, fk_weight=fk_weight,
             object_points_weight=object_points_weight, text_dropout=text_dropout,
             geometry_dropout=geometry_dropout, waypoint_dropout=waypoint_dropout)
-        self.val_sampler = val_sampler or DiffusionSampler(sampler="dpmpp", steps=20)
-        self.test_sampler = test_sampler or DiffusionSampler(sampler="ddpm", steps=1000)
-        self.predict_sampler = predict_sampler or self.test_sampler
+        self.val_sampler = as_sampler(val_sampler, "val_sampler") or DiffusionSampler(sampler="dpmpp", steps=20)
+        self.test_sampler = as_sampler(test_sampler, "test_sampler") or DiffusionSampler(sampler="ddpm", steps=1000)
+        self.predict_sampler = as_sampler(predict_sampler, "predict_sampler") or self.test_sampler
         for sampler in (self.val_sampler, self.test_sampler, self.predict_sampler):
             if sampler.options["num_train_timesteps"] != num_train_timesteps:
                 raise ValueError(f"sampler {sampler} uses num_train_timesteps={sampler.options['num_train_timesteps']}"
