@@ -53,7 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from mamihoi.lightning.cli import cli_main
 
     try:
-        cli_main(args)
+        cli_main(None if argv is None else args)
     except SystemExit as exit_:  # argument errors exit through jsonargparse
         return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
     return 0

@@ -15,7 +15,8 @@ def test_two_process_ddp_fit_syncs_validation_metrics(lt_root, tmp_path) -> None
     writer = {"class_path": "mamihoi.lightning.callbacks.MetricsWriter",
               "init_args": {"output_dir": str(tmp_path / "metrics"), "prefixes": ["val/"], "on_validation": True,
                             "all_ranks": True}}
-    ema = {"class_path": "lightning.pytorch.callbacks.EMAWeightAveraging", "init_args": {"decay": 0.9, "use_buffers": False}}
+    ema = {"class_path": "lightning.pytorch.callbacks.EMAWeightAveraging",
+           "init_args": {"decay": 0.9, "use_buffers": False}}
     config = tiny_config(
         tmp_path / "ddp.yaml", lt_root,
         trainer={"max_epochs": 1, "limit_train_batches": 2, "limit_val_batches": 2, "num_sanity_val_steps": 0,

@@ -41,7 +41,8 @@ def test_fit_test_predict_from_the_command_line(lt_root, tmp_path) -> None:
               "init_args": {"output_dir": str(tmp_path / "predict"), "preview": True, "max_previews": 1}}
     metrics = {"class_path": "mamihoi.lightning.callbacks.MetricsWriter",
                "init_args": {"output_dir": str(tmp_path / "metrics")}}
-    ema = {"class_path": "lightning.pytorch.callbacks.EMAWeightAveraging", "init_args": {"decay": 0.9, "use_buffers": False}}
+    ema = {"class_path": "lightning.pytorch.callbacks.EMAWeightAveraging",
+           "init_args": {"decay": 0.9, "use_buffers": False}}
     config = str(tiny_config(tmp_path / "c.yaml", lt_root, trainer={
         "limit_val_batches": 1, "callbacks": [ema, writer, metrics]}))
     assert main(["fit", "--config", config]) == 0

@@ -8,7 +8,6 @@ config beside its logs (``config.yaml``, overwritten on a rerun in the same fold
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -46,7 +45,7 @@ def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOIC
     return MaMiHOICLI(
         HOIDiffusionModule,
         HOIDataModule,
-        args=list(sys.argv[1:] if args is None else args),
+        args=None if args is None else list(args),  # None: LightningCLI reads sys.argv itself
         run=run,
         seed_everything_default=0,
         save_config_kwargs={"overwrite": True},

@@ -58,7 +58,9 @@ class PreviewPanel:
             raise ValueError(f"PreviewPanel.contacts: expected [{frames}, 4], got {list(np.shape(self.contacts))}")
 
 
-def preview_faces(rest_vertices: np.ndarray, faces: np.ndarray, *, max_faces: int = 600) -> tuple[np.ndarray, np.ndarray]:
+def preview_faces(
+    rest_vertices: np.ndarray, faces: np.ndarray, *, max_faces: int = 600,
+) -> tuple[np.ndarray, np.ndarray]:
     """Faces to draw: the mesh's own when it has at most ``max_faces``, else a vertex-clustering decimation.
 
     The decimation snaps vertices to a grid (coarser until at most ``max_faces`` faces remain), keeps one
@@ -145,7 +147,8 @@ def render_preview(
     cloud = np.concatenate(points)
     lo, hi = np.nanmin(cloud, axis=0), np.nanmax(cloud, axis=0)
     centre = (lo + hi) / 2
-    half = max(float(np.max(hi[:2] - lo[:2])) / 2 + 0.2, float(hi[2]) / 2 + 0.05, 1.0)
+    half = max(float(np.max(hi[:2] - lo[:2])) / 2 + 0.2, 1.0)
+    top = max(float(hi[2]) + 0.1, 2.0)  # metres shown above the floor (same scale as x, y)
 
     bones = {side: [(PARENTS[j], j) for j in range(1, NUM_JOINTS) if _side(j) == side] for side in _SIDES}
     figure = Figure(figsize=(panel_size * len(panels), panel_size), dpi=dpi)
@@ -161,8 +164,8 @@ def render_preview(
         axis.view_init(elev=elevation, azim=azimuth)
         axis.set_xlim(centre[0] - half, centre[0] + half)
         axis.set_ylim(centre[1] - half, centre[1] + half)
-        axis.set_zlim(0.0, 2 * half)
-        axis.set_box_aspect((1.0, 1.0, 1.0))
+        axis.set_zlim(0.0, top)
+        axis.set_box_aspect((1.0, 1.0, top / (2 * half)), zoom=1.25)
         axis.set_axis_off()
         axis.add_collection3d(Line3DCollection(floor, colors=(0.75, 0.75, 0.75), linewidths=0.5))
         if waypoints is not None and len(waypoints):
