@@ -12,7 +12,7 @@ from _fullbody_fake import write_fake_dataset
 from mamihoi.data import datamodule as dm_module
 from mamihoi.data.batch import validate_batch
 from mamihoi.data.bps import basis_points, bps_offsets, dense_surface_sample
-from mamihoi.data.datamodule import HOIDataModule
+from mamihoi.data.datamodule import EpochShuffleSampler, HOIDataModule
 from mamihoi.data.fullbody import DatasetFormatError, read_fullbody
 from mamihoi.data.representation import NORMALISED_CHANNELS
 from mamihoi.data.windows import from_canonical, waypoint_mask
@@ -170,3 +170,19 @@ def test_worker_processes_give_the_same_batches(fb_prepared, fb_tiny_clip):
     assert [len(b["seq_name"]) for b in in_workers] == [3, 1]
     for a, b in zip(in_workers, in_process):
         assert a["seq_name"] == b["seq_name"] and torch.equal(a["motion"], b["motion"])
+
+
+def test_shuffle_order_depends_on_seed_and_epoch_only() -> None:
+    first, again = EpochShuffleSampler(50, seed=3), EpochShuffleSampler(50, seed=3)
+    first.set_epoch(4)
+    again.set_epoch(4)  # a resumed run: a new sampler told the epoch
+    assert list(first) == list(again)
+    assert sorted(first) == list(range(50))
+    again.set_epoch(5)
+    assert list(again) != list(first)
+    assert list(EpochShuffleSampler(50, seed=4)) != list(EpochShuffleSampler(50, seed=3))
+
+
+def test_paths_are_stored_as_strings_in_hparams(fb_prepared) -> None:
+    assert isinstance(fb_prepared.hparams["root"], str)
+    assert fb_prepared.hparams["cache_dir"] is None  # the default stays None, not "None"

@@ -17,7 +17,7 @@ from typing import Literal
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Sampler
 
 from mamihoi.data.cache import KeyedCache, cache_key, fingerprint_files
 from mamihoi.data.dataset import HOIWindowDataset, SplitArrays, build_split, collate_hoi
@@ -30,6 +30,28 @@ __all__ = ["HOIDataModule"]
 
 logger = logging.getLogger(__name__)
 _SPLITS = ("train", "val", "test")
+
+
+class EpochShuffleSampler(Sampler[int]):
+    """A fresh permutation each epoch, drawn from ``(seed, epoch)`` alone.
+
+    Lightning calls ``set_epoch`` before every epoch, so a run resumed from a checkpoint sees exactly the order an
+    uninterrupted run would (a generator seeded once would restart from epoch 0's order). Under DDP Lightning wraps
+    it in a distributed sampler, which shuffles per epoch with its own seed.
+    """
+
+    def __init__(self, size: int, *, seed: int = 0) -> None:
+        self.size, self.seed, self.epoch = size, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __iter__(self):
+        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        return iter(torch.randperm(self.size, generator=generator).tolist())
+
+    def __len__(self) -> int:
+        return self.size
 
 
 class HOIDataModule(L.LightningDataModule):
@@ -113,6 +135,9 @@ class HOIDataModule(L.LightningDataModule):
         if generate_synthetic < 0:
             raise ValueError(f"generate_synthetic must be >= 0, got {generate_synthetic}")
         self.save_hyperparameters()
+        for key in ("root", "cache_dir", "body_model_folder"):  # plain strings, so checkpoints load with weights_only
+            if self.hparams[key] is not None:
+                self.hparams[key] = str(self.hparams[key])
         self.root = Path(root).expanduser()
         self.window_config = WindowConfig(window=window, stride=stride, min_length=min_window_length,
                                           tail_windows=tail_windows, waypoint_frames=tuple(waypoint_frames))
@@ -280,12 +305,11 @@ class HOIDataModule(L.LightningDataModule):
     def _loader(self, split: str, *, train: bool) -> DataLoader:
         if split not in self.datasets:
             self.setup({"train": "fit", "val": "validate", "test": "test"}[split])
-        generator = torch.Generator().manual_seed(self.seed) if train and self.shuffle else None
+        sampler = EpochShuffleSampler(len(self.datasets[split]), seed=self.seed) if train and self.shuffle else None
         return DataLoader(
             self.datasets[split], batch_size=self.batch_size if train else self.eval_batch_size,
-            shuffle=train and self.shuffle, drop_last=train and self.drop_last, num_workers=self.num_workers,
-            collate_fn=collate_hoi, pin_memory=self.pin_memory, generator=generator,
-            persistent_workers=self.num_workers > 0,
+            sampler=sampler, drop_last=train and self.drop_last, num_workers=self.num_workers,
+            collate_fn=collate_hoi, pin_memory=self.pin_memory, persistent_workers=self.num_workers > 0,
         )
 
     def train_dataloader(self) -> DataLoader:
