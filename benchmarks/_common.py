@@ -84,6 +84,37 @@ def hwm_rss_mb() -> float:
     return peak_rss_mb()
 
 
+def _proc_status_mb(field: str) -> float | None:
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def peak_growth_mb(fn: Callable[[], Any]) -> float:
+    """Peak RSS growth (MiB) while `fn` runs: the kernel's high-water mark is reset first.
+
+    Writing 5 to /proc/self/clear_refs resets VmHWM to the current RSS (Linux >= 4.0), so an earlier transient
+    peak (imports, a previous case) cannot hide this one. Without /proc it falls back to ru_maxrss deltas.
+    """
+    try:
+        with open("/proc/self/clear_refs", "w") as refs:
+            refs.write("5")
+        start = _proc_status_mb("VmRSS")
+    except OSError:
+        start = None
+    if start is None:
+        before = peak_rss_mb()
+        fn()
+        return peak_rss_mb() - before
+    fn()
+    return (_proc_status_mb("VmHWM") or start) - start
+
+
 def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
     """This CPU's fp32 matmul rate (GFLOP/s) on large square matrices, measured now."""
     a = torch.randn(size, size)

@@ -22,7 +22,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table, matmul_gflops, peak_rss_mb, timeit, write_results  # noqa: E402
+from _common import markdown_table, matmul_gflops, peak_growth_mb, timeit, write_results  # noqa: E402
 
 from mamihoi.models import MaMiHOI  # noqa: E402
 
@@ -78,10 +78,12 @@ def train_step_fn(model: MaMiHOI, batch: int, frames: int):
 
 def measure_memory(variant: str, frames: int) -> float:
     """Child-process entry: peak RSS growth (MiB) from building the model and running one step at batch 1."""
-    before = peak_rss_mb()
-    model = MaMiHOI.paper(variant).eval()
-    step_fn(model, 1, frames)()
-    return peak_rss_mb() - before
+
+    def build_and_step() -> None:
+        model = MaMiHOI.paper(variant).eval()
+        step_fn(model, 1, frames)()
+
+    return peak_growth_mb(build_and_step)
 
 
 def profile_table(fn, rows: int = 12) -> str:
