@@ -168,9 +168,9 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
 
 
 def profile_build(root: Path, cache_dir: Path, fraction: float, workers: int, rows: int = 14) -> str:
-    """cProfile of ``build_split`` (the window + BPS build) on the first ``fraction`` of the training sequences."""
+    """cProfile of ``build_split`` (the window + BPS build) on every (1/fraction)-th training sequence."""
     data = read_fullbody(root)
-    records = data.splits["train"][: max(1, int(len(data.splits["train"]) * fraction))]
+    records = data.splits["train"][:: max(1, round(1 / fraction))]  # spread over the split (all objects)
     library = ObjectLibrary.from_root(root, data.object_names, cache_dir=cache_dir / "sdf")
     profiler = cProfile.Profile()
     profiler.enable()

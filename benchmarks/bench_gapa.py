@@ -120,12 +120,17 @@ def psi_cost(args: argparse.Namespace, tokens: int) -> dict[str, float]:
     """Analytic work of the psi term vs the attention matmuls, forward and backward (see the README)."""
     rows = args.batch * args.heads * args.frames * tokens
     hidden = rows * args.psi_hidden  # elements of the [B, h, T, K, H] intermediate
+    # Passes over the fp32 [B, h, T, K, H] intermediate in eager mode: forward = subtract (write), ReLU in place
+    # (read + write), weighted sum (read) = 4; backward = the checkpointed recompute (4) + grad of the hidden
+    # (write), ReLU backward (2 reads + write), the neg of SubBackward (read + write), the sums over K and over T
+    # (2 reads), grad of the weights (read) = 9 more.
+    passes = 4 + 4 + 9
     return {
         "psi_elements": hidden,
-        # fwd: subtract, relu, multiply-add; bwd: recompute (3) + relu mask, grad of weights, grad of hidden and
-        # its reductions over K and over T (about 8 passes)
-        "psi_GFLOP_fwd_bwd": (4 + 12) * hidden / 1e9,
-        "psi_GB_moved_fwd_bwd": 4.0 * hidden * (2 + 6) / 1e9,
+        # flops per element: fwd 3 (sub, relu, mul-add), recompute 3, bwd ~6 (relu mask, 3 products, 2 sums)
+        "psi_GFLOP_fwd_bwd": 12 * hidden / 1e9,
+        "psi_passes": passes,
+        "psi_GB_moved_fwd_bwd": 4.0 * hidden * passes / 1e9,
         "attention_GFLOP_fwd_bwd": 3 * 4 * rows * args.dim_head / 1e9,  # QK^T and AV, fwd + 2x bwd
     }
 
@@ -260,8 +265,9 @@ def main() -> None:
     print(markdown_table(rows, ["K", "implementation", "ms", "spread", "ratio_to_sdpa", "peak_MB", "note"]))
     print(f"\nnaive vs library at K={check_tokens}: max |difference| {max_error:.1e}. " + " ".join(notes))
     print(f"\npsi term at K={largest}: {cost['psi_elements'] / 1e6:.0f} M elements of [B, heads, T, K, 128]; "
-          f"~{cost['psi_GFLOP_fwd_bwd']:.1f} GFLOP elementwise and ~{cost['psi_GB_moved_fwd_bwd']:.1f} GB moved "
-          f"(fwd+bwd), vs ~{cost['attention_GFLOP_fwd_bwd']:.1f} GFLOP of attention matmuls in SDPA.")
+          f"~{cost['psi_GFLOP_fwd_bwd']:.1f} GFLOP of elementwise work and, in eager mode, ~{cost['psi_passes']} "
+          f"passes over that fp32 tensor = ~{cost['psi_GB_moved_fwd_bwd']:.0f} GB moved (fwd+bwd), vs "
+          f"~{cost['attention_GFLOP_fwd_bwd']:.1f} GFLOP of cache-blocked attention matmuls in SDPA.")
     if compile_info:
         print(f"\ntorch.compile: {json.dumps(compile_info)}")
     print("\n## Goals\n")

@@ -6,12 +6,12 @@
 Samplers: ancestral DDPM with 1000 steps (the paper's protocol, the baseline), DDIM with 50 steps, DPM-Solver++
 (2M) with 10 and 20 steps, all through ``HOIDiffusionModule.sample`` (EMA weights from the checkpoint, the
 module's guidance settings, the same seeds for every sampler: batch b always starts from the same noise).
-Data: the demo's synthetic test split (one window per test sequence), cycled to fill batches of 32, so with
-fewer than 32 test windows each window is sampled more than once (with different noise). Metrics (Txy, Te, CF1,
+Data: the demo's whole synthetic test split (one window per test sequence), cycled to ``--samples`` samples (64)
+in batches of 32, so each window is sampled several times (each batch has its own seed). Metrics (Txy, Te, CF1,
 FS, Phand and the rest of ``HOIMetrics``, the module's protocol) over every sample; a second DDPM-1000 run with
-another seed gives the seed-to-seed noise floor of each metric. Times: median of ``--repeats`` runs for the few-
-step solvers, ``--ddpm-repeats`` (default 1) for DDPM-1000. Goal: a 10-20 step solver within 5 % of DDPM-1000
-on Txy, Te, CF1, FS and Phand. Exit code 3 when there is no demo checkpoint.
+another seed gives the seed-to-seed noise floor of each metric (and a second DDPM timing). Times: median of
+``--repeats`` runs for the few-step solvers, of every DDPM-1000 run for DDPM. Goal: a 10-20 step solver within
+5 % of DDPM-1000 on Txy, Te, CF1, FS and Phand. Exit code 3 when there is no demo checkpoint.
 """
 
 from __future__ import annotations
@@ -62,10 +62,10 @@ def load(checkpoint: Path):
     return module, data
 
 
-def batches_of(data, batch_size: int, max_batches: int | None) -> list[dict]:
-    """The test windows cycled to whole batches of ``batch_size`` (at least one batch)."""
+def batches_of(data, batch_size: int, samples: int, max_batches: int | None) -> list[dict]:
+    """The test windows cycled to ``max(samples, test windows)`` samples, rounded up to whole batches."""
     dataset = data.datasets["test"]
-    count = max(batch_size, math.ceil(len(dataset) / batch_size) * batch_size)
+    count = math.ceil(max(samples, len(dataset)) / batch_size) * batch_size
     indices = [i % len(dataset) for i in range(count)]
     out = [dataset.__getitems__(indices[i:i + batch_size]) for i in range(0, count, batch_size)]
     return out[:max_batches] if max_batches else out
@@ -99,15 +99,17 @@ def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, default=None, help="default: the newest demo last.ckpt")
     parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--max-batches", type=int, default=None, help="default: the whole test split")
+    parser.add_argument("--samples", type=int, default=64,
+                        help="samples drawn (test windows cycled, each batch its own seed); at least the test split")
+    parser.add_argument("--max-batches", type=int, default=None, help="cap the batches (a subset; default: none)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of each few-step solver")
     parser.add_argument("--ddpm-repeats", type=int, default=1, help="timed runs of DDPM-1000")
     parser.add_argument("--no-noise-floor", action="store_true", help="skip the second-seed DDPM-1000 run")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--full", action="store_true", help="3 DDPM-1000 repeats")
+    parser.add_argument("--full", action="store_true", help="128 samples, 2 DDPM-1000 repeats")
     args = parser.parse_args()
     if args.full:
-        args.ddpm_repeats = max(args.ddpm_repeats, 3)
+        args.ddpm_repeats, args.samples = max(args.ddpm_repeats, 2), max(args.samples, 128)
     return args
 
 
@@ -120,7 +122,7 @@ def main() -> int:
               "this benchmark samples from.")
         return NO_CHECKPOINT
     module, data = load(checkpoint)
-    batches = batches_of(data, args.batch_size, args.max_batches)
+    batches = batches_of(data, args.batch_size, args.samples, args.max_batches)
     samples = sum(int(b["motion"].shape[0]) for b in batches)
     print(f"checkpoint {checkpoint.relative_to(REPO) if checkpoint.is_relative_to(REPO) else checkpoint}: "
           f"{sum(p.numel() for p in module.denoiser.parameters()):,} parameters; {len(data.datasets['test'])} "
@@ -128,13 +130,14 @@ def main() -> int:
 
     configs = [("ddpm-1000", "ddpm", 1000, args.ddpm_repeats), ("ddim-50", "ddim", 50, args.repeats),
                ("dpmpp-10", "dpmpp", 10, args.repeats), ("dpmpp-20", "dpmpp", 20, args.repeats)]
-    rows, values = [], {}
+    rows, values, ddpm_times = [], {}, []
     for name, sampler, steps, repeats in configs:
         times = []
         for _ in range(max(1, repeats)):
             seconds, metrics = run_sampler(module, data, batches, sampler, steps, seed=args.seed)
             times.append(seconds / samples)
         values[name] = metrics
+        ddpm_times += times if sampler == "ddpm" else []
         median = statistics.median(times)
         rows.append({"sampler": name, "steps": steps, "s_per_seq": median, "repeats": len(times),
                      "spread": (max(times) - min(times)) / median, **{k: metrics[k] for k in GOAL_METRICS}})
@@ -143,6 +146,9 @@ def main() -> int:
         seconds, values["ddpm-1000 seed+1"] = run_sampler(module, data, batches, "ddpm", 1000, seed=args.seed + 1)
         rows.append({"sampler": "ddpm-1000 seed+1", "steps": 1000, "s_per_seq": seconds / samples, "repeats": 1,
                      "spread": 0.0, **{k: values["ddpm-1000 seed+1"][k] for k in GOAL_METRICS}})
+        ddpm_times.append(seconds / samples)  # the same sampler: one more timing of DDPM-1000
+        median = statistics.median(ddpm_times)
+        rows[0].update(s_per_seq=median, repeats=len(ddpm_times), spread=(max(ddpm_times) - min(ddpm_times)) / median)
 
     base = rows[0]
     ratio_rows, deviation = [], {}
@@ -151,6 +157,8 @@ def main() -> int:
         entry.update({k: ratio(row[k], base[k]) for k in GOAL_METRICS})
         entry["max_dev"] = max(abs(entry[k] - 1.0) for k in GOAL_METRICS)
         entry["worst"] = max(GOAL_METRICS, key=lambda k: abs(entry[k] - 1.0)) if entry["max_dev"] > 0 else ""
+        # one-sided: how much worse than DDPM-1000 on the worst metric (CF1 higher is better, the rest lower)
+        entry["worse_by"] = max(0.0, *(1.0 - entry[k] if k == "CF1" else entry[k] - 1.0 for k in GOAL_METRICS))
         deviation[row["sampler"]] = entry["max_dev"]
         ratio_rows.append(entry)
     best = min(FAST_SOLVERS, key=lambda name: deviation[name])
@@ -160,8 +168,9 @@ def main() -> int:
 
     print(f"\n## Samplers on the demo model ({samples} samples of 120 frames, batch {args.batch_size}, CPU)\n")
     print(markdown_table(rows, ["sampler", "steps", "s_per_seq", "spread", "repeats", *GOAL_METRICS]))
-    print("\n## Ratios to DDPM-1000 (time and each metric; max_dev = largest |ratio - 1| over the metrics)\n")
-    print(markdown_table(ratio_rows, ["sampler", "time", *GOAL_METRICS, "max_dev", "worst"]))
+    print("\n## Ratios to DDPM-1000 (time and each metric; max_dev = largest |ratio - 1| over the metrics; "
+          "worse_by = largest worsening, CF1 higher is better, the others lower)\n")
+    print(markdown_table(ratio_rows, ["sampler", "time", *GOAL_METRICS, "max_dev", "worst", "worse_by"]))
     if "ddpm-1000 seed+1" in deviation:
         print(f"\nnoise floor: DDPM-1000 with another seed differs from itself by up to "
               f"{100 * deviation['ddpm-1000 seed+1']:.1f} % on these metrics with {samples} samples.")
