@@ -157,7 +157,7 @@ def main() -> None:
     print(f"\n## Training step at batch 32 vs fp32 matmul rate ({matmul:.1f} GFLOP/s measured now)\n")
     print(markdown_table(training, ["variant", "step_s", "spread", "GFLOP_per_step", "GFLOP_s", "fraction_of_matmul"]))
     print("\n## Goals\n")
-    print(markdown_table([{"goal": k, **v} for k, v in goals.items()], ["goal", "value", "goal", "met"]))
+    print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
     for name, table in profiles.items():
         print(f"\n## Profile: {name} (goal missed)\n\n```text\n{table}\n```")
     for row in rows:

@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import hwm_rss_mb, interleaved_timeit, markdown_table, write_results  # noqa: E402
+from _common import interleaved_timeit, markdown_table, peak_growth_mb, write_results  # noqa: E402
 
 from mamihoi.adapters import GAPA  # noqa: E402
 
@@ -141,9 +141,7 @@ def measure_memory(args: argparse.Namespace, name: str, tokens: int) -> float:
     run = step_fn(name, gapa, motion, geometry, cotangent)
     if name == "gapa+compile":
         run()  # compilation is not part of the pass
-    before = hwm_rss_mb()
-    run()
-    return hwm_rss_mb() - before
+    return peak_growth_mb(run)
 
 
 def child_memory(args: argparse.Namespace, name: str, tokens: int) -> float | str:

@@ -1,6 +1,6 @@
 """Training throughput of the demo config: Lightning ``Trainer.fit`` vs a bare PyTorch loop, same everything.
 
-    .venv/bin/python benchmarks/bench_training.py [--steps 40] [--warmup 5] [--repeats 3] [--data-root DIR]
+    .venv/bin/python benchmarks/bench_training.py [--steps 40] [--warmup 5] [--repeats 5] [--data-root DIR]
 
 Model, data and optimiser come from ``configs/demo.yaml`` through the CLI (``cli_main(..., run=False)``): the
 small MaMi-HOI, ``HOIDataModule`` (batch 16), Adam (lr 5e-4). Data: the demo's dataset (``outputs/demo/data``)
@@ -12,10 +12,11 @@ when it exists, else a small synthetic set generated into a temporary folder.
 - Bare: the same module's objective (``module.objective(denoiser, batch, denormalize=...)``) with
   ``zero_grad / backward / step`` of an Adam built the same way, over the same ``train_dataloader``.
 
-Both start from the same initial weights (a copy taken before any training). Steps/s is measured in the steady
-state, from the end of step ``--warmup`` to the end of the last step (a callback records the times in Lightning);
-runs alternate Lightning / bare ``--repeats`` times and the medians are compared. Goal: Lightning overhead
-(bare steps/s / Lightning steps/s - 1) <= 5 %.
+Both start from the same initial weights (a copy taken before any training), after one untimed short run of
+each. Steady state: from the end of step ``--warmup`` to the end of the last step (a callback records the times
+in Lightning). Runs alternate Lightning / bare ``--repeats`` times (who goes first alternates too). The goal
+uses the median step time pooled over all runs, robust to bursts of load on a shared machine: Lightning
+overhead = Lightning median step / bare median step - 1 <= 5 %.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ def build(data_root: Path):
                     "--trainer.logger", "false"], run=False)
     cli.datamodule.prepare_data()
     cli.datamodule.setup("fit")
+    cli.model.set_normalisation(cli.datamodule.representation.stats)  # what fit's setup does (for the bare loop)
     return cli.model, cli.datamodule
 
 
@@ -71,7 +73,8 @@ def lightning_run(module, datamodule, steps: int, warmup: int) -> dict[str, floa
     total = time.perf_counter() - start
     if len(clock.ends) != steps:
         raise RuntimeError(f"Lightning ran {len(clock.ends)} steps, expected {steps} (too few training windows?)")
-    return {"steps_per_s": (steps - warmup) / (clock.ends[-1] - clock.ends[warmup - 1]), "fit_total_s": total}
+    return {"steps_per_s": (steps - warmup) / (clock.ends[-1] - clock.ends[warmup - 1]), "fit_total_s": total,
+            "step_s": [b - a for a, b in zip(clock.ends[warmup - 1:], clock.ends[warmup:])]}
 
 
 def bare_run(module, datamodule, steps: int, warmup: int) -> dict[str, float]:
@@ -94,14 +97,15 @@ def bare_run(module, datamodule, steps: int, warmup: int) -> dict[str, float]:
             if done == steps:
                 break
     total = time.perf_counter() - start
-    return {"steps_per_s": (steps - warmup) / (ends[-1] - ends[warmup - 1]), "fit_total_s": total}
+    return {"steps_per_s": (steps - warmup) / (ends[-1] - ends[warmup - 1]), "fit_total_s": total,
+            "step_s": [b - a for a, b in zip(ends[warmup - 1:], ends[warmup:])]}
 
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=40)
     parser.add_argument("--warmup", type=int, default=5)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--data-root", type=Path, default=None,
                         help="default: outputs/demo/data if present, else a temporary synthetic set")
     parser.add_argument("--sequences", type=int, default=24, help="synthetic sequences when generating data")
@@ -136,8 +140,12 @@ def main() -> None:
         print(f"data: {source}, {windows} training windows, batch {datamodule.batch_size}; model "
               f"{sum(p.numel() for p in module.denoiser.parameters()):,} parameters", flush=True)
         results: dict[str, list[dict]] = {"lightning": [], "bare": []}
+        for run in (lightning_run, bare_run):  # untimed warm-up of both code paths
+            module.load_state_dict(initial)
+            run(module, datamodule, args.warmup + 2, args.warmup)
         for repeat in range(args.repeats):
-            for name, run in (("lightning", lightning_run), ("bare", bare_run)):
+            order = (("lightning", lightning_run), ("bare", bare_run))
+            for name, run in order if repeat % 2 == 0 else order[::-1]:  # alternate who goes first
                 module.load_state_dict(initial)
                 results[name].append(run(module, datamodule, args.steps, args.warmup))
                 print(f"repeat {repeat + 1} {name}: {results[name][-1]['steps_per_s']:.2f} steps/s", flush=True)
@@ -149,17 +157,25 @@ def main() -> None:
     for name, runs in results.items():
         rates = [r["steps_per_s"] for r in runs]
         median = statistics.median(rates)
+        steps = sorted(t for r in runs for t in r["step_s"])
         rows.append({"loop": name, "steps_per_s": median, "spread": (max(rates) - min(rates)) / median,
+                     "median_step_ms": 1e3 * statistics.median(steps),
+                     "step_iqr_ms": 1e3 * (steps[3 * len(steps) // 4] - steps[len(steps) // 4]),
                      "fit_total_s": statistics.median(r["fit_total_s"] for r in runs), "repeats": len(runs)})
-    overhead = rows[1]["steps_per_s"] / rows[0]["steps_per_s"] - 1.0
+    # The goal uses the median step time pooled over every run: robust to bursts of load on a shared machine.
+    overhead = rows[0]["median_step_ms"] / rows[1]["median_step_ms"] - 1.0
+    run_overhead = rows[1]["steps_per_s"] / rows[0]["steps_per_s"] - 1.0
     for row in rows:
         row["ratio_to_bare"] = row["steps_per_s"] / rows[1]["steps_per_s"]
     goals = {"lightning_overhead": {"value": overhead, "goal": f"<= {GOAL_OVERHEAD}", "met": overhead <= GOAL_OVERHEAD}}
     print(f"\n## Training throughput, demo config ({args.steps} steps, steady state after {args.warmup}, "
           f"median of {args.repeats} alternating runs)\n")
-    print(markdown_table(rows, ["loop", "steps_per_s", "spread", "ratio_to_bare", "fit_total_s", "repeats"]))
-    print(f"\nLightning overhead in the steady state: {100 * overhead:+.1f} % (fit_total_s includes Lightning's "
-          "start-up: setup, dataloader, optimiser; disabled: logger, checkpointing, progress bar, model summary, EMA)")
+    print(markdown_table(rows, ["loop", "steps_per_s", "spread", "ratio_to_bare", "median_step_ms", "step_iqr_ms",
+                                "fit_total_s", "repeats"]))
+    print(f"\nLightning overhead in the steady state: {100 * overhead:+.1f} % on the median step time pooled over "
+          f"all runs ({100 * run_overhead:+.1f} % on the median of the runs' steps/s). fit_total_s includes "
+          "Lightning's start-up (setup, dataloader, optimiser). Disabled: logger, checkpointing, progress bar, "
+          "model summary, EMA.")
     print("\n## Goals\n")
     print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
     config = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}

@@ -29,6 +29,7 @@ from _common import RESULTS_DIR, machine, markdown_table  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
+METRICS_SPEEDUP_GOAL = 20.0  # vectorised HOIMetrics vs the per-frame loop (issue 7, item 4)
 SKIPPED = 3  # exit code of a benchmark that cannot run here (bench_samplers without a demo checkpoint)
 
 #: name -> (script, default args, --quick args, --full args); the result JSON is results/<name>.json
@@ -93,13 +94,21 @@ def run_one(name: str, args: list[str], log_dir: Path) -> dict:
     if result.is_file() and result.stat().st_mtime >= started_at - 1:
         payload = json.loads(result.read_text())
         goals = payload.get("goals", {})
-        if not goals:  # a benchmark without goals (bench_metrics): report its speed-ups
-            goals = {key: {"value": value, "goal": "(reported, no goal)", "met": None}
+        if not goals:  # bench_metrics writes speed-ups only: its goal is a >= 20x speed-up over the per-frame loop
+            goals = {key: {"value": value, "goal": f">= {METRICS_SPEEDUP_GOAL}", "met": value >= METRICS_SPEEDUP_GOAL}
                      for key, value in payload.items() if key.startswith("speedup") and isinstance(value, (int, float))}
     else:
         entry["warning"] = f"{result.name} was not (re)written by this run"
     entry.update(status="ok", goals=goals, report=table_part(stdout))
     return entry
+
+
+def merged_with_earlier(results: dict) -> dict:
+    """``--only``: this run's entries over those of the previous summary.json, in the usual order."""
+    path = RESULTS_DIR / "summary.json"
+    earlier = json.loads(path.read_text()).get("benchmarks", {}) if path.is_file() else {}
+    merged = {**{n: e for n, e in earlier.items() if "report" in e or e.get("status") != "ok"}, **results}
+    return {name: merged[name] for name in BENCHMARKS if name in merged}
 
 
 def run_demo() -> int:
@@ -128,8 +137,11 @@ def main() -> int:
     for name in names:
         _, default, quick, full = BENCHMARKS[name]
         results[name] = run_one(name, quick if args.quick else full if args.full else default, log_dir)
+        results[name].update(mode=mode, finished_at=time.strftime("%Y-%m-%d %H:%M:%S"),
+                             load_average_after=os.getloadavg())
     total = time.perf_counter() - start
     load_after = os.getloadavg()
+    results = merged_with_earlier(results) if args.only else results
 
     goal_rows = []
     for name, entry in results.items():
@@ -139,14 +151,18 @@ def main() -> int:
         if entry["status"] != "ok":
             goal_rows.append({"benchmark": name, "name": "(not run)", "value": "", "goal": "",
                               "met": f"{entry['status']}: {entry.get('reason', '')}".strip(": ")})
-    status_rows = [{"benchmark": n, "status": e["status"], "wall_s": e["wall_s"], "command": e["command"]}
-                   for n, e in results.items()]
+    status_rows = [{"benchmark": n, "status": e["status"], "wall_s": e["wall_s"], "finished": e.get("finished_at"),
+                    "mode": e.get("mode"), "command": e["command"]} for n, e in results.items()]
+    scope = (f"This invocation (`--only {' '.join(names)}`) took {total:.0f} s; the other rows come from the "
+             "earlier run recorded in summary.json (see `finished`)." if args.only else
+             f"Total wall time {total:.0f} s ({total / 60:.1f} min).")
     header = [
         "# mamihoi benchmarks", "",
-        f"Mode `{mode}`, total wall time {total:.0f} s ({total / 60:.1f} min). Machine: {machine()}. "
+        f"Mode `{mode}`. {scope} Machine: {machine()}. "
         f"Load average (1/5/15 min) before {tuple(round(x, 2) for x in load_before)}, after "
         f"{tuple(round(x, 2) for x in load_after)}.", "",
-        "## Runs", "", markdown_table(status_rows, ["benchmark", "status", "wall_s", "command"]), "",
+        "## Runs", "", markdown_table(status_rows, ["benchmark", "status", "wall_s", "finished", "mode", "command"]),
+        "",
         "## Goals", "", markdown_table(goal_rows, ["benchmark", "name", "value", "goal", "met"]), "",
     ]
     sections = [f"## {name}\n\n`{entry['command']}` ({entry['wall_s']:.0f} s)\n\n{entry.get('report', '')}"
@@ -156,7 +172,7 @@ def main() -> int:
     summary_md.write_text("\n".join(header) + "\n" + "\n\n".join(sections) + "\n")
     summary = {"mode": mode, "total_wall_s": total, "machine": machine(), "load_average_before": load_before,
                "load_average_after": load_after,
-               "benchmarks": {n: {k: v for k, v in e.items() if k != "report"} for n, e in results.items()},
+               "only": names if args.only else None, "benchmarks": results,
                "goals": {f"{row['benchmark']}.{row['name']}": {k: row[k] for k in ("value", "goal", "met")}
                          for row in goal_rows if row["name"] != "(not run)"}}
     (RESULTS_DIR / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
