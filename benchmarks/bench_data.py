@@ -19,13 +19,17 @@ Reference: the BPS as the released pipelines compute it, one window at a time: p
 (the same dense sample) at the window's first frame, build a fresh k-d tree, query the 1024 basis points.
 Run on ``--reference-windows`` windows and extrapolated linearly to every training window (its cost is per
 window); its offsets are checked against the cached ones on those windows. Goal: ours <= 60 s in total.
+
+Settings compared in the same run: a full build with ``--compare-samples`` surface samples (the earlier default,
+10000), and ours BPS-only with scipy's default k-d tree leaf size (16; exact either way). Accuracy of a sample
+size: on the same windows, how much farther the nearest sample point is than the nearest point of a
+``--truth-samples`` surface sample (a stand-in for the exact surface), in millimetres.
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
-import functools
 import io
 import json
 import logging
@@ -46,7 +50,7 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
 
-from mamihoi.data.bps import RestFrameBPS, basis_points  # noqa: E402
+from mamihoi.data.bps import SURFACE_SAMPLES, RestFrameBPS, basis_points, dense_surface_sample  # noqa: E402
 from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
 from mamihoi.data.dataset import build_split  # noqa: E402
 from mamihoi.data.fullbody import (  # noqa: E402
@@ -110,7 +114,7 @@ class PhaseLog(logging.Handler):
         self.lines.append(record.getMessage())
 
 
-def build_once(root: Path, cache_dir: Path, workers: int) -> tuple[float, list[str]]:
+def build_once(root: Path, cache_dir: Path, workers: int, samples: int = SURFACE_SAMPLES) -> tuple[float, list[str]]:
     """One ``prepare_data`` on a fresh cache folder: seconds and the module's log lines."""
     shutil.rmtree(cache_dir, ignore_errors=True)
     handler = PhaseLog()
@@ -118,7 +122,7 @@ def build_once(root: Path, cache_dir: Path, workers: int) -> tuple[float, list[s
     log.addHandler(handler)
     log.setLevel(logging.INFO)
     try:
-        data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers)
+        data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers, bps_surface_samples=samples)
         start = time.perf_counter()
         data.prepare_data()
         return time.perf_counter() - start, handler.lines
@@ -126,8 +130,10 @@ def build_once(root: Path, cache_dir: Path, workers: int) -> tuple[float, list[s
         log.removeHandler(handler)
 
 
-def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: int) -> dict:
-    """Per-window BPS on ``count`` random training windows: seconds per window and the offset check."""
+def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: int, compare_samples: int,
+                  truth_samples: int) -> dict:
+    """Per-window BPS on ``count`` random training windows: seconds per window, the offset check, the cost of
+    scipy's default leaf size and the accuracy of the default and compared surface sample sizes."""
     data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers)
     data.setup("fit")
     split = data.datasets["train"].split
@@ -149,20 +155,38 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
         _, idx = cKDTree(posed).query(query, workers=workers)
         offsets[i] = posed[idx] - query
     seconds = time.perf_counter() - start
-    start = time.perf_counter()  # ours on the same windows: one rest-frame tree per object, one batched query
-    ours = torch.empty(len(rows), len(basis), 3)
-    for o in torch.unique(obj).tolist():
-        sel = torch.nonzero(obj == o).flatten()
-        translation = centre[sel] - scale[sel, None] * (rot[sel] @ library.rest_means[o].double())
-        ours[sel] = RestFrameBPS(library.meshes[o], workers=workers).posed(
-            basis, rot[sel], translation, centre[sel], scale[sel])
-    ours_seconds = time.perf_counter() - start
+
+    def ours_on_rows(**settings) -> tuple[torch.Tensor, float]:
+        """Ours on the same windows: one rest-frame tree per object, one batched query."""
+        start = time.perf_counter()
+        out = torch.empty(len(rows), len(basis), 3)
+        for o in torch.unique(obj).tolist():
+            sel = torch.nonzero(obj == o).flatten()
+            translation = centre[sel] - scale[sel, None] * (rot[sel] @ library.rest_means[o].double())
+            out[sel] = RestFrameBPS(library.meshes[o], workers=workers, **settings).posed(
+                basis, rot[sel], translation, centre[sel], scale[sel])
+        return out, time.perf_counter() - start
+
+    ours, ours_seconds = ours_on_rows()
+    scipy_leaf, scipy_leaf_seconds = ours_on_rows(leafsize=16)
+    compared, _ = ours_on_rows(surface_samples=compare_samples)
+    truth, _ = ours_on_rows(surface_samples=truth_samples)
+    truth_distance = truth.double().norm(dim=-1)
+
+    def excess_mm(offsets: torch.Tensor) -> dict:
+        excess = 1e3 * (offsets.double().norm(dim=-1) - truth_distance).flatten().numpy()
+        return {"mean_mm": float(excess.mean()), "p99_mm": float(np.percentile(excess, 99)),
+                "max_mm": float(excess.max())}
+
     cached = split.bps[rows].double().numpy()
     # Ties between equidistant surface points may pick different points: compare the distances.
     distance_error = np.abs(np.linalg.norm(offsets, axis=-1) - np.linalg.norm(cached, axis=-1)).max()
     same_as_cache = float((ours.double().numpy() - cached).__abs__().max())
     return {"windows": len(rows), "seconds": seconds, "s_per_window": seconds / len(rows),
             "ours_seconds": ours_seconds, "ours_s_per_window": ours_seconds / len(rows),
+            "scipy_leafsize_s_per_window": scipy_leaf_seconds / len(rows),
+            "scipy_leafsize_same_result": bool(torch.equal(scipy_leaf, ours)),
+            "accuracy": {SURFACE_SAMPLES: excess_mm(ours), compare_samples: excess_mm(compared)},
             "ours_max_abs_diff_vs_cache_m": same_as_cache,
             "max_distance_error_m": float(distance_error), "train_windows": len(split)}
 
@@ -183,13 +207,6 @@ def profile_build(root: Path, cache_dir: Path, fraction: float, workers: int, ro
     return f"{len(records)} sequences {note}\n" + body[body.find("ncalls") if "ncalls" in body else 0:].rstrip()
 
 
-def use_leafsize(leafsize: int | None) -> None:
-    """Experiment: make the library's BPS k-d trees use ``leafsize`` (None: scipy's default, 16); exact either way."""
-    import mamihoi.data.bps as bps_module
-
-    bps_module.cKDTree = cKDTree if leafsize is None else functools.partial(cKDTree, leafsize=leafsize)
-
-
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train-windows", type=int, default=FULLBODY_TRAIN_WINDOWS)
@@ -201,9 +218,10 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--keep", type=Path, default=None, help="write the dataset here and keep it")
     parser.add_argument("--profile-fraction", type=float, default=0.1,
                         help="share of the training sequences profiled when the goal is missed (0: no profile)")
-    parser.add_argument("--try-leafsize", type=int, default=None,
-                        help="experiment: one more build with this k-d tree leaf size in the library's BPS "
-                             "(scipy's default is 16; results are exact either way)")
+    parser.add_argument("--compare-samples", type=int, default=10000,
+                        help="one more full build with this many BPS surface samples (0: skip)")
+    parser.add_argument("--truth-samples", type=int, default=300000,
+                        help="surface samples of the accuracy reference")
     return parser.parse_args()
 
 
@@ -238,14 +256,13 @@ def main() -> None:
             logs.append(lines)
             print(f"build {repeat + 1}/{args.repeats}: {seconds:.1f} s", flush=True)
         ours = statistics.median(samples)
-        reference = reference_bps(root, work / "cache", args.reference_windows, args.workers, args.seed)
+        reference = reference_bps(root, work / "cache", args.reference_windows, args.workers, args.seed,
+                                  args.compare_samples or SURFACE_SAMPLES, args.truth_samples)
         experiment = None
-        if args.try_leafsize is not None:
-            use_leafsize(args.try_leafsize)
-            seconds, _ = build_once(root, work / "cache", args.workers)
-            use_leafsize(None)
-            experiment = {"leafsize": args.try_leafsize, "seconds": seconds}
-            print(f"build with cKDTree leafsize={args.try_leafsize}: {seconds:.1f} s", flush=True)
+        if args.compare_samples:
+            seconds, _ = build_once(root, work / "cache", args.workers, args.compare_samples)
+            experiment = {"surface_samples": args.compare_samples, "seconds": seconds}
+            print(f"build with {args.compare_samples} surface samples: {seconds:.1f} s", flush=True)
         windows = reference["train_windows"]
         reference_total = reference["s_per_window"] * windows
         phases = [line for line in logs[-1] if re.search(r"in \d+(\.\d+)? s", line)]
@@ -258,12 +275,17 @@ def main() -> None:
              "seconds": reference["ours_s_per_window"] * windows, "spread": "",
              "ms_per_window": 1e3 * reference["ours_s_per_window"],
              "speed_up": reference["s_per_window"] / reference["ours_s_per_window"]},
+            {"pipeline": "ours, BPS only, scipy's leaf size 16 (same windows, same result: "
+                         f"{reference['scipy_leafsize_same_result']})", "train_windows": windows,
+             "seconds": reference["scipy_leafsize_s_per_window"] * windows, "spread": "",
+             "ms_per_window": 1e3 * reference["scipy_leafsize_s_per_window"],
+             "speed_up": reference["s_per_window"] / reference["scipy_leafsize_s_per_window"]},
             {"pipeline": f"reference BPS, tree per window ({reference['windows']} windows, extrapolated)",
              "train_windows": windows, "seconds": reference_total, "spread": "",
              "ms_per_window": 1e3 * reference["s_per_window"], "speed_up": 1.0},
         ]
         if experiment is not None:
-            rows.insert(1, {"pipeline": f"experiment: ours with cKDTree leafsize={experiment['leafsize']}",
+            rows.insert(1, {"pipeline": f"ours with {experiment['surface_samples']} surface samples (all caches)",
                             "train_windows": windows, "seconds": experiment["seconds"], "spread": "",
                             "ms_per_window": 1e3 * experiment["seconds"] / windows,
                             "speed_up": reference_total / experiment["seconds"]})
@@ -279,6 +301,10 @@ def main() -> None:
               f"BPS {reference['max_distance_error_m']:.1e} m; reference total is {reference['s_per_window'] * 1e3:.1f}"
               f" ms/window x {windows} windows and covers the BPS only (ours covers every cache); peak RSS "
               f"{peak_rss_mb():.0f} MiB")
+        accuracy = [{"surface_samples": k, **v} for k, v in reference["accuracy"].items()]
+        print(f"\nBPS accuracy on those windows: nearest-sample distance minus the distance to a "
+              f"{args.truth_samples}-sample surface\n")
+        print(markdown_table(accuracy, ["surface_samples", "mean_mm", "p99_mm", "max_mm"]))
         print("\n## Goals\n")
         print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
         if profile:
@@ -290,7 +316,7 @@ def main() -> None:
                         "train_windows": windows, "pool_seconds": pool_s, "write_seconds": write_s},
             "ours": {"samples_s": samples, "median_s": ours, "phases": phases},
             "reference": {**reference, "extrapolated_s": reference_total}, "rows": rows, "goals": goals,
-            "profile": profile, "leafsize_experiment": experiment,
+            "profile": profile, "compared_samples": experiment, "accuracy": accuracy,
         })
         print(f"\nwrote {path}")
     finally:

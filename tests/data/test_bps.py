@@ -70,6 +70,23 @@ def test_rest_frame_trick_equals_direct_posing():
         bps_offsets_posed(rest, basis, rot, trans[:2], centre)
 
 
+def test_leaf_size_is_speed_only_and_sample_count_is_used():
+    mesh = trimesh.creation.cylinder(radius=0.1, height=1.2, sections=24)  # thin: many near-equidistant points
+    basis = basis_points(256)
+    rot = axis_angle_to_matrix(torch.tensor([[0.0, 0.0, 0.7], [0.3, -0.2, 2.0]], dtype=torch.float64))
+    m = torch.from_numpy(np.asarray(mesh.vertices)).mean(0)
+    centre = rot @ m  # translation 0
+    results = [RestFrameBPS(mesh, leafsize=leaf, surface_samples=1500).posed(basis, rot, torch.zeros(2, 3), centre)
+               for leaf in (1, 16, 64, 512)]
+    assert all(torch.equal(r, results[0]) for r in results[1:])
+    assert len(RestFrameBPS(mesh, surface_samples=1500).points) == 1500 + len(mesh.vertices)
+    assert len(RestFrameBPS(mesh, surface_samples=0).points) == len(mesh.vertices)
+    with pytest.raises(ValueError, match="leafsize"):
+        RestFrameBPS(mesh, leafsize=0)
+    with pytest.raises(ValueError, match="surface_samples"):
+        RestFrameBPS(mesh, surface_samples=-1)
+
+
 def test_dense_features():
     basis = basis_points(10)
     offsets = torch.randn(4, 10, 3)

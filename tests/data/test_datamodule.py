@@ -118,6 +118,15 @@ def test_window_settings_key_the_cache(fb_prepared, fb_tiny_clip):
     assert len(dm.datasets["train"]) < len(fb_prepared.datasets["train"])
 
 
+def test_bps_surface_samples_key_the_cache(fb_prepared, fb_tiny_clip):
+    dm = _make(fb_prepared.root, fb_tiny_clip, bps_surface_samples=300)
+    dm.setup("fit")
+    ours, default = dm.datasets["train"].split.bps, fb_prepared.datasets["train"].split.bps
+    assert ours.shape == default.shape and not torch.equal(ours, default)
+    with pytest.raises(ValueError, match="bps_surface_samples"):
+        _make(fb_prepared.root, fb_tiny_clip, bps_surface_samples=-5)
+
+
 def test_holdout_validation_split(tmp_path, fb_tiny_clip):
     write_fake_dataset(tmp_path / "d")
     dm = _make(tmp_path / "d", fb_tiny_clip, val_split="holdout", val_fraction=0.25, seed=3)

@@ -3,7 +3,10 @@
 A fixed set of ``n = 1024`` basis points, uniform inside a ball of radius 1 m (seed :data:`BPS_SEED`), is
 placed at the object's centre ``c`` (its vertex mean). The feature of basis point ``b`` is the offset from it to
 the nearest object surface point: ``offset(b) = nearest(c + b) - (c + b)``, metres, ``[n, 3]``.
-The surface is represented by a dense, seeded sample of the mesh surface plus its vertices.
+The surface is represented by a dense, seeded sample of the mesh surface plus its vertices: 4000 area-uniform
+samples by default (:data:`SURFACE_SAMPLES`). Measured on synthetic training windows against a 300k-sample surface,
+the nearest-sample distance exceeds the true surface distance by 0.10 mm on average (99th percentile 1.5 mm);
+10000 samples give 0.07 mm / 0.9 mm for a 1.2x slower cache build (``benchmarks/bench_data.py`` reports both).
 
 For many poses of the same object (one per training window), :func:`bps_offsets_posed` uses that the posed
 object is a similarity transform ``q = s R v + t`` of its rest mesh: it queries ONE k-d tree of the rest-frame
@@ -21,14 +24,15 @@ import torch
 from scipy.spatial import cKDTree
 
 __all__ = [
-    "BPS_SEED", "BPS_NUM_POINTS", "BPS_RADIUS", "basis_points", "dense_surface_sample", "bps_offsets",
-    "bps_offsets_posed", "RestFrameBPS", "bps_dense_features",
+    "BPS_SEED", "BPS_NUM_POINTS", "BPS_RADIUS", "SURFACE_SAMPLES", "basis_points", "dense_surface_sample",
+    "bps_offsets", "bps_offsets_posed", "RestFrameBPS", "bps_dense_features",
 ]
 
 BPS_SEED = 20240
 BPS_NUM_POINTS = 1024
 BPS_RADIUS = 1.0
-SURFACE_SAMPLES = 10000
+SURFACE_SAMPLES = 4000
+KD_LEAFSIZE = 64  # exact queries ~1.15-1.5x faster than with scipy's 16 (thin and round objects)
 
 ArrayLike = Union[np.ndarray, torch.Tensor]
 
@@ -51,9 +55,11 @@ def dense_surface_sample(mesh, count: int = SURFACE_SAMPLES, *, seed: int = 0) -
     return np.concatenate([np.asarray(samples, np.float64), np.asarray(mesh.vertices, np.float64)], axis=0)
 
 
-def _as_points(surface, name: str = "surface") -> np.ndarray:
+def _as_points(surface, name: str = "surface", surface_samples: int = SURFACE_SAMPLES) -> np.ndarray:
     if hasattr(surface, "faces") and hasattr(surface, "vertices"):
-        return dense_surface_sample(surface)
+        if surface_samples < 0:
+            raise ValueError(f"surface_samples: must be >= 0, got {surface_samples}")
+        return dense_surface_sample(surface, surface_samples)
     pts = surface.detach().cpu().double().numpy() if isinstance(surface, torch.Tensor) else np.asarray(surface,
                                                                                                           np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
@@ -68,7 +74,9 @@ def _np(x: ArrayLike, shape_tail: tuple[int, ...], name: str) -> np.ndarray:
     return a
 
 
-def bps_offsets(surface, basis: ArrayLike, centre: ArrayLike, *, workers: int = 1) -> torch.Tensor:
+def bps_offsets(
+    surface, basis: ArrayLike, centre: ArrayLike, *, workers: int = 1, surface_samples: int = SURFACE_SAMPLES
+) -> torch.Tensor:
     """Nearest surface point minus basis point, for one posed object.
 
     Args:
@@ -76,15 +84,16 @@ def bps_offsets(surface, basis: ArrayLike, centre: ArrayLike, *, workers: int = 
         basis: ``[n, 3]`` basis points relative to the centre (:func:`basis_points`).
         centre: ``[3]`` where the basis is placed (the object's vertex mean), same frame as ``surface``.
         workers: threads for the k-d tree query (-1: all cores).
+        surface_samples: area-uniform samples added to the vertices when ``surface`` is a mesh.
 
     Returns:
         ``[n, 3]`` float32 offsets, metres.
     """
-    points = _as_points(surface)
+    points = _as_points(surface, surface_samples=surface_samples)
     b = _np(basis, (3,), "basis").reshape(-1, 3)
     c = _np(centre, (3,), "centre").reshape(3)
     query = b + c
-    _, idx = cKDTree(points).query(query, workers=workers)
+    _, idx = cKDTree(points, leafsize=KD_LEAFSIZE).query(query, workers=workers)
     return torch.from_numpy(points[idx] - query).float()
 
 
@@ -94,6 +103,8 @@ class RestFrameBPS:
     Args:
         rest_surface: the rest mesh (sampled with :func:`dense_surface_sample`) or rest points ``[M, 3]``.
         workers: threads for the k-d tree query (-1: all cores).
+        surface_samples: area-uniform samples added to the vertices when ``rest_surface`` is a mesh.
+        leafsize: points per k-d tree leaf; a speed setting only (queries are exact for every value).
         chunk_windows: windows per query call (bounds memory: ``chunk * n * 3`` doubles).
         eps: approximate search (``cKDTree.query(eps=...)``): the returned point is at most ``1 + eps`` times
             farther than the nearest. 0 (default) is exact. Exact queries deep inside round objects (spheres,
@@ -101,12 +112,15 @@ class RestFrameBPS:
     """
 
     def __init__(
-        self, rest_surface, *, workers: int = -1, chunk_windows: int = 2048, eps: float = 0.0
+        self, rest_surface, *, workers: int = -1, chunk_windows: int = 2048, eps: float = 0.0,
+        surface_samples: int = SURFACE_SAMPLES, leafsize: int = KD_LEAFSIZE,
     ) -> None:
         if eps < 0:
             raise ValueError(f"eps: must be >= 0, got {eps}")
-        self.points = _as_points(rest_surface, "rest_surface")
-        self.tree = cKDTree(self.points)
+        if leafsize < 1:
+            raise ValueError(f"leafsize: must be >= 1, got {leafsize}")
+        self.points = _as_points(rest_surface, "rest_surface", surface_samples)
+        self.tree = cKDTree(self.points, leafsize=leafsize)
         self.workers = workers
         self.chunk_windows = chunk_windows
         self.eps = eps
@@ -164,9 +178,11 @@ def bps_offsets_posed(
     *,
     workers: int = -1,
     eps: float = 0.0,
+    surface_samples: int = SURFACE_SAMPLES,
 ) -> torch.Tensor:
     """Functional form of :meth:`RestFrameBPS.posed` (builds the tree once). Returns ``[W, n, 3]``."""
-    return RestFrameBPS(rest_surface, workers=workers, eps=eps).posed(basis, rotation, translation, centre, scale)
+    bps = RestFrameBPS(rest_surface, workers=workers, eps=eps, surface_samples=surface_samples)
+    return bps.posed(basis, rotation, translation, centre, scale)
 
 
 def bps_dense_features(

@@ -25,7 +25,7 @@ import mamihoi
 __all__ = ["CACHE_VERSION", "fingerprint_files", "cache_key", "atomic_save", "KeyedCache"]
 
 logger = logging.getLogger(__name__)
-CACHE_VERSION = f"{mamihoi.__version__}/data-1"
+CACHE_VERSION = f"{mamihoi.__version__}/data-2"  # data-2: BPS on 4000 surface samples
 T = TypeVar("T")
 
 

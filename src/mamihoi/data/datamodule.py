@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
+from mamihoi.data.bps import SURFACE_SAMPLES
 from mamihoi.data.cache import KeyedCache, cache_key, fingerprint_files
 from mamihoi.data.dataset import HOIWindowDataset, SplitArrays, build_split, collate_hoi
 from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
@@ -87,6 +88,8 @@ class HOIDataModule(L.LightningDataModule):
         missing_text: ``"error"`` or ``"skip"`` (drop sequences without a text annotation, as the reference does).
         sdf_grid_dim: resolution of SDF grids computed when the dataset ships none.
         bps_workers: threads for BPS k-d tree queries (-1: all cores).
+        bps_surface_samples: area-uniform surface samples (added to the mesh vertices) that the BPS offsets point
+            to; part of the window caches' key.
         shuffle: shuffle the training windows (with a generator seeded by ``seed``).
         drop_last: drop the last incomplete training batch.
         seed: seed of the holdout choice and of the training shuffle.
@@ -121,6 +124,7 @@ class HOIDataModule(L.LightningDataModule):
         missing_text: Literal["error", "skip"] = "error",
         sdf_grid_dim: int = 64,
         bps_workers: int = -1,
+        bps_surface_samples: int = SURFACE_SAMPLES,
         shuffle: bool = True,
         drop_last: bool = False,
         seed: int = 0,
@@ -134,6 +138,8 @@ class HOIDataModule(L.LightningDataModule):
             raise ValueError(f"batch sizes must be >= 1, got {batch_size}, {eval_batch_size}")
         if generate_synthetic < 0:
             raise ValueError(f"generate_synthetic must be >= 0, got {generate_synthetic}")
+        if bps_surface_samples < 0:
+            raise ValueError(f"bps_surface_samples must be >= 0, got {bps_surface_samples}")
         self.save_hyperparameters()
         for key in ("root", "cache_dir", "body_model_folder"):  # plain strings, so checkpoints load with weights_only
             if self.hparams[key] is not None:
@@ -157,6 +163,7 @@ class HOIDataModule(L.LightningDataModule):
         self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
                               "normalize": text_normalize}
         self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
+        self.bps_surface_samples = bps_surface_samples
         self.representation: Representation | None = None
         self.object_library: ObjectLibrary | None = None
         self.datasets: dict[str, HOIWindowDataset] = {}
@@ -179,6 +186,7 @@ class HOIDataModule(L.LightningDataModule):
             "files": self._files_fingerprint,
             "reader": vars(self.reader_config), "window": vars(self.window_config),
             "holdout": [self.val_split == "holdout", self.val_fraction, self.seed],
+            "bps_surface_samples": self.bps_surface_samples,
         }
         if entry.startswith("text-"):
             return {"windows": cache_key(self._key_parts(entry[5:])), "text": self._text_identity()}
@@ -227,6 +235,7 @@ class HOIDataModule(L.LightningDataModule):
         for split in [s for s in ("train", "val", "test") if s in missing or f"text-{s}" in missing]:
             payload, _ = self.cache.get_or_build(split, self._key_parts(split), lambda s=split: build_split(
                 records[s], library, self.window_config, train=s == "train", bps_workers=self.bps_workers,
+                surface_samples=self.bps_surface_samples,
             ).to_payload())
             built[split] = SplitArrays.from_payload(payload)
             logger.info("%s windows: %d, ready in %.1f s", split, len(built[split]), time.perf_counter() - clock)

@@ -17,7 +17,7 @@ import torch
 from torch.utils.data import Dataset
 
 from mamihoi.data.batch import BATCH_LIST_KEYS, HOIBatch
-from mamihoi.data.bps import RestFrameBPS, basis_points
+from mamihoi.data.bps import SURFACE_SAMPLES, RestFrameBPS, basis_points
 from mamihoi.data.objects import ObjectLibrary
 from mamihoi.data.representation import Representation
 from mamihoi.data.windows import (
@@ -77,7 +77,7 @@ class SplitArrays:
 
 def build_split(
     records: Sequence, library: ObjectLibrary, config: WindowConfig, *, train: bool,
-    basis: torch.Tensor | None = None, bps_workers: int = -1,
+    basis: torch.Tensor | None = None, bps_workers: int = -1, surface_samples: int = SURFACE_SAMPLES,
 ) -> SplitArrays:
     """Windows of ``records`` (train: every ``stride`` frames; test: the first window of each sequence).
 
@@ -88,6 +88,7 @@ def build_split(
         train: training or test windowing.
         basis: ``[n, 3]`` BPS basis relative to the centre (default :func:`mamihoi.data.bps.basis_points`).
         bps_workers: threads of the k-d tree queries (-1: all cores).
+        surface_samples: area-uniform samples of each object's surface (added to its vertices) for the BPS.
     """
     basis = basis_points() if basis is None else basis
     means = {name: library.rest_means[i] for i, name in enumerate(library.names)}
@@ -107,7 +108,7 @@ def build_split(
         centre = com0[rows].double()
         s = window_scale[rows]
         translation = centre - s[:, None] * (rot @ library.rest_means[obj].double())
-        tree = RestFrameBPS(library.meshes[obj], workers=bps_workers)
+        tree = RestFrameBPS(library.meshes[obj], workers=bps_workers, surface_samples=surface_samples)
         bps[rows] = tree.posed(basis, rot, translation, centre, s)
     return SplitArrays(
         frames=frames, windows=windows, seq_names=[r.seq_name for r in records], texts=[r.text for r in records],
