@@ -8,7 +8,6 @@ from hypothesis import strategies as st
 from mamihoi.body import rotations as R
 
 
-
 def random_rotations(n: int, seed: int = 0, dtype=torch.float64) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     q = torch.randn(n, 4, generator=g, dtype=dtype)
@@ -20,6 +19,20 @@ def is_rotation(m: torch.Tensor, atol=1e-6) -> bool:
     return torch.allclose(m @ m.transpose(-1, -2), eye, atol=atol) and torch.allclose(
         torch.linalg.det(m), torch.ones(m.shape[:-2], dtype=m.dtype), atol=atol
     )
+
+
+def test_axis_angle_matches_scipy_including_tiny_angles():
+    from scipy.spatial.transform import Rotation
+
+    g = torch.Generator().manual_seed(3)
+    direction = torch.nn.functional.normalize(torch.randn(400, 3, generator=g, dtype=torch.float64), dim=-1)
+    angle = torch.cat([torch.rand(200, generator=g, dtype=torch.float64) * math.pi,
+                       10.0 ** -torch.linspace(2, 9, 200, dtype=torch.float64)])  # across the Taylor switch
+    aa = direction * angle[:, None]
+    expected = torch.from_numpy(Rotation.from_rotvec(aa.numpy()).as_matrix())
+    torch.testing.assert_close(R.axis_angle_to_matrix(aa), expected, atol=1e-13, rtol=0)
+    batched = aa.reshape(4, 100, 3)  # leading dimensions are kept
+    assert R.axis_angle_to_matrix(batched).shape == (4, 100, 3, 3)
 
 
 def test_axis_angle_known_values():

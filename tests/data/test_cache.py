@@ -46,6 +46,15 @@ def test_corrupt_entry_is_rebuilt(tmp_path, caplog):
     assert built and payload == {"v": 2} and "unreadable" in caplog.text
 
 
+def test_cut_off_entry_is_rebuilt(tmp_path, caplog):
+    cache = KeyedCache(tmp_path)
+    cache.get_or_build("entry", {"a": 1}, lambda: {"v": torch.arange(10000)})
+    path = cache.path("entry", cache_key({"a": 1}))
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # e.g. a full disk or a killed copy
+    payload, built = cache.get_or_build("entry", {"a": 1}, lambda: {"v": torch.arange(3)})
+    assert built and torch.equal(payload["v"], torch.arange(3)) and "unreadable" in caplog.text
+
+
 def test_touching_an_input_changes_the_key(tmp_path):
     data = tmp_path / "input.bin"
     data.write_bytes(b"1234")

@@ -10,6 +10,7 @@ Writes go to a temporary file in the same folder, then ``os.replace``: a reader 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -19,6 +20,14 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, TypeVar
 
 import torch
+
+try:  # torch >= 2.6 can skip the zip checksums
+    from torch.utils.serialization import config as _serialization_config
+
+    def _without_checksums():
+        return _serialization_config.patch({"save.compute_crc32": False})
+except ImportError:  # older torch always writes them
+    _without_checksums = contextlib.nullcontext
 
 import mamihoi
 
@@ -47,12 +56,17 @@ def cache_key(parts: dict[str, Any]) -> str:
 
 
 def atomic_save(obj: Any, path: Path | str) -> Path:
-    """``torch.save`` to a temporary file next to ``path``, then rename it onto ``path``."""
+    """``torch.save`` to a temporary file next to ``path``, then rename it onto ``path``.
+
+    The zip records are written without CRC-32 checksums: computing them made saving a 1.2 GB window cache
+    7x slower (5.8 s vs 0.8 s here). A cut-off file still fails to load (its zip directory is at the end) and is
+    then rebuilt; the rename means a reader never sees a half-written entry.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as f:
+        with os.fdopen(fd, "wb") as f, _without_checksums():
             torch.save(obj, f)
         os.replace(tmp, path)
     except BaseException:

@@ -9,6 +9,8 @@ vectorised pass (``__getitems__``, which torch's ``DataLoader`` calls with a who
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 
@@ -33,6 +35,8 @@ from mamihoi.data.windows import (
 )
 
 __all__ = ["SplitArrays", "build_split", "HOIWindowDataset", "collate_hoi"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -92,6 +96,7 @@ def build_split(
     """
     basis = basis_points() if basis is None else basis
     means = {name: library.rest_means[i] for i, name in enumerate(library.names)}
+    clock = time.perf_counter()
     frames = compute_frames(records, means)
     windows = make_window_index(frames, config, train=train)
     first = frames.seq_offset[windows.seq_index] + windows.start
@@ -102,6 +107,7 @@ def build_split(
     window_object = object_index[windows.seq_index]
     window_scale = scale[windows.seq_index].double()
     bps = torch.empty(len(windows), basis.shape[0], 3)
+    frames_s, clock = time.perf_counter() - clock, time.perf_counter()
     for obj in torch.unique(window_object).tolist():  # one k-d tree per object
         rows = torch.nonzero(window_object == obj).flatten()
         rot = obj_rot_ref[rows].double()
@@ -110,6 +116,8 @@ def build_split(
         translation = centre - s[:, None] * (rot @ library.rest_means[obj].double())
         tree = RestFrameBPS(library.meshes[obj], workers=bps_workers, surface_samples=surface_samples)
         bps[rows] = tree.posed(basis, rot, translation, centre, s)
+    logger.info("%d windows of %d frames: forward kinematics and windows in %.1f s, BPS in %.1f s", len(windows),
+                len(frames.joints), frames_s, time.perf_counter() - clock)
     return SplitArrays(
         frames=frames, windows=windows, seq_names=[r.seq_name for r in records], texts=[r.text for r in records],
         object_names=[r.object_name for r in records], object_index=object_index, object_scale=scale,
