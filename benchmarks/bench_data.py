@@ -191,6 +191,32 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
             "max_distance_error_m": float(distance_error), "train_windows": len(split)}
 
 
+def shape_costs(windows: int, poses: int, workers: int, seed: int) -> list[dict]:
+    """Seconds of the BPS of ``windows`` poses of a box, a cylinder and a sphere (``poses`` timed, scaled)."""
+    import trimesh
+
+    from mamihoi.body.rotations import axis_angle_to_matrix
+
+    shapes = {"box 0.6x0.4x0.3 m": trimesh.creation.box(extents=(0.6, 0.4, 0.3)),
+              "cylinder r 0.2 m, h 0.6 m": trimesh.creation.cylinder(radius=0.2, height=0.6, sections=64),
+              "sphere r 0.25 m": trimesh.creation.icosphere(subdivisions=4, radius=0.25)}
+    g = torch.Generator().manual_seed(seed)
+    rot = axis_angle_to_matrix(torch.randn(poses, 3, generator=g, dtype=torch.float64))
+    basis = basis_points().double()
+    rows = []
+    for name, mesh in shapes.items():
+        centre = rot @ torch.as_tensor(mesh.vertices.mean(0))
+        row = {"shape": name}
+        for label, settings in (("exact", {}), ("eps=0.05", {"eps": 0.05}),
+                                ("10000 samples, leaf 16", {"surface_samples": 10000, "leafsize": 16})):
+            bps = RestFrameBPS(mesh, workers=workers, **settings)
+            start = time.perf_counter()
+            bps.posed(basis, rot, torch.zeros(poses, 3, dtype=torch.float64), centre)
+            row[f"{label} s"] = (time.perf_counter() - start) / poses * windows
+        rows.append(row)
+    return rows
+
+
 def profile_build(root: Path, cache_dir: Path, fraction: float, workers: int, rows: int = 14) -> str:
     """cProfile of ``build_split`` (the window + BPS build) on every (1/fraction)-th training sequence."""
     data = read_fullbody(root)
@@ -220,6 +246,7 @@ def parse_args() -> argparse.Namespace:
                         help="share of the training sequences profiled when the goal is missed (0: no profile)")
     parser.add_argument("--compare-samples", type=int, default=10000,
                         help="one more full build with this many BPS surface samples (0: skip)")
+    parser.add_argument("--shape-poses", type=int, default=200, help="poses timed per primitive shape")
     parser.add_argument("--truth-samples", type=int, default=300000,
                         help="surface samples of the accuracy reference")
     return parser.parse_args()
@@ -264,6 +291,7 @@ def main() -> None:
             experiment = {"surface_samples": args.compare_samples, "seconds": seconds}
             print(f"build with {args.compare_samples} surface samples: {seconds:.1f} s", flush=True)
         windows = reference["train_windows"]
+        shapes = shape_costs(windows, args.shape_poses, args.workers, args.seed)
         reference_total = reference["s_per_window"] * windows
         phases = [line for line in logs[-1] if re.search(r"in \d+(\.\d+)? s", line)]
 
@@ -305,6 +333,9 @@ def main() -> None:
         print(f"\nBPS accuracy on those windows: nearest-sample distance minus the distance to a "
               f"{args.truth_samples}-sample surface\n")
         print(markdown_table(accuracy, ["surface_samples", "mean_mm", "p99_mm", "max_mm"]))
+        print(f"\nBPS of {windows} poses of one primitive ({args.shape_poses} random poses timed and scaled; "
+              f"{SURFACE_SAMPLES} surface samples and leaf size 64 unless said)\n")
+        print(markdown_table(shapes, list(shapes[0])))
         print("\n## Goals\n")
         print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
         if profile:
@@ -317,6 +348,7 @@ def main() -> None:
             "ours": {"samples_s": samples, "median_s": ours, "phases": phases},
             "reference": {**reference, "extrapolated_s": reference_total}, "rows": rows, "goals": goals,
             "profile": profile, "compared_samples": experiment, "accuracy": accuracy,
+            "shape_costs": shapes,
         })
         print(f"\nwrote {path}")
     finally:

@@ -8,13 +8,13 @@ each foot at its footprint for the whole stance and swings it along a low arc, a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from mamihoi.data.synthetic.ik import smootherstep, smoothstep
 
-__all__ = ["Path", "WalkTracks", "plan_walk", "heading_of_direction", "forward_of_heading", "left_of_heading"]
+__all__ = ["Path", "GaitChannels", "WalkTracks", "plan_walk", "heading_of_direction", "forward_of_heading", "left_of_heading"]
 
 
 def forward_of_heading(yaw: np.ndarray) -> np.ndarray:
@@ -68,8 +68,8 @@ class Path:
 
 
 @dataclass
-class WalkTracks:
-    """Per-frame result of a walk over frames ``[start, stop)`` (``N = stop - start``).
+class GaitChannels:
+    """Per-frame body frame and feet of ``N`` frames (a walk, a stand, or a whole sequence).
 
     Attributes:
         body_xy: ``[N, 2]`` body frame origin (between the feet); ``body_yaw``: ``[N]`` body yaw.
@@ -79,7 +79,6 @@ class WalkTracks:
             the swing).
         swinging: ``[2, N]`` bool, foot in its swing phase.
         bob: ``[N]`` pelvis drop from the gait, metres (>= 0); ``sway``: ``[N]`` pelvis shift to the left.
-        footprints: per foot, the ``[K, 3]`` (x, y, yaw) stance placements in order (the first is the start).
     """
 
     body_xy: np.ndarray
@@ -91,6 +90,27 @@ class WalkTracks:
     swinging: np.ndarray
     bob: np.ndarray
     sway: np.ndarray
+
+    FOOT_FIELDS = ("foot_xy", "foot_yaw", "foot_lift", "foot_pitch", "swinging")  # frames on axis 1
+
+    def gait(self) -> GaitChannels:
+        """Just the gait fields (drops a subclass's extras)."""
+        return GaitChannels(**{f.name: getattr(self, f.name) for f in fields(GaitChannels)})
+
+    @staticmethod
+    def concatenate(pieces: list[GaitChannels]) -> GaitChannels:
+        """The pieces one after the other in time."""
+        def joined(name: str) -> np.ndarray:
+            return np.concatenate([getattr(p, name) for p in pieces], axis=int(name in GaitChannels.FOOT_FIELDS))
+
+        return GaitChannels(**{f.name: joined(f.name) for f in fields(GaitChannels)})
+
+
+@dataclass
+class WalkTracks(GaitChannels):
+    """The gait of a walk over frames ``[start, stop)`` (``N = stop - start``), and its footprints: per foot,
+    the ``[K, 3]`` (x, y, yaw) stance placements in order (the first is the start)."""
+
     footprints: list[np.ndarray]
 
 

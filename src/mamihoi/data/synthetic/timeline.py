@@ -12,34 +12,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mamihoi.data.synthetic.body import POSTURE_SIZE
-from mamihoi.data.synthetic.gait import Path, left_of_heading, plan_walk
+from mamihoi.data.synthetic.gait import GaitChannels, Path, left_of_heading, plan_walk
 from mamihoi.data.synthetic.ik import keyframes
 
 __all__ = ["Timeline", "Channels"]
 
 
 @dataclass
-class Channels:
-    """Everything the pose synthesis needs, per frame (``T`` frames).
+class Channels(GaitChannels):
+    """Everything the pose synthesis needs, per frame (``T`` frames): the gait fields of
+    :class:`~mamihoi.data.synthetic.gait.GaitChannels` and
 
     Attributes:
-        body_xy: ``[T, 2]``; body_yaw: ``[T]``; foot_xy: ``[2, T, 2]`` ankle floor positions (left, right);
-        foot_yaw: ``[2, T]``; foot_lift: ``[2, T]`` metres; foot_pitch: ``[2, T]`` heel-off radians;
-        swinging: ``[2, T]`` bool; bob, sway: ``[T]`` metres;
         posture: ``[T, 5]``; hand_weight: ``[T]`` in [0, 1] (1 = palms on the grasps); object_offset:
-        ``[T, 3]`` object origin in the body frame while attached; attached: ``[T]`` bool.
+            ``[T, 3]`` object origin in the body frame while attached; attached: ``[T]`` bool.
         segments: ``(name, start, stop)`` frame ranges in order.
     """
 
-    body_xy: np.ndarray
-    body_yaw: np.ndarray
-    foot_xy: np.ndarray
-    foot_yaw: np.ndarray
-    foot_lift: np.ndarray
-    foot_pitch: np.ndarray
-    swinging: np.ndarray
-    bob: np.ndarray
-    sway: np.ndarray
     posture: np.ndarray
     hand_weight: np.ndarray
     object_offset: np.ndarray
@@ -79,7 +68,7 @@ class Timeline:
         self.xy = np.asarray(xy, np.float64)
         self.yaw = float(yaw)
         self.frame = 0
-        self._pieces: list[dict[str, np.ndarray]] = []
+        self._pieces: list[GaitChannels] = []
         self.segments: list[tuple[str, int, int]] = []
         self.posture = _Keys()
         self.hand = _Keys()
@@ -96,13 +85,12 @@ class Timeline:
         """Hold the body frame and feet for ``num_frames`` frames; returns the frame range."""
         n = int(num_frames)
         feet = self._feet()
-        self._pieces.append({
-            "body_xy": np.broadcast_to(self.xy, (n, 2)), "body_yaw": np.full(n, self.yaw),
-            "foot_xy": np.broadcast_to(feet[:, None, :], (2, n, 2)), "foot_yaw": np.full((2, n), self.yaw),
-            "foot_lift": np.zeros((2, n)), "foot_pitch": np.zeros((2, n)), "swinging": np.zeros((2, n), bool),
-            "bob": np.zeros(n),
-            "sway": np.zeros(n),
-        })
+        self._pieces.append(GaitChannels(
+            body_xy=np.broadcast_to(self.xy, (n, 2)), body_yaw=np.full(n, self.yaw),
+            foot_xy=np.broadcast_to(feet[:, None, :], (2, n, 2)), foot_yaw=np.full((2, n), self.yaw),
+            foot_lift=np.zeros((2, n)), foot_pitch=np.zeros((2, n)), swinging=np.zeros((2, n), bool),
+            bob=np.zeros(n), sway=np.zeros(n),
+        ))
         return self._advance(n, name)
 
     def walk(self, path: Path, num_frames: int, num_steps: int, *, first_foot: int, backward: bool,
@@ -117,9 +105,7 @@ class Timeline:
             raise ValueError(f"walk {name!r}: path heading {start_yaw:.4f} does not continue yaw {self.yaw:.4f}")
         tracks = plan_walk(path, num_frames, num_steps, first_foot=first_foot, half_width=self.half_width,
                            backward=backward, yaw_offset=yaw_offset)
-        self._pieces.append({k: getattr(tracks, k) for k in ("body_xy", "body_yaw", "foot_xy", "foot_yaw",
-                                                            "foot_lift", "foot_pitch", "swinging", "bob",
-                                                            "sway")})
+        self._pieces.append(tracks.gait())
         self.xy = tracks.body_xy[-1].copy()
         self.yaw = float(tracks.body_yaw[-1])  # the last frame stands at the path end, feet together
         return self._advance(num_frames, name)
@@ -136,19 +122,13 @@ class Timeline:
 
     def channels(self) -> Channels:
         t = np.arange(self.frame, dtype=np.float64)
-
-        def cat(key: str, axis: int = 0) -> np.ndarray:
-            return np.concatenate([p[key] for p in self._pieces], axis=axis)
-
         attached = np.zeros(self.frame, dtype=bool)
         for start, stop in self.attach_ranges:
             attached[start:stop] = True
         offset = self.offset.evaluate(t) if self.offset.frames else np.zeros((self.frame, 3))
+        gait = GaitChannels.concatenate(self._pieces)
         return Channels(
-            body_xy=cat("body_xy"), body_yaw=cat("body_yaw"), foot_xy=cat("foot_xy", 1),
-            foot_yaw=cat("foot_yaw", 1), foot_lift=cat("foot_lift", 1), foot_pitch=cat("foot_pitch", 1),
-            swinging=cat("swinging", 1),
-            bob=cat("bob"), sway=cat("sway"), posture=self.posture.evaluate(t),
+            **vars(gait), posture=self.posture.evaluate(t),
             hand_weight=self.hand.evaluate(t), object_offset=offset, attached=attached,
             segments=list(self.segments),
         )
