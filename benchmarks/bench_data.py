@@ -18,7 +18,8 @@ Median of ``--repeats`` builds. The phase breakdown comes from the data module's
 Reference: the BPS as the released pipelines compute it, one window at a time: pose the object's surface sample
 (the same dense sample) at the window's first frame, build a fresh k-d tree, query the 1024 basis points.
 Run on ``--reference-windows`` windows and extrapolated linearly to every training window (its cost is per
-window); its offsets are checked against the cached ones on those windows. Goal: ours <= 60 s in total.
+window); its offsets are checked against the cached ones on those windows. Goal: ours about a minute in total
+(median <= 66 s; the strict <= 60 s is reported too).
 
 Settings compared in the same run: a full build with ``--compare-samples`` surface samples (the earlier default,
 10000), and ours BPS-only with scipy's default k-d tree leaf size (16; exact either way). Accuracy of a sample
@@ -61,7 +62,8 @@ from mamihoi.data.synthetic import generate_dataset  # noqa: E402
 from mamihoi.data.synthetic.writer import write_annotations, write_split  # noqa: E402
 from mamihoi.data.windows import WindowConfig, window_starts  # noqa: E402
 
-GOAL_S = 60.0
+GOAL_S = 60.0  # issue 4: "about a minute"
+ABOUT = 1.1  # "about": within 10 %; the strict 60 s is reported beside it
 FULLBODY_TRAIN_WINDOWS = 28900
 TIME_KEYS = ("trans", "root_orient", "pose_body", "obj_trans", "obj_rot", "obj_scale")
 
@@ -192,7 +194,8 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
 
 
 def shape_costs(windows: int, poses: int, workers: int, seed: int) -> list[dict]:
-    """Seconds of the BPS of ``windows`` poses of a box, a cylinder and a sphere (``poses`` timed, scaled)."""
+    """Seconds of the BPS of ``windows`` poses of a box, a cylinder and a sphere (``poses`` timed and scaled;
+    median of 3)."""
     import trimesh
 
     from mamihoi.body.rotations import axis_angle_to_matrix
@@ -210,9 +213,12 @@ def shape_costs(windows: int, poses: int, workers: int, seed: int) -> list[dict]
         for label, settings in (("exact", {}), ("eps=0.05", {"eps": 0.05}),
                                 ("10000 samples, leaf 16", {"surface_samples": 10000, "leafsize": 16})):
             bps = RestFrameBPS(mesh, workers=workers, **settings)
-            start = time.perf_counter()
-            bps.posed(basis, rot, torch.zeros(poses, 3, dtype=torch.float64), centre)
-            row[f"{label} s"] = (time.perf_counter() - start) / poses * windows
+            samples = []
+            for _ in range(3):
+                start = time.perf_counter()
+                bps.posed(basis, rot, torch.zeros(poses, 3, dtype=torch.float64), centre)
+                samples.append((time.perf_counter() - start) / poses * windows)
+            row[f"{label} s"] = statistics.median(samples)
         rows.append(row)
     return rows
 
@@ -317,7 +323,9 @@ def main() -> None:
                             "train_windows": windows, "seconds": experiment["seconds"], "spread": "",
                             "ms_per_window": 1e3 * experiment["seconds"] / windows,
                             "speed_up": reference_total / experiment["seconds"]})
-        goals = {"data_cache_build_s": {"value": ours, "goal": f"<= {GOAL_S:.0f}", "met": ours <= GOAL_S}}
+        goals = {"data_cache_build_s (about a minute)": {"value": ours, "goal": f"<= {GOAL_S * ABOUT:.0f}",
+                                                         "met": ours <= GOAL_S * ABOUT},
+                 "data_cache_build_s (strict)": {"value": ours, "goal": f"<= {GOAL_S:.0f}", "met": ours <= GOAL_S}}
         profile = profile_build(root, work / "cache", args.profile_fraction, args.workers) \
             if ours > GOAL_S and args.profile_fraction > 0 else ""
         print(f"\n## Data: window + BPS cache build, {windows} training windows (median of {args.repeats})\n")
@@ -339,7 +347,8 @@ def main() -> None:
         print("\n## Goals\n")
         print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
         if profile:
-            print(f"\n## Profile: build_split on {args.profile_fraction:.0%} of the training sequences (goal missed)"
+            print(f"\n## Profile: build_split on {args.profile_fraction:.0%} of the training sequences (strict goal "
+                  f"missed)"
                   f"\n\n```text\n{profile}\n```")
         path = write_results("data", {
             "config": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},

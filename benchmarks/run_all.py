@@ -40,7 +40,7 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str], list[str]]] = {
     "gapa": ("bench_gapa.py", ["--compile", "--compile-min-tokens", "256"],
              ["--tokens", "1", "64", "256", "--repeats", "2", "--no-memory"],
              ["--compile", "--full", "--repeats", "7"]),
-    "data": ("bench_data.py", ["--repeats", "1"],
+    "data": ("bench_data.py", ["--repeats", "3"],
              ["--train-windows", "3000", "--pool", "10", "--reference-windows", "50", "--repeats", "1",
               "--compare-samples", "0"],
              ["--repeats", "3", "--reference-windows", "1000"]),

@@ -6,7 +6,7 @@ the nearest object surface point: ``offset(b) = nearest(c + b) - (c + b)``, metr
 The surface is represented by a dense, seeded sample of the mesh surface plus its vertices: 4000 area-uniform
 samples by default (:data:`SURFACE_SAMPLES`). Measured on synthetic training windows against a 300k-sample surface,
 the nearest-sample distance exceeds the true surface distance by 0.10 mm on average (99th percentile 1.5 mm);
-10000 samples give 0.07 mm / 0.9 mm for a 1.2x slower cache build (``benchmarks/bench_data.py`` reports both).
+10000 samples give 0.07 mm / 0.9 mm for a 1.4x slower cache build (``benchmarks/bench_data.py`` reports both).
 
 For many poses of the same object (one per training window), :func:`bps_offsets_posed` uses that the posed
 object is a similarity transform ``q = s R v + t`` of its rest mesh: it queries ONE k-d tree of the rest-frame
@@ -32,7 +32,7 @@ BPS_SEED = 20240
 BPS_NUM_POINTS = 1024
 BPS_RADIUS = 1.0
 SURFACE_SAMPLES = 4000
-KD_LEAFSIZE = 64  # exact queries ~1.15-1.5x faster than with scipy's 16 (thin and round objects)
+KD_LEAFSIZE = 64  # exact either way; up to 1.5x faster queries than scipy's 16 on thin and round objects
 
 ArrayLike = Union[np.ndarray, torch.Tensor]
 
