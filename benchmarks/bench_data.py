@@ -51,7 +51,7 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
 
-from mamihoi.data.bps import SURFACE_SAMPLES, RestFrameBPS, basis_points, dense_surface_sample  # noqa: E402
+from mamihoi.data.bps import SURFACE_SAMPLES, RestFrameBPS, basis_points  # noqa: E402
 from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
 from mamihoi.data.dataset import build_split  # noqa: E402
 from mamihoi.data.fullbody import (  # noqa: E402

@@ -138,7 +138,8 @@ def test_betas_wrong_shape(fb_dataset):
 def test_human_object_frame_mismatch(fb_dataset):
     root, records = fb_dataset
     rec = _first(records)
-    rec["obj_rot"], rec["obj_trans"], rec["obj_scale"] = rec["obj_rot"][:148], rec["obj_trans"][:148], rec["obj_scale"][:148]
+    for key in ("obj_rot", "obj_trans", "obj_scale"):
+        rec[key] = rec[key][:148]
     rewrite_pickle(root, "train", records["train"])
     _raises(root, "sub1_largebox_000", "human frames (150, from 'trans') differ from object frames",
             "'obj_rot': 148")

@@ -55,7 +55,7 @@ def skew(v: torch.Tensor) -> torch.Tensor:
 def axis_angle_to_matrix(axis_angle: torch.Tensor) -> torch.Tensor:
     """Rodrigues' formula. ``[..., 3]`` axis * angle (radians) -> ``[..., 3, 3]``."""
     _check_last(axis_angle, 3, "axis_angle")
-    angle_sq = (axis_angle * axis_angle).sum(-1, keepdim=True)
+    angle_sq = (axis_angle * axis_angle).sum(-1)
     angle = angle_sq.clamp_min(1e-30).sqrt()
     small = angle < _SMALL_ANGLE
     safe_angle = torch.where(small, torch.ones_like(angle), angle)
@@ -64,8 +64,7 @@ def axis_angle_to_matrix(axis_angle: torch.Tensor) -> torch.Tensor:
     b = torch.where(small, 0.5 - angle_sq / 24.0, (1.0 - torch.cos(safe_angle)) / (safe_angle * safe_angle))
     # I + a K + b K^2 written out entry by entry (K^2 = v v^T - |v|^2 I): no batched 3x3 matmul and few
     # temporaries, about 2x faster on the ~20M joint rotations of a dataset build.
-    a, b = a.squeeze(-1), b.squeeze(-1)
-    cos = 1.0 - b * angle_sq.squeeze(-1)
+    cos = 1.0 - b * angle_sq
     x, y, z = axis_angle.unbind(-1)
     bx, by, bz, ax, ay, az = b * x, b * y, b * z, a * x, a * y, a * z
     bxy, bxz, byz = bx * y, bx * z, by * z

@@ -51,14 +51,14 @@ def dense_surface_sample(mesh, count: int = SURFACE_SAMPLES, *, seed: int = 0) -
     """``[count + V, 3]`` float64: ``count`` area-uniform surface samples (seeded) followed by the vertices."""
     import trimesh
 
+    if count < 0:
+        raise ValueError(f"dense_surface_sample: the sample count (surface_samples) must be >= 0, got {count}")
     samples = trimesh.sample.sample_surface(mesh, count, seed=seed)[0]
     return np.concatenate([np.asarray(samples, np.float64), np.asarray(mesh.vertices, np.float64)], axis=0)
 
 
 def _as_points(surface, name: str = "surface", surface_samples: int = SURFACE_SAMPLES) -> np.ndarray:
     if hasattr(surface, "faces") and hasattr(surface, "vertices"):
-        if surface_samples < 0:
-            raise ValueError(f"surface_samples: must be >= 0, got {surface_samples}")
         return dense_surface_sample(surface, surface_samples)
     pts = surface.detach().cpu().double().numpy() if isinstance(surface, torch.Tensor) else np.asarray(surface,
                                                                                                           np.float64)

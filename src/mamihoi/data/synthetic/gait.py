@@ -14,7 +14,9 @@ import numpy as np
 
 from mamihoi.data.synthetic.ik import smootherstep, smoothstep
 
-__all__ = ["Path", "GaitChannels", "WalkTracks", "plan_walk", "heading_of_direction", "forward_of_heading", "left_of_heading"]
+__all__ = [
+    "Path", "GaitChannels", "WalkTracks", "plan_walk", "heading_of_direction", "forward_of_heading", "left_of_heading",
+]
 
 
 def forward_of_heading(yaw: np.ndarray) -> np.ndarray:
