@@ -11,8 +11,8 @@ import torch
 from _fullbody_fake import write_fake_dataset
 from mamihoi.data import datamodule as dm_module
 from mamihoi.data.batch import validate_batch
-from mamihoi.data.bps import basis_points, bps_offsets, dense_surface_sample
-from mamihoi.data.datamodule import EpochShuffleSampler, HOIDataModule
+from mamihoi.data.bps import basis_points, bps_offsets
+from mamihoi.data.datamodule import EpochSampler, EpochShuffleSampler, HOIDataModule
 from mamihoi.data.fullbody import DatasetFormatError, read_fullbody
 from mamihoi.data.representation import NORMALISED_CHANNELS
 from mamihoi.data.windows import from_canonical, waypoint_mask
@@ -60,7 +60,8 @@ def test_decoded_windows_match_the_records_in_world(fb_prepared):
     dm = fb_prepared
     ds = dm.datasets["test"]
     batch = ds.__getitems__(range(len(ds)))
-    assert (batch["window_start"] == 0).all() and len(ds) == 4  # first window of each test sequence
+    # first window of each test sequence with a full window (the 95-frame ones are dropped, as the release does)
+    assert (batch["window_start"] == 0).all() and len(ds) == 2 and (batch["lengths"] == 120).all()
     motion = dm.representation.decode(batch["motion"], batch)
     records = {r.seq_name: r for r in read_fullbody(dm.root).splits["test"]}
     for i, name in enumerate(batch["seq_name"]):
@@ -72,26 +73,74 @@ def test_decoded_windows_match_the_records_in_world(fb_prepared):
         np.testing.assert_allclose(obj_world.numpy(), rec.obj_rot[:n], atol=1e-4)
 
 
-def test_bps_equals_direct_query_on_the_posed_object(fb_prepared):
+def _posed_vertices_canonical(dm, batch, i, frame):
+    """Object vertices at window frame ``frame`` in the window's canonical frame, from the raw records."""
+    rec = {r.seq_name: r for recs in read_fullbody(dm.root).splits.values() for r in recs}[batch["seq_name"][i]]
+    t = int(batch["window_start"][i]) + frame
+    rest = np.asarray(dm.object_library.meshes[int(batch["object_index"][i])].vertices, np.float64)
+    world = rec.obj_scale * rest @ rec.obj_rot[t].T + rec.obj_trans[t]
+    return world @ batch["canon_rot"][i].double().numpy().T + batch["canon_trans"][i].double().numpy()
+
+
+@pytest.mark.parametrize("split", ["train", "test"])
+def test_bps_is_the_nearest_vertex_at_the_reference_frame(fb_prepared, split):
+    """chois_release ``cano_traj_dataset.py``: per frame, ``bps_torch.encode(x=obj_verts, feature_type=['deltas'],
+    custom_basis=bps + centre)`` with ``centre = obj_verts.mean``, then (``--use_random_frame_bps``) one random frame
+    of the window; its rotation channels are ``R_t R_ref^T``. Re-derived here by brute force over the vertices."""
     dm = fb_prepared
-    batch = dm.datasets["train"].__getitems__([0, 5])
+    ds = dm.datasets[split]
+    indices = [(0, 17), (5, 2 ** 40 + 3)] if split == "train" else [0, 1]
+    batch = ds.__getitems__(indices)
     for i in range(2):
-        obj = int(batch["object_index"][i])
-        mesh = dm.object_library.meshes[obj]
-        s, R = float(batch["object_scale"][i]), batch["obj_rot_ref"][i].double()
-        m = dm.object_library.rest_means[obj].double()
-        rest = torch.from_numpy(dense_surface_sample(mesh))
-        posed = batch["bps_centre"][i].double() + s * (rest - m) @ R.T
-        direct = bps_offsets(posed, basis_points(), batch["bps_centre"][i])
-        torch.testing.assert_close(batch["bps"][i], direct, atol=1e-5, rtol=0)
+        frame = int(batch["ref_frame"][i])
+        assert 0 <= frame < int(batch["lengths"][i])
+        if split == "train":
+            assert frame == indices[i][1] % int(batch["lengths"][i])
+        verts = _posed_vertices_canonical(dm, batch, i, frame)
+        centre = verts.mean(0)
+        query = basis_points().double().numpy() + centre
+        nearest = verts[((query[:, None] - verts[None]) ** 2).sum(-1).argmin(1)]
+        np.testing.assert_allclose(batch["bps"][i].numpy(), nearest - query, atol=2e-5)
+        np.testing.assert_allclose(batch["bps_centre"][i].numpy(), centre, atol=2e-5)
+        rel = batch["motion"][i, :, 3:12].reshape(-1, 3, 3)  # not normalised
+        torch.testing.assert_close(rel[frame], torch.eye(3), atol=1e-5, rtol=0)
+
+
+def test_random_reference_frames_cover_the_window(fb_prepared):
+    ds = fb_prepared.datasets["train"]
+    frames = ds.__getitems__([(0, d) for d in range(240)])["ref_frame"]
+    assert sorted(set(frames.tolist())) == list(range(int(ds.split.windows.length[0])))
+    assert not torch.equal(ds.__getitems__([0] * 8)["ref_frame"], torch.zeros(8, dtype=torch.long))
+    test = fb_prepared.datasets["test"]
+    first, again = test.__getitems__([0, 1]), test.__getitems__([0, 1])
+    assert torch.equal(first["ref_frame"], again["ref_frame"]) and torch.equal(first["bps"], again["bps"])
+
+
+def test_first_frame_mode_and_surface_target(fb_prepared, fb_tiny_clip, tmp_path):
+    dm = _make(fb_prepared.root, fb_tiny_clip, bps_frame="first", bps_target="surface", bps_surface_samples=300,
+               cache_dir=tmp_path / "cache")
+    dm.setup("fit")
+    batch = dm.datasets["train"].__getitems__([0, 5])
+    assert (batch["ref_frame"] == 0).all()
+    torch.testing.assert_close(batch["motion"][:, 0, 3:12], torch.eye(3).reshape(1, 9).expand(2, 9), atol=1e-5,
+                               rtol=0)
+    for i in range(2):  # the nearest of 300 surface samples + vertices is never farther than the nearest vertex
+        verts = _posed_vertices_canonical(dm, batch, i, 0)
+        query = basis_points().double().numpy() + batch["bps_centre"][i].double().numpy()
+        to_vertex = np.sqrt(((query[:, None] - verts[None]) ** 2).sum(-1).min(1))
+        assert (batch["bps"][i].double().norm(dim=-1).numpy() <= to_vertex + 1e-5).all()
+    with pytest.raises(ValueError, match="bps_frame"):
+        _make(fb_prepared.root, fb_tiny_clip, bps_frame="middle")
+    with pytest.raises(ValueError, match="bps_target"):
+        _make(fb_prepared.root, fb_tiny_clip, bps_target="faces")
 
 
 def test_item_collate_equals_batched_getitems(fb_prepared):
     ds = fb_prepared.datasets["train"]
     from mamihoi.data.dataset import collate_hoi
 
-    batched = ds.__getitems__([3, 1])
-    items = collate_hoi([ds[3], ds[1]])
+    batched = ds.__getitems__([(3, 11), (1, 40)])
+    items = collate_hoi([ds[(3, 11)], ds[(1, 40)]])
     for key, value in batched.items():
         assert value == items[key] if isinstance(value, list) else torch.equal(value, items[key]), key
 
@@ -118,11 +167,12 @@ def test_window_settings_key_the_cache(fb_prepared, fb_tiny_clip):
     assert len(dm.datasets["train"]) < len(fb_prepared.datasets["train"])
 
 
-def test_bps_surface_samples_key_the_cache(fb_prepared, fb_tiny_clip):
-    dm = _make(fb_prepared.root, fb_tiny_clip, bps_surface_samples=300)
-    dm.setup("fit")
-    ours, default = dm.datasets["train"].split.bps, fb_prepared.datasets["train"].split.bps
+def test_bps_settings_key_the_cache(fb_prepared, fb_tiny_clip):
+    dm = _make(fb_prepared.root, fb_tiny_clip, bps_surface_samples=300, bps_target="surface")
+    dm.setup("test")
+    ours, default = dm.datasets["test"].split.bps, fb_prepared.datasets["test"].split.bps
     assert ours.shape == default.shape and not torch.equal(ours, default)
+    assert fb_prepared.datasets["train"].split.bps is None  # random frames: computed per batch, not cached
     with pytest.raises(ValueError, match="bps_surface_samples"):
         _make(fb_prepared.root, fb_tiny_clip, bps_surface_samples=-5)
 
@@ -171,14 +221,17 @@ def test_generate_synthetic_fills_an_empty_root(tmp_path, fb_tiny_clip):
 
 
 def test_worker_processes_give_the_same_batches(fb_prepared, fb_tiny_clip):
-    dm = _make(fb_prepared.root, fb_tiny_clip, num_workers=1, eval_batch_size=3)
-    dm.setup("test")
-    in_workers = list(dm.test_dataloader())
+    dm = _make(fb_prepared.root, fb_tiny_clip, num_workers=1, eval_batch_size=1)
+    dm.setup(None)
+    loaders = (dm.test_dataloader, dm.train_dataloader)  # training: the sampler draws the random frames
+    in_workers = [list(make()) for make in loaders]
     dm.num_workers = 0
-    in_process = list(dm.test_dataloader())
-    assert [len(b["seq_name"]) for b in in_workers] == [3, 1]
-    for a, b in zip(in_workers, in_process):
-        assert a["seq_name"] == b["seq_name"] and torch.equal(a["motion"], b["motion"])
+    in_process = [list(make()) for make in loaders]
+    assert [len(b["seq_name"]) for b in in_workers[0]] == [1, 1]
+    for got, want in zip(in_workers, in_process):
+        for a, b in zip(got, want):
+            assert a["seq_name"] == b["seq_name"] and torch.equal(a["motion"], b["motion"])
+            assert torch.equal(a["bps"], b["bps"])
 
 
 def test_shuffle_order_depends_on_seed_and_epoch_only() -> None:
@@ -190,6 +243,35 @@ def test_shuffle_order_depends_on_seed_and_epoch_only() -> None:
     again.set_epoch(5)
     assert list(again) != list(first)
     assert list(EpochShuffleSampler(50, seed=4)) != list(EpochShuffleSampler(50, seed=3))
+    draws = EpochSampler(50, seed=3, frame_draws=True)
+    draws.set_epoch(4)
+    assert [i for i, _ in draws] == list(first)  # the same order, plus a draw per item
+    assert list(draws) == list(draws) and len({d for _, d in draws}) == 50
+    ordered = EpochSampler(5, seed=3, shuffle=False, frame_draws=True)
+    assert [i for i, _ in ordered] == list(range(5))
+
+
+def test_short_test_sequences_can_be_kept(fb_prepared, fb_tiny_clip):
+    dm = _make(fb_prepared.root, fb_tiny_clip, full_test_windows=False)
+    dm.setup("test")
+    assert sorted(dm.datasets["test"].split.windows.length.tolist()) == [95, 95, 120, 120]
+
+
+def test_a_cut_off_cache_file_is_rebuilt(tmp_path, fb_tiny_clip):
+    write_fake_dataset(tmp_path / "d")
+    dm = _make(tmp_path / "d", fb_tiny_clip)
+    dm.setup("test")
+    before = dm.datasets["test"].__getitems__([0, 1])
+    (entry,) = dm.cache_dir.glob("test-*.pt")
+    data = entry.read_bytes()
+    entry.write_bytes(data[: len(data) // 2])
+    again = _make(tmp_path / "d", fb_tiny_clip)
+    again.prepare_data()  # as a Trainer runs it
+    again.setup("test")
+    after = again.datasets["test"].__getitems__([0, 1])
+    assert entry.stat().st_size == len(data)
+    for key, value in before.items():
+        assert value == after[key] if isinstance(value, list) else torch.equal(value, after[key]), key
 
 
 def test_paths_are_stored_as_strings_in_hparams(fb_prepared) -> None:

@@ -28,13 +28,14 @@ from mamihoi.data.windows import (
 )
 
 
-def _reference_starts(lengths, W, stride, min_len, tail, train):
+def _reference_starts(lengths, W, stride, min_len, tail, train, full_test):
     out = []
     for s, L in enumerate(lengths):
         if L < min_len:
             continue
         if not train:
-            out.append((s, 0, min(L, W)))
+            if L >= W or not full_test:  # chois_release filter_out_short_sequences: full windows starting at 0
+                out.append((s, 0, min(L, W)))
             continue
         start = 0
         while start < L:
@@ -46,13 +47,23 @@ def _reference_starts(lengths, W, stride, min_len, tail, train):
     return out
 
 
+@pytest.mark.parametrize("full_test", [True, False])
 @pytest.mark.parametrize("tail", [True, False])
 @pytest.mark.parametrize("train", [True, False])
-def test_window_starts_match_reference(tail, train):
+def test_window_starts_match_reference(tail, train, full_test):
     lengths = [150, 95, 300, 30, 29, 120, 121]
-    cfg = WindowConfig(window=120, stride=30, min_length=30, tail_windows=tail)
+    cfg = WindowConfig(window=120, stride=30, min_length=30, tail_windows=tail, full_test_windows=full_test)
     got = list(zip(*(a.tolist() for a in window_starts(lengths, cfg, train=train))))
-    assert got == _reference_starts(lengths, 120, 30, 30, tail, train)
+    assert got == _reference_starts(lengths, 120, 30, 30, tail, train, full_test)
+
+
+def test_release_training_windows_with_min_length_one():
+    """chois_release ``cal_normalize_data_input``: starts every window // 4 frames while start < T (its ``< 30``
+    test compares unclipped indices and never fires), so the tail windows run down to one frame."""
+    lengths = [150, 95, 121]
+    expected = [(s, a, min(120, L - a)) for s, L in enumerate(lengths) for a in range(0, L, 30)]
+    cfg = WindowConfig(min_length=1)
+    assert list(zip(*(a.tolist() for a in window_starts(lengths, cfg, train=True)))) == expected
 
 
 def test_window_starts_known_values():
@@ -63,7 +74,7 @@ def test_window_starts_known_values():
 def test_canonical_transform_properties_and_round_trip():
     g = torch.Generator().manual_seed(0)
     joints0 = torch.randn(5, 24, 3, generator=g, dtype=torch.float64)
-    rot, trans = canonical_transform(joints0)
+    rot, trans = canonical_transform(joints0, heading="left_hip")
     canon = to_canonical(joints0, rot, trans)
     torch.testing.assert_close(canon[:, 0, :2], torch.zeros(5, 2, dtype=torch.float64))
     torch.testing.assert_close(canon[:, 0, 2], joints0[:, 0, 2])  # z kept
@@ -81,7 +92,7 @@ def test_canonical_transform_known_rotation():
     joints0 = torch.zeros(1, 24, 3)
     joints0[0, 0] = torch.tensor([1.0, 2.0, 0.9])
     joints0[0, LEFT_HIP] = torch.tensor([1.0, 3.0, 0.9])  # left hip along +y -> rotate by -90 degrees
-    rot, trans = canonical_transform(joints0)
+    rot, trans = canonical_transform(joints0, heading="left_hip")
     torch.testing.assert_close(rot[0], rotation_z(torch.tensor(-np.pi / 2)), atol=1e-6, rtol=0)
     torch.testing.assert_close(trans[0], torch.tensor([-2.0, 1.0, 0.0]), atol=1e-6, rtol=0)
 
@@ -94,7 +105,8 @@ def fb_windows(fb_dataset):
     meshes = {n: load_object_mesh(root, n) for n in data.object_names}
     means = {n: torch.tensor(m.vertices.mean(0)) for n, m in meshes.items()}
     store = compute_frames(records, means)
-    index = make_window_index(store, WindowConfig(), train=True)
+    index = make_window_index(store, WindowConfig(), train=True,
+                              trans2joint=torch.from_numpy(np.stack([r.trans2joint for r in records])))
     return records, meshes, store, index
 
 
@@ -134,7 +146,9 @@ def test_gathered_features_match_slow_reference(fb_windows):
         torch.testing.assert_close(out["object_com0"][w].double(), parts["object_com"][0])
         assert out["mask"][w].sum() == n
         assert (out["features"][w, n:] == 0).all()
-        assert torch.allclose(parts["joints"][0, 0, :2], torch.zeros(2, dtype=torch.float64), atol=1e-5)
+        # release canonical frame: the frame-0 translation (root joint + trans2joint) at x = y = 0
+        torch.testing.assert_close(parts["joints"][0, 0, :2], -torch.from_numpy(rec.trans2joint[:2]), atol=1e-5,
+                                   rtol=0)
 
 
 def test_window_stats_match_reference(fb_windows):
@@ -175,3 +189,74 @@ def test_window_config_validation():
         WindowConfig(window=60, waypoint_frames=(29, 59, 89))
     with pytest.raises(ValueError, match="waypoint frame 130"):
         waypoint_mask(torch.tensor([120]), 120, (130,))
+
+
+# --- the release's canonical frame, re-derived from lijiaman/chois_release --------------------------------------
+def _quat_between(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Shortest-arc quaternion (w, x, y, z) taking x onto y, as ``manip/lafan1/utils.py`` ``quat_between``
+    builds it: ``[sqrt(|x|^2 |y|^2) + x.y, x cross y]``, normalised."""
+    w = np.sqrt((x ** 2).sum(-1) * (y ** 2).sum(-1)) + (x * y).sum(-1)
+    q = np.concatenate([w[..., None], np.cross(x, y)], axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _quat_apply(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate ``v [..., 3]`` by unit quaternions ``q [..., 4]`` (w, x, y, z): ``v + 2 w (u x v) + 2 u x (u x v)``."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def _release_canonical(joints: np.ndarray, root_rot0: np.ndarray, trans2joint: np.ndarray,
+                       points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """chois_release ``rotate_at_frame_w_obj(..., floor_z=True)`` followed by ``process_window_data``.
+
+    The release runs FK with the root at ``trans`` (= root joint + trans2joint), rotates everything by the inverse
+    of ``yrot`` (the quaternion from e_x to the xy-projected ``R_root e_x`` of frame 0), moves the object with
+    ``+ trans2joint`` / ``- trans2joint`` around that rotation, then subtracts the frame-0 root translation's x, y.
+    Returns the canonical joints and object points.
+    """
+    forward = np.array([1.0, 1.0, 0.0]) * (root_rot0 @ np.array([1.0, 0.0, 0.0]))
+    forward = forward / np.linalg.norm(forward)
+    yrot_inv = _quat_between(np.array([1.0, 0.0, 0.0]), forward) * np.array([1.0, -1.0, -1.0, -1.0])
+    global_x = joints + trans2joint  # FK positions with the root at `trans`
+    new_x = _quat_apply(yrot_inv, global_x)
+    new_points = _quat_apply(yrot_inv, points + trans2joint) - trans2joint
+    move = new_x[0, 0].copy()
+    move[2] = 0.0
+    new_joints = new_x - move - trans2joint  # root joint = root translation - trans2joint
+    return new_joints, new_points - move
+
+
+def test_root_x_canonical_frame_equals_the_release(fb_windows):
+    records, _, store, index = fb_windows
+    out = gather_windows(store, index, window=120)
+    for w in (0, 2, len(index) - 1):
+        s, start, n = int(index.seq_index[w]), int(index.start[w]), int(index.length[w])
+        rec = records[s]
+        frames = slice(start, start + n)
+        local = axis_angle_to_matrix(torch.from_numpy(
+            np.concatenate([rec.root_orient, rec.pose_body], 1)[frames]).reshape(n, 22, 3))
+        _, joints = forward_kinematics(local, torch.from_numpy(rec.rest_offsets),
+                                       torch.from_numpy(rec.trans - rec.trans2joint)[frames])
+        com = store.object_com[store.seq_offset[s] + start:store.seq_offset[s] + start + n].double().numpy()
+        want_joints, want_com = _release_canonical(joints.numpy(), local[0, 0].numpy(), rec.trans2joint, com)
+        parts = unpack_features(out["features"][w].double())
+        np.testing.assert_allclose(parts["joints"][:n].numpy(), want_joints, atol=2e-5)
+        np.testing.assert_allclose(parts["object_com"][:n].numpy(), want_com, atol=2e-5)
+
+
+def test_root_x_and_left_hip_headings_differ_on_a_turned_pelvis():
+    """The two rules agree only when the pelvis x-axis points at the left hip; twist the pelvis by 20 degrees."""
+    joints0 = torch.zeros(1, 24, 3, dtype=torch.float64)
+    joints0[0, LEFT_HIP] = torch.tensor([0.1, 0.0, 0.0], dtype=torch.float64)
+    twist = rotation_z(torch.tensor(np.deg2rad(20.0), dtype=torch.float64))
+    six = matrix_to_rot6d(twist)[None]
+    t2j = torch.tensor([[0.01, 0.3, 0.0]], dtype=torch.float64)
+    rot_x, trans_x = canonical_transform(joints0, six, t2j)
+    rot_h, _ = canonical_transform(joints0, heading="left_hip")
+    torch.testing.assert_close(rot_x[0], twist.T)
+    torch.testing.assert_close(rot_h[0], torch.eye(3, dtype=torch.float64))
+    torch.testing.assert_close(trans_x[0], torch.tensor([-0.01, -0.3, 0.0], dtype=torch.float64))
+    with pytest.raises(ValueError, match="root_rot6d0"):
+        canonical_transform(joints0)

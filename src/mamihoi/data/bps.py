@@ -2,11 +2,19 @@
 
 A fixed set of ``n = 1024`` basis points, uniform inside a ball of radius 1 m (seed :data:`BPS_SEED`), is
 placed at the object's centre ``c`` (its vertex mean). The feature of basis point ``b`` is the offset from it to
-the nearest object surface point: ``offset(b) = nearest(c + b) - (c + b)``, metres, ``[n, 3]``.
-The surface is represented by a dense, seeded sample of the mesh surface plus its vertices: 4000 area-uniform
-samples by default (:data:`SURFACE_SAMPLES`). Measured on synthetic training windows against a 300k-sample surface,
-the nearest-sample distance exceeds the true surface distance by 0.10 mm on average (99th percentile 1.5 mm);
-10000 samples give 0.07 mm / 0.9 mm for a 1.4x slower cache build (``benchmarks/bench_data.py`` reports both).
+the nearest target point of the object: ``offset(b) = nearest(c + b) - (c + b)``, metres, ``[n, 3]``.
+
+Two targets (:func:`bps_target_points`):
+
+* ``"vertices"``: the mesh vertices, as the release does (lijiaman/chois_release ``manip/data/cano_traj_dataset.py``,
+  ``compute_object_geo_bps``: ``bps_torch.encode(x=obj_verts, feature_type=['deltas'])`` on the posed vertices).
+  The default of the paper configs.
+* ``"surface"``: a dense, seeded sample of the mesh surface plus its vertices (ours): 4000 area-uniform samples by
+  default (:data:`SURFACE_SAMPLES`). Measured on synthetic training windows against a 300k-sample surface, the
+  nearest-sample distance exceeds the true surface distance by 0.10 mm on average (99th percentile 1.5 mm);
+  10000 samples give 0.07 mm / 0.9 mm for a 1.4x slower cache build (``benchmarks/bench_data.py`` reports both).
+  On coarse meshes the nearest vertex can be much farther than the nearest surface point, so this target
+  describes the shape better; it is not what the paper's models saw.
 
 For many poses of the same object (one per training window), :func:`bps_offsets_posed` uses that the posed
 object is a similarity transform ``q = s R v + t`` of its rest mesh: it queries ONE k-d tree of the rest-frame
@@ -17,14 +25,15 @@ equals posing the sample and querying directly (tested), at the cost of one vect
 
 from __future__ import annotations
 
-from typing import Union
+from typing import Literal, Union
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
 __all__ = [
-    "BPS_SEED", "BPS_NUM_POINTS", "BPS_RADIUS", "SURFACE_SAMPLES", "basis_points", "dense_surface_sample",
+    "BPS_SEED", "BPS_NUM_POINTS", "BPS_RADIUS", "SURFACE_SAMPLES", "BPS_TARGETS", "basis_points",
+    "dense_surface_sample", "bps_target_points",
     "bps_offsets", "bps_offsets_posed", "RestFrameBPS", "bps_dense_features",
 ]
 
@@ -35,6 +44,8 @@ SURFACE_SAMPLES = 4000
 KD_LEAFSIZE = 64  # exact either way; up to 1.5x faster queries than scipy's 16 on thin and round objects
 
 ArrayLike = Union[np.ndarray, torch.Tensor]
+BPSTarget = Literal["vertices", "surface"]
+BPS_TARGETS: tuple[str, ...] = ("vertices", "surface")
 
 
 def basis_points(n: int = BPS_NUM_POINTS, radius: float = BPS_RADIUS, seed: int = BPS_SEED) -> torch.Tensor:
@@ -55,6 +66,16 @@ def dense_surface_sample(mesh, count: int = SURFACE_SAMPLES, *, seed: int = 0) -
         raise ValueError(f"dense_surface_sample: the sample count (surface_samples) must be >= 0, got {count}")
     samples = trimesh.sample.sample_surface(mesh, count, seed=seed)[0]
     return np.concatenate([np.asarray(samples, np.float64), np.asarray(mesh.vertices, np.float64)], axis=0)
+
+
+def bps_target_points(mesh, target: BPSTarget = "vertices", *, surface_samples: int = SURFACE_SAMPLES) -> np.ndarray:
+    """The points BPS offsets point to, ``[M, 3]`` float64 in the mesh's frame: its vertices (``"vertices"``) or
+    :func:`dense_surface_sample` (``"surface"``, ``surface_samples`` samples plus the vertices)."""
+    if target == "vertices":
+        return np.asarray(mesh.vertices, np.float64)
+    if target == "surface":
+        return dense_surface_sample(mesh, surface_samples)
+    raise ValueError(f"bps_target must be one of {BPS_TARGETS}, got {target!r}")
 
 
 def _as_points(surface, name: str = "surface", surface_samples: int = SURFACE_SAMPLES) -> np.ndarray:

@@ -16,6 +16,7 @@ import json
 import logging
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any, Callable, Iterable, TypeVar
 
@@ -34,7 +35,7 @@ import mamihoi
 __all__ = ["CACHE_VERSION", "fingerprint_files", "cache_key", "atomic_save", "KeyedCache"]
 
 logger = logging.getLogger(__name__)
-CACHE_VERSION = f"{mamihoi.__version__}/data-2"  # data-2: BPS on 4000 surface samples
+CACHE_VERSION = f"{mamihoi.__version__}/data-3"  # data-3: reference frame per window, release canonical frame
 T = TypeVar("T")
 
 
@@ -96,8 +97,9 @@ class KeyedCache:
             return None
         try:
             content = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # a corrupt entry is rebuilt, never trusted
-            logger.warning("cache entry %s is unreadable (%s: %s); rebuilding it", path, type(exc).__name__, exc)
+        except Exception as exc:  # a corrupt entry is deleted (so it is rebuilt), never trusted
+            logger.warning("cache entry %s is unreadable (%s: %s); deleting it", path, type(exc).__name__, exc)
+            path.unlink(missing_ok=True)
             return None
         if not isinstance(content, dict) or content.get("key") != key:
             return None
@@ -122,4 +124,17 @@ class KeyedCache:
         return payload, True
 
     def exists(self, name: str, parts: dict[str, Any]) -> bool:
-        return self.path(name, cache_key(parts)).is_file()
+        """Whether entry ``name`` keyed by ``parts`` is on disk and intact.
+
+        Intact means its zip directory (the last bytes ``torch.save`` writes) reads back: a file cut off at any point
+        fails this, without loading the payload.
+        """
+        path = self.path(name, cache_key(parts))
+        if not path.is_file():
+            return False
+        try:
+            with zipfile.ZipFile(path) as archive:
+                return any(n.endswith("data.pkl") for n in archive.namelist())
+        except (zipfile.BadZipFile, OSError):
+            logger.warning("cache entry %s is cut off or corrupt; it will be rebuilt", path)
+            return False

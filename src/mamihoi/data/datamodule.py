@@ -19,9 +19,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from mamihoi.data.bps import SURFACE_SAMPLES
+from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget
 from mamihoi.data.cache import KeyedCache, cache_key, fingerprint_files
-from mamihoi.data.dataset import HOIWindowDataset, SplitArrays, build_split, collate_hoi
+from mamihoi.data.dataset import BPS_FRAMES, BPSFrame, HOIWindowDataset, SplitArrays, WindowGeometry, build_split, \
+    collate_hoi
 from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
 from mamihoi.data.objects import ObjectLibrary
 from mamihoi.data.representation import MinMaxStats, Representation
@@ -33,26 +34,35 @@ logger = logging.getLogger(__name__)
 _SPLITS = ("train", "val", "test")
 
 
-class EpochShuffleSampler(Sampler[int]):
-    """A fresh permutation each epoch, drawn from ``(seed, epoch)`` alone.
+class EpochSampler(Sampler):
+    """Training order and random reference-frame draws, from ``(seed, epoch)`` alone.
 
-    Lightning calls ``set_epoch`` before every epoch, so a run resumed from a checkpoint sees exactly the order an
-    uninterrupted run would (a generator seeded once would restart from epoch 0's order). Under DDP Lightning wraps
-    it in a distributed sampler, which shuffles per epoch with its own seed.
+    Each epoch yields a fresh permutation (``shuffle``) or ``0..size-1``; with ``frame_draws`` every item is a
+    ``(window, draw)`` pair whose ``draw`` picks the window's random reference frame (see
+    :class:`~mamihoi.data.dataset.HOIWindowDataset`). Lightning calls ``set_epoch`` before every epoch, so a run
+    resumed from a checkpoint sees exactly the order and frames an uninterrupted run would (a generator seeded once
+    would restart from epoch 0's). Under DDP Lightning wraps it in a distributed sampler, which splits the items.
     """
 
-    def __init__(self, size: int, *, seed: int = 0) -> None:
-        self.size, self.seed, self.epoch = size, seed, 0
+    def __init__(self, size: int, *, seed: int = 0, shuffle: bool = True, frame_draws: bool = False) -> None:
+        self.size, self.seed, self.epoch, self.shuffle, self.frame_draws = size, seed, 0, shuffle, frame_draws
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
     def __iter__(self):
         generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-        return iter(torch.randperm(self.size, generator=generator).tolist())
+        order = torch.randperm(self.size, generator=generator) if self.shuffle else torch.arange(self.size)
+        if not self.frame_draws:
+            return iter(order.tolist())
+        draws = torch.randint(0, 2 ** 62, (self.size,), generator=generator)
+        return iter(zip(order.tolist(), draws.tolist()))
 
     def __len__(self) -> int:
         return self.size
+
+
+EpochShuffleSampler = EpochSampler  # the earlier name
 
 
 class HOIDataModule(L.LightningDataModule):
@@ -64,6 +74,10 @@ class HOIDataModule(L.LightningDataModule):
         stride: frames between training window starts.
         min_window_length: fewest valid frames of a (padded) window; shorter sequences are an error.
         tail_windows: keep padded training windows that run past a sequence's end.
+        full_test_windows: test windows only from sequences of at least ``window`` frames, as the release
+            evaluates; False adds the shorter ones as padded windows.
+        canonical_heading: ``"root_x"`` (the release's canonical frame) or ``"left_hip"``
+            (see :mod:`mamihoi.data.windows`).
         waypoint_frames: frames whose object COM x, y is given in the waypoint condition.
         batch_size: training batch size.
         eval_batch_size: validation / test / predict batch size (default ``batch_size``).
@@ -88,8 +102,11 @@ class HOIDataModule(L.LightningDataModule):
         missing_text: ``"error"`` or ``"skip"`` (drop sequences without a text annotation, as the reference does).
         sdf_grid_dim: resolution of SDF grids computed when the dataset ships none.
         bps_workers: threads for BPS k-d tree queries (-1: all cores).
-        bps_surface_samples: area-uniform surface samples (added to the mesh vertices) that the BPS offsets point
-            to; part of the window caches' key.
+        bps_target: what BPS offsets point to: ``"vertices"`` (the mesh vertices, as the release) or ``"surface"``
+            (vertices plus ``bps_surface_samples`` area-uniform surface samples); see :mod:`mamihoi.data.bps`.
+        bps_surface_samples: area-uniform surface samples for ``bps_target="surface"``.
+        bps_frame: the frame BPS and object-rotation channels refer to: ``"random"`` (the release's
+            ``--use_random_frame_bps``: drawn per training sample, fixed per evaluation window) or ``"first"``.
         shuffle: shuffle the training windows (with a generator seeded by ``seed``).
         drop_last: drop the last incomplete training batch.
         seed: seed of the holdout choice and of the training shuffle.
@@ -103,6 +120,8 @@ class HOIDataModule(L.LightningDataModule):
         stride: int = 30,
         min_window_length: int = 30,
         tail_windows: bool = True,
+        full_test_windows: bool = True,
+        canonical_heading: Literal["root_x", "left_hip"] = "root_x",
         waypoint_frames: tuple[int, ...] = (29, 59, 89),
         batch_size: int = 32,
         eval_batch_size: int | None = None,
@@ -124,7 +143,9 @@ class HOIDataModule(L.LightningDataModule):
         missing_text: Literal["error", "skip"] = "error",
         sdf_grid_dim: int = 64,
         bps_workers: int = -1,
+        bps_target: BPSTarget = "vertices",
         bps_surface_samples: int = SURFACE_SAMPLES,
+        bps_frame: BPSFrame = "random",
         shuffle: bool = True,
         drop_last: bool = False,
         seed: int = 0,
@@ -140,13 +161,18 @@ class HOIDataModule(L.LightningDataModule):
             raise ValueError(f"generate_synthetic must be >= 0, got {generate_synthetic}")
         if bps_surface_samples < 0:
             raise ValueError(f"bps_surface_samples must be >= 0, got {bps_surface_samples}")
+        if bps_target not in BPS_TARGETS:
+            raise ValueError(f"bps_target must be one of {BPS_TARGETS}, got {bps_target!r}")
+        if bps_frame not in BPS_FRAMES:
+            raise ValueError(f"bps_frame must be one of {BPS_FRAMES}, got {bps_frame!r}")
         self.save_hyperparameters()
         for key in ("root", "cache_dir", "body_model_folder"):  # plain strings, so checkpoints load with weights_only
             if self.hparams[key] is not None:
                 self.hparams[key] = str(self.hparams[key])
         self.root = Path(root).expanduser()
         self.window_config = WindowConfig(window=window, stride=stride, min_length=min_window_length,
-                                          tail_windows=tail_windows, waypoint_frames=tuple(waypoint_frames))
+                                          tail_windows=tail_windows, waypoint_frames=tuple(waypoint_frames),
+                                          full_test_windows=full_test_windows, heading=canonical_heading)
         self.reader_config = ReaderConfig(train_subjects=tuple(train_subjects), test_subjects=tuple(test_subjects),
                                           skip_objects=tuple(skip_objects), min_length=min_window_length,
                                           scale_tolerance=scale_tolerance, missing_text=missing_text)
@@ -163,7 +189,8 @@ class HOIDataModule(L.LightningDataModule):
         self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
                               "normalize": text_normalize}
         self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
-        self.bps_surface_samples = bps_surface_samples
+        self.bps_target, self.bps_surface_samples, self.bps_frame = bps_target, bps_surface_samples, bps_frame
+        self._geometry: WindowGeometry | None = None
         self.representation: Representation | None = None
         self.object_library: ObjectLibrary | None = None
         self.datasets: dict[str, HOIWindowDataset] = {}
@@ -186,7 +213,8 @@ class HOIDataModule(L.LightningDataModule):
             "files": self._files_fingerprint,
             "reader": vars(self.reader_config), "window": vars(self.window_config),
             "holdout": [self.val_split == "holdout", self.val_fraction, self.seed],
-            "bps_surface_samples": self.bps_surface_samples,
+            "bps": [self.bps_target, self.bps_surface_samples if self.bps_target == "surface" else None,
+                    self.bps_frame],
         }
         if entry.startswith("text-"):
             return {"windows": cache_key(self._key_parts(entry[5:])), "text": self._text_identity()}
@@ -235,7 +263,8 @@ class HOIDataModule(L.LightningDataModule):
         for split in [s for s in ("train", "val", "test") if s in missing or f"text-{s}" in missing]:
             payload, _ = self.cache.get_or_build(split, self._key_parts(split), lambda s=split: build_split(
                 records[s], library, self.window_config, train=s == "train", bps_workers=self.bps_workers,
-                surface_samples=self.bps_surface_samples,
+                bps_target=self.bps_target, surface_samples=self.bps_surface_samples, bps_frame=self.bps_frame,
+                seed=self.seed,
             ).to_payload())
             built[split] = SplitArrays.from_payload(payload)
             logger.info("%s windows: %d, ready in %.1f s", split, len(built[split]), time.perf_counter() - clock)
@@ -303,9 +332,12 @@ class HOIDataModule(L.LightningDataModule):
             source = self._val_source() if split == "val" else split
             if source is None or split in self.datasets:
                 continue
+            if self._geometry is None:
+                self._geometry = WindowGeometry(self.object_library, target=self.bps_target,
+                                                surface_samples=self.bps_surface_samples, workers=self.bps_workers)
             self.datasets[split] = HOIWindowDataset(
                 self._load_split(source), self.representation, self._load(f"text-{source}"),
-                self.object_library, self.window_config)
+                self.object_library, self.window_config, self._geometry)
 
     def _val_source(self) -> str | None:
         return {"test": "test", "holdout": "val", "none": None}[self.val_split]
@@ -314,7 +346,10 @@ class HOIDataModule(L.LightningDataModule):
     def _loader(self, split: str, *, train: bool) -> DataLoader:
         if split not in self.datasets:
             self.setup({"train": "fit", "val": "validate", "test": "test"}[split])
-        sampler = EpochShuffleSampler(len(self.datasets[split]), seed=self.seed) if train and self.shuffle else None
+        dataset = self.datasets[split]
+        draws = dataset.split.random_frame
+        sampler = (EpochSampler(len(dataset), seed=self.seed, shuffle=self.shuffle, frame_draws=draws)
+                   if train and (self.shuffle or draws) else None)
         return DataLoader(
             self.datasets[split], batch_size=self.batch_size if train else self.eval_batch_size,
             sampler=sampler, drop_last=train and self.drop_last, num_workers=self.num_workers,

@@ -10,7 +10,7 @@ Layout under ``root`` (names exactly as in the public download)::
     rest_object_sdf_256_npy_files/{object}.ply.npy (+ .ply.json)   read by ObjectLibrary, not here
 
 A record holds ``seq_name`` (``sub{N}_{object}_{idx}``), ``betas`` [1, 16], ``gender``, ``trans`` [T, 3],
-``root_orient`` [T, 3] and ``pose_body`` [T, 63] (axis-angle, radians), ``rest_offsets`` [24, 3],
+``root_orient`` [T, 3] and ``pose_body`` [T, 63] or [T, 21, 3] (axis-angle, radians), ``rest_offsets`` [24, 3],
 ``trans2joint`` [3], ``obj_trans`` [T, 3, 1], ``obj_rot`` [T, 3, 3], ``obj_scale`` [T]; other keys are ignored.
 
 Split rule: a sequence's split comes from the subject number in its ``seq_name`` (``ReaderConfig``: subjects
@@ -236,12 +236,14 @@ def _validate_record(
         arrays["obj_trans"] = arrays["obj_trans"][..., 0]
     if arrays["obj_scale"].ndim == 2 and arrays["obj_scale"].shape[1:] == (1,):
         arrays["obj_scale"] = arrays["obj_scale"][:, 0]
+    if arrays["pose_body"].ndim == 3 and arrays["pose_body"].shape[1:] == (21, 3):  # the release reshapes to Tx21x3
+        arrays["pose_body"] = arrays["pose_body"].reshape(-1, 63)
     if arrays["betas"].size != 16 or arrays["betas"].ndim > 2:
         problems.append(f"{label}: key 'betas' has shape {arrays['betas'].shape}, expected (1, 16)")
     for key, expected in {**_SHAPES, "obj_trans": ("T", 3), "obj_scale": ("T",)}.items():
         if not _shape_ok(arrays[key].shape, expected):
             exp = "(" + ", ".join(map(str, expected)) + ("," if len(expected) == 1 else "") + ")"
-            hint = " (Tx3x1 is also accepted)" if key == "obj_trans" else ""
+            hint = {"obj_trans": " (Tx3x1 is also accepted)", "pose_body": " (Tx21x3 is also accepted)"}.get(key, "")
             problems.append(f"{label}: key '{key}' has shape {arrays[key].shape}, expected {exp}{hint}")
     if len(problems) > start:
         return None

@@ -5,16 +5,20 @@ kept in world coordinates in a :class:`FrameStore`; a window is then just ``(seq
 world -> canonical transform (:class:`WindowIndex`), and :func:`gather_windows` builds the raw 220-d canonical
 frames of any set of windows in one vectorised pass (a gather over frame indices, no loop over frames).
 
-Canonical frame of a window (``canonical = canon_rot @ world + canon_trans``): rotate about z so that the
-frame-0 direction root -> left hip, projected on xy, points along +x; then translate so that the frame-0 root
-joint has x = y = 0 (z kept). Because ``canon_rot`` is a rotation about z, the first two rows of
+Canonical frame of a window (``canonical = canon_rot @ world + canon_trans``), :func:`canonical_transform`.
+The default heading rule, ``"root_x"``, is the released code's (lijiaman/chois_release ``manip/lafan1/utils.py``,
+``rotate_at_frame_w_obj`` with ``floor_z=True``, then ``CanoObjectTrajDataset.process_window_data``): rotate about
+z so that the xy part of ``R_root(frame 0) e_x`` points along +x, then translate so that the frame-0 *translation*
+``trans = root joint + trans2joint`` has x = y = 0, i.e. the frame-0 root joint lands at ``-trans2joint`` in x, y
+(z kept). ``"left_hip"`` is an alternative: the frame-0 direction root -> left hip, projected on xy, along +x, and
+the frame-0 root joint at x = y = 0. Because ``canon_rot`` is a rotation about z, the first two rows of
 ``canon_rot @ G`` only depend on the first two rows of ``G``, so 6D rotations are canonicalised directly.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Sequence
+from typing import Literal, Sequence
 
 import numpy as np
 import torch
@@ -42,6 +46,10 @@ class WindowConfig:
             while at least ``min_length`` frames remain); False keeps only full windows (plus one padded window
             for a sequence shorter than ``window``).
         waypoint_frames: frames whose object COM x, y is given in the waypoint condition.
+        full_test_windows: test windows only from sequences with at least ``window`` frames (the released
+            evaluation drops shorter ones: chois_release ``CanoObjectTrajDataset.filter_out_short_sequences``);
+            False also keeps shorter sequences (of at least ``min_length`` frames) as one padded window.
+        heading: canonical heading rule, ``"root_x"`` (the release's) or ``"left_hip"`` (see the module docstring).
     """
 
     window: int = 120
@@ -49,6 +57,8 @@ class WindowConfig:
     min_length: int = 30
     tail_windows: bool = True
     waypoint_frames: tuple[int, ...] = (29, 59, 89)
+    full_test_windows: bool = True
+    heading: Literal["root_x", "left_hip"] = "root_x"
 
     def __post_init__(self) -> None:
         if self.window < 2 or self.stride < 1:
@@ -58,6 +68,8 @@ class WindowConfig:
         bad = [f for f in self.waypoint_frames if not 0 < f < self.window]
         if bad:
             raise ValueError(f"WindowConfig: waypoint_frames {bad} are outside (0, window={self.window})")
+        if self.heading not in ("root_x", "left_hip"):
+            raise ValueError(f"WindowConfig: heading must be 'root_x' or 'left_hip', got {self.heading!r}")
 
 
 @dataclass
@@ -153,13 +165,13 @@ def window_starts(
     """Windows of sequences with ``lengths`` frames: ``(seq_index, start, valid_length)``, ``[N]`` int64 each.
 
     Training: starts ``0, stride, 2 stride, ...`` (see :class:`WindowConfig` for the tail rule). Test: the first
-    window of each sequence (full, or the whole sequence padded when it is shorter than ``window``).
-    Sequences shorter than ``min_length`` give no window.
+    window of each sequence with at least ``window`` frames (``full_test_windows``), or with at least
+    ``min_length`` frames, padded when shorter than ``window``. Sequences shorter than ``min_length`` give no window.
     """
     lengths = np.asarray(lengths, dtype=np.int64)
     W, stride, min_len = config.window, config.stride, config.min_length
     if not train:
-        keep = np.nonzero(lengths >= min_len)[0]
+        keep = np.nonzero(lengths >= (W if config.full_test_windows else min_len))[0]
         return keep, np.zeros_like(keep), np.minimum(lengths[keep], W)
     last_start = np.where(lengths >= W, lengths - W, 0) if not config.tail_windows else lengths - min_len
     counts = np.where(lengths >= min_len, last_start // stride + 1, 0)
@@ -178,14 +190,34 @@ def frame_indices(store: FrameStore, seq_index: torch.Tensor, start: torch.Tenso
     return store.seq_offset[seq_index][:, None] + start[:, None] + local, valid
 
 
-def canonical_transform(joints0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """World -> canonical transform from frame-0 joints ``[N, 24, 3]``: ``canon_rot [N,3,3]``, ``canon_trans [N,3]``."""
-    root, hip = joints0[:, PELVIS], joints0[:, LEFT_HIP]
-    direction = hip - root
+def canonical_transform(
+    joints0: torch.Tensor, root_rot6d0: torch.Tensor | None = None, trans2joint: torch.Tensor | None = None, *,
+    heading: Literal["root_x", "left_hip"] = "root_x",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """World -> canonical transform of N windows: ``canon_rot [N, 3, 3]`` (a rotation about z), ``canon_trans [N, 3]``.
+
+    Args:
+        joints0: ``[N, 24, 3]`` frame-0 joints, metres.
+        root_rot6d0: ``[N, 6]`` frame-0 global root rotation, 6D (first two rows); needed for ``"root_x"``.
+        trans2joint: ``[N, 3]`` per-window ``trans - root joint`` offsets, metres; needed for ``"root_x"``.
+        heading: ``"root_x"``: yaw of ``R_root e_x`` (its xy part ``(R[0,0], R[1,0])``) onto +x, frame-0 root joint
+            to ``-trans2joint`` in x, y; ``"left_hip"``: root -> left hip onto +x, root joint to x = y = 0.
+    """
+    root = joints0[:, PELVIS]
+    if heading == "root_x":
+        if root_rot6d0 is None or trans2joint is None:
+            raise ValueError("canonical_transform: heading='root_x' needs root_rot6d0 [N, 6] and trans2joint [N, 3]")
+        direction = torch.stack([root_rot6d0[:, 0], root_rot6d0[:, 3]], dim=-1).to(joints0.dtype)
+        target_xy = -trans2joint[:, :2].to(joints0.dtype)
+    elif heading == "left_hip":
+        direction = (joints0[:, LEFT_HIP] - root)[:, :2]
+        target_xy = torch.zeros_like(root[:, :2])
+    else:
+        raise ValueError(f"canonical_transform: heading must be 'root_x' or 'left_hip', got {heading!r}")
     angle = torch.atan2(direction[:, 1], direction[:, 0])
     rot = rotation_z(-angle)
     rotated_root = (rot @ root[:, :, None])[..., 0]
-    trans = torch.stack([-rotated_root[:, 0], -rotated_root[:, 1], torch.zeros_like(angle)], dim=-1)
+    trans = torch.cat([target_xy - rotated_root[:, :2], torch.zeros_like(angle)[:, None]], dim=-1)
     return rot, trans
 
 
@@ -224,29 +256,44 @@ def rotations_from_canonical(rot: torch.Tensor, canon_rot: torch.Tensor) -> torc
     return _left_multiply(canon_rot.transpose(1, 2), rot)
 
 
-def make_window_index(store: FrameStore, config: WindowConfig, *, train: bool) -> WindowIndex:
-    """All windows of the sequences in ``store`` with their canonical transforms."""
+def make_window_index(store: FrameStore, config: WindowConfig, *, train: bool,
+                      trans2joint: torch.Tensor | None = None) -> WindowIndex:
+    """All windows of the sequences in ``store`` with their canonical transforms.
+
+    ``trans2joint [S, 3]`` (one row per sequence) is needed by the ``"root_x"`` heading rule.
+    """
     seq_index, start, length = (torch.from_numpy(a) for a in window_starts(store.seq_length, config, train=train))
     first_frame = store.seq_offset[seq_index] + start
-    rot, trans = canonical_transform(store.joints[first_frame])
+    offsets = None if trans2joint is None else torch.as_tensor(trans2joint)[seq_index]
+    rot, trans = canonical_transform(store.joints[first_frame], store.joint_rot6d[first_frame, PELVIS], offsets,
+                                     heading=config.heading)
     return WindowIndex(seq_index=seq_index, start=start, length=length, canon_rot=rot, canon_trans=trans)
 
 
 def gather_windows(store: FrameStore, index: WindowIndex, rows: torch.Tensor | None = None, *,
-                   window: int) -> dict[str, torch.Tensor]:
+                   window: int, ref_frame: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Raw canonical 220-d frames of windows ``rows`` (default all) of ``index``.
 
+    The object-rotation channels are ``R_t R_ref^T`` with ``R_ref`` the canonical object rotation at window frame
+    ``ref_frame [n]`` (default 0; it must be a valid frame of each window).
+
     Returns a dict with ``features [n, W, 220]`` (zeros on padded frames), ``mask [n, W]``,
-    ``obj_rot_ref [n, 3, 3]`` (object rotation rest -> canonical at window frame 0), ``object_com0 [n, 3]``.
+    ``obj_rot_ref [n, 3, 3]`` (object rotation rest -> canonical at the reference frame), ``object_com_ref [n, 3]``
+    (canonical object COM at the reference frame) and ``object_com0 [n, 3]`` (at frame 0).
     """
     rows = torch.arange(len(index)) if rows is None else torch.as_tensor(rows, dtype=torch.long)
+    n = rows.shape[0]
+    ref_frame = torch.zeros(n, dtype=torch.long) if ref_frame is None else torch.as_tensor(ref_frame).long()
+    if ref_frame.shape != (n,) or (n and bool(((ref_frame < 0) | (ref_frame >= index.length[rows])).any())):
+        raise ValueError(f"gather_windows: ref_frame must be [{n}] valid frame numbers of the windows, got "
+                         f"{ref_frame.tolist()} for lengths {index.length[rows].tolist()}")
     rot, trans = index.canon_rot[rows], index.canon_trans[rows]
     frames, valid = frame_indices(store, index.seq_index[rows], index.start[rows], index.length[rows], window)
-    n = rows.shape[0]
     joints = to_canonical(store.joints[frames], rot, trans)
     com = to_canonical(store.object_com[frames], rot, trans)
     obj_rot = rotations_to_canonical(store.object_rot[frames], rot)
-    ref = obj_rot[:, 0]
+    arange = torch.arange(n)
+    ref = obj_rot[arange, ref_frame]
     rel = torch.bmm(obj_rot.reshape(n, window * 3, 3), ref.transpose(1, 2)).reshape(n, window, 3, 3)
     six = store.joint_rot6d[frames].reshape(n, window, NUM_ROT_JOINTS, 2, 3)
     six = _left_multiply(rot[:, :2, :2], six)  # rows 0, 1 of canon_rot @ G (canon_rot is a z rotation)
@@ -255,7 +302,8 @@ def gather_windows(store: FrameStore, index: WindowIndex, rows: torch.Tensor | N
         store.contacts[frames],
     ], dim=-1)
     features = features * valid[..., None]
-    return {"features": features, "mask": valid, "obj_rot_ref": ref, "object_com0": com[:, 0]}
+    return {"features": features, "mask": valid, "obj_rot_ref": ref, "object_com_ref": com[arange, ref_frame],
+            "object_com0": com[:, 0]}
 
 
 def padding_mask(lengths: torch.Tensor, window: int) -> torch.Tensor:
