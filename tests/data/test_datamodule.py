@@ -277,3 +277,18 @@ def test_a_cut_off_cache_file_is_rebuilt(tmp_path, fb_tiny_clip):
 def test_paths_are_stored_as_strings_in_hparams(fb_prepared) -> None:
     assert isinstance(fb_prepared.hparams["root"], str)
     assert fb_prepared.hparams["cache_dir"] is None  # the default stays None, not "None"
+
+
+def test_shipped_sdf_folder_can_be_ignored(tmp_path, fb_tiny_clip):
+    dm = _make(tmp_path / "synthetic", fb_tiny_clip, generate_synthetic=3)
+    dm.setup("test")
+    assert all(g.rotation is not None for g in dm.object_library.sdf_grids)  # release files, release frame
+    own = _make(tmp_path / "synthetic", fb_tiny_clip, use_shipped_sdf=False)
+    own.setup("test")
+    assert all(g.rotation is None for g in own.object_library.sdf_grids)
+    assert list((own.cache_dir / "sdf").glob("*.ply.npy"))  # computed here and cached
+    points = torch.from_numpy(np.asarray(dm.object_library.meshes[0].vertices)).float()[None]
+    index = torch.zeros(1, dtype=torch.long)
+    shipped, computed = dm.object_library.sdf(points, index), own.object_library.sdf(points, index)
+    for values, grid in ((shipped, dm.object_library.sdf_grids[0]), (computed, own.object_library.sdf_grids[0])):
+        assert values.abs().median() < grid.voxel_size.max()  # both put the vertices on the surface (8^3 grids)

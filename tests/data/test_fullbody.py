@@ -14,6 +14,7 @@ from mamihoi.data.fullbody import (
     ReaderConfig,
     parse_seq_name,
     read_fullbody,
+    read_reference_poses,
 )
 
 
@@ -58,6 +59,38 @@ def test_obj_trans_as_t_by_3_is_accepted(fb_dataset):
     rewrite_pickle(root, "train", records["train"])
     data = read_fullbody(root)
     assert data.splits["train"][0].obj_trans.shape[1:] == (3,)
+
+
+def test_pose_body_as_t_by_21_by_3_is_accepted(fb_dataset):
+    """chois_release ``cano_traj_dataset.py`` reads ``pose_body`` with ``.reshape(-1, 21, 3)``: both layouts work."""
+    root, records = fb_dataset
+    flat = records["train"][0]["pose_body"].copy()
+    records["train"][0]["pose_body"] = flat.reshape(-1, 21, 3)
+    rewrite_pickle(root, "train", records["train"])
+    data = read_fullbody(root)
+    rec = next(r for r in data.splits["train"] if r.seq_name == records["train"][0]["seq_name"])
+    np.testing.assert_array_equal(rec.pose_body, flat)
+    records["train"][0]["pose_body"] = flat.reshape(-1, 7, 9)
+    rewrite_pickle(root, "train", records["train"])
+    _raises(root, "key 'pose_body' has shape", "Tx21x3 is also accepted")
+
+
+def test_reference_poses_are_the_first_record_of_each_object_in_file_order(fb_dataset):
+    """chois_release ``extract_rest_pose_object_geometry_and_rotation``: iterating the loaded train dict, the first
+    sequence of an object (vacuum and mop skipped) fixes its rest frame with ``obj_rot[0]``."""
+    root, records = fb_dataset
+    first: dict = {}
+    for record in [*records["train"].values(), *records["test"].values()]:
+        obj = record["seq_name"].split("_")[1]
+        if obj not in ("vacuum", "mop") and obj not in first:
+            first[obj] = record
+    poses = read_fullbody(root).reference_poses
+    assert sorted(poses) == sorted(first) == ["largebox", "smalltable"]
+    for obj, record in first.items():
+        assert poses[obj].seq_name == record["seq_name"]
+        np.testing.assert_array_equal(poses[obj].rotation, record["obj_rot"][0])
+        assert poses[obj].scale == pytest.approx(record["obj_scale"][0])
+    assert {k: v.seq_name for k, v in read_reference_poses(root).items()} == {k: v.seq_name for k, v in poses.items()}
 
 
 def test_parse_seq_name():

@@ -26,6 +26,25 @@ def test_load_mesh_keeps_file_vertices(root):
         load_object_mesh(root, "nope")
 
 
+def test_meshes_load_as_the_release_loads_them(tmp_path):
+    """chois_release ``apply_transformation_to_obj_geometry`` uses ``trimesh.load_mesh(path)`` with its defaults:
+    duplicated vertices (a UV seam) are merged, which moves the vertex mean; ``process=False`` keeps them."""
+    box = trimesh.creation.box(extents=(0.4, 0.3, 0.2))
+    seam = np.vstack([box.vertices, box.vertices[:3]])  # three corners written twice
+    faces = box.faces.copy()
+    faces[:3] = np.where(faces[:3] < 3, faces[:3] + len(box.vertices), faces[:3])  # used by the first faces
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in seam] + [f"f {a} {b} {c}" for a, b, c in faces + 1]
+    (tmp_path / "captured_objects").mkdir()
+    mesh_path(tmp_path, "seam").write_text("\n".join(lines) + "\n")
+    merged = load_object_mesh(tmp_path, "seam")
+    unique = np.unique(np.round(seam, 6), axis=0)
+    assert len(merged.vertices) == len(unique) == 8
+    np.testing.assert_allclose(merged.vertices.mean(0), unique.mean(0), atol=1e-9)
+    raw = load_object_mesh(tmp_path, "seam", process=False)
+    assert len(raw.vertices) == 11
+    np.testing.assert_allclose(raw.vertices.mean(0), seam.mean(0), atol=1e-9)
+
+
 def test_library_from_root_with_cache(root, tmp_path, monkeypatch):
     calls = []
     real = objects.compute_sdf_grid

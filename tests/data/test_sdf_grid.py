@@ -5,8 +5,9 @@ import pytest
 import torch
 import trimesh
 
-from mamihoi.data.sdf_grid import (SDFGrid, SDFLayoutError, check_sdf_grid, compute_sdf_grid, grid_points,
-                                   load_sdf_grid, save_sdf_grid)
+from mamihoi.body.rotations import axis_angle_to_matrix
+from mamihoi.data.sdf_grid import (ReferencePose, SDFGrid, SDFLayoutError, check_sdf_grid, compute_sdf_grid,
+                                   grid_points, load_sdf_grid, save_release_sdf_grid, save_sdf_grid)
 
 
 @pytest.fixture(scope="module")
@@ -69,15 +70,18 @@ def test_save_load_round_trip(tmp_path, box, box_grid):
     assert not list(tmp_path.glob("*.tmp"))
 
 
-def test_real_format_reading_rule(tmp_path):
+def test_real_format_reading_rule(tmp_path, box):
     # A release-style json: mesh extents (not a cube); the grid is the cube of side max(extents).
     values = np.zeros((3, 3, 3), np.float32)
     np.save(tmp_path / "obj.ply.npy", values)
     (tmp_path / "obj.ply.json").write_text(json.dumps({"centroid": [1, 2, 3], "extents": [0.5, 2.0, 1.0],
                                                        "grid_dim": 3}))
-    grid = load_sdf_grid(tmp_path, "obj")
+    grid = load_sdf_grid(tmp_path, "obj", mesh=box, check=False, reference_pose=ReferencePose(np.eye(3), 1.0))
     assert torch.allclose(grid.bounds_min, torch.tensor([0.0, 1.0, 2.0]))
     assert torch.allclose(grid.bounds_max, torch.tensor([2.0, 3.0, 4.0]))
+    assert grid.value_scale == pytest.approx(1.0)  # max(extents) / 2: release samples are unit-cube distances
+    with pytest.raises(ValueError, match="release SDF file"):
+        load_sdf_grid(tmp_path, "obj")
 
 
 def test_check_catches_transposed_and_flipped_grids(tmp_path, box, box_grid):
@@ -103,3 +107,70 @@ def test_errors(tmp_path):
         SDFGrid(torch.zeros(3, 4, 3), torch.zeros(3), torch.ones(3))
     with pytest.raises(ValueError, match="points"):
         SDFGrid(torch.zeros(3, 3, 3), torch.zeros(3), torch.ones(3)).query(torch.zeros(5, 2))
+
+
+# --- release files, built the way the release builds them ----------------------------------------------------------
+def _mesh_to_voxels_like_the_release(mesh: trimesh.Trimesh, grid_dim: int) -> np.ndarray:
+    """mesh_to_sdf ``mesh_to_voxels(mesh, voxel_resolution)`` with pad=False, re-derived: the mesh is moved to its
+    bounding-box centre and scaled by ``2 / max(extents)`` (``scale_to_unit_cube``), then sampled at
+    ``meshgrid(linspace(-1, 1, G) x 3)`` swapped to (x, y, z) order (``get_raster_points``); negative inside."""
+    unit = mesh.copy()
+    unit.apply_translation(-mesh.bounding_box.centroid)
+    unit.apply_scale(2.0 / np.max(mesh.bounding_box.extents))
+    axes = np.meshgrid(*(np.linspace(-1, 1, grid_dim),) * 3)
+    points = np.swapaxes(np.stack(axes), 1, 2).reshape(3, -1).T
+    return (-trimesh.proximity.signed_distance(unit, points)).reshape((grid_dim,) * 3).astype(np.float32)
+
+
+def _release_signed_distance(values, centroid, extents, points_rest_geo):
+    """lijiaman/chois_release ``trainer_chois.py`` ``compute_signed_distances``: normalise by 2 / max(extents),
+    reverse the axes for grid_sample (border padding, align_corners), scale back by max(extents) / 2."""
+    half = float(np.max(extents)) / 2
+    q = torch.as_tensor((points_rest_geo - np.asarray(centroid)) / half, dtype=torch.float32)[..., [2, 1, 0]]
+    sampled = torch.nn.functional.grid_sample(torch.as_tensor(values)[None, None], q.reshape(1, 1, 1, -1, 3),
+                                              padding_mode="border", align_corners=True)
+    return sampled.reshape(-1).numpy() * half
+
+
+@pytest.fixture(scope="module")
+def release_files(tmp_path_factory):
+    """A captured mesh (vertex mean off the origin), its reference pose, and release SDF files built from the
+    ``rest_object_geo`` mesh ``s R (v - m)`` as ``compute_rest_pose_object_sdf.py`` does."""
+    folder = tmp_path_factory.mktemp("release_sdf")
+    mesh = trimesh.creation.box(extents=(0.4, 0.25, 0.15))
+    mesh.apply_translation([0.3, -0.1, 0.05])
+    pose = ReferencePose(axis_angle_to_matrix(torch.tensor([0.3, -0.5, 0.9], dtype=torch.float64)).numpy(), 0.9,
+                         "sub1_box_000")
+    geo = trimesh.Trimesh(pose.scale * (mesh.vertices - mesh.vertices.mean(0)) @ pose.rotation.T, mesh.faces)
+    values = _mesh_to_voxels_like_the_release(geo, 32)
+    save_release_sdf_grid(torch.from_numpy(values), geo.bounding_box.centroid, geo.bounding_box.extents, folder,
+                          "box")
+    return folder, mesh, pose, geo, values
+
+
+def test_release_files_are_read_in_their_frame_and_unit(release_files):
+    folder, mesh, pose, geo, values = release_files
+    assert "frame" not in json.loads((folder / "box.ply.json").read_text())
+    grid = load_sdf_grid(folder, "box", mesh=mesh, reference_pose=pose)  # passes the layout check
+    rng = np.random.default_rng(1)
+    p = rng.uniform(mesh.bounds[0] - 0.05, mesh.bounds[1] + 0.05, size=(400, 3))  # mesh frame
+    in_geo = pose.scale * (p - mesh.vertices.mean(0)) @ pose.rotation.T
+    inside = np.all(np.abs(in_geo - geo.bounding_box.centroid) <= np.max(geo.extents) / 2, axis=1)
+    expected = _release_signed_distance(values, geo.bounding_box.centroid, geo.extents, in_geo) / pose.scale
+    got = grid.query(torch.from_numpy(p).float()).numpy()
+    np.testing.assert_allclose(got[inside], expected[inside], atol=2e-5)
+    truth = -trimesh.proximity.signed_distance(mesh, p[inside])
+    assert np.abs(got[inside] - truth).max() < float(grid.voxel_size.max())
+
+
+def test_layout_check_catches_a_wrong_frame_and_a_wrong_unit(release_files, tmp_path):
+    folder, mesh, pose, geo, values = release_files
+    with pytest.raises(SDFLayoutError, match="zero level set"):  # another rotation: the wrong frame
+        load_sdf_grid(folder, "box", mesh=mesh, reference_pose=ReferencePose(np.eye(3), pose.scale))
+    # Unit-cube samples read as metres (the earlier misreading): frame right, distances 2 / max(extents) too big.
+    misread = SDFGrid(torch.from_numpy(values), torch.from_numpy(geo.bounding_box.centroid - geo.extents.max() / 2),
+                      torch.from_numpy(geo.bounding_box.centroid + geo.extents.max() / 2),
+                      rotation=torch.from_numpy(pose.rotation), origin=torch.from_numpy(mesh.vertices.mean(0)),
+                      scale=pose.scale)
+    with pytest.raises(SDFLayoutError, match="distance unit"):
+        check_sdf_grid(misread, mesh)

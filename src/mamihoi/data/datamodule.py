@@ -26,6 +26,7 @@ from mamihoi.data.dataset import BPS_FRAMES, BPSFrame, HOIWindowDataset, SplitAr
 from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
 from mamihoi.data.objects import ObjectLibrary
 from mamihoi.data.representation import MinMaxStats, Representation
+from mamihoi.data.sdf_grid import ReferencePose
 from mamihoi.data.windows import WindowConfig, window_stats
 
 __all__ = ["HOIDataModule"]
@@ -100,7 +101,9 @@ class HOIDataModule(L.LightningDataModule):
         skip_objects: objects whose sequences are skipped.
         scale_tolerance: largest relative spread of a record's per-frame ``obj_scale`` (it must be constant).
         missing_text: ``"error"`` or ``"skip"`` (drop sequences without a text annotation, as the reference does).
-        sdf_grid_dim: resolution of SDF grids computed when the dataset ships none.
+        sdf_grid_dim: resolution of SDF grids computed when the dataset ships none (or ``use_shipped_sdf=False``).
+        use_shipped_sdf: read ``rest_object_sdf_256_npy_files`` when present (in the release's frame and unit,
+            checked against the meshes); False ignores that folder and computes grids here.
         bps_workers: threads for BPS k-d tree queries (-1: all cores).
         bps_target: what BPS offsets point to: ``"vertices"`` (the mesh vertices, as the release) or ``"surface"``
             (vertices plus ``bps_surface_samples`` area-uniform surface samples); see :mod:`mamihoi.data.bps`.
@@ -142,6 +145,7 @@ class HOIDataModule(L.LightningDataModule):
         scale_tolerance: float = 1e-3,
         missing_text: Literal["error", "skip"] = "error",
         sdf_grid_dim: int = 64,
+        use_shipped_sdf: bool = True,
         bps_workers: int = -1,
         bps_target: BPSTarget = "vertices",
         bps_surface_samples: int = SURFACE_SAMPLES,
@@ -189,6 +193,7 @@ class HOIDataModule(L.LightningDataModule):
         self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
                               "normalize": text_normalize}
         self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
+        self.use_shipped_sdf = use_shipped_sdf
         self.bps_target, self.bps_surface_samples, self.bps_frame = bps_target, bps_surface_samples, bps_frame
         self._geometry: WindowGeometry | None = None
         self.representation: Representation | None = None
@@ -255,9 +260,12 @@ class HOIDataModule(L.LightningDataModule):
             raise ValueError(f"HOIDataModule: {self.root} has {len(records['train'])} training and "
                              f"{len(records['test'])} test sequences; both splits need at least one")
         names = data.object_names
-        self.cache.get_or_build("meta", self._key_parts("meta"), lambda: {"object_names": names})
+        poses = {n: {"rotation": torch.from_numpy(p.rotation), "scale": p.scale, "seq_name": p.seq_name}
+                 for n, p in data.reference_poses.items() if n in names}
+        meta, _ = self.cache.get_or_build("meta", self._key_parts("meta"),
+                                          lambda: {"object_names": names, "reference_poses": poses})
         clock = time.perf_counter()
-        library = self._library(names)
+        library = self._library(meta)
         logger.info("loaded %d objects (meshes, SDF grids) in %.1f s", len(names), time.perf_counter() - clock)
         built: dict[str, SplitArrays] = {}
         for split in [s for s in ("train", "val", "test") if s in missing or f"text-{s}" in missing]:
@@ -292,9 +300,13 @@ class HOIDataModule(L.LightningDataModule):
         return {"train": [r for i, r in enumerate(train) if i not in held],
                 "val": [r for i, r in enumerate(train) if i in held], "test": test}
 
-    def _library(self, names: list[str]) -> ObjectLibrary:
-        return ObjectLibrary.from_root(self.root, names, sdf_grid_dim=self.sdf_grid_dim,
-                                       cache_dir=self.cache_dir / "sdf")
+    def _library(self, meta: dict) -> ObjectLibrary:
+        """The objects of the ``meta`` cache entry (names and reference poses)."""
+        poses = {n: ReferencePose(p["rotation"].double().numpy(), float(p["scale"]), p["seq_name"])
+                 for n, p in meta["reference_poses"].items()}
+        return ObjectLibrary.from_root(self.root, meta["object_names"], sdf_grid_dim=self.sdf_grid_dim,
+                                       cache_dir=self.cache_dir / "sdf", use_shipped_sdf=self.use_shipped_sdf,
+                                       reference_poses=poses)
 
     def _text_encoder(self):
         from mamihoi.models.text_encoder import CLIPTextEncoder
@@ -321,7 +333,7 @@ class HOIDataModule(L.LightningDataModule):
             self.prepare_data()  # direct use without a Trainer (generates synthetic data if asked)
         self._check_root()
         if self.object_library is None:
-            self.object_library = self._library(self._load("meta")["object_names"])
+            self.object_library = self._library(self._load("meta"))
         if self.representation is None:
             self.representation = Representation(MinMaxStats.from_dict(self._load("stats")))
         wanted = {"fit": ["train", "val"], "validate": ["val"], "test": ["test"], "predict": ["test"],

@@ -35,12 +35,13 @@ import numpy as np
 
 from mamihoi.data.objects import MESH_FOLDER as MESH_DIR
 from mamihoi.data.objects import SHIPPED_SDF_FOLDER as SDF_DIR
+from mamihoi.data.sdf_grid import ReferencePose
 from mamihoi.data.objects import mesh_path
 
 __all__ = [
     "TRAIN_FILE", "TEST_FILE", "MESH_DIR", "TEXT_DIR", "CONTACT_DIR", "SDF_DIR", "SEQ_NAME_PATTERN",
     "DatasetFormatError", "ReaderConfig", "SequenceRecord", "FullBodyData", "mesh_path", "parse_seq_name",
-    "read_fullbody", "input_files",
+    "read_fullbody", "read_reference_poses", "input_files",
 ]
 
 logger = logging.getLogger(__name__)
@@ -145,6 +146,10 @@ class FullBodyData:
     splits: dict[str, list[SequenceRecord]]
     skipped: dict[str, int] = field(default_factory=dict)  # object name -> skipped sequence count
     without_text: list[str] = field(default_factory=list)  # sequences dropped by missing_text="skip"
+    # object name -> its pose at frame 0 of its first valid record in file order (train file first): the release
+    # rest frame of rest_object_geo/ and of the shipped SDF files (cano_traj_dataset.py,
+    # extract_rest_pose_object_geometry_and_rotation)
+    reference_poses: dict[str, ReferencePose] = field(default_factory=dict)
 
     @property
     def object_names(self) -> list[str]:
@@ -342,6 +347,26 @@ def _load_pickle(path: Path, problems: list[str]) -> list[Any] | None:
     return list(content.values())
 
 
+def read_reference_poses(root: Path | str, *, splits: tuple[str, ...] = ("train", "test"),
+                         skip_objects: tuple[str, ...] = ("vacuum", "mop")) -> dict[str, ReferencePose]:
+    """Each object's pose at frame 0 of its first record in file order (train file first), from the pickles
+    alone: the release rest frame of the shipped SDF files (see ``FullBodyData.reference_poses``)."""
+    poses: dict[str, ReferencePose] = {}
+    problems: list[str] = []
+    for split in splits:
+        for record in _load_pickle(Path(root) / SPLIT_FILES[split], problems) or []:
+            name = record.get("seq_name") if isinstance(record, dict) else None
+            parsed = SEQ_NAME_PATTERN.match(name) if isinstance(name, str) else None
+            if parsed is None or parsed.group(2) in skip_objects or parsed.group(2) in poses:
+                continue
+            rotation = np.asarray(record["obj_rot"], np.float64)[0]
+            scale = float(np.asarray(record["obj_scale"], np.float64).mean())
+            poses[parsed.group(2)] = ReferencePose(rotation, scale, name)
+    if problems:
+        raise DatasetFormatError(Path(root), problems)
+    return poses
+
+
 def read_fullbody(
     root: Path | str, *, config: ReaderConfig | None = None, splits: tuple[str, ...] = ("train", "test")
 ) -> FullBodyData:
@@ -364,6 +389,7 @@ def read_fullbody(
     skipped: dict[str, int] = {}
     fields_by_split: dict[str, list[dict[str, Any]]] = {s: [] for s in splits}
     seen: dict[str, str] = {}
+    reference_poses: dict[str, ReferencePose] = {}
     mismatched = 0
     for file_split in splits:
         path = root / SPLIT_FILES[file_split]
@@ -382,6 +408,9 @@ def read_fullbody(
                 problems.append(f"{path.name}: sequence {seq!r} appears twice (also in {seen[seq]})")
                 continue
             seen[seq] = path.name
+            if fields["object_name"] not in reference_poses:
+                reference_poses[fields["object_name"]] = ReferencePose(
+                    np.array(fields["obj_rot"][0]), float(fields["obj_scale"]), seq)
             split = config.split_of(fields["subject"])
             if split is None:
                 problems.append(f"{path.name}: sequence {seq!r}: subject {fields['subject']} is in neither "
@@ -424,4 +453,5 @@ def read_fullbody(
         logger.warning("%d sequence(s) were in the file of the other split; they follow their subject", mismatched)
     for recs in result.values():
         recs.sort(key=lambda r: r.seq_name)
-    return FullBodyData(root=root, splits=result, skipped=skipped, without_text=no_text)
+    return FullBodyData(root=root, splits=result, skipped=skipped, without_text=no_text,
+                        reference_poses=reference_poses)

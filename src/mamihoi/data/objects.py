@@ -1,22 +1,27 @@
 """Object meshes, their SDF grids and fixed surface samples: :class:`ObjectLibrary`.
 
-Meshes are read from ``{root}/captured_objects/{name}_cleaned_simplified.obj`` without any processing, so
-vertex order and count match the dataset. SDF grids come from ``{root}/rest_object_sdf_256_npy_files`` when
-shipped (checked against the mesh), otherwise they are computed with trimesh and cached, keyed by the mesh
-content and the grid settings. See :mod:`mamihoi.data.sdf_grid` for the grid conventions.
+Meshes are read from ``{root}/captured_objects/{name}_cleaned_simplified.obj`` with trimesh's default processing
+(duplicate vertices merged), as the release loads them (lijiaman/chois_release ``manip/data/cano_traj_dataset.py``,
+``apply_transformation_to_obj_geometry``: ``trimesh.load_mesh(path)``); the vertex mean, the BPS targets and the
+metrics all use those vertices. ``process=False`` keeps the file's vertices as they are.
+SDF grids come from ``{root}/rest_object_sdf_256_npy_files`` when shipped (read in their own frame and unit, then
+checked against the mesh), otherwise they are computed with trimesh and cached, keyed by the mesh content and the
+grid settings. See :mod:`mamihoi.data.sdf_grid` for the grid conventions.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from mamihoi.data.sdf_grid import (
+    MESH_FRAME,
+    ReferencePose,
     SDFGrid,
     SDFLayoutError,
     check_sdf_grid,
@@ -33,7 +38,7 @@ __all__ = [
 
 MESH_FOLDER = "captured_objects"
 SHIPPED_SDF_FOLDER = "rest_object_sdf_256_npy_files"
-_CACHE_VERSION = "sdf-v1"
+_CACHE_VERSION = "sdf-v2"  # v2: "frame" key in the json
 
 
 def mesh_path(root: str | os.PathLike, name: str) -> Path:
@@ -41,14 +46,17 @@ def mesh_path(root: str | os.PathLike, name: str) -> Path:
     return Path(root) / MESH_FOLDER / f"{name}_cleaned_simplified.obj"
 
 
-def load_object_mesh(root: str | os.PathLike, name: str):
-    """Load an object's rest mesh as a ``trimesh.Trimesh`` (``process=False``: vertices kept as in the file)."""
+def load_object_mesh(root: str | os.PathLike, name: str, *, process: bool = True):
+    """Load an object's rest mesh as a ``trimesh.Trimesh``: with trimesh's default processing (duplicate vertices
+    merged, as the release), or with ``process=False`` the file's vertices as they are."""
     import trimesh
 
     path = mesh_path(root, name)
     if not path.is_file():
         raise FileNotFoundError(f"object mesh for {name!r} not found: expected {path}")
-    mesh = trimesh.load(path, force="mesh", process=False)
+    mesh = trimesh.load_mesh(path, process=process)
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"{path}: expected a single mesh, got a {type(mesh).__name__}")
     if len(mesh.faces) == 0:
         raise ValueError(f"{path}: mesh has no faces")
     return mesh
@@ -92,7 +100,9 @@ class ObjectLibrary:
         names: object names.
         vertices: list of ``[V_i, 3]`` float32 rest vertices, metres. ``faces``: list of ``[F_i, 3]`` long.
         rest_means: ``[N, 3]`` rest vertex means m (the object "COM" of the representation).
-        sdf_grids: list of :class:`SDFGrid` in the rest frame.
+        sdf_grids: list of :class:`SDFGrid` (queried in the mesh frame).
+        reference_rotations: ``[N, 3, 3]`` rotation of each object's release rest frame
+            (:class:`~mamihoi.data.sdf_grid.ReferencePose`; identity where none was given).
         surface_points: ``[N, num_surface_points, 3]`` fixed rest-frame surface sample (seeded).
     """
 
@@ -104,6 +114,7 @@ class ObjectLibrary:
         *,
         num_surface_points: int = 100,
         surface_seed: int = 0,
+        reference_rotations: torch.Tensor | None = None,
     ) -> None:
         import trimesh
 
@@ -118,6 +129,12 @@ class ObjectLibrary:
         self.faces = [torch.as_tensor(np.asarray(m.faces), dtype=torch.long) for m in meshes]
         self.rest_means = torch.stack([v.mean(0) for v in self.vertices]) if meshes else torch.zeros(0, 3)
         self.sdf_grids = list(sdf_grids)
+        if reference_rotations is None:
+            reference_rotations = torch.eye(3).expand(len(meshes), 3, 3).clone()
+        if reference_rotations.shape != (len(meshes), 3, 3):
+            raise ValueError(f"ObjectLibrary: reference_rotations must be [{len(meshes)}, 3, 3], got "
+                             f"{list(reference_rotations.shape)}")
+        self.reference_rotations = reference_rotations.float()
         samples = [trimesh.sample.sample_surface(m, num_surface_points, seed=surface_seed + i)[0]
                    for i, m in enumerate(meshes)]
         self.surface_points = torch.as_tensor(np.asarray(samples, dtype=np.float32)).reshape(
@@ -141,6 +158,8 @@ class ObjectLibrary:
         cache_dir: str | os.PathLike | None = None,
         use_shipped_sdf: bool = True,
         check_shipped_sdf: bool = True,
+        reference_poses: Mapping[str, ReferencePose] | None = None,
+        process_meshes: bool = True,
         num_surface_points: int = 100,
         surface_seed: int = 0,
     ) -> ObjectLibrary:
@@ -152,23 +171,38 @@ class ObjectLibrary:
             sdf_grid_dim: samples per axis of grids computed here (shipped grids keep their own size).
             sdf_padding: margin of computed grids, a fraction of the largest extent on each side.
             cache_dir: where computed grids are cached; default ``$XDG_CACHE_HOME/mamihoi/sdf``.
-            use_shipped_sdf: use ``rest_object_sdf_256_npy_files/{name}.ply.npy`` when it exists.
+            use_shipped_sdf: use ``rest_object_sdf_256_npy_files/{name}.ply.npy`` when it exists; False ignores
+                the folder and computes grids here.
             check_shipped_sdf: verify shipped grids against their meshes (raises :class:`SDFLayoutError`).
+            reference_poses: each object's release rest frame (``FullBodyData.reference_poses``); needed to read
+                release SDF files, and kept as ``reference_rotations``. None: read from the pickles under ``root``
+                (:func:`mamihoi.data.fullbody.read_reference_poses`) when a shipped file needs them.
+            process_meshes: load meshes with trimesh's default processing (see :func:`load_object_mesh`).
             num_surface_points: size of the fixed surface sample per object (object-point loss).
             surface_seed: seed of that sample (object i uses ``surface_seed + i``).
         """
         cache = Path(cache_dir) if cache_dir is not None else _default_cache_dir()
+        shipped = Path(root) / SHIPPED_SDF_FOLDER
+        use = [use_shipped_sdf and (shipped / f"{n}.ply.npy").is_file() for n in names]
+        release = [u and read_sdf_metadata(shipped, n).get("frame") != MESH_FRAME for n, u in zip(names, use)]
+        if reference_poses is None and any(release):
+            from mamihoi.data.fullbody import read_reference_poses  # fullbody imports this module
+
+            reference_poses = read_reference_poses(root)
+        poses = dict(reference_poses or {})
         meshes, grids = [], []
-        for name in names:
-            mesh = load_object_mesh(root, name)
-            shipped = Path(root) / SHIPPED_SDF_FOLDER
-            if use_shipped_sdf and (shipped / f"{name}.ply.npy").is_file():
-                grid = load_sdf_grid(shipped, name, mesh=mesh, check=check_shipped_sdf)
+        for name, shipped_grid in zip(names, use):
+            mesh = load_object_mesh(root, name, process=process_meshes)
+            if shipped_grid:
+                grid = load_sdf_grid(shipped, name, mesh=mesh, check=check_shipped_sdf, reference_pose=poses.get(name))
             else:
                 grid = cached_sdf_grid(mesh, name, cache, grid_dim=sdf_grid_dim, padding=sdf_padding)
             meshes.append(mesh)
             grids.append(grid)
-        return cls(names, meshes, grids, num_surface_points=num_surface_points, surface_seed=surface_seed)
+        rotations = torch.stack([torch.as_tensor(np.asarray(poses[n].rotation), dtype=torch.float32) if n in poses
+                                 else torch.eye(3) for n in names]) if names else torch.zeros(0, 3, 3)
+        return cls(names, meshes, grids, num_surface_points=num_surface_points, surface_seed=surface_seed,
+                   reference_rotations=rotations)
 
     def __len__(self) -> int:
         return len(self.names)
@@ -205,7 +239,7 @@ class ObjectLibrary:
         return local.to(device=scale.device, dtype=scale.dtype) * scale[:, None, None]
 
     def sdf(self, points_rest: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-        """Signed distance (metres, negative inside) of rest-frame points. ``[B, N, 3], [B] -> [B, N]``.
+        """Signed distance (mesh-frame units, negative inside) of mesh-frame points. ``[B, N, 3], [B] -> [B, N]``.
 
         Loops over the distinct objects in ``index`` only.
         """
@@ -223,6 +257,7 @@ class ObjectLibrary:
         self.vertices = [v.to(device) for v in self.vertices]
         self.faces = [f.to(device) for f in self.faces]
         self.sdf_grids = [g.to(device) for g in self.sdf_grids]
+        self.reference_rotations = self.reference_rotations.to(device)
         self.rest_means = self.rest_means.to(device)
         self.surface_points = self.surface_points.to(device)
         return self

@@ -1,16 +1,28 @@
-"""Signed distance grids of rigid objects in their rest frame: query, computation, on-disk format.
+"""Signed distance grids of rigid objects: query, computation, the two on-disk conventions, checks.
 
-Conventions (also those assumed for the real release's ``rest_object_sdf_256_npy_files``):
+Every :class:`SDFGrid` answers :meth:`SDFGrid.query` in the **mesh frame** (the frame of
+``captured_objects/{name}_cleaned_simplified.obj``, unscaled), in mesh-frame units, negative inside. Inside, the
+array ``values[i, j, k]`` samples ``(x_i, y_j, z_k)`` of the grid's own frame, indexed (x, y, z), with the first and
+last samples exactly on the bounds (``align_corners=True``); ``grid point = scale * R (p - origin)`` maps mesh-frame
+points there and ``value * value_scale / scale`` turns samples back into mesh-frame distances.
 
-* ``values[i, j, k]`` is the signed distance (metres, **negative inside**) at ``(x_i, y_j, z_k)``, i.e. the array
-  is indexed (x, y, z); ``x_i = bounds_min[0] + i * (bounds_max[0] - bounds_min[0]) / (G - 1)`` -- the first
-  and last samples lie exactly on the bounds (``align_corners=True``).
-* On disk: ``{name}.ply.npy`` (float32 ``[G, G, G]``) next to ``{name}.ply.json`` with ``centroid [3]``,
-  ``extents [3]`` and ``grid_dim``. The grid is the cube centred on ``centroid`` with side ``max(extents)``:
-  ``bounds = centroid -/+ max(extents) / 2`` on every axis. Files we write store the grid's own box as
-  ``extents`` (equal sides), which this rule maps back to the same bounds; extra keys are ignored on reading.
-* Outside the box a query returns the value at the nearest box point plus the distance to the box (an upper
-  bound of the true distance that stays continuous and positive far away).
+Files are ``{name}.ply.npy`` (float32 ``[G, G, G]``) next to ``{name}.ply.json`` (``centroid [3]``,
+``extents [3]``, ``grid_dim``); the grid is the cube ``centroid -/+ max(extents) / 2`` on every axis. Two
+conventions share that layout:
+
+* **Release** (``rest_object_sdf_256_npy_files`` of FullBodyManipulation; json without a ``"frame"`` key). Built by
+  lijiaman/chois_release ``utils/manipdata_utils/compute_rest_pose_object_sdf.py`` (``generate_sdf``) from
+  ``rest_object_geo/{name}.ply``: the object posed at frame 0 of its first training sequence and centred on its
+  vertex mean (``cano_traj_dataset.py``, ``convert_rest_pose_obj_geometry``), so grid point
+  ``= s_ref R_ref (p - m)``. mesh_to_sdf's ``mesh_to_voxels`` first scales that mesh into the unit cube
+  (``2 / max(extents)``), so samples are unit-cube distances: ``trainer_chois.py`` (``compute_signed_distances``)
+  multiplies them by ``max(extents) / 2``. :func:`load_sdf_grid` needs the :class:`ReferencePose` for these.
+* **Mesh frame, metres** (what this library computes, caches and its synthetic generator writes when asked;
+  json with ``"frame": "mesh"``): grid point = p, value_scale 1.
+
+Outside the box a query returns the value at the nearest box point plus the distance to the box (an upper bound of
+the true distance that stays continuous and positive far away). :func:`check_sdf_grid` catches a grid read in the
+wrong frame (mesh vertices off its zero level set) or the wrong unit (distances not those of the mesh).
 """
 
 from __future__ import annotations
@@ -25,11 +37,29 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["SDFGrid", "compute_sdf_grid", "save_sdf_grid", "load_sdf_grid", "check_sdf_grid", "SDFLayoutError"]
+__all__ = ["SDFGrid", "ReferencePose", "compute_sdf_grid", "save_sdf_grid", "save_release_sdf_grid", "load_sdf_grid",
+           "check_sdf_grid", "SDFLayoutError", "MESH_FRAME"]
+
+MESH_FRAME = "mesh"  # json "frame" value of files in the mesh frame, in metres
 
 
 class SDFLayoutError(ValueError):
-    """An SDF file does not match its mesh (wrong axis order, bounds or sign convention)."""
+    """An SDF file does not match its mesh (wrong axis order, bounds, frame, unit or sign convention)."""
+
+
+@dataclass(frozen=True)
+class ReferencePose:
+    """The pose that defines an object's release rest frame: ``rest_object_geo = scale * rotation (v - mean)``.
+
+    Attributes:
+        rotation: ``[3, 3]`` object rotation at frame 0 of the object's first training sequence (file order).
+        scale: that sequence's object scale.
+        seq_name: which sequence it came from.
+    """
+
+    rotation: np.ndarray
+    scale: float
+    seq_name: str = ""
 
 
 @dataclass
@@ -37,13 +67,20 @@ class SDFGrid:
     """A cubic-voxel SDF sampled on a regular grid in the object's rest frame.
 
     Attributes:
-        values: ``[G, G, G]`` float tensor indexed (x, y, z), metres, negative inside.
-        bounds_min, bounds_max: ``[3]`` positions of the first and last samples, metres.
+        values: ``[G, G, G]`` float tensor indexed (x, y, z) in the grid's frame, negative inside.
+        bounds_min, bounds_max: ``[3]`` positions of the first and last samples in the grid's frame.
+        rotation, origin, scale: mesh frame -> grid frame, ``g = scale * rotation @ (p - origin)``
+            (``rotation [3, 3]``, ``origin [3]``; None = identity / zero).
+        value_scale: samples times ``value_scale`` are distances in the grid frame's units.
     """
 
     values: torch.Tensor
     bounds_min: torch.Tensor
     bounds_max: torch.Tensor
+    rotation: torch.Tensor | None = None
+    origin: torch.Tensor | None = None
+    scale: float = 1.0
+    value_scale: float = 1.0
 
     def __post_init__(self) -> None:
         v = self.values
@@ -56,6 +93,13 @@ class SDFGrid:
         if not bool((self.bounds_max > self.bounds_min).all()):
             raise ValueError(f"SDFGrid: bounds_max {self.bounds_max.tolist()} must exceed bounds_min "
                              f"{self.bounds_min.tolist()} on every axis")
+        for name, shape in (("rotation", (3, 3)), ("origin", (3,))):
+            t = getattr(self, name)
+            if t is not None and (not isinstance(t, torch.Tensor) or t.shape != shape):
+                raise ValueError(f"SDFGrid.{name}: expected a tensor of shape {list(shape)} or None, got "
+                                 f"{list(np.shape(t))}")
+        if not (self.scale > 0 and self.value_scale > 0):
+            raise ValueError(f"SDFGrid: scale and value_scale must be positive, got {self.scale}, {self.value_scale}")
 
     @property
     def grid_dim(self) -> int:
@@ -63,18 +107,28 @@ class SDFGrid:
 
     @property
     def voxel_size(self) -> torch.Tensor:
-        """``[3]`` spacing between samples, metres."""
-        return (self.bounds_max - self.bounds_min) / (self.grid_dim - 1)
+        """``[3]`` spacing between samples in mesh-frame units."""
+        return (self.bounds_max - self.bounds_min) / (self.grid_dim - 1) / self.scale
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> SDFGrid:
-        return SDFGrid(*(t.to(device=device, dtype=dtype) for t in (self.values, self.bounds_min, self.bounds_max)))
+        move = lambda t: None if t is None else t.to(device=device, dtype=dtype)  # noqa: E731
+        return SDFGrid(move(self.values), move(self.bounds_min), move(self.bounds_max), move(self.rotation),
+                       move(self.origin), self.scale, self.value_scale)
+
+    def to_grid_frame(self, points: torch.Tensor) -> torch.Tensor:
+        """Mesh-frame points ``[N, 3]`` -> grid-frame points ``[N, 3]``."""
+        if self.origin is not None:
+            points = points - self.origin.to(points)
+        if self.rotation is not None:
+            points = points @ self.rotation.to(points).T
+        return points * self.scale if self.scale != 1.0 else points
 
     def query(self, points: torch.Tensor) -> torch.Tensor:
-        """Trilinear signed distance at rest-frame points. ``[..., 3]`` metres -> ``[...]`` metres."""
+        """Trilinear signed distance at mesh-frame points. ``[..., 3]`` -> ``[...]``, mesh-frame units."""
         if points.shape[-1:] != (3,):
             raise ValueError(f"SDFGrid.query: points must have shape [..., 3], got {list(points.shape)}")
         lead = points.shape[:-1]
-        p = points.reshape(-1, 3)
+        p = self.to_grid_frame(points.reshape(-1, 3))
         values, lo, hi = (t.to(device=p.device, dtype=p.dtype) for t in (self.values, self.bounds_min,
                                                                           self.bounds_max))
         inside = torch.minimum(torch.maximum(p, lo), hi)
@@ -84,7 +138,8 @@ class SDFGrid:
         sampled = F.grid_sample(values[None, None], grid, mode="bilinear", padding_mode="border",
                                 align_corners=True)
         outside_distance = (p - inside).norm(dim=-1)
-        return (sampled.reshape(-1) + outside_distance).reshape(lead)
+        distance = sampled.reshape(-1) * self.value_scale + outside_distance
+        return (distance / self.scale if self.scale != 1.0 else distance).reshape(lead)
 
 
 def grid_points(bounds_min: torch.Tensor, bounds_max: torch.Tensor, grid_dim: int) -> torch.Tensor:
@@ -141,21 +196,45 @@ def _atomic_write(path: Path, write) -> None:
 
 
 def save_sdf_grid(grid: SDFGrid, folder: str | os.PathLike, name: str, *, extra: dict | None = None) -> Path:
-    """Write ``{folder}/{name}.ply.npy`` + ``.ply.json`` atomically (temp file + rename). Returns the npy path.
+    """Write a mesh-frame grid (metres, no frame transform) as ``{folder}/{name}.ply.npy`` + ``.ply.json``
+    atomically (temp file + rename), marked ``"frame": "mesh"``. Returns the npy path.
 
-    ``extra`` adds keys to the json (e.g. a cache key). The grid must be a cube (equal sides).
+    ``extra`` adds keys to the json (e.g. a cache key). The grid must be a cube (equal sides). Release-convention
+    files are written by :func:`save_release_sdf_grid`.
     """
+    if grid.rotation is not None or grid.origin is not None or grid.scale != 1.0 or grid.value_scale != 1.0:
+        raise ValueError("save_sdf_grid: the grid has a frame transform; write it with save_release_sdf_grid")
     side = grid.bounds_max - grid.bounds_min
     if not torch.allclose(side, side.max().expand(3), rtol=1e-5):
         raise ValueError(f"save_sdf_grid: the file format stores cubic grids only, got sides {side.tolist()}")
-    npy_path, json_path = _paths(folder, name)
     meta = {
         "centroid": ((grid.bounds_min + grid.bounds_max) / 2).double().tolist(),
         "extents": side.double().tolist(),
         "grid_dim": grid.grid_dim,
+        "frame": MESH_FRAME,
         **(extra or {}),
     }
-    _atomic_write(npy_path, lambda f: np.save(f, grid.values.cpu().numpy().astype(np.float32)))
+    return _write_pair(folder, name, grid.values, meta)
+
+
+def save_release_sdf_grid(values: torch.Tensor, centroid, extents, folder: str | os.PathLike, name: str, *,
+                          extra: dict | None = None) -> Path:
+    """Write a grid in the release convention: ``values [G, G, G]`` in unit-cube units of the release rest frame,
+    over the cube ``centroid -/+ max(extents) / 2`` (``centroid``, ``extents``: that frame's mesh bounding box,
+    metres). The json holds ``centroid``, ``extents``, ``grid_dim`` (plus ``extra``), as the release's do."""
+    if values.dim() != 3 or len(set(values.shape)) != 1:
+        raise ValueError(f"save_release_sdf_grid: values must be [G, G, G], got {list(values.shape)}")
+    meta = {"centroid": np.asarray(centroid, np.float64).reshape(3).tolist(),
+            "extents": np.asarray(extents, np.float64).reshape(3).tolist(), "grid_dim": int(values.shape[0]),
+            **(extra or {})}
+    if "frame" in meta:
+        raise ValueError("save_release_sdf_grid: 'frame' marks mesh-frame files; do not pass it in extra")
+    return _write_pair(folder, name, values, meta)
+
+
+def _write_pair(folder: str | os.PathLike, name: str, values: torch.Tensor, meta: dict) -> Path:
+    npy_path, json_path = _paths(folder, name)
+    _atomic_write(npy_path, lambda f: np.save(f, values.cpu().numpy().astype(np.float32)))
     _atomic_write(json_path, lambda f: f.write(json.dumps(meta, indent=1).encode()))
     return npy_path
 
@@ -172,9 +251,18 @@ def read_sdf_metadata(folder: str | os.PathLike, name: str) -> dict:
     return meta
 
 
-def load_sdf_grid(folder: str | os.PathLike, name: str, *, mesh=None, check: bool = True) -> SDFGrid:
-    """Read an SDF written in the format above; with ``mesh`` and ``check``, verify it matches (see
-    :func:`check_sdf_grid`) so that a grid with another axis order or sign is caught instead of used."""
+def load_sdf_grid(folder: str | os.PathLike, name: str, *, mesh=None, check: bool = True,
+                  reference_pose: ReferencePose | None = None) -> SDFGrid:
+    """Read an SDF file in either convention (see the module docstring).
+
+    Args:
+        folder, name: ``{folder}/{name}.ply.npy`` and its json.
+        mesh: the object's mesh (``trimesh.Trimesh``, mesh frame). Needed for release files (its vertex mean is
+            the release frame's origin) and for the check.
+        check: verify the grid against ``mesh`` (:func:`check_sdf_grid`): a grid in the wrong frame, unit, axis
+            order or sign raises :class:`SDFLayoutError` instead of being used.
+        reference_pose: the release rest frame of the object; required for release files.
+    """
     npy_path, json_path = _paths(folder, name)
     if not npy_path.is_file():
         raise FileNotFoundError(f"SDF grid not found: {npy_path}")
@@ -185,8 +273,19 @@ def load_sdf_grid(folder: str | os.PathLike, name: str, *, mesh=None, check: boo
         raise ValueError(f"{npy_path}: {values.size} values, but grid_dim={g} in {json_path.name} needs {g ** 3}")
     centroid = torch.tensor(meta["centroid"], dtype=torch.float64).reshape(3)
     half = float(np.max(meta["extents"])) / 2.0
-    grid = SDFGrid(torch.from_numpy(values.reshape(g, g, g).astype(np.float32)),
-                   (centroid - half).float(), (centroid + half).float())
+    values_t = torch.from_numpy(values.reshape(g, g, g).astype(np.float32))
+    lo, hi = (centroid - half).float(), (centroid + half).float()
+    if meta.get("frame") == MESH_FRAME:
+        grid = SDFGrid(values_t, lo, hi)
+    else:
+        if reference_pose is None or mesh is None:
+            raise ValueError(
+                f"{npy_path} is a release SDF file (its json has no 'frame' key): its grid lives in the frame of "
+                f"rest_object_geo/{name}.ply, so reading it needs the mesh and the reference pose (the object's "
+                "pose at frame 0 of its first training sequence); HOIDataModule / ObjectLibrary.from_root pass both")
+        mean = torch.as_tensor(np.asarray(mesh.vertices, np.float64).mean(0)).float()
+        grid = SDFGrid(values_t, lo, hi, rotation=torch.as_tensor(np.asarray(reference_pose.rotation)).float(),
+                       origin=mean, scale=float(reference_pose.scale), value_scale=half)
     if check and mesh is not None:
         check_sdf_grid(grid, mesh, source=str(npy_path))
     return grid
@@ -196,31 +295,43 @@ def check_sdf_grid(grid: SDFGrid, mesh, *, source: str = "SDF grid", num_probe: 
                    seed: int = 0) -> None:
     """Cheap consistency check of a grid against its mesh; raises :class:`SDFLayoutError` on mismatch.
 
-    1. The mesh vertices must lie on the zero level set: median ``|sdf|`` below one voxel, 90th percentile
+    1. Frame: the mesh vertices must lie on the zero level set: median ``|sdf|`` below one voxel, 90th percentile
        below three.
-    2. Signs must agree with trimesh at probe points far from the surface (``|d| >`` 2 voxels): at least 80 %
-       of them, and there must be negative probes (a point well inside reads negative).
+    2. Sign: signs must agree with trimesh at probe points far from the surface (``|d| >`` 2 voxels): at least
+       80 % of them, where there are negative probes (a point well inside reads negative).
+    3. Unit: at those probes the median ratio ``|sdf| / |trimesh distance|`` must lie in [0.8, 1.25] (a release
+       grid read as metres is off by ``2 / max(extents)``, e.g. 5x for a 40 cm box).
     """
     import trimesh
 
     voxel = float(grid.voxel_size.max())
     verts = torch.as_tensor(np.asarray(mesh.vertices), dtype=torch.float32)
     at_vertices = grid.query(verts).abs()
-    median, p90 = float(at_vertices.median()), float(torch.quantile(at_vertices, 0.9))
+    rng = np.random.default_rng(seed)
+    probes = rng.uniform(np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1]), size=(num_probe, 3))
+    truth = -trimesh.proximity.signed_distance(mesh, probes)
+    far = np.abs(truth) > 2 * voxel
+    got = grid.query(torch.from_numpy(probes[far]).float()).numpy().astype(np.float64)
+    ratio = float(np.median(np.abs(got) / np.abs(truth[far]))) if far.any() else 1.0
+    # A wrong unit scales the vertex residuals too: judge the frame on distances brought back to the mesh's unit.
+    unit_ok = 0.8 <= ratio <= 1.25
+    residual = at_vertices / (1.0 if unit_ok else ratio)
+    median, p90 = float(residual.median()), float(torch.quantile(residual, 0.9))
     if median > voxel or p90 > 3 * voxel:
         raise SDFLayoutError(
             f"{source}: mesh vertices are not on the zero level set (median |sdf| {median:.4f} m, 90th "
-            f"percentile {p90:.4f} m, voxel {voxel:.4f} m). The file's axis order, bounds or centring do not "
-            "match the mesh (expected values indexed (x, y, z), bounds = centroid -/+ max(extents)/2)."
+            f"percentile {p90:.4f} m, voxel {voxel:.4f} m). The file's axis order, bounds, centring or frame do "
+            "not match the mesh (expected values indexed (x, y, z), bounds = centroid -/+ max(extents)/2; "
+            "release files live in the frame of rest_object_geo, set by the object's reference pose)."
         )
-    rng = np.random.default_rng(seed)
-    lo, hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])
-    probes = rng.uniform(lo, hi, size=(num_probe, 3))
-    truth = -trimesh.proximity.signed_distance(mesh, probes)
-    far = np.abs(truth) > 2 * voxel
+    if not unit_ok:
+        raise SDFLayoutError(
+            f"{source}: its distances are {ratio:.2f} times the mesh's (median over {int(far.sum())} probes): the "
+            "distance unit is wrong. Release files store unit-cube distances (the loader scales them by "
+            "max(extents) / 2 when the json has no 'frame' key); files in metres need \"frame\": \"mesh\"."
+        )
     if not far.any() or not (truth[far] < 0).any():
         return  # too thin to probe its inside at this resolution; the vertex test above still applies
-    got = grid.query(torch.from_numpy(probes[far]).float()).numpy()
     agree = float((np.sign(got) == np.sign(truth[far])).mean())
     if agree < 0.8:
         raise SDFLayoutError(

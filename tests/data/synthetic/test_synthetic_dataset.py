@@ -60,8 +60,9 @@ def test_library_readers_accept_it(dataset):
     for name in data.object_names:
         mesh = load_object_mesh(root, name)
         assert mesh.is_watertight
-        grid = load_sdf_grid(root / "rest_object_sdf_256_npy_files", name)
-        assert grid.grid_dim == 16
+        grid = load_sdf_grid(root / "rest_object_sdf_256_npy_files", name, mesh=mesh,
+                             reference_pose=data.reference_poses[name])
+        assert grid.grid_dim == 16 and grid.rotation is not None  # written in the release convention
         check_sdf_grid(grid, mesh)
     assert len(lib) == len(summary.objects)
 

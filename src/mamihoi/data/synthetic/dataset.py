@@ -13,7 +13,13 @@ from mamihoi.data.synthetic.body import BodyGeometry
 from mamihoi.data.synthetic.objects import get_object, object_names
 from mamihoi.data.synthetic.sequence import GeneratedSequence, generate_sequence
 from mamihoi.data.synthetic.subjects import TEST_SUBJECTS, TRAIN_SUBJECTS, make_subject
-from mamihoi.data.synthetic.writer import prepare_root, write_annotations, write_object_files, write_split
+from mamihoi.data.synthetic.writer import (
+    prepare_root,
+    reference_poses,
+    write_annotations,
+    write_object_files,
+    write_split,
+)
 
 __all__ = ["DatasetSummary", "generate_dataset", "generate_sequences"]
 
@@ -106,9 +112,11 @@ def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0
     sequences = generate_sequences(num_sequences, seed=seed, objects=objects, test_fraction=test_fraction,
                                    fps=fps)
     used = sorted({s.object_name for s in sequences})
-    write_object_files(root, [get_object(n) for n in used], sdf_grid_dim=sdf_grid_dim)
+    records = {split: [s.record for s in sequences if s.split == split] for split in ("train", "test")}
+    write_object_files(root, [get_object(n) for n in used], reference_poses(records["train"], records["test"]),
+                       sdf_grid_dim=sdf_grid_dim)
     for split in ("train", "test"):
-        write_split(root, split, [s.record for s in sequences if s.split == split])
+        write_split(root, split, records[split])
     for s in sequences:
         write_annotations(root, s.seq_name, s.text, s.contacts)
     actions: dict[str, int] = {}

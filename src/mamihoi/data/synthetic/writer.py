@@ -4,7 +4,7 @@ Layout under ``root``::
 
     train_diffusion_manip_seq_joints24.p / test_diffusion_manip_seq_joints24.p   joblib {int: record}
     captured_objects/{object}_cleaned_simplified.obj
-    rest_object_sdf_256_npy_files/{object}.ply.npy + {object}.ply.json     (grid_dim configurable)
+    rest_object_sdf_256_npy_files/{object}.ply.npy + {object}.ply.json     (release convention, grid_dim configurable)
     omomo_text_anno_json_data/{seq_name}.json                              {seq_name: sentence}
     contact_labels_w_semantics_npy_files/{seq_name}.npy                    [T, 4] float32
 """
@@ -21,12 +21,13 @@ import numpy as np
 import torch
 
 from mamihoi.data.fullbody import CONTACT_DIR, MESH_DIR, SDF_DIR, TEST_FILE, TEXT_DIR, TRAIN_FILE
-from mamihoi.data.objects import mesh_path
-from mamihoi.data.sdf_grid import SDFGrid, grid_points, save_sdf_grid
+from mamihoi.data.objects import load_object_mesh, mesh_path
+from mamihoi.data.sdf_grid import ReferencePose, grid_points, save_release_sdf_grid
 from mamihoi.data.synthetic.objects import ObjectSpec, write_obj
 
-__all__ = ["DATASET_ENTRIES", "prepare_root", "write_object_files", "object_sdf_grid", "write_split",
-           "write_annotations", "MESH_MAX_EDGE"]
+__all__ = ["DATASET_ENTRIES", "prepare_root", "write_object_files", "release_sdf_values",
+           "write_object_meshes", "write_release_sdf_files", "reference_poses", "write_split", "write_annotations",
+           "MESH_MAX_EDGE"]
 
 DATASET_ENTRIES = (TRAIN_FILE, TEST_FILE, MESH_DIR, SDF_DIR, TEXT_DIR, CONTACT_DIR)
 MESH_MAX_EDGE = 0.035  # metres: every surface point is within ~2.5 cm of a mesh vertex
@@ -48,30 +49,64 @@ def prepare_root(root: str | Path, *, overwrite: bool) -> Path:
     return root
 
 
-def object_sdf_grid(spec: ObjectSpec, vertices: np.ndarray, grid_dim: int, *, padding: float = 0.1) -> SDFGrid:
-    """Exact (analytic union-of-primitives) SDF of the rest object on the grid layout of
-    :func:`mamihoi.data.sdf_grid.compute_sdf_grid`: a cube centred on the mesh's bounding box, side
-    ``max extent * (1 + 2 padding)``, values indexed (x, y, z), negative inside."""
+def release_sdf_values(spec: ObjectSpec, mesh_vertices: np.ndarray, pose: ReferencePose,
+                       grid_dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exact SDF of an object in the release convention of ``rest_object_sdf_256_npy_files``.
+
+    The release frame is ``rest_object_geo = s R (v - m)`` (``pose``: the object's frame-0 pose in its first
+    training sequence; ``m`` the vertex mean of ``mesh_vertices``, as loaded). Like mesh_to_sdf's ``mesh_to_voxels``
+    (no padding), the grid spans the cube around that mesh's bounding box, side ``max(extents)``, and stores
+    distances in units of half that side. Returns ``(values [G, G, G] float32, centroid [3], extents [3])``.
+    """
     if grid_dim < 2:
-        raise ValueError(f"object_sdf_grid: grid_dim must be >= 2, got {grid_dim}")
-    lo, hi = vertices.min(0), vertices.max(0)
-    centre, side = (lo + hi) / 2.0, float((hi - lo).max()) * (1.0 + 2.0 * padding)
-    bmin, bmax = torch.from_numpy(centre - side / 2.0), torch.from_numpy(centre + side / 2.0)
-    points = grid_points(bmin, bmax, grid_dim).numpy()
-    values = spec.sdf(points.reshape(-1, 3)).reshape(grid_dim, grid_dim, grid_dim)
-    return SDFGrid(torch.from_numpy(values.astype(np.float32)), bmin.float(), bmax.float())
+        raise ValueError(f"release_sdf_values: grid_dim must be >= 2, got {grid_dim}")
+    rot, scale, mean = np.asarray(pose.rotation, np.float64), float(pose.scale), mesh_vertices.mean(0)
+    geo = scale * (mesh_vertices - mean) @ rot.T
+    lo, hi = geo.min(0), geo.max(0)
+    centroid, extents = (lo + hi) / 2.0, hi - lo
+    half = float(extents.max()) / 2.0
+    points = grid_points(torch.from_numpy(centroid - half), torch.from_numpy(centroid + half), grid_dim).numpy()
+    in_mesh_frame = points.reshape(-1, 3) @ rot / scale + mean  # R^T g / s + m, row-vector form
+    metres = scale * spec.sdf(in_mesh_frame)
+    return (metres / half).reshape(grid_dim, grid_dim, grid_dim).astype(np.float32), centroid, extents
 
 
-def write_object_files(root: Path, specs: Iterable[ObjectSpec], *, sdf_grid_dim: int) -> None:
-    """Mesh (OBJ) and SDF grid of every object."""
+def write_object_meshes(root: Path, specs: Iterable[ObjectSpec]) -> None:
+    """The mesh (OBJ) of every object."""
     (root / MESH_DIR).mkdir(parents=True, exist_ok=True)
     for spec in specs:
         vertices, faces = spec.surface(MESH_MAX_EDGE)
         write_obj(mesh_path(root, spec.name), vertices, faces)
-        # The grid is built on the vertices as written (6 decimals), like a reader would see them.
-        written = np.round(vertices, 6)
-        save_sdf_grid(object_sdf_grid(spec, written, sdf_grid_dim), root / SDF_DIR, spec.name,
-                      extra={"source": "mamihoi synthetic (analytic SDF of the primitives)"})
+
+
+def reference_poses(train: list[Mapping], test: list[Mapping]) -> dict[str, ReferencePose]:
+    """Each object's frame-0 pose in its first record, train file first (the release rest frame)."""
+    poses: dict[str, ReferencePose] = {}
+    for record in [*train, *test]:
+        name = str(record["seq_name"]).split("_")[1]
+        if name not in poses:
+            poses[name] = ReferencePose(np.asarray(record["obj_rot"][0], np.float64),
+                                        float(np.asarray(record["obj_scale"]).reshape(-1)[0]), str(record["seq_name"]))
+    return poses
+
+
+def write_release_sdf_files(root: Path, specs: Iterable[ObjectSpec], poses: Mapping[str, ReferencePose], *,
+                            sdf_grid_dim: int) -> None:
+    """SDF files of every object in the release convention, on the meshes as the library reads them back."""
+    for spec in specs:
+        vertices = np.asarray(load_object_mesh(root, spec.name).vertices, np.float64)
+        values, centroid, extents = release_sdf_values(spec, vertices, poses[spec.name], sdf_grid_dim)
+        save_release_sdf_grid(torch.from_numpy(values), centroid, extents, root / SDF_DIR, spec.name,
+                              extra={"source": "mamihoi synthetic (analytic SDF of the primitives)",
+                                     "reference_sequence": poses[spec.name].seq_name})
+
+
+def write_object_files(root: Path, specs: Iterable[ObjectSpec], poses: Mapping[str, ReferencePose], *,
+                       sdf_grid_dim: int) -> None:
+    """Mesh (OBJ) and release-convention SDF grid of every object."""
+    specs = list(specs)
+    write_object_meshes(root, specs)
+    write_release_sdf_files(root, specs, poses, sdf_grid_dim=sdf_grid_dim)
 
 
 def write_split(root: Path, split: str, records: list[Mapping]) -> Path:
