@@ -116,7 +116,14 @@ class PhaseLog(logging.Handler):
         self.lines.append(record.getMessage())
 
 
-def build_once(root: Path, cache_dir: Path, workers: int, samples: int = SURFACE_SAMPLES) -> tuple[float, list[str]]:
+# The cache build studied here computes every training window's BPS (frame 0, surface target). The paper settings
+# (random reference frame, vertex target: the data module's defaults) leave the training BPS to the batches; the
+# cost of that is the "batch_bps" row.
+CACHED_BPS = {"bps_frame": "first", "bps_target": "surface"}
+
+
+def build_once(root: Path, cache_dir: Path, workers: int, samples: int = SURFACE_SAMPLES,
+               settings: dict | None = None) -> tuple[float, list[str]]:
     """One ``prepare_data`` on a fresh cache folder: seconds and the module's log lines."""
     shutil.rmtree(cache_dir, ignore_errors=True)
     handler = PhaseLog()
@@ -124,7 +131,8 @@ def build_once(root: Path, cache_dir: Path, workers: int, samples: int = SURFACE
     log.addHandler(handler)
     log.setLevel(logging.INFO)
     try:
-        data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers, bps_surface_samples=samples)
+        data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers, bps_surface_samples=samples,
+                             **(CACHED_BPS if settings is None else settings))
         start = time.perf_counter()
         data.prepare_data()
         return time.perf_counter() - start, handler.lines
@@ -136,7 +144,7 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
                   truth_samples: int) -> dict:
     """Per-window BPS on ``count`` random training windows: seconds per window, the offset check, the cost of
     scipy's default leaf size and the accuracy of the default and compared surface sample sizes."""
-    data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers)
+    data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers, **CACHED_BPS)
     data.setup("fit")
     split = data.datasets["train"].split
     library = data.object_library
@@ -191,6 +199,32 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
             "accuracy": {SURFACE_SAMPLES: excess_mm(ours), compare_samples: excess_mm(compared)},
             "ours_max_abs_diff_vs_cache_m": same_as_cache,
             "max_distance_error_m": float(distance_error), "train_windows": len(split)}
+
+
+def batch_bps_cost(root: Path, cache_dir: Path, workers: int, seed: int, batches: int = 20) -> dict:
+    """Paper settings (the defaults): cache build seconds, and milliseconds per batch of 32 training windows
+    with and without the random-frame BPS (median of ``batches``; the same windows and draws for both)."""
+    seconds, _ = build_once(root, cache_dir, workers, settings={})
+    data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers)
+    data.setup("fit")
+    dataset = data.datasets["train"]
+    rng = np.random.default_rng(seed)
+    with_bps, without = [], []
+    geometry_bps = dataset.geometry.bps
+    for b in range(batches + 1):
+        items = [(int(i), int(d)) for i, d in zip(rng.integers(0, len(dataset), 32), rng.integers(0, 2 ** 40, 32))]
+        start = time.perf_counter()
+        dataset.__getitems__(items)
+        middle = time.perf_counter()
+        dataset.geometry.bps = lambda obj, scale, rot, centre: torch.zeros(len(obj), 1024, 3)  # noqa: B023
+        dataset.__getitems__(items)
+        end = time.perf_counter()
+        dataset.geometry.bps = geometry_bps
+        if b:  # the first batch builds the k-d trees
+            with_bps.append(middle - start)
+            without.append(end - middle)
+    return {"build_s": seconds, "batch_ms": 1e3 * statistics.median(with_bps),
+            "batch_without_bps_ms": 1e3 * statistics.median(without)}
 
 
 def shape_costs(windows: int, poses: int, workers: int, seed: int) -> list[dict]:
@@ -297,11 +331,17 @@ def main() -> None:
             experiment = {"surface_samples": args.compare_samples, "seconds": seconds}
             print(f"build with {args.compare_samples} surface samples: {seconds:.1f} s", flush=True)
         windows = reference["train_windows"]
+        paper = batch_bps_cost(root, work / "cache_paper", args.workers, args.seed)
+        print(f"paper settings: build {paper['build_s']:.1f} s; a batch of 32 {paper['batch_ms']:.0f} ms "
+              f"({paper['batch_without_bps_ms']:.0f} ms without the random-frame BPS)", flush=True)
         shapes = shape_costs(windows, args.shape_poses, args.workers, args.seed)
         reference_total = reference["s_per_window"] * windows
         phases = [line for line in logs[-1] if re.search(r"in \d+(\.\d+)? s", line)]
 
         rows = [
+            {"pipeline": "paper settings (random-frame BPS per batch, vertex targets): prepare_data",
+             "train_windows": windows, "seconds": paper["build_s"], "spread": "",
+             "ms_per_window": 1e3 * paper["build_s"] / windows, "speed_up": reference_total / paper["build_s"]},
             {"pipeline": "ours: HOIDataModule.prepare_data (all caches)", "train_windows": windows,
              "seconds": ours, "spread": (max(samples) - min(samples)) / ours, "ms_per_window": 1e3 * ours / windows,
              "speed_up": reference_total / ours},
@@ -356,7 +396,7 @@ def main() -> None:
                         "train_windows": windows, "pool_seconds": pool_s, "write_seconds": write_s},
             "ours": {"samples_s": samples, "median_s": ours, "phases": phases},
             "reference": {**reference, "extrapolated_s": reference_total}, "rows": rows, "goals": goals,
-            "profile": profile, "compared_samples": experiment, "accuracy": accuracy,
+            "profile": profile, "compared_samples": experiment, "accuracy": accuracy, "paper_settings": paper,
             "shape_costs": shapes,
         })
         print(f"\nwrote {path}")
