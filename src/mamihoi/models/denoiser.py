@@ -5,13 +5,21 @@ token per frame. Full (non-causal) self-attention with a key padding mask, fixed
 post-LayerNorm blocks. Paper sizes: 4 blocks, 4 heads x 256 (inner width 1024), width 512, feed-forward 512,
 dropout 0.1, input 696 -> 512, output 512 -> 220.
 
-Every block is called as ``block(tokens [B, N, D], token_mask [B, N] bool | None) -> [B, N, D]``, so adapters
-attached to ``backbone.blocks`` with forward hooks see the batch-first layout (``layout="btd"``) and the token
-mask as their second positional argument.
+The layers are those of the released backbone (lijiaman/chois_release manip/model/transformer_module.py,
+``MultiHeadAttention``, ``PositionwiseFeedForward``, ``DecoderLayer``): q/k/v/out projections with bias, ReLU
+feed-forward, token k at position row k + 1 of the sinusoid table (row 0 is the release's padding row), 2,628,096
+parameters per block at paper sizes. ``attention_bias=False``, ``activation="gelu"`` (paper Table 5) and
+``position_offset=0`` are offered.
+
+Every block is called as ``block(tokens [B, N, D], token_mask [B, N] bool | None, attn_residual=None) ->
+[B, N, D]``, so adapters attached to ``backbone.blocks`` with forward hooks see the batch-first layout
+(``layout="btd"``) and the token mask as their second positional argument. ``attn_residual`` is added after the
+attention sub-block, before the feed-forward: where the released MaMi-HOI adds KHA's control residual.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import torch
@@ -37,25 +45,33 @@ def _check_token_mask(mask: Tensor | None, tokens: Tensor) -> None:
 
 
 class SelfAttention(nn.Module):
-    """Multi-head self-attention; q/k/v/out projections without bias (as in the released backbone).
+    """Multi-head self-attention; q/k/v/out projections with bias by default, as in the released backbone.
+
+    Initialisation as the release: q/k/v weights normal with std sqrt(2 / (dim + dim_head)), the output weight
+    Xavier-normal, biases PyTorch's default.
 
     Args:
         dim: token width D.
         heads: number of heads.
         dim_head: width of one head (inner width = heads * dim_head).
         dropout: dropout on the attention weights (training only).
+        bias: biases on the four projections (False: the layout of checkpoints made before they were added).
     """
 
-    def __init__(self, dim: int, *, heads: int = 4, dim_head: int = 256, dropout: float = 0.1) -> None:
+    def __init__(self, dim: int, *, heads: int = 4, dim_head: int = 256, dropout: float = 0.1,
+                 bias: bool = True) -> None:
         super().__init__()
         inner = heads * dim_head
         self.heads = heads
         self.dim_head = dim_head
         self.dropout = dropout
-        self.to_q = nn.Linear(dim, inner, bias=False)
-        self.to_k = nn.Linear(dim, inner, bias=False)
-        self.to_v = nn.Linear(dim, inner, bias=False)
-        self.to_out = nn.Linear(inner, dim, bias=False)
+        self.to_q = nn.Linear(dim, inner, bias=bias)
+        self.to_k = nn.Linear(dim, inner, bias=bias)
+        self.to_v = nn.Linear(dim, inner, bias=bias)
+        self.to_out = nn.Linear(inner, dim, bias=bias)
+        for linear in (self.to_q, self.to_k, self.to_v):
+            nn.init.normal_(linear.weight, mean=0.0, std=math.sqrt(2.0 / (dim + dim_head)))
+        nn.init.xavier_normal_(self.to_out.weight)
 
     def forward(self, tokens: Tensor, token_mask: Tensor | None = None) -> Tensor:
         """tokens [B, N, D], token_mask [B, N] bool (True = attend to this key) -> [B, N, D]."""
@@ -76,14 +92,14 @@ class SelfAttention(nn.Module):
 class FeedForward(nn.Sequential):
     """Position-wise MLP: Linear(dim, hidden) -> activation -> Linear(hidden, dim), with biases."""
 
-    def __init__(self, dim: int, hidden_dim: int, *, activation: Activation = "gelu") -> None:
+    def __init__(self, dim: int, hidden_dim: int, *, activation: Activation = "relu") -> None:
         if activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
         super().__init__(nn.Linear(dim, hidden_dim), _ACTIVATIONS[activation](), nn.Linear(hidden_dim, dim))
 
 
 class TransformerBlock(nn.Module):
-    """Post-LN encoder block: ``x = LN(x + drop(attn(x)))``, then ``x = LN(x + drop(ff(x)))``."""
+    """Post-LN encoder block: ``h = LN(x + drop(attn(x))) [+ attn_residual]``, then ``LN(h + drop(ff(h)))``."""
 
     def __init__(
         self,
@@ -93,18 +109,30 @@ class TransformerBlock(nn.Module):
         dim_head: int = 256,
         ff_dim: int = 512,
         dropout: float = 0.1,
-        activation: Activation = "gelu",
+        activation: Activation = "relu",
+        attention_bias: bool = True,
     ) -> None:
         super().__init__()
-        self.attn = SelfAttention(dim, heads=heads, dim_head=dim_head, dropout=dropout)
+        self.attn = SelfAttention(dim, heads=heads, dim_head=dim_head, dropout=dropout, bias=attention_bias)
         self.attn_norm = nn.LayerNorm(dim)
         self.ff = FeedForward(dim, ff_dim, activation=activation)
         self.ff_norm = nn.LayerNorm(dim)
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, tokens: Tensor, token_mask: Tensor | None = None) -> Tensor:
-        """tokens [B, N, D], token_mask [B, N] bool | None -> [B, N, D]."""
+    def forward(self, tokens: Tensor, token_mask: Tensor | None = None,
+                attn_residual: Tensor | None = None) -> Tensor:
+        """tokens [B, N, D], token_mask [B, N] bool | None, attn_residual [B, N, D] | None -> [B, N, D].
+
+        ``attn_residual`` (e.g. KHA's control residual) is added to the attention sub-block's output, so the
+        feed-forward and its LayerNorm see it (DON738110198/MaMi-HOI
+        manip/model/control_GAPA_transformer_module.py, ``DecoderLayer.forward``).
+        """
         tokens = self.attn_norm(tokens + self.drop(self.attn(tokens, token_mask)))
+        if attn_residual is not None:
+            if attn_residual.shape != tokens.shape:
+                raise ValueError(f"attn_residual must have the tokens' shape {tuple(tokens.shape)}, "
+                                 f"got {tuple(attn_residual.shape)}")
+            tokens = tokens + attn_residual.to(tokens.dtype)
         return self.ff_norm(tokens + self.drop(self.ff(tokens)))
 
 
@@ -120,9 +148,11 @@ class TransformerBackbone(nn.Module):
         dim_head: width of one head.
         ff_dim: hidden width of the feed-forward MLP.
         dropout: dropout in attention and on the residual branches.
-        activation: feed-forward activation (the paper's Table 5 says GELU).
+        activation: feed-forward activation; ``"relu"`` as both releases (the paper's Table 5 says GELU).
+        attention_bias: biases on the attention projections (the release has them).
         prefix_tokens: number of conditioning tokens before the frame tokens.
         max_tokens: length of the position table (prefix + frames); longer inputs raise.
+        position_offset: token k gets sinusoid row k + position_offset (1 as the release, whose row 0 is padding).
     """
 
     def __init__(
@@ -136,9 +166,11 @@ class TransformerBackbone(nn.Module):
         dim_head: int = 256,
         ff_dim: int = 512,
         dropout: float = 0.1,
-        activation: Activation = "gelu",
+        activation: Activation = "relu",
+        attention_bias: bool = True,
         prefix_tokens: int = 1,
         max_tokens: int = 512,
+        position_offset: int = 1,
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -149,10 +181,13 @@ class TransformerBackbone(nn.Module):
         self.prefix_tokens = prefix_tokens
         self.input_proj = nn.Linear(in_dim, dim)
         # A buffer, not a (frozen) parameter: fixed values, rebuilt from the sizes, not in the state dict.
-        self.register_buffer("positions", sinusoidal_position_table(max_tokens, dim), persistent=False)
+        if position_offset < 0:
+            raise ValueError(f"position_offset must be >= 0, got {position_offset}")
+        table = sinusoidal_position_table(max_tokens + position_offset, dim)[position_offset:]
+        self.register_buffer("positions", table, persistent=False)
         self.blocks = nn.ModuleList(
             TransformerBlock(dim, heads=heads, dim_head=dim_head, ff_dim=ff_dim, dropout=dropout,
-                             activation=activation)
+                             activation=activation, attention_bias=attention_bias)
             for _ in range(depth)
         )
         self.output_proj = nn.Linear(dim, out_dim)
@@ -161,8 +196,10 @@ class TransformerBackbone(nn.Module):
     def max_tokens(self) -> int:
         return self.positions.shape[0]
 
-    def embed(self, frames: Tensor, prefix: Tensor) -> Tensor:
-        """frames [B, T, in_dim], prefix [B, P, D] -> tokens [B, P + T, D] with positions added."""
+    def embed(self, frames: Tensor, prefix: Tensor, projection: nn.Module | None = None) -> Tensor:
+        """frames [B, T, in_dim], prefix [B, P, D] -> tokens [B, P + T, D] with positions added.
+
+        ``projection`` replaces ``input_proj`` (KHA's own copy of it in the released layout)."""
         if frames.dim() != 3 or frames.shape[-1] != self.in_dim:
             raise ValueError(f"frames must have shape [B, T, {self.in_dim}], got {tuple(frames.shape)}")
         expected = (frames.shape[0], self.prefix_tokens, self.dim)
@@ -174,7 +211,8 @@ class TransformerBackbone(nn.Module):
                 f"{frames.shape[1]} frames + {self.prefix_tokens} prefix tokens exceed max_tokens={self.max_tokens}; "
                 "build the backbone with a larger max_tokens"
             )
-        tokens = torch.cat([prefix.to(frames.dtype), self.input_proj(frames)], dim=1)
+        projected = (self.input_proj if projection is None else projection)(frames)
+        tokens = torch.cat([prefix.to(projected.dtype), projected], dim=1)
         return tokens + self.positions[:length].to(tokens.dtype)
 
     def token_mask(self, frame_mask: Tensor | None) -> Tensor | None:

@@ -2,10 +2,13 @@
 
 Per frame the backbone reads ``[x_t (220) | BPS code (256) | masked condition (220) | condition mask (220)?]``;
 one prefix token ``time_encoder(t) + text_proj(clip)`` precedes the frames. KHA (a trainable copy of the blocks,
-fed the per-frame hint = masked condition [| mask]) adds one zero-initialised residual after every block; GAPA
-refines the frame tokens after the last block, before the output head, from one geometry token
-(``gapa_tokens="global"``: the BPS code projected to ``gapa_geometry_dim``, the paper's mode) or one token per
-basis point (``"dense"``). The network predicts x0.
+fed the per-frame hint = masked condition [| mask]) gives one zero-initialised residual per block, added inside
+the block after attention (``kha_injection="attention"``, the release) or after the block (``"block"``, what
+hooks on a foreign DiT do). As in the release, KHA's copy has its own input projection (``kha_input_proj``) and
+its time token carries the waypoint embedding (``waypoint_time_fusion``, paper Sec. 3.3). GAPA refines the frame
+tokens after the last block, before the output head, from one geometry token (``gapa_tokens="global"``: the BPS
+code projected to ``gapa_geometry_dim``, the paper's mode) or one token per basis point (``"dense"``). The
+network predicts x0.
 
 ``model(x_t [B,T,220], timesteps [B] long, conditions) -> x0_hat [B,T,220]`` with the ``conditions`` keys of the
 batch contract (``cond``, ``cond_mask``, ``bps``, ``bps_centre``, ``text_embedding``, ``mask``).
@@ -13,6 +16,7 @@ batch contract (``cond``, ``cond_mask``, ``bps``, ``bps_centre``, ``text_embeddi
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from typing import Any, Literal
 
@@ -26,6 +30,8 @@ from mamihoi.models.denoiser import Activation, TransformerBackbone
 __all__ = ["PAPER_VARIANTS", "MaMiHOI"]
 
 GapaTokens = Literal["global", "dense"]
+KhaInjection = Literal["attention", "block"]
+TimeFusion = Literal["none", "first", "mean"]
 
 #: Switches of the paper's configurations (Table 3 ablations, Table 7 costs) plus the dense-geometry mode.
 PAPER_VARIANTS: dict[str, dict[str, Any]] = {
@@ -36,7 +42,9 @@ PAPER_VARIANTS: dict[str, dict[str, Any]] = {
     "dense": {"use_kha": True, "use_gapa": True, "gapa_tokens": "dense"},
 }
 
-_ADAPTER_PREFIXES = ("kha.", "gapa.", "bps_to_geometry.", "dense_geometry.")
+_ADAPTER_PREFIXES = ("kha.", "kha_input_proj.", "gapa.", "bps_to_geometry.", "dense_geometry.")
+#: hyperparameters that leave every weight shape unchanged, so a state dict cannot reveal them
+SHAPELESS_HPARAMS = ("activation", "heads", "dim_head", "dropout", "position_offset")
 
 
 class MaMiHOI(nn.Module):
@@ -54,7 +62,9 @@ class MaMiHOI(nn.Module):
         dim_head: width of one attention head (256).
         ff_dim: feed-forward hidden width (512).
         dropout: backbone dropout (0.1).
-        activation: feed-forward activation ("gelu", paper Table 5; "relu" offered).
+        activation: feed-forward activation ("relu" as both releases; "gelu" as the paper's Table 5).
+        attention_bias: biases on the attention projections (as the release).
+        position_offset: token k reads sinusoid row k + offset (1 as the release).
         time_sinusoid_dim: width of the sinusoidal timestep code (64).
         time_hidden_dim: hidden width of the timestep MLP (256).
         max_frames: longest window the position table covers.
@@ -62,6 +72,12 @@ class MaMiHOI(nn.Module):
         use_kha: compose the Kinematic Harmony Adapter.
         kha_hint_hidden: hidden width of KHA's hint MLP (None: ``dim``).
         kha_scale: KHA conditioning scale.
+        kha_injection: where KHA's residual l enters main block l: "attention" (after the attention sub-block,
+            before the feed-forward, as the release) or "block" (after the block, as hooks do).
+        kha_input_proj: KHA's copy gets its own input projection (a copy of the backbone's, as the release's
+            deep-copied decoder); False feeds the copy the backbone's projected tokens.
+        waypoint_time_fusion: add the hint embedding to the time token of KHA's copy (paper Sec. 3.3): "first"
+            (frame 0's embedding, as the release), "mean" (mean over valid frames) or "none".
         use_gapa: compose the Geometry-Aware Proximity Adapter.
         gapa_tokens: "global" (one token: the BPS code projected, the paper's mode) or "dense" (one token per
             basis point, needs ``bps_centre`` and ``bps_basis``).
@@ -92,7 +108,9 @@ class MaMiHOI(nn.Module):
         dim_head: int = 256,
         ff_dim: int = 512,
         dropout: float = 0.1,
-        activation: Activation = "gelu",
+        activation: Activation = "relu",
+        attention_bias: bool = True,
+        position_offset: int = 1,
         time_sinusoid_dim: int = 64,
         time_hidden_dim: int = 256,
         max_frames: int = 511,
@@ -100,6 +118,9 @@ class MaMiHOI(nn.Module):
         use_kha: bool = True,
         kha_hint_hidden: int | None = None,
         kha_scale: float = 1.0,
+        kha_injection: KhaInjection = "attention",
+        kha_input_proj: bool = True,
+        waypoint_time_fusion: TimeFusion = "first",
         use_gapa: bool = True,
         gapa_tokens: GapaTokens = "global",
         gapa_geometry_dim: int = 512,
@@ -116,11 +137,16 @@ class MaMiHOI(nn.Module):
         super().__init__()
         if gapa_tokens not in ("global", "dense"):
             raise ValueError(f"gapa_tokens must be 'global' or 'dense', got {gapa_tokens!r}")
+        if kha_injection not in ("attention", "block"):
+            raise ValueError(f"kha_injection must be 'attention' or 'block', got {kha_injection!r}")
+        if waypoint_time_fusion not in ("none", "first", "mean"):
+            raise ValueError(f"waypoint_time_fusion must be 'none', 'first' or 'mean', got {waypoint_time_fusion!r}")
         self._hparams = {key: value for key, value in locals().items()
                          if key not in {"self", "__class__", "bps_basis"}}
         self.feature_dim, self.text_dim, self.bps_points = feature_dim, text_dim, bps_points
         self.cond_mask_input = cond_mask_input
         self.use_kha, self.use_gapa, self.gapa_tokens = use_kha, use_gapa, gapa_tokens
+        self.kha_injection, self.waypoint_time_fusion = kha_injection, waypoint_time_fusion
         self.hint_dim = feature_dim * (2 if cond_mask_input else 1)
 
         self.time_encoder = TimestepEncoder(dim, sinusoid_dim=time_sinusoid_dim, hidden_dim=time_hidden_dim)
@@ -128,13 +154,17 @@ class MaMiHOI(nn.Module):
         self.bps_encoder = BPSEncoder(bps_points, hidden_dim=bps_hidden, out_dim=bps_code_dim)
         self.backbone = TransformerBackbone(
             feature_dim + bps_code_dim + self.hint_dim, feature_dim, dim=dim, depth=depth, heads=heads,
-            dim_head=dim_head, ff_dim=ff_dim, dropout=dropout, activation=activation, prefix_tokens=1,
-            max_tokens=max_frames + 1,
+            dim_head=dim_head, ff_dim=ff_dim, dropout=dropout, activation=activation,
+            attention_bias=attention_bias, prefix_tokens=1, max_tokens=max_frames + 1,
+            position_offset=position_offset,
         )
         self.kha: KHA | None = None
+        self.kha_input_proj: nn.Linear | None = None
         if use_kha:
             self.kha = KHA.from_blocks(self.backbone.blocks, hint_dim=self.hint_dim, hint_hidden=kha_hint_hidden,
                                        dim=dim, scale=kha_scale)
+            if kha_input_proj:
+                self.kha_input_proj = copy.deepcopy(self.backbone.input_proj)
         self.gapa: GAPA | None = None
         self.bps_to_geometry: nn.Linear | None = None
         self.dense_geometry: DenseGeometryEncoder | None = None
@@ -171,6 +201,7 @@ class MaMiHOI(nn.Module):
         baseline: MaMiHOI | Mapping[str, Tensor],
         *,
         freeze_backbone: bool = False,
+        baseline_hparams: Mapping[str, Any] | None = None,
         **overrides: Any,
     ) -> MaMiHOI:
         """Build an adapter model (default: the full one) from a trained baseline, ControlNet style.
@@ -180,21 +211,31 @@ class MaMiHOI(nn.Module):
 
         Args:
             baseline: a ``MaMiHOI`` without adapters, or its ``state_dict`` (then ``overrides`` must give the sizes
-                it was built with when they differ from the defaults).
+                it was built with when they differ from the defaults, or ``baseline_hparams`` holds them).
             freeze_backbone: freeze every parameter outside the adapters (KHA, GAPA and GAPA's geometry tokens).
+            baseline_hparams: the baseline's constructor arguments (its ``hparams``, as a checkpoint stores them),
+                for a state-dict baseline: they are the defaults of the new model's settings and are checked.
             overrides: constructor arguments; default ``use_kha=True, use_gapa=True``, sizes from the baseline.
+
+        Raises:
+            ValueError: when a hyperparameter that keeps every weight shape (:data:`SHAPELESS_HPARAMS`:
+                activation, heads and head width, dropout, position offset) differs from the baseline's.
+                Without ``baseline_hparams`` a state dict cannot be checked for these.
         """
         if isinstance(baseline, MaMiHOI):
             if baseline.use_kha or baseline.use_gapa:
                 raise ValueError("from_baseline expects a model without adapters (use_kha=False, use_gapa=False), "
                                  f"got use_kha={baseline.use_kha}, use_gapa={baseline.use_gapa}")
-            settings = {**baseline.hparams, "use_kha": True, "use_gapa": True, **overrides}
+            stored: dict[str, Any] | None = baseline.hparams
             state = baseline.state_dict()
         elif isinstance(baseline, Mapping):
-            settings = {"use_kha": True, "use_gapa": True, **overrides}
+            stored = None if baseline_hparams is None else dict(baseline_hparams)
             state = dict(baseline)
         else:
             raise TypeError(f"baseline must be a MaMiHOI or a state dict, got {type(baseline).__name__}")
+        settings = {**(stored or {}), "use_kha": True, "use_gapa": True, **overrides}
+        if stored is not None:
+            _check_shapeless(stored, settings)
         stray = sorted(key for key in state if key.startswith(_ADAPTER_PREFIXES))
         if stray:
             raise ValueError(f"from_baseline: the baseline state dict holds adapter weights {stray[:4]}...")
@@ -209,10 +250,16 @@ class MaMiHOI(nn.Module):
         if model.kha is not None:
             for copy_block, block in zip(model.kha.blocks, model.backbone.blocks):
                 copy_block.load_state_dict(block.state_dict(), strict=True)
+        if model.kha_input_proj is not None:
+            model.kha_input_proj.load_state_dict(model.backbone.input_proj.state_dict(), strict=True)
         if freeze_backbone:
-            keep = [module for module in (model.bps_to_geometry, model.dense_geometry) if module is not None]
-            freeze_base(model, keep=keep)
+            freeze_base(model, keep=model.adapter_modules())
         return model
+
+    def adapter_modules(self) -> list[nn.Module]:
+        """Trainable modules of the adapters that are not KHA/GAPA themselves (kept by ``freeze_base``)."""
+        modules = (self.kha_input_proj, self.bps_to_geometry, self.dense_geometry)
+        return [module for module in modules if module is not None]
 
     # -- forward ---------------------------------------------------------------------------------------------
     def hint(self, conditions: Mapping[str, Tensor]) -> Tensor:
@@ -233,6 +280,36 @@ class MaMiHOI(nn.Module):
         hint = self.hint(conditions)
         frames = torch.cat([x_t, code[:, None].expand(-1, x_t.shape[1], -1).to(x_t.dtype), hint], dim=-1)
         return frames, hint, code
+
+    def waypoint_time_embedding(self, hint: Tensor, frame_mask: Tensor | None) -> Tensor:
+        """Waypoint embedding fused into KHA's time token: [B, T, hint_dim] -> [B, 1, dim] (zeros for "none")."""
+        if self.kha is None:
+            raise RuntimeError("waypoint_time_embedding: this model has no KHA (use_kha=False)")
+        if self.waypoint_time_fusion == "first":
+            return self.kha.hint_encoder(hint[:, :1])
+        embedding = self.kha.hint_encoder(hint)
+        if self.waypoint_time_fusion == "none":
+            return embedding.new_zeros(hint.shape[0], 1, embedding.shape[-1])
+        weight = (torch.ones(hint.shape[:2], device=hint.device) if frame_mask is None else frame_mask.float())
+        weight = (weight / weight.sum(dim=1, keepdim=True).clamp_min(1.0)).to(embedding.dtype)
+        return torch.einsum("bt,btd->bd", weight, embedding)[:, None]
+
+    def kha_residuals(self, frames: Tensor, prefix: Tensor, hint: Tensor, tokens: Tensor,
+                      token_mask: Tensor | None, frame_mask: Tensor | None) -> list[Tensor] | None:
+        """KHA's per-block residuals [B, 1 + T, dim] (None without KHA), from its standalone ``kha(...)`` API.
+
+        The copy's input: its own projection of ``frames`` (``kha_input_proj``) or the backbone's ``tokens``, with
+        the time token plus the fused waypoint embedding as its prefix; the hint embedding on every frame."""
+        if self.kha is None:
+            return None
+        if self.kha_input_proj is None and self.waypoint_time_fusion == "none":
+            copy_input = tokens
+        else:
+            copy_prefix = prefix
+            if self.waypoint_time_fusion != "none":
+                copy_prefix = prefix + self.waypoint_time_embedding(hint, frame_mask).to(prefix.dtype)
+            copy_input = self.backbone.embed(frames, copy_prefix, projection=self.kha_input_proj)
+        return self.kha(copy_input, hint, token_mask, prefix_tokens=1)
 
     def geometry_tokens(self, conditions: Mapping[str, Tensor], code: Tensor) -> Tensor:
         """GAPA's keys/values: [B, 1, geometry_dim] (global) or [B, bps_points, geometry_dim] (dense)."""
@@ -256,13 +333,16 @@ class MaMiHOI(nn.Module):
         """
         self._check(x_t, timesteps, conditions)
         frames, hint, code = self.frame_inputs(x_t, conditions)
-        tokens = self.backbone.embed(frames, self.prefix_token(timesteps, conditions["text_embedding"]))
+        prefix = self.prefix_token(timesteps, conditions["text_embedding"])
+        tokens = self.backbone.embed(frames, prefix)
         token_mask = self.backbone.token_mask(conditions.get("mask"))
-        residuals = self.kha(tokens, hint, token_mask, prefix_tokens=1) if self.kha is not None else None
+        residuals = self.kha_residuals(frames, prefix, hint, tokens, token_mask, conditions.get("mask"))
+        in_layer = self.kha_injection == "attention"
         for index, block in enumerate(self.backbone.blocks):
-            tokens = block(tokens, token_mask)
-            if residuals is not None:
-                tokens = tokens + residuals[index]
+            residual = None if residuals is None else residuals[index]
+            tokens = block(tokens, token_mask, attn_residual=residual if in_layer else None)
+            if residual is not None and not in_layer:
+                tokens = tokens + residual
         motion = tokens[:, 1:]
         if self.gapa is not None:
             motion = self.gapa(motion, self.geometry_tokens(conditions, code))
@@ -315,6 +395,7 @@ class MaMiHOI(nn.Module):
             "text_proj": count(self.text_proj),
             "bps_encoder": count(self.bps_encoder),
             "kha.blocks": count(self.kha.blocks) if self.kha is not None else 0,
+            "kha_input_proj": count(self.kha_input_proj),
             "kha.hint_encoder": count(self.kha.hint_encoder) if self.kha is not None else 0,
             "kha.zero_linears": count(self.kha.zero_linears) if self.kha is not None else 0,
             "gapa": count(self.gapa),
@@ -326,6 +407,19 @@ class MaMiHOI(nn.Module):
             raise RuntimeError(f"parameter_counts: components sum to {sum(counts.values())}, model has {total}")
         counts["total"] = total
         return counts
+
+
+def _check_shapeless(stored: Mapping[str, Any], settings: Mapping[str, Any]) -> None:
+    """Refuse settings that differ from the baseline's in a hyperparameter no weight shape reveals."""
+    import inspect
+
+    defaults = {name: p.default for name, p in inspect.signature(MaMiHOI.__init__).parameters.items()}
+    for key in SHAPELESS_HPARAMS:
+        old, new = stored.get(key, defaults[key]), settings.get(key, defaults[key])
+        if old != new:
+            raise ValueError(f"from_baseline: {key}={new!r} but the baseline was trained with {key}={old!r}; weight "
+                             f"shapes cannot show this, so the loaded backbone would compute something else: pass "
+                             f"{key}={old!r}")
 
 
 def _default_basis(num_points: int) -> Tensor:
