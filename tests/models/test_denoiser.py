@@ -7,6 +7,8 @@ import math
 import pytest
 import torch
 
+from _release_sizes import decoder, decoder_layer, linear
+
 from mamihoi.models.denoiser import SelfAttention, TransformerBackbone, TransformerBlock
 
 
@@ -52,15 +54,62 @@ def test_block_is_post_layernorm() -> None:
 
 
 def test_released_backbone_sizes() -> None:
+    """Counts of the released layers (lijiaman/chois_release manip/model/transformer_module.py, derived in
+    _release_sizes.py from the layer definitions): 2,628,096 per block, q/k/v/fc with bias, ReLU feed-forward."""
     block = TransformerBlock(512, heads=4, dim_head=256, ff_dim=512)
-    assert count(block) == 2_624_512
-    assert count(block.attn) == 4 * 512 * 1024 and all(lin.bias is None for lin in
-                                                       (block.attn.to_q, block.attn.to_k, block.attn.to_v,
-                                                        block.attn.to_out))
-    backbone = TransformerBackbone(696, 220, depth=1)
-    assert count(backbone.input_proj) == 356_864
-    assert count(backbone.output_proj) == 112_860
+    assert count(block) == decoder_layer() == 2_628_096
+    assert all(lin.bias is not None for lin in (block.attn.to_q, block.attn.to_k, block.attn.to_v, block.attn.to_out))
+    assert isinstance(block.ff[1], torch.nn.ReLU)
+    backbone = TransformerBackbone(696, 220)
+    sizes = decoder()
+    assert count(backbone.input_proj) == sizes["start_conv"] == 356_864
+    assert count(backbone.blocks) == sizes["layers"] == 10_512_384
+    assert count(backbone.output_proj) == linear(512, 220)
     assert "positions" not in backbone.state_dict()  # a buffer rebuilt from the sizes
+    # the switch back to the bias-free layout of older checkpoints
+    plain = TransformerBlock(512, attention_bias=False, activation="gelu")
+    assert count(block) - count(plain) == 3 * 1024 + 512 and isinstance(plain.ff[1], torch.nn.GELU)
+
+
+def test_attention_init_follows_the_release() -> None:
+    """C transformer_module.py MultiHeadAttention: w_q/w_k/w_v ~ N(0, 2 / (d_model + d_k)), fc Xavier normal."""
+    torch.manual_seed(0)
+    attn = SelfAttention(512, heads=4, dim_head=256)
+    for linear_layer in (attn.to_q, attn.to_k, attn.to_v):
+        assert linear_layer.weight.std().item() == pytest.approx(math.sqrt(2 / (512 + 256)), rel=0.02)
+    assert attn.to_out.weight.std().item() == pytest.approx(math.sqrt(2 / (1024 + 512)), rel=0.02)
+
+
+def test_positions_are_the_release_rows_from_one() -> None:
+    """C transformer_module.py get_sinusoid_encoding_table + Decoder.forward: token k reads row k + 1 of
+    table[p, j] = sin/cos(p / 10000 ** (2 * (j // 2) / d)) (even j sin, odd j cos), row 0 being padding."""
+    dim, length = 12, 9
+    backbone = TransformerBackbone(3, 3, dim=dim, depth=1, heads=2, dim_head=4, ff_dim=8, max_tokens=length)
+    expected = torch.empty(length, dim, dtype=torch.float64)
+    for k in range(length):
+        for j in range(dim):
+            angle = (k + 1) / 10000 ** (2 * (j // 2) / dim)
+            expected[k, j] = math.sin(angle) if j % 2 == 0 else math.cos(angle)
+    assert torch.allclose(backbone.positions.double(), expected, atol=1e-6)
+    zero = TransformerBackbone(3, 3, dim=dim, depth=1, heads=2, dim_head=4, ff_dim=8, max_tokens=length,
+                               position_offset=0)
+    assert torch.allclose(zero.positions[1:], backbone.positions[:-1])
+
+
+def test_attn_residual_enters_before_the_feed_forward() -> None:
+    """M control_GAPA_transformer_module.py DecoderLayer.forward: out = pos_ffn(self_attn(x) + control), with
+    self_attn = LN(x + fc(attention)) and pos_ffn(y) = LN(y + w_2 relu(w_1 y))."""
+    torch.manual_seed(0)
+    block = TransformerBlock(12, heads=2, dim_head=4, ff_dim=9).eval()
+    x, residual = torch.randn(2, 5, 12), torch.randn(2, 5, 12)
+    y = torch.nn.functional.layer_norm(x + block.attn(x), (12,), block.attn_norm.weight, block.attn_norm.bias)
+    y = y + residual
+    ff = block.ff[2](torch.relu(block.ff[0](y)))
+    expected = torch.nn.functional.layer_norm(y + ff, (12,), block.ff_norm.weight, block.ff_norm.bias)
+    assert torch.allclose(block(x, None, attn_residual=residual), expected, atol=1e-6)
+    assert not torch.allclose(block(x) + residual, expected, atol=1e-3)  # not the same as after the block
+    with pytest.raises(ValueError, match="attn_residual must have"):
+        block(x, None, attn_residual=residual[:, :3])
 
 
 def test_padded_frames_do_not_reach_valid_outputs() -> None:

@@ -7,19 +7,28 @@ import copy
 import pytest
 import torch
 from _model_fixtures import TINY, make_inputs, tiny_basis
+from _release_sizes import decoder, linear, release_components
 
 from mamihoi.adapters import GAPA, KHA
 from mamihoi.models import PAPER_VARIANTS, MaMiHOI
 
-# Exact counts at the paper's sizes; the README's table explains every difference to the release
-# (release: baseline 13,160,156; full 27,797,493).
-PINNED = {
-    "baseline": 13_083_356,
-    "no_kha": 15_362_549,
-    "no_gapa": 25_007_836,
-    "full": 27_287_029,
-    "dense": 27_355_381,
+# The release's counts, derived from its layer definitions (_release_sizes.py): baseline 13,160,156, full
+# 27,797,493. The one remaining difference is itemised: the sinusoid position table (122 x 512) is a frozen
+# nn.Embedding in the release, counted by parameters(); ours is a non-persistent buffer (fixed values, nothing to
+# train or store). The release's KHA copy deep-copies the whole decoder, so it has its own table too.
+RELEASE = release_components(full=True)
+POSITION_TABLE = decoder()["position_vec"]
+_BASE = ("backbone", "output", "time_mlp", "text_proj", "bps_encoder")
+_KHA = ("kha_copy", "hint_mlp", "zero_linears")
+_GAPA = ("gapa", "bps_proj")
+RELEASE_TOTALS = {
+    "baseline": sum(RELEASE[k] for k in _BASE),
+    "no_kha": sum(RELEASE[k] for k in _BASE + _GAPA),
+    "no_gapa": sum(RELEASE[k] for k in _BASE + _KHA),
+    "full": sum(RELEASE.values()),
 }
+TABLES = {"baseline": 1, "no_kha": 1, "no_gapa": 2, "full": 2}
+DENSE_ENCODER = linear(9, 256) + linear(256, 256) + linear(256, 512)  # DenseGeometryEncoder (ours, no release)
 
 
 def _build(variant: str, **kw) -> MaMiHOI:
@@ -28,28 +37,31 @@ def _build(variant: str, **kw) -> MaMiHOI:
     return MaMiHOI.paper(variant, **kw)
 
 
-@pytest.mark.parametrize("variant", sorted(PINNED))
-def test_paper_parameter_counts_are_pinned(variant: str) -> None:
+def test_release_totals_are_the_published_ones() -> None:
+    assert RELEASE_TOTALS["baseline"] == 13_160_156 and RELEASE_TOTALS["full"] == 27_797_493
+
+
+@pytest.mark.parametrize("variant", sorted(TABLES))
+def test_paper_parameter_counts_equal_the_release_but_the_position_tables(variant: str) -> None:
     counts = _build(variant).parameter_counts()
-    assert counts["total"] == PINNED[variant]
-    # module by module against the release (REFERENCE.md section 6)
-    assert counts["backbone.blocks"] == 4 * 2_624_512
-    assert counts["backbone.input_proj"] == 356_864
-    assert (counts["output_proj"], counts["time_encoder"], counts["text_proj"], counts["bps_encoder"]) == (
-        112_860, 148_224, 262_656, 1_704_704)
+    assert counts["total"] == RELEASE_TOTALS[variant] - TABLES[variant] * POSITION_TABLE
+    layers = decoder()
+    assert counts["backbone.blocks"] == layers["layers"]
+    assert counts["backbone.input_proj"] == layers["start_conv"]
+    assert (counts["output_proj"], counts["time_encoder"], counts["text_proj"], counts["bps_encoder"]) == tuple(
+        RELEASE[k] for k in ("output", "time_mlp", "text_proj", "bps_encoder"))
     if PAPER_VARIANTS[variant]["use_kha"]:
-        assert (counts["kha.blocks"], counts["kha.hint_encoder"], counts["kha.zero_linears"]) == (
-            4 * 2_624_512, 375_808, 1_050_624)
+        assert counts["kha.blocks"] + counts["kha_input_proj"] == RELEASE["kha_copy"] - POSITION_TABLE
+        assert (counts["kha.hint_encoder"], counts["kha.zero_linears"]) == (RELEASE["hint_mlp"],
+                                                                            RELEASE["zero_linears"])
     if PAPER_VARIANTS[variant]["use_gapa"]:
-        assert counts["gapa"] == 2_147_609
-    if variant in ("no_kha", "full"):
-        assert counts["bps_to_geometry"] == 131_584
+        assert (counts["gapa"], counts["bps_to_geometry"]) == (RELEASE["gapa"], RELEASE["bps_proj"])
 
 
-def test_release_differences_add_up() -> None:
-    position_table, kha_input_proj = 150 * 512, 356_864
-    assert PINNED["baseline"] + position_table == 13_160_156
-    assert PINNED["full"] + 2 * position_table + kha_input_proj == 27_797_493
+def test_dense_count() -> None:
+    counts = _build("dense").parameter_counts()
+    expected = RELEASE_TOTALS["full"] - 2 * POSITION_TABLE - RELEASE["bps_proj"] + DENSE_ENCODER
+    assert counts["total"] == expected and counts["dense_geometry"] == DENSE_ENCODER
 
 
 def test_cond_mask_input_widens_input_and_hint() -> None:
@@ -86,7 +98,7 @@ def test_from_baseline_state_dict_and_freezing() -> None:
     baseline = MaMiHOI.paper("baseline", **TINY)
     model = MaMiHOI.from_baseline(baseline.state_dict(), freeze_backbone=True, **TINY)
     trainable = {name.split(".")[0] for name, p in model.named_parameters() if p.requires_grad}
-    assert trainable == {"kha", "gapa", "bps_to_geometry"}
+    assert trainable == {"kha", "kha_input_proj", "gapa", "bps_to_geometry"}
     assert not any(p.requires_grad for p in model.backbone.parameters())
     with pytest.raises(KeyError, match="missing"):
         MaMiHOI.from_baseline(baseline.state_dict(), **{**TINY, "depth": 3})
@@ -109,7 +121,9 @@ def _randomise_adapter_outputs(model: MaMiHOI, seed: int = 1) -> None:
 @pytest.mark.parametrize("tokens", ["global", "dense"])
 def test_hooked_baseline_equals_own_forward(tokens: str) -> None:
     torch.manual_seed(0)
-    full = MaMiHOI(**TINY, gapa_tokens=tokens, bps_basis=tiny_basis()).eval()
+    # hooks add KHA's residual after each block and feed the copy the backbone's input tokens
+    full = MaMiHOI(**TINY, gapa_tokens=tokens, bps_basis=tiny_basis(), kha_injection="block",
+                   kha_input_proj=False, waypoint_time_fusion="none").eval()
     _randomise_adapter_outputs(full)
     baseline = MaMiHOI.paper("baseline", **TINY).eval()
     backbone_state = {k: v for k, v in full.state_dict().items()
