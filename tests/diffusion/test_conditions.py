@@ -44,6 +44,7 @@ def test_null_conditions_drop_every_sample() -> None:
     batch, _ = make_batch(2, 6)
     out = null_conditions(condition_keys(batch), ["geometry"])
     assert torch.equal(out["bps"], torch.zeros_like(batch["bps"]))
+    assert torch.equal(out["bps_centre"], torch.zeros_like(batch["bps_centre"]))  # dense GAPA tokens read it
     assert torch.equal(out["text_embedding"], batch["text_embedding"])
     with pytest.raises(ValueError, match="unknown condition group"):
         null_conditions(condition_keys(batch), ["objects"])
@@ -62,3 +63,23 @@ def test_sample_dropout_probabilities() -> None:
     with pytest.raises(ValueError, match="must be in"):
         sample_dropout(4, {"text": 1.5})
     assert set(CONDITION_GROUPS) == {"text", "geometry", "waypoints"}
+
+
+def test_the_unconditional_branch_of_a_dense_model_sees_no_object() -> None:
+    """Dense GAPA tokens are built from bps and bps_centre: with the geometry group dropped, two different
+    objects (offsets and centres) give exactly the same prediction."""
+    from mamihoi.models import MaMiHOI
+
+    torch.manual_seed(0)
+    model = MaMiHOI(dim=16, depth=1, heads=2, dim_head=8, ff_dim=16, bps_points=64, bps_hidden=16, bps_code_dim=8,
+                    gapa_geometry_dim=16, gapa_heads=2, gapa_dim_head=8, gapa_psi_hidden=8, dense_hidden_dim=8,
+                    gapa_tokens="dense", bps_basis=torch.randn(64, 3)).eval()
+    with torch.no_grad():
+        model.gapa.to_out.weight.normal_()  # let GAPA act
+    batch, _ = make_batch(2, 6)
+    other = dict(batch, bps=batch["bps"].flip(0) + 0.1, bps_centre=batch["bps_centre"] + 1.0)
+    x_t, t = torch.randn(2, 6, 220), torch.tensor([5, 500])
+    one = model(x_t, t, null_conditions(condition_keys(batch), ["geometry"]))
+    two = model(x_t, t, null_conditions(condition_keys(other), ["geometry"]))
+    assert torch.equal(one, two)
+    assert not torch.allclose(model(x_t, t, condition_keys(batch)), model(x_t, t, condition_keys(other)))

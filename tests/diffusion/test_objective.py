@@ -7,7 +7,7 @@ import torch
 
 from _diffusion_toys import RecordingModel, TinyDenoiser, make_batch
 from mamihoi.body.rotations import axis_angle_to_matrix
-from mamihoi.data.representation import CONTACTS, JOINT_POS, OBJ_COM, OBJ_ROT
+from mamihoi.data.representation import CONTACTS, JOINT_POS, JOINT_ROT6D, OBJ_COM, OBJ_ROT
 from mamihoi.diffusion.objective import DiffusionObjective
 
 
@@ -48,11 +48,39 @@ def shifted(batch, rep, channels: slice, delta: torch.Tensor) -> torch.Tensor:
 
 
 def test_fk_term_of_a_shifted_root_is_the_shift() -> None:
-    """Moving the predicted root by d moves every FK joint by d: the FK L1 is |d| summed / 3."""
+    """Moving the predicted root by d moves every FK joint by d: each group's mean is sum|d| / 3, and the term
+    is hand mean + foot mean (DON738110198/MaMi-HOI transformer_control_GAPA_motion_cond_diffusion.py, p_losses:
+    fk_loss = fk_hand_loss + fk_foot_loss), so 2 sum|d| / 3."""
     batch, rep = make_batch(2, 6)
     prediction = shifted(batch, rep, slice(JOINT_POS.start, JOINT_POS.start + 3), torch.tensor([0.1, 0.0, -0.05]))
     out = run(DiffusionObjective(contact_weight=0, object_points_weight=0), constant_model(prediction), batch, rep)
-    assert out.terms["fk"].item() == pytest.approx(0.15 / 3, rel=1e-4)
+    assert out.terms["fk"].item() == pytest.approx(2 * 0.15 / 3, rel=1e-4)
+
+
+def test_fk_term_is_the_sum_of_the_hand_and_foot_means() -> None:
+    """Turn the left wrist's (joint 20) global rotation by R: only its child, the left middle finger (22), moves,
+    by (R G - G) o_22 (FK: p_22 = p_20 + G_20 o_22). The release's reduction (p_losses: L1 times the padding
+    mask, mean over T x 4 joints x 3 per sample, then the batch mean; hand + foot) gives, on full windows,
+    mean_{b,t} sum_xyz |delta_22| / 12 + 0. The former 8-joint mean would give half of it."""
+    batch, rep = make_batch(2, 6, seed=3)
+    metric = rep.denormalize(batch["motion"])
+    rot6d = metric[..., JOINT_ROT6D].reshape(2, 6, 22, 6)
+    rows = torch.stack([rot6d[..., 20, :3], rot6d[..., 20, 3:]], dim=-2)  # [B,T,2,3]: the first two rows of G
+    third = torch.cross(rows[..., 0, :], rows[..., 1, :], dim=-1)
+    g20 = torch.cat([rows, third[..., None, :]], dim=-2)
+    turn = axis_angle_to_matrix(torch.tensor([0.0, 0.4, 0.3]))
+    turned = turn @ g20
+    metric_pred = metric.clone()
+    block = metric_pred[..., JOINT_ROT6D].reshape(2, 6, 22, 6).clone()
+    block[..., 20, :] = turned[..., :2, :].reshape(2, 6, 6)
+    metric_pred[..., JOINT_ROT6D] = block.reshape(2, 6, 132)
+    offset = batch["rest_offsets"][:, None, 22, :, None]  # [B,1,3,1]
+    delta = ((turned - g20) @ offset).squeeze(-1)  # [B,T,3]
+    expected = (delta.abs().sum(-1) / 12).mean()
+    out = run(DiffusionObjective(contact_weight=0, object_points_weight=0),
+              constant_model(rep.normalize(metric_pred)), batch, rep)
+    assert out.terms["fk"].item() == pytest.approx(expected.item(), rel=1e-4)
+    assert out.total.item() == pytest.approx(out.terms["simple"].item() + 0.5 * expected.item(), rel=1e-4)
 
 
 def test_fk_term_ignores_non_root_joint_positions() -> None:

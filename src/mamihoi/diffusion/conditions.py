@@ -4,6 +4,8 @@ The denoiser's forward contract is ``model(x_t [B,T,220], timesteps [B] long, co
 with ``conditions`` a mapping holding (some of) :data:`CONDITION_KEYS`. For classifier-free guidance the
 conditions are grouped; *dropping* a group for a sample sets that sample's tensors of the group to zero
 (``False`` for boolean masks), which is also what the unconditional branch sees at sampling time.
+The geometry group is everything that describes the object: the BPS offsets and the object centre that dense
+GAPA tokens read (``bps_centre``), so the unconditional branch sees no object at all.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from torch import Tensor
 CONDITION_KEYS: tuple[str, ...] = ("cond", "cond_mask", "bps", "bps_centre", "text_embedding", "mask")
 CONDITION_GROUPS: dict[str, tuple[str, ...]] = {
     "text": ("text_embedding",),
-    "geometry": ("bps",),
+    "geometry": ("bps", "bps_centre"),
     "waypoints": ("cond", "cond_mask"),
 }
 

@@ -6,7 +6,9 @@ Every term is a mean absolute error over the valid frames V = {(b, t): mask[b, t
 
 - ``simple``     = mean over V x 220 channels of |x0_hat - x0|                        (normalised units)
 - ``contact``    = mean over V x 4 of |x0_hat[216:220] - x0[216:220]|                 (labels)
-- ``fk``         = mean over V x 8 joints x 3 of |FK(x0_hat)_j - J_j|, j in 20-23 and 7, 8, 10, 11 (metres);
+- ``fk``         = sum over the joint groups G (hands 20-23, feet 7, 8, 10, 11) of the mean over V x G x 3 of
+  |FK(x0_hat)_j - J_j| (metres): hand mean + foot mean, as the release (DON738110198/MaMi-HOI
+  manip/model/transformer_control_GAPA_motion_cond_diffusion.py, ``p_losses``: ``fk_hand_loss + fk_foot_loss``);
   FK(x0_hat): the 22 predicted 6D global rotations -> matrices (Gram-Schmidt) -> local rotations ->
   forward kinematics with the batch's ``rest_offsets``, rooted at the predicted (denormalised) root joint;
   J: the target's denormalised joint positions.
@@ -15,7 +17,9 @@ Every term is a mean absolute error over the valid frames V = {(b, t): mask[b, t
   (not orthonormalised) 9 predicted rotation channels, c_hat the denormalised predicted COM.
 
 ``total = simple + contact_weight * contact + fk_weight * fk + object_points_weight * object_points``
-(defaults 1 / 0.5 / 1 as in the paper's reference code). A term whose weight is 0 is not computed.
+(defaults 1 / 0.5 / 1 as the release's training script). A term whose weight is 0 is not computed.
+The release averages over all T frames of a window with padded frames multiplied by 0; ours over the valid
+frames. The two agree on full windows (the release trains on full windows only).
 Classifier-free guidance training drops condition groups per sample (see :mod:`mamihoi.diffusion.conditions`).
 """
 
@@ -37,6 +41,8 @@ from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS, add_noise, make_trai
 Denoiser = Callable[[Tensor, Tensor, Mapping[str, Tensor]], Tensor]
 Denormalize = Callable[[Tensor], Tensor]
 FK_JOINTS: tuple[int, ...] = HAND_JOINTS + FOOT_JOINTS
+#: the FK term's joint groups: one mean per group, summed (the release's hand + foot)
+FK_JOINT_GROUPS: tuple[tuple[int, ...], ...] = (tuple(HAND_JOINTS), tuple(FOOT_JOINTS))
 
 
 @dataclass
@@ -93,17 +99,20 @@ def fk_l1(
     rest_offsets: Tensor,
     mask: Tensor,
     *,
-    joints: Sequence[int] = FK_JOINTS,
+    joints: Sequence[int] | None = None,
+    groups: Sequence[Sequence[int]] = FK_JOINT_GROUPS,
 ) -> Tensor:
-    """FK joint L1 in metres on ``joints`` over valid frames (see the module docstring).
+    """FK joint L1 in metres over valid frames: the sum over ``groups`` of each group's mean (module docstring).
 
     ``x0_hat_metric``, ``x0_metric``: [B,T,220] denormalised; ``rest_offsets``: [B,24,3]; ``mask``: [B,T].
+    ``joints`` (one group, its mean) replaces ``groups`` when given.
     """
     b, _ = valid_frames(mask)
     pred = fk_joints(x0_hat_metric[mask], rest_offsets[b])
     target = x0_metric[mask][:, JOINT_POS].reshape(-1, NUM_JOINTS, 3)
-    index = list(joints)
-    return (pred[:, index] - target[:, index]).abs().mean()
+    error = (pred - target).abs()  # [N, 24, 3]
+    chosen = [list(joints)] if joints is not None else [list(group) for group in groups]
+    return torch.stack([error[:, index].mean() for index in chosen]).sum()
 
 
 def object_points_world(x_metric: Tensor, object_points: Tensor, obj_rot_ref: Tensor) -> Tensor:
@@ -148,9 +157,10 @@ class DiffusionObjective(nn.Module):
     Args:
         num_train_timesteps: diffusion steps T of the cosine schedule.
         contact_weight: weight of the contact-label L1 (0 disables it).
-        fk_weight: weight of the FK hand/foot joint L1 in metres (0 disables it).
+        fk_weight: weight of the FK term, hand mean + foot mean of the joint L1 in metres (0 disables it).
         object_points_weight: weight of the object-point L1 in metres (0 disables it).
-        fk_joint_indices: joints compared by the FK loss (default hands 20-23 and feet 7, 8, 10, 11).
+        fk_joint_indices: one joint group for the FK term, replacing ``fk_joint_groups``.
+        fk_joint_groups: the FK term's groups, one mean each, summed (default hands 20-23, feet 7, 8, 10, 11).
         text_dropout: per-sample probability of dropping the text condition (classifier-free guidance).
         geometry_dropout: per-sample probability of dropping the BPS geometry.
         waypoint_dropout: per-sample probability of dropping the waypoints (``cond`` and ``cond_mask``).
@@ -163,7 +173,8 @@ class DiffusionObjective(nn.Module):
         contact_weight: float = 1.0,
         fk_weight: float = 0.5,
         object_points_weight: float = 1.0,
-        fk_joint_indices: Sequence[int] = FK_JOINTS,
+        fk_joint_indices: Sequence[int] | None = None,
+        fk_joint_groups: Sequence[Sequence[int]] = FK_JOINT_GROUPS,
         text_dropout: float = 0.0,
         geometry_dropout: float = 0.0,
         waypoint_dropout: float = 0.0,
@@ -173,15 +184,19 @@ class DiffusionObjective(nn.Module):
                         ("object_points_weight", object_points_weight)):
             if w < 0:
                 raise ValueError(f"{name} must be >= 0, got {w}")
-        bad = [j for j in fk_joint_indices if not 0 <= j < NUM_JOINTS]
-        if bad or not fk_joint_indices:
-            raise ValueError(f"fk_joint_indices must be a non-empty list of joints in [0, 24), got {fk_joint_indices}")
+        groups = [fk_joint_indices] if fk_joint_indices is not None else list(fk_joint_groups)
+        for group in groups:
+            if not group or any(not 0 <= j < NUM_JOINTS for j in group):
+                raise ValueError(f"FK joint groups must be non-empty lists of joints in [0, 24), got {groups}")
+        if not groups:
+            raise ValueError("fk_joint_groups must hold at least one group")
         self.num_train_timesteps = num_train_timesteps
         self.scheduler = make_train_scheduler(num_train_timesteps)
         self.contact_weight = float(contact_weight)
         self.fk_weight = float(fk_weight)
         self.object_points_weight = float(object_points_weight)
-        self.fk_joint_indices = tuple(int(j) for j in fk_joint_indices)
+        self.fk_joint_groups = tuple(tuple(int(j) for j in group) for group in groups)
+        self.fk_joint_indices = tuple(j for group in self.fk_joint_groups for j in group)
         self.dropout = {"text": float(text_dropout), "geometry": float(geometry_dropout),
                         "waypoints": float(waypoint_dropout)}
         for group, p in self.dropout.items():
@@ -258,7 +273,7 @@ class DiffusionObjective(nn.Module):
             pred_metric, target_metric = denormalize(x0_hat), denormalize(x0)
             if self.fk_weight > 0:
                 rest = _require(batch, "rest_offsets", (bsz, NUM_JOINTS, 3), "the FK loss")
-                terms["fk"] = fk_l1(pred_metric, target_metric, rest, mask, joints=self.fk_joint_indices)
+                terms["fk"] = fk_l1(pred_metric, target_metric, rest, mask, groups=self.fk_joint_groups)
                 total = total + self.fk_weight * terms["fk"]
             if self.object_points_weight > 0:
                 points = _require(batch, "object_points", (bsz, None, 3), "the object-point loss")
