@@ -1,6 +1,6 @@
 """Diffusion: cosine schedule (x0 prediction) on diffusers schedulers, the training objective with its
 auxiliary losses and condition dropout, samplers (DDPM / DDIM / DPM-Solver++) with classifier-free guidance
-and inpainting, and reconstruction guidance.
+and inpainting, and reconstruction guidance (ours, and the release's).
 """
 
 from mamihoi.diffusion.conditions import (
@@ -17,6 +17,7 @@ from mamihoi.diffusion.guidance import (
     ReconstructionGuidance,
 )
 from mamihoi.diffusion.objective import DiffusionLoss, DiffusionObjective
+from mamihoi.diffusion.release_guidance import ReleaseReconstructionGuidance
 from mamihoi.diffusion.samplers import DEFAULT_STEPS, DiffusionSampler, guided_x0, sample
 from mamihoi.diffusion.schedule import (
     NUM_TRAIN_TIMESTEPS,
@@ -38,6 +39,7 @@ __all__ = [
     "HandObjectContactGuidance",
     "ObjectAboveFloorGuidance",
     "ReconstructionGuidance",
+    "ReleaseReconstructionGuidance",
     "conditions_from_batch",
     "drop_conditions",
     "guided_x0",

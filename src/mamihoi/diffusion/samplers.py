@@ -10,7 +10,8 @@ At every step, with x_t the current sample at timestep t:
    condition groups zeroed (one batched forward of size 2B); w = 1 is plain conditional sampling (one forward);
 3. clamp x0 to [-1, 1] on the clamped channels (default: the min-max normalised COM and joint positions);
 4. in the last ``guidance_last_k`` steps, each reconstruction-guidance callable maps x0 -> x0
-   (see :mod:`mamihoi.diffusion.guidance`);
+   (see :mod:`mamihoi.diffusion.guidance`), or (x0, t) -> x0 when its ``timestep_aware`` is True (the
+   release's guidance, :mod:`mamihoi.diffusion.release_guidance`);
 5. known entries of x0 are set to their values; the scheduler steps x_t -> x_{t-1} from x0.
 
 The result is the last step's x0 (which each scheduler's last update returns, up to rounding), so its known
@@ -145,7 +146,8 @@ def sample(
         cfg_groups: condition groups dropped in the unconditional branch (``"text"``, ``"geometry"``,
             ``"waypoints"``); default all groups. Pass ``DiffusionObjective.cfg_groups`` to drop exactly the
             groups trained with dropout.
-        guidance: reconstruction-guidance callables ``x0 -> x0`` applied in the last ``guidance_last_k`` steps.
+        guidance: reconstruction-guidance callables ``x0 -> x0`` (``(x0, t) -> x0`` when ``fn.timestep_aware``)
+            applied in the last ``guidance_last_k`` steps.
         known, known_mask: ``[B,T,D]`` values and bool mask of entries to inpaint (both or neither).
         generator: random source (initial noise, ancestral noise, inpainting noise): same seed, same sample.
         clamp: clamp x0 to [-1, 1] on ``clamp_channels`` (None = all channels, as the reference code) each step.
@@ -203,7 +205,7 @@ def sample(
             x0 = torch.where(clamp_mask, x0.clamp(-1.0, 1.0), x0)
         if guidance and i >= len(timesteps) - guidance_last_k:
             for fn in guidance:
-                x0 = fn(x0).detach()
+                x0 = (fn(x0, t) if getattr(fn, "timestep_aware", False) else fn(x0)).detach()
         if known is not None:
             x0 = torch.where(known_mask, known, x0)
         x = scheduler.step(x0, t, x, **step_kwargs).prev_sample
