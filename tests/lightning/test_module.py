@@ -132,13 +132,46 @@ def test_finetune_adapters_from_a_baseline(lt_root, tmp_path) -> None:
     _trainer(tmp_path / "full", max_steps=3, limit_val_batches=0, callbacks=[]).fit(full, dm)
     base_state = baseline.denoiser.state_dict()
     for key, value in full.denoiser.state_dict().items():
-        if key.startswith(("kha.", "gapa.", "bps_to_geometry.")):
+        if key.startswith(("kha.", "kha_input_proj.", "gapa.", "bps_to_geometry.")):
             continue
         assert torch.equal(value, base_state[key]), f"{key} changed although the backbone is frozen"
     assert not any(p.requires_grad for n, p in full.denoiser.named_parameters() if n.startswith("backbone."))
     changed = [k for k, v in full.denoiser.state_dict().items() if k in initial_adapters
                and not torch.equal(v, initial_adapters[k])]
     assert any(k.startswith("kha.zero_linears") for k in changed)
+
+
+def test_release_guidance_reaches_the_sampler(fitted, monkeypatch) -> None:
+    from mamihoi.diffusion import ReleaseReconstructionGuidance
+
+    module, dm, _, _ = fitted
+    seen = {}
+    monkeypatch.setattr(DiffusionSampler, "__call__", lambda self, model, conditions, shape, **k:
+                        seen.update(k) or torch.zeros(shape))
+    module.hparams.release_guidance = True
+    try:
+        module.sample(next(iter(dm.test_dataloader())), FAST, guided=True)
+        assert [type(g) for g in seen["guidance"]] == [ReleaseReconstructionGuidance]
+        seen.clear()
+        module.sample(next(iter(dm.test_dataloader())), FAST, guided=False)
+        assert "guidance" not in seen
+    finally:
+        module.hparams.release_guidance = False
+
+
+def test_init_from_baseline_refuses_a_different_activation(lt_root, tmp_path) -> None:
+    """The checkpoint stores the baseline's hyperparameters; a GELU adapter model on a ReLU baseline would load
+    (same shapes) and compute something else, so fit refuses it."""
+    dm = datamodule(lt_root)
+    baseline = _module("baseline", sample_every_n_epochs=0)
+    checkpoint = tmp_path / "baseline.ckpt"
+    _trainer(tmp_path / "base", max_steps=1, limit_val_batches=0, callbacks=[]).fit(baseline, dm)
+    torch.save({"state_dict": baseline.state_dict(), "hyper_parameters": dict(baseline.hparams),
+                "mamihoi": {"normalisation": baseline.normalisation.to_dict()}}, checkpoint)
+    full = HOIDiffusionModule(tiny_denoiser("full", activation="gelu"), sample_every_n_epochs=0,
+                              init_from_baseline=str(checkpoint))
+    with pytest.raises(ValueError, match="activation='gelu' but the baseline was trained with activation='relu'"):
+        _trainer(tmp_path / "full", max_steps=1, limit_val_batches=0, callbacks=[]).fit(full, dm)
 
 
 def test_bad_arguments_and_mismatched_data_are_named(lt_root) -> None:

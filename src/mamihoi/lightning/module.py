@@ -29,7 +29,9 @@ from torch import Tensor, nn
 
 from mamihoi.data.batch import HOIMotion
 from mamihoi.data.representation import MinMaxStats, Representation
-from mamihoi.diffusion import DiffusionObjective, DiffusionSampler, conditions_from_batch
+from mamihoi.diffusion import (
+    DiffusionObjective, DiffusionSampler, ReleaseReconstructionGuidance, conditions_from_batch,
+)
 from mamihoi.lightning._support import (
     CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
     as_sampler, check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, to_plain_config,
@@ -60,6 +62,9 @@ class HOIDiffusionModule(L.LightningModule):
             condition is only an input, as in the paper).
         guidance: reconstruction guidance used in test and predict (``"hand_contact"``, ``"feet_on_floor"``,
             ``"object_above_floor"``), applied in the sampler's last ``guidance_last_k`` steps.
+        release_guidance: also apply the released reconstruction guidance in test and predict
+            (:class:`~mamihoi.diffusion.ReleaseReconstructionGuidance`: its update, its 0 < t < 10 window and weights;
+            use it with the 1000-step DDPM test sampler to reproduce the paper's sampling).
         guidance_step_size: gradient step of the guidance on x0 (normalised units).
         guidance_iterations: gradient steps per guided sampling step.
         sample_every_n_epochs: sample and score validation windows every this many epochs (0: never).
@@ -71,7 +76,9 @@ class HOIDiffusionModule(L.LightningModule):
         waypoint_frames: frames of the xy waypoints (Txy); linked to ``data.waypoint_frames`` by the CLI.
         init_from_baseline: checkpoint of a trained baseline (no adapters) to start from: its weights load into
             every non-adapter module, the adapters start at their identity initialisation
-            (``MaMiHOI.from_baseline``); used by ``fit`` only (a resumed fit restores its own checkpoint).
+            (``MaMiHOI.from_baseline``, which refuses a baseline whose stored hyperparameters differ in one that no
+            weight shape shows, e.g. the activation); used by ``fit`` only (a resumed fit restores its own
+            checkpoint).
         train_only_adapters: freeze every denoiser parameter outside the adapters (KHA, GAPA, geometry tokens).
         optimizer: optimiser factory (``params -> Optimizer``); default Adam, lr 2e-4.
         lr_scheduler: learning-rate scheduler factory (``optimizer -> scheduler``), stepped every step.
@@ -93,6 +100,7 @@ class HOIDiffusionModule(L.LightningModule):
         predict_sampler: DiffusionSampler | None = None,
         inpaint_conditions: bool = False,
         guidance: list[GuidanceName] | None = None,
+        release_guidance: bool = False,
         guidance_step_size: float = 0.02,
         guidance_iterations: int = 1,
         sample_every_n_epochs: int = 5,
@@ -218,7 +226,8 @@ class HOIDiffusionModule(L.LightningModule):
         if not isinstance(self.denoiser, MaMiHOI):
             raise TypeError(f"init_from_baseline needs a MaMiHOI denoiser, got {type(self.denoiser).__name__}")
         state, stats = read_baseline_checkpoint(path)
-        built = MaMiHOI.from_baseline(state, **self.denoiser.hparams)
+        built = MaMiHOI.from_baseline(state, baseline_hparams=_stored_denoiser_hparams(path),
+                                      **self.denoiser.hparams)
         self.denoiser.load_state_dict(built.state_dict(), strict=True)
         if stats is not None:
             self.set_normalisation(stats)  # the baseline's weights belong to its statistics
@@ -227,8 +236,8 @@ class HOIDiffusionModule(L.LightningModule):
     def _freeze_non_adapters(self) -> None:
         from mamihoi.adapters import freeze_base
 
-        keep = [m for m in (getattr(self.denoiser, "bps_to_geometry", None),
-                            getattr(self.denoiser, "dense_geometry", None)) if m is not None]
+        adapter_modules = getattr(self.denoiser, "adapter_modules", None)
+        keep = adapter_modules() if callable(adapter_modules) else []
         frozen = freeze_base(self.denoiser, keep=keep)
         trainable = sum(p.numel() for p in self.denoiser.parameters() if p.requires_grad)
         if trainable == 0:
@@ -321,6 +330,7 @@ class HOIDiffusionModule(L.LightningModule):
         meta["cond"] = self.representation.denormalize(batch["cond"]).cpu() * batch["cond_mask"].cpu()
         return {"prediction": prediction, "target": target, "sample": x0.cpu(), "batch": meta,
                 "sampler": {**self.predict_sampler.options, "guidance": list(self.guidance),
+                            "release_guidance": bool(self.hparams.get("release_guidance", False)),
                             "inpaint_conditions": bool(self.hparams.inpaint_conditions)},
                 "seed": self._seed("predict", batch_idx)}
 
@@ -340,6 +350,9 @@ class HOIDiffusionModule(L.LightningModule):
             options["guidance"] = build_guidance(self.guidance, batch, self.representation.denormalize,
                                                  step_size=self.hparams.guidance_step_size,
                                                  iterations=self.hparams.guidance_iterations)
+        if guided and self.hparams.get("release_guidance", False):
+            options["guidance"] = options.get("guidance", []) + [ReleaseReconstructionGuidance.from_batch(
+                batch, self.representation.denormalize, num_train_timesteps=self.objective.num_train_timesteps)]
         if self.hparams.inpaint_conditions:
             options["known"], options["known_mask"] = batch["cond"], batch["cond_mask"]
         generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
@@ -401,3 +414,10 @@ class HOIDiffusionModule(L.LightningModule):
         if "normalisation" in extra:
             self.set_normalisation(MinMaxStats.from_dict(extra["normalisation"]))
 
+
+def _stored_denoiser_hparams(path: str) -> dict[str, Any] | None:
+    """The denoiser's constructor arguments stored in a HOIDiffusionModule checkpoint (None for a bare state dict)."""
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    config = payload.get("hyper_parameters", {}).get("denoiser") if isinstance(payload, dict) else None
+    init_args = config.get("init_args") if isinstance(config, dict) else None
+    return dict(init_args) if isinstance(init_args, dict) else None
