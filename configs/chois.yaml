@@ -38,6 +38,9 @@ model:
     init_args:
       use_kha: false
       use_gapa: false
+      # the released layers (paper Table 5 says GELU; both releases use ReLU)
+      activation: relu
+      attention_bias: true
   contact_weight: 1.0
   fk_weight: 0.5
   object_points_weight: 1.0
@@ -57,6 +60,7 @@ model:
       steps: 1000
   sample_every_n_epochs: 5
   val_sample_batches: 1
+  release_guidance: false       # true: the released reconstruction guidance at test/predict (paper sampling)
 data:
   root: data/FullBodyManipulation
   window: 120

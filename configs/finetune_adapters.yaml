@@ -41,6 +41,12 @@ model:
       use_kha: true
       use_gapa: true
       gapa_tokens: global
+      # the released layers (paper Table 5 says GELU; both releases use ReLU)
+      activation: relu
+      attention_bias: true
+      kha_injection: attention     # KHA residual inside each layer, after attention (the release)
+      kha_input_proj: true         # KHA's copy has its own input projection (the release's deep copy)
+      waypoint_time_fusion: first  # frame 0's waypoint embedding on the copy's time token (paper Sec. 3.3)
   init_from_baseline: outputs/chois/checkpoints/last.ckpt
   train_only_adapters: true
   contact_weight: 1.0
@@ -62,6 +68,7 @@ model:
       steps: 1000
   sample_every_n_epochs: 5
   val_sample_batches: 1
+  release_guidance: false       # true: the released reconstruction guidance at test/predict (paper sampling)
 data:
   root: data/FullBodyManipulation
   window: 120
