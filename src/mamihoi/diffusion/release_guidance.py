@@ -95,8 +95,8 @@ class ReleaseReconstructionGuidance:
         if mask is not None and (mask.dtype != torch.bool or mask.ndim != 2 or mask.shape[0] != batch):
             raise ValueError(f"mask must be a [{batch},T] bool tensor, got {mask.dtype} {list(mask.shape)}")
         self.denormalize = denormalize
-        self.rest_offsets, self.object_points, self.obj_rot_ref, self.mask = rest_offsets, object_points, \
-            obj_rot_ref, mask
+        self.rest_offsets, self.object_points = rest_offsets, object_points
+        self.obj_rot_ref, self.mask = obj_rot_ref, mask
         self.variance = posterior_variance(num_train_timesteps)
         self.scale, self.hoi_weight, self.feet_weight = float(scale), float(hoi_weight), float(feet_weight)
         self.active, self.clamp = active, clamp
@@ -107,7 +107,8 @@ class ReleaseReconstructionGuidance:
         missing = [k for k in ("rest_offsets", "object_points", "obj_rot_ref", "mask")
                    if not isinstance(batch.get(k), Tensor)]
         if missing:
-            raise KeyError(f"ReleaseReconstructionGuidance needs batch tensors {missing}; the batch has {sorted(batch)}")
+            raise KeyError(f"ReleaseReconstructionGuidance needs batch tensors {missing}; "
+                           f"the batch has {sorted(batch)}")
         return cls(denormalize, batch["rest_offsets"], batch["object_points"], batch["obj_rot_ref"],
                    mask=batch["mask"], **kwargs)  # type: ignore[arg-type]
 
