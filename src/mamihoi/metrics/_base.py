@@ -3,6 +3,9 @@
 A metric returns, for each output key, the mean over sequences of a per-sequence value (the reference code's
 averaging). A sequence where a value is undefined (e.g. no waypoint frame inside its length) is left out of
 that key's mean; a key with no contributing sequence at all reports 0.
+
+Output dtype: ``compute()`` returns each value in the dtype of the prediction's ``joints`` (promoted over
+updates: float64 motions give float64 values); torch's default dtype before any update. The totals are float64 whatever the inputs.
 """
 
 from __future__ import annotations
@@ -33,12 +36,20 @@ class SequenceMeanMetric(Metric):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        self.value_dtype: torch.dtype | None = None
         n = len(self.output_names)
         self.add_state("total", torch.zeros(n, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", torch.zeros(n, dtype=torch.float64), dist_reduce_fx="sum")
 
-    def _accumulate(self, values: dict[str, Tensor | tuple[Tensor, Tensor]]) -> None:
-        """Add per-sequence values ``{key: value [B]}`` or ``{key: (value [B], valid [B] bool)}``."""
+    def reset(self) -> None:
+        super().reset()
+        self.value_dtype = None
+
+    def _accumulate(self, values: dict[str, Tensor | tuple[Tensor, Tensor]], *, like: Tensor) -> None:
+        """Add per-sequence values ``{key: value [B]}`` or ``{key: (value [B], valid [B] bool)}`` (e.g. a
+        :class:`~mamihoi.metrics.functional.MaskedValue`); ``like`` is an input whose dtype the outputs keep."""
+        dtype = like.dtype if like.is_floating_point() else torch.get_default_dtype()
+        self.value_dtype = dtype if self.value_dtype is None else torch.promote_types(self.value_dtype, dtype)
         totals = torch.zeros_like(self.total)
         counts = torch.zeros_like(self.count)
         for key, item in values.items():
@@ -57,5 +68,5 @@ class SequenceMeanMetric(Metric):
     def compute(self) -> dict[str, Tensor]:
         units = torch.tensor(self.output_units, dtype=torch.float64, device=self.total.device)
         mean = torch.where(self.count > 0, self.total / self.count.clamp(min=1), torch.zeros_like(self.total))
-        values = (mean * units).to(torch.get_default_dtype())
+        values = (mean * units).to(self.value_dtype or torch.get_default_dtype())
         return {name: values[i] for i, name in enumerate(self.output_names)}

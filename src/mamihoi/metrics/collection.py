@@ -10,9 +10,8 @@ from torchmetrics import MetricCollection
 from mamihoi.data.batch import HOIMotion
 from mamihoi.metrics._inputs import ContactDefinition, ObjectGeometry
 from mamihoi.metrics.condition import ConditionMatching
-from mamihoi.metrics.contact import ContactAveraging, HandObjectInteraction
-from mamihoi.metrics.feet import FootQuality
-from mamihoi.metrics.functional.feet import FLOOR_QUANTILE
+from mamihoi.metrics.contact import ContactAveraging, HandDistanceDefinition, HandObjectInteraction
+from mamihoi.metrics.feet import FootHeightDefinition, FootQuality
 from mamihoi.metrics.functional.geometry import NearestBackend
 from mamihoi.metrics.functional.penetration import PenetrationReduction
 from mamihoi.metrics.penetration import HandPenetration
@@ -27,9 +26,11 @@ COLUMNS: tuple[str, ...] = (
 class HOIMetrics(MetricCollection):
     """The paper's metric suite as one torchmetrics collection (DDP-synchronised, padding-safe).
 
-    ``update(prediction, target, objects=None)`` takes decoded :class:`~mamihoi.data.batch.HOIMotion` batches
-    (same frame, same mask); ``compute()`` returns the columns of :data:`COLUMNS` in that order, in the paper's
-    units (cm for positions, heights, sliding and penetration).
+    ``update(prediction, target, objects=None, body_vertices=None)`` takes decoded
+    :class:`~mamihoi.data.batch.HOIMotion` batches (same frame, same mask) and, optionally, the prediction's
+    body vertices ``[B, T, N, 3]`` (read only by ``dhand_definition="reference"``); ``compute()`` returns the
+    columns of :data:`COLUMNS` in that order, in the paper's units (cm for positions, heights, sliding and
+    penetration), in the dtype of the prediction's joints.
 
     Args:
         objects: object geometry (an ``ObjectLibrary``) used by the contact and penetration metrics; may instead
@@ -41,8 +42,14 @@ class HOIMetrics(MetricCollection):
             matrix multiplies on GPUs), ``"kdtree"`` or ``"brute"``.
         penetration_reduction: ``"paper"`` (sum over hand points per frame) or ``"reference"`` (mean).
         released_rotation_bug: reproduce the released code's ``R (p - c)`` world-to-rest mapping in P_hand.
-        floor_height: floor z in metres for Hfeet / FS, or ``None`` to estimate it per sequence.
-        floor_quantile: quantile of static toe heights used as the estimated floor.
+        floor_height: the floor's z in metres when known (FS and Hfeet measured from it), or ``None``: FS from
+            the floor estimated per sequence (the released code's DBSCAN over static toe heights), Hfeet from
+            the ground plane z = 0.
+        floor_quantile: ``None`` (the DBSCAN floor) or a quantile of the static toe heights as the floor.
+        foot_height_definition: ``"paper"`` (mean toe height above the ground plane) or ``"reference"`` (the
+            released code's estimated floor height), see :class:`FootQuality`.
+        dhand_definition: ``"hand"`` (closest hand point) or ``"reference"`` (the MaMi-HOI release's minimum
+            over all body vertices, sequences with a value > 0), see :class:`HandObjectInteraction`.
         waypoint_frames: frames of the xy waypoints (Txy).
         prefix, postfix: added to every output key (e.g. ``prefix="test/"``).
         **metric_kwargs: torchmetrics ``Metric`` options passed to every member (``sync_on_compute``, ...).
@@ -59,7 +66,9 @@ class HOIMetrics(MetricCollection):
         penetration_reduction: PenetrationReduction = "paper",
         released_rotation_bug: bool = False,
         floor_height: float | None = None,
-        floor_quantile: float = FLOOR_QUANTILE,
+        floor_quantile: float | None = None,
+        foot_height_definition: FootHeightDefinition = "paper",
+        dhand_definition: HandDistanceDefinition = "hand",
         waypoint_frames: tuple[int, ...] = (29, 59, 89),
         prefix: str | None = None,
         postfix: str | None = None,
@@ -67,13 +76,17 @@ class HOIMetrics(MetricCollection):
     ) -> None:
         members = {
             "condition": ConditionMatching(waypoint_frames=waypoint_frames, **metric_kwargs),
-            "feet": FootQuality(floor_height=floor_height, floor_quantile=floor_quantile, **metric_kwargs),
+            "feet": FootQuality(
+                floor_height=floor_height, floor_quantile=floor_quantile,
+                foot_height_definition=foot_height_definition, **metric_kwargs,
+            ),
             "interaction": HandObjectInteraction(
                 objects,
                 contact_definition=contact_definition,
                 contact_threshold=contact_threshold,
                 contact_averaging=contact_averaging,
                 nearest_backend=nearest_backend,
+                dhand_definition=dhand_definition,
                 **metric_kwargs,
             ),
             "penetration": HandPenetration(
@@ -87,27 +100,41 @@ class HOIMetrics(MetricCollection):
     @classmethod
     def reference_protocol(cls, objects: ObjectGeometry | None = None, **kwargs: Any) -> HOIMetrics:
         """The released code's protocol, to match published numbers: joint contact (22/23, 5 cm), per-sequence
-        averaging, mean penetration over hand points with the released rotation bug, estimated floor."""
+        averaging, mean penetration over hand points with the released rotation bug, estimated (DBSCAN) floor,
+        Hfeet as that floor's height, D_hand over all body vertices (pass ``body_vertices`` to ``update``)."""
         options: dict[str, Any] = {
             "contact_definition": "reference",
             "contact_averaging": "sequence",
             "penetration_reduction": "reference",
             "released_rotation_bug": True,
             "floor_height": None,
+            "floor_quantile": None,
+            "foot_height_definition": "reference",
+            "dhand_definition": "reference",
         }
         options.update(kwargs)
         return cls(objects, **options)
 
-    def update(self, prediction: HOIMotion, target: HOIMotion, objects: ObjectGeometry | None = None) -> None:
-        """Add one decoded batch: predictions, their ground truth, optionally this batch's object geometry."""
-        kwargs = {} if objects is None else {"objects": objects}
-        super().update(prediction, target, **kwargs)
+    def update(
+        self,
+        prediction: HOIMotion,
+        target: HOIMotion,
+        objects: ObjectGeometry | None = None,
+        body_vertices: Tensor | None = None,
+    ) -> None:
+        """Add one decoded batch: predictions, their ground truth, optionally this batch's object geometry and
+        the prediction's body vertices ``[B, T, N, 3]`` (for ``dhand_definition="reference"``)."""
+        super().update(prediction, target, **_optional(objects=objects, body_vertices=body_vertices))
 
     def forward(
-        self, prediction: HOIMotion, target: HOIMotion, objects: ObjectGeometry | None = None
+        self,
+        prediction: HOIMotion,
+        target: HOIMotion,
+        objects: ObjectGeometry | None = None,
+        body_vertices: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Update with one batch and return that batch's values (columns in :data:`COLUMNS` order)."""
-        kwargs = {} if objects is None else {"objects": objects}
+        kwargs = _optional(objects=objects, body_vertices=body_vertices)
         return self._in_column_order(super().forward(prediction, target, **kwargs))
 
     def compute(self) -> dict[str, Tensor]:
@@ -136,3 +163,8 @@ class HOIMetrics(MetricCollection):
         for _, metric in self.items(keep_base=True):
             points.update(metric.body_points)
         return {self._set_name(k): points[k] for k in COLUMNS if k in points}
+
+
+def _optional(**kwargs: Any) -> dict[str, Any]:
+    """The keyword arguments that are not None (members whose ``update`` lacks one never receive it)."""
+    return {k: v for k, v in kwargs.items() if v is not None}

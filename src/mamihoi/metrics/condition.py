@@ -40,4 +40,4 @@ class ConditionMatching(SequenceMeanMetric):
         pred, gt, mask = prediction.object_com, target.object_com, prediction.mask
         start, end = object_start_end_error(pred, gt, mask, validate_args=False)
         txy = waypoint_xy_error(pred, gt, mask, frames=self.waypoint_frames, validate_args=False)
-        self._accumulate({"Ts_cm": start, "Te_cm": end, "Txy_cm": txy})
+        self._accumulate({"Ts_cm": start, "Te_cm": end, "Txy_cm": txy}, like=prediction.joints)

@@ -12,15 +12,16 @@ from mamihoi.metrics._base import SequenceMeanMetric
 from mamihoi.metrics._inputs import (
     ContactDefinition,
     ObjectGeometry,
-    centred_vertices,
     check_motion_pair,
     check_values,
+    hand_points,
     paired_hand_points,
     record_source,
     resolve_objects,
 )
 from mamihoi.metrics.functional._checks import check_finite
 from mamihoi.metrics.functional.contact import (
+    MIDDLE_FINGER_JOINTS,
     PAPER_CONTACT_THRESHOLD,
     REFERENCE_CONTACT_THRESHOLD,
     contact_counts,
@@ -40,6 +41,7 @@ from mamihoi.metrics.functional.task import (
 )
 
 ContactAveraging = Literal["sequence", "frame"]
+HandDistanceDefinition = Literal["hand", "reference"]
 _POOLED = ("tp", "fp", "fn", "pred", "frames")
 
 
@@ -55,6 +57,22 @@ class HandObjectInteraction(SequenceMeanMetric):
     ground-truth contact frames; sequences without any are left out) and ``TSR`` (heuristic task success, see
     :mod:`mamihoi.metrics.functional.task`).
 
+    D_hand has two definitions (``dhand_definition``):
+
+    - ``"hand"`` (default): on the ground-truth contact frames of ``contact_definition``, the distance of the
+      closest *hand* point (the contact definition's points) to the object's vertices, per sequence, averaged
+      over sequences that have such frames. It measures what its name says: the hands.
+    - ``"reference"``: the MaMi-HOI release (DON738110198/MaMi-HOI ``t2m_eval/evaluation_metrics.py``,
+      ``compute_metrics``): on the frames where a ground-truth middle-finger joint (22 / 23) is within 5 cm of
+      the ground-truth object's vertices, the minimum over *all* predicted body vertices (``body_vertices``
+      given to ``update``, e.g. the 10,475 SMPL-X vertices) of the distance to the nearest predicted object
+      vertex; averaged over the sequences whose value is > 0 (``train/trainer_control_GAPA_chois.py``). The
+      release reports mm; ``Dhand_cm`` x 10 compares with it. Without ``body_vertices`` the minimum runs over
+      the paper definition's hand points (SMPL-X hand vertices or proxies), which on contact frames is nearly
+      always where the body minimum lies; ``body_points["Dhand_cm"]`` says which. The whole-body minimum is
+      the weaker measure: any body part touching the object (a belly against a carried box) scores 0 while
+      the hands float.
+
     Args:
         objects: object geometry (an ``ObjectLibrary``); may instead be passed to ``update``.
         contact_definition: ``"paper"`` (hand points: SMPL-X vertices when the motion has them, else proxy
@@ -68,6 +86,7 @@ class HandObjectInteraction(SequenceMeanMetric):
         nearest_backend: exact nearest-vertex search: ``"auto"`` (k-d tree on the CPU, batched matrix
             multiplies on GPUs), ``"kdtree"`` or ``"brute"``.
         chunk_elements: pairwise distances held in memory at once (brute force).
+        dhand_definition: ``"hand"`` or ``"reference"`` (see above).
         **kwargs: torchmetrics ``Metric`` options.
     """
 
@@ -90,9 +109,14 @@ class HandObjectInteraction(SequenceMeanMetric):
         fps: float = FPS,
         nearest_backend: NearestBackend = "auto",
         chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+        dhand_definition: HandDistanceDefinition = "hand",
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
+        if dhand_definition not in ("hand", "reference"):
+            raise ValueError(f"dhand_definition: expected 'hand' or 'reference', got {dhand_definition!r}")
+        self.dhand_definition = dhand_definition
+        self.dhand_source: str | None = None
         if contact_definition not in ("paper", "reference"):
             raise ValueError(f"contact_definition: expected 'paper' or 'reference', got {contact_definition!r}")
         if contact_averaging not in ("sequence", "frame"):
@@ -119,19 +143,31 @@ class HandObjectInteraction(SequenceMeanMetric):
     def body_points(self) -> dict[str, str]:
         """Which body points each output was computed from (after the first update)."""
         points = f"hand points: {self.hand_points_source or 'not yet seen'}"
-        return {"Cprec": points, "Crec": points, "CF1": points, "Cpct": points, "Dhand_cm": points,
+        dhand = points
+        if self.dhand_definition == "reference":
+            dhand = f"minimum over {self.dhand_source or 'body points not yet seen'}"
+        return {"Cprec": points, "Crec": points, "CF1": points, "Cpct": points, "Dhand_cm": dhand,
                 "TSR": f"object centre of mass; {points}"}
 
     def reset(self) -> None:
         super().reset()
         self.hand_points_source = None
+        self.dhand_source = None
 
-    def update(self, prediction: HOIMotion, target: HOIMotion, objects: ObjectGeometry | None = None) -> None:
+    def update(
+        self,
+        prediction: HOIMotion,
+        target: HOIMotion,
+        objects: ObjectGeometry | None = None,
+        body_vertices: Tensor | None = None,
+    ) -> None:
         """Add a batch of decoded predictions and their ground truth.
 
         Args:
             prediction, target: :class:`HOIMotion` over the same batch (same mask and objects).
             objects: object geometry for this batch, overriding the one given at construction.
+            body_vertices: ``[B, T, N, 3]`` the prediction's body vertices, metres (only read by
+                ``dhand_definition="reference"``).
         """
         check_motion_pair(prediction, target)
         geometry = resolve_objects(self.objects, objects)
@@ -142,7 +178,8 @@ class HandObjectInteraction(SequenceMeanMetric):
         check_finite("prediction hand points", pred_points, prediction.mask)
         check_finite("target hand points", target_points, prediction.mask)
         self.hand_points_source = record_source(self.hand_points_source, source)
-        vertices, vertex_mask, _ = centred_vertices(geometry, prediction.object_index, pred_points)
+        vertices, vertex_mask = geometry.padded_vertices(prediction.object_index)
+        vertex_mask = vertex_mask.to(pred_points.device)
         mask = prediction.mask
 
         def distances(motion: HOIMotion, points: Tensor, max_distance: float | None) -> Tensor:
@@ -158,19 +195,46 @@ class HandObjectInteraction(SequenceMeanMetric):
         target_contact = contact_frames(target_distance, mask, self.contact_threshold)
         counts = contact_counts(pred_contact, target_contact, mask)
         precision, recall, f1 = precision_recall_f1(counts["tp"], counts["fp"], counts["fn"])
+        if self.dhand_definition == "hand":
+            dhand = hand_distance_on_contact(pred_distance, target_contact, mask)
+        else:
+            if self.contact_definition != "reference" or self.contact_threshold != REFERENCE_CONTACT_THRESHOLD:
+                fingers = target.joints[:, :, list(MIDDLE_FINGER_JOINTS), None, :]
+                finger_distance = distances(target, fingers, REFERENCE_CONTACT_THRESHOLD)
+                target_contact = contact_frames(finger_distance, mask, REFERENCE_CONTACT_THRESHOLD)
+            body, body_source = self._body_points(prediction, body_vertices)
+            self.dhand_source = record_source(self.dhand_source, body_source)
+            body_distance = distances(prediction, body[:, :, None], None)  # [B, T, 1]
+            dhand = hand_distance_on_contact(body_distance, target_contact, mask, drop_zero=True)
         self._accumulate(
             {
                 "Cprec": precision,
                 "Crec": recall,
                 "CF1": f1,
                 "Cpct": contact_percentage(pred_contact, mask),
-                "Dhand_cm": hand_distance_on_contact(pred_distance, target_contact, mask),
+                "Dhand_cm": dhand,
                 "TSR": task_success(
                     prediction.object_com, target.object_com, pred_distance, mask, **self.tsr_options
                 ),
-            }
+            },
+            like=prediction.joints,
         )
         self.pooled += torch.stack([counts[k].sum() for k in _POOLED]).to(self.pooled)
+
+    @staticmethod
+    def _body_points(prediction: HOIMotion, body_vertices: Tensor | None) -> tuple[Tensor, str]:
+        """The points of the reference D_hand, ``[B, T, N, 3]``, and their description."""
+        if body_vertices is None:
+            points, source = hand_points(prediction, "paper")
+            return points.flatten(2, 3), f"hand points: {source} (no body_vertices given)"
+        if not isinstance(body_vertices, Tensor) or not body_vertices.is_floating_point():
+            raise TypeError("body_vertices: expected a floating-point torch.Tensor [B, T, N, 3]")
+        want = (prediction.batch_size, prediction.num_frames)
+        if body_vertices.dim() != 4 or tuple(body_vertices.shape[:2]) != want or body_vertices.shape[-1] != 3:
+            raise ValueError(f"body_vertices: expected shape [{want[0]}, {want[1]}, N, 3], got "
+                             f"{list(body_vertices.shape)}")
+        check_finite("body_vertices", body_vertices, prediction.mask)
+        return body_vertices, "all body vertices (body_vertices)"
 
     def compute(self) -> dict[str, Tensor]:
         result = super().compute()

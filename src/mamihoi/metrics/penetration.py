@@ -114,4 +114,4 @@ class HandPenetration(SequenceMeanMetric):
         flat = points.reshape(batch, frames, -1, 3)
         sdf = hand_signed_distance(flat, prediction, geometry, released_rotation_bug=self.released_rotation_bug)
         depth = hand_penetration(sdf, prediction.mask, reduction=self.reduction, validate_args=False)
-        self._accumulate({"Phand_cm": depth})
+        self._accumulate({"Phand_cm": depth}, like=prediction.joints)

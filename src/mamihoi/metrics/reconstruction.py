@@ -41,5 +41,6 @@ class GroundTruthDifference(SequenceMeanMetric):
                 "Troot_cm": translation_error(pred.joints[:, :, 0], gt.joints[:, :, 0], mask, validate_args=False),
                 "Tobj_cm": translation_error(pred.object_com, gt.object_com, mask, validate_args=False),
                 "Oobj": rotation_error(pred.object_rot, gt.object_rot, mask, validate_args=False),
-            }
+            },
+            like=pred.joints,
         )

@@ -11,6 +11,7 @@ import torch
 from torch import Tensor
 
 from mamihoi.metrics.functional._checks import check_finite, check_float, check_mask, check_same_shape
+from mamihoi.metrics.functional._results import MaskedValue, StartEnd
 
 WAYPOINT_FRAMES: tuple[int, ...] = (29, 59, 89)
 
@@ -28,7 +29,7 @@ def _checked(pred_com: Tensor, target_com: Tensor, mask: Tensor, validate_args: 
 
 def object_start_end_error(
     pred_com: Tensor, target_com: Tensor, mask: Tensor, *, validate_args: bool = True
-) -> tuple[Tensor, Tensor]:
+) -> StartEnd:
     """Ts and Te: Euclidean object-COM error at the first and at the last valid frame.
 
     Args:
@@ -37,14 +38,14 @@ def object_start_end_error(
         validate_args: check shapes, dtypes, the mask and finiteness (skip only for pre-validated inputs).
 
     Returns:
-        ``(start [B], end [B])`` in metres.
+        :class:`StartEnd` ``(start [B], end [B])`` in metres.
     """
     lengths = _checked(pred_com, target_com, mask, validate_args)
     batch = torch.arange(pred_com.shape[0], device=pred_com.device)
     start = torch.linalg.vector_norm(pred_com[:, 0] - target_com[:, 0], dim=-1)
     last = lengths - 1
     end = torch.linalg.vector_norm(pred_com[batch, last] - target_com[batch, last], dim=-1)
-    return start, end
+    return StartEnd(start, end)
 
 
 def waypoint_xy_error(
@@ -54,7 +55,7 @@ def waypoint_xy_error(
     *,
     frames: Sequence[int] = WAYPOINT_FRAMES,
     validate_args: bool = True,
-) -> tuple[Tensor, Tensor]:
+) -> MaskedValue:
     """Txy: mean horizontal (xy) object-COM error over the waypoint frames that lie inside the valid length.
 
     Args:
@@ -64,7 +65,7 @@ def waypoint_xy_error(
         validate_args: check the inputs (see :func:`object_start_end_error`).
 
     Returns:
-        ``(error [B] metres, valid [B] bool)``; ``valid`` is False (and the error 0) for a sequence too short
+        :class:`MaskedValue` ``(value [B] metres, valid [B] bool)``; ``valid`` is False (and the error 0) for a sequence too short
         to contain any waypoint frame.
     """
     lengths = _checked(pred_com, target_com, mask, validate_args)
@@ -80,4 +81,4 @@ def waypoint_xy_error(
     count = inside.sum(dim=1)
     total = torch.where(inside, dist, torch.zeros_like(dist)).sum(dim=1)
     error = total / count.clamp(min=1)
-    return error, count > 0
+    return MaskedValue(error, count > 0)

@@ -11,6 +11,7 @@ import torch
 from torch import Tensor
 
 from mamihoi.metrics.functional._checks import check_finite, check_float, check_mask, check_scale, zero_padding
+from mamihoi.metrics.functional._results import PrecisionRecallF1
 from mamihoi.metrics.functional.geometry import (
     DEFAULT_CHUNK_ELEMENTS,
     NearestBackend,
@@ -67,13 +68,16 @@ def hand_object_distance(
 ) -> Tensor:
     """Per frame and hand, the distance from the hand's closest point to the closest object vertex.
 
-    Computed in the object's rest frame (``R^T (p - c) / s``) against centred rest vertices and scaled back by
-    ``s``, which is exact for a similarity transform. Padded frames are skipped and return 0.
+    The object's vertex in a frame is ``c + s R (v - m)``, with ``c`` the object centre of mass (the posed
+    vertex mean) and ``m`` the mean of the real rest vertices, which this function takes itself: pass the rest
+    vertices as :meth:`mamihoi.data.objects.ObjectLibrary.padded_vertices` returns them (centred ones work
+    too, their mean is 0). Computed in the object's rest frame (``R^T (p - c) / s``) and scaled back by ``s``,
+    which is exact for a similarity transform. Padded frames are skipped and return 0.
 
     Args:
         hand_points: ``[B, T, H, P, 3]`` world points (H hands, P points each), metres.
         object_com: ``[B, T, 3]``; object_rot: ``[B, T, 3, 3]`` rest -> frame; object_scale: ``[B]``.
-        vertices: ``[B, V, 3]`` centred rest vertices ``v_rest - m`` (padded), object units.
+        vertices: ``[B, V, 3]`` rest vertices (zero-padded), object units, any offset.
         mask: ``[B, T]`` bool prefix mask.
         vertex_mask: ``[B, V]`` bool, True on real vertices.
         object_index: ``[B]`` object ids (sequences with the same id share vertices), to build one k-d tree
@@ -90,6 +94,9 @@ def hand_object_distance(
         _check_distance_inputs(hand_points, object_com, object_rot, object_scale, vertices, mask, vertex_mask)
     batch, frames, hands, per_hand, _ = hand_points.shape
     lengths = mask.sum(dim=1)
+    vertices = vertices.to(hand_points)
+    weights = (torch.ones_like(vertices[..., 0]) if vertex_mask is None else vertex_mask.to(vertices))[..., None]
+    vertices = vertices - (vertices * weights).sum(dim=1, keepdim=True) / weights.sum(dim=1, keepdim=True)
     rot = zero_padding(object_rot, mask)
     local = world_to_object(
         zero_padding(hand_points, mask).reshape(batch, frames, hands * per_hand, 3),
@@ -102,7 +109,7 @@ def hand_object_distance(
     local = local[:, :max_len].reshape(batch, -1, 3)
     bound = None if max_distance is None else float(max_distance) / object_scale.detach().double()
     dist = nearest_vertex_distance(
-        local, vertices.to(local), vertex_mask, groups=object_index, max_distance=bound, backend=backend,
+        local, vertices, vertex_mask, groups=object_index, max_distance=bound, backend=backend,
         chunk_elements=chunk_elements,
     )
     dist = dist.reshape(batch, max_len, hands, per_hand).amin(dim=-1) * object_scale[:, None, None]
@@ -149,7 +156,7 @@ def contact_counts(pred_contact: Tensor, target_contact: Tensor, mask: Tensor) -
     }
 
 
-def precision_recall_f1(tp: Tensor, fp: Tensor, fn: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def precision_recall_f1(tp: Tensor, fp: Tensor, fn: Tensor) -> PrecisionRecallF1:
     """Precision, recall and F1 from counts (any matching shapes); each is 0 where its denominator is 0.
 
     F1 is the harmonic mean of the precision and recall values (0 when both are 0), as in the reference code.
@@ -159,7 +166,7 @@ def precision_recall_f1(tp: Tensor, fp: Tensor, fn: Tensor) -> tuple[Tensor, Ten
     recall = torch.where(tp + fn > 0, tp / (tp + fn).clamp(min=1), torch.zeros_like(tp))
     denom = precision + recall
     f1 = torch.where(denom > 0, 2 * precision * recall / denom.clamp(min=1e-300), torch.zeros_like(tp))
-    return precision, recall, f1
+    return PrecisionRecallF1(precision, recall, f1)
 
 
 def contact_percentage(pred_contact: Tensor, mask: Tensor) -> Tensor:

@@ -14,28 +14,41 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from mamihoi.metrics.functional._results import MaskedValue
+
 TARGET_RADIUS = 0.20
 HAND_RADIUS = 0.15
 TRANSPORT_SPEED = 0.15  # m/s
 FPS = 30.0
 
 
-def hand_distance_on_contact(distance: Tensor, target_contact: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+def hand_distance_on_contact(
+    distance: Tensor, target_contact: Tensor, mask: Tensor, *, drop_zero: bool = False
+) -> MaskedValue:
     """D_hand: per sequence, mean over ground-truth contact frames of the closest hand's distance.
 
+    With the distances of all body vertices (``H = 1``, the per-frame minimum over the whole body) and
+    ``drop_zero=True`` this is the MaMi-HOI release's D_hand (DON738110198/MaMi-HOI
+    ``t2m_eval/evaluation_metrics.py``, ``compute_metrics``; ``train/trainer_control_GAPA_chois.py`` averages
+    only the sequences whose value is > 0).
+
     Args:
-        distance: ``[B, T, H]`` predicted hand-object distances, metres.
+        distance: ``[B, T, H]`` predicted distances to the object (H hands, or 1 for the whole body), metres.
         target_contact: ``[B, T]`` bool ground-truth contact frames.
         mask: ``[B, T]`` bool.
+        drop_zero: also mark sequences whose value is exactly 0 as not valid (the release's final filter).
 
     Returns:
-        ``(value [B] metres, valid [B] bool)``; ``valid`` is False (value 0) without ground-truth contact.
+        :class:`MaskedValue` ``(value [B] metres, valid [B] bool)``; ``valid`` is False (value 0) without
+        ground-truth contact.
     """
     frames = target_contact & mask
     closest = distance.amin(dim=-1)
     total = torch.where(frames, closest, torch.zeros_like(closest)).sum(dim=1)
     count = frames.sum(dim=1)
-    return total / count.clamp(min=1).to(total.dtype), count > 0
+    value = total / count.clamp(min=1).to(total.dtype)
+    valid = (count > 0) & (value > 0) if drop_zero else count > 0
+    return MaskedValue(value, valid)
 
 
 def transport_frames(target_com: Tensor, mask: Tensor, *, speed: float = TRANSPORT_SPEED, fps: float = FPS) -> Tensor:
