@@ -89,9 +89,12 @@ def random_motion_pair(
     obj_rot = np.einsum("btij,bjk->btik", random_rotations(rng, (batch, frames), 0.2), random_rotations(rng, (batch,)))
     com = np.cumsum(rng.normal(scale=0.01, size=(batch, frames, 3)), axis=1) + np.array([0.5, 0.0, 0.5])
     target_state = {"joints": joints, "object_com": com, "object_rot": obj_rot}
+    pred_joints = joints + rng.normal(scale=0.02, size=joints.shape)
+    # toes follow the target closely, so that the prediction has static toe phases and a non-trivial floor
+    pred_joints[:, :, [10, 11]] = joints[:, :, [10, 11]] + 0.05 * (pred_joints[:, :, [10, 11]] - joints[:, :, [10, 11]])
     drift = 0.3 * np.minimum(np.arange(frames)[None, :] / np.maximum(np.asarray(lengths)[:, None] - 1, 1), 1.0)
     pred_state = {
-        "joints": joints + rng.normal(scale=0.02, size=joints.shape),
+        "joints": pred_joints,
         # noise, plus for every third sequence (1, 4, ...) a drift that ends 30 cm off target: fails TSR
         "object_com": com + rng.normal(scale=0.05, size=com.shape)
         + (np.arange(batch) % 3 == 1)[:, None, None] * drift[:, :, None] * [1.0, 0, 0],
@@ -134,17 +137,53 @@ def random_motion_pair(
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def _floor(joints: np.ndarray, quantile: float = 0.1, static_step: float = 0.005) -> float:
-    heights = []
-    length = len(joints)
-    for toe in (10, 11):
-        for t in range(length):
-            if length < 2:
+def slow_dbscan_labels(x: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """DBSCAN labels by the textbook O(n^2) expansion in scikit-learn's order: points visited in input order,
+    each unlabelled core point starts a cluster that grows through the neighbourhoods of its core points
+    (labels assigned when popped); neighbourhoods are inclusive, ``|x_i - x_j| <= eps``; noise is -1."""
+    n = len(x)
+    neighbours = [[j for j in range(n) if abs(x[i] - x[j]) <= eps] for i in range(n)]
+    core = [len(nb) >= min_samples for nb in neighbours]
+    labels = [-1] * n
+    cluster = 0
+    for i in range(n):
+        if labels[i] != -1 or not core[i]:
+            continue
+        stack = [i]
+        while stack:
+            k = stack.pop()
+            if labels[k] != -1:
                 continue
-            nxt, cur = (t + 1, t) if t < length - 1 else (t, t - 1)
-            if np.linalg.norm(joints[nxt, toe] - joints[cur, toe]) < static_step:
-                heights.append(joints[t, toe, 2])
-    return float(np.quantile(heights, quantile)) if heights else 0.0
+            labels[k] = cluster
+            if core[k]:
+                stack.extend(j for j in neighbours[k] if labels[j] == -1)
+        cluster += 1
+    return np.asarray(labels)
+
+
+def slow_lowest_median(x: np.ndarray, eps: float = 0.005, min_samples: int = 3) -> float:
+    """lijiaman/chois_release ``evaluation_metrics.py``, ``determine_floor_height_and_contacts``: the smallest
+    ``np.median`` over ``np.unique(labels)``, the noise label -1 included."""
+    labels = slow_dbscan_labels(x, eps, min_samples)
+    return min(float(np.median(x[labels == label])) for label in np.unique(labels))
+
+
+def slow_floor(joints: np.ndarray, quantile: float | None = None) -> float:
+    """``determine_floor_height_and_contacts`` re-derived for one unpadded sequence ``[T, J, 3]``: toe joints
+    10 / 11, 3-D step to the next frame (the last frame repeats the last step) < 5 mm is static, heights of
+    the left toe's static frames then the right toe's, DBSCAN eps 5 mm, min_samples 3; 0 without static
+    samples (and, where the released code fails, for a single frame). ``quantile``: that quantile instead."""
+    if len(joints) < 2:
+        return 0.0
+    heights = []
+    for toe in (10, 11):
+        vel = np.linalg.norm(joints[1:, toe] - joints[:-1, toe], axis=1)
+        vel = np.append(vel, vel[-1])
+        heights.append(joints[:, toe, 2][vel < 0.005])
+    static = np.concatenate(heights)
+    if not len(static):
+        return 0.0
+    return slow_lowest_median(static) if quantile is None else float(np.quantile(static, quantile))
 
 
 def _sdf_interpolator(grid: SDFGrid):
@@ -169,8 +208,12 @@ def reference_metrics(
     penetration_reduction: str = "paper",
     released_rotation_bug: bool = False,
     floor_height: float | None = None,
+    foot_height_definition: str = "paper",
+    floor_quantile: float | None = None,
 ) -> dict[str, float]:
-    """Every ``HOIMetrics`` column by per-frame loops over posed object vertices (per-sequence averaging)."""
+    """Every ``HOIMetrics`` column by per-frame loops over posed object vertices (per-sequence averaging).
+
+    D_hand is the hand definition (closest hand point on ground-truth contact frames)."""
     thr = 0.004 if contact_definition == "paper" else 0.05
     rows: dict[str, list[float]] = {}
 
@@ -198,7 +241,9 @@ def reference_metrics(
         wp = [np.linalg.norm(p["object_com"][t, :2] - g["object_com"][t, :2]) for t in (29, 59, 89) if t < length]
         add("Txy_cm", 100 * float(np.mean(wp)) if wp else None)
 
-        floor = _floor(p["joints"]) if floor_height is None else floor_height
+        estimated = slow_floor(p["joints"], floor_quantile)
+        floor = estimated if floor_height is None else floor_height
+        ground = 0.0 if floor_height is None else floor_height
         slide = []
         for joint, limit in ((7, 0.08), (8, 0.08), (10, 0.04), (11, 0.04)):
             total = 0.0
@@ -209,7 +254,10 @@ def reference_metrics(
                     total += abs(d * (2 - 2 ** (h / limit)))
             slide.append(total / length)
         add("FS_cm", 100 * float(np.mean(slide)))
-        add("Hfeet_cm", 100 * float(np.mean(p["joints"][:, [10, 11], 2] - floor)))
+        if foot_height_definition == "paper":
+            add("Hfeet_cm", 100 * float(np.mean(p["joints"][:, [10, 11], 2] - ground)))
+        else:
+            add("Hfeet_cm", 100 * (estimated - ground))
 
         def hand_dists(motion_np: dict, hands: np.ndarray, scale: float) -> np.ndarray:
             out = np.empty((length, hands.shape[1]))

@@ -10,6 +10,7 @@ from _metrics_testing import pad, random_motion_pair, reference_metrics, select,
 
 from mamihoi.body.proxies import hand_proxy_points
 from mamihoi.metrics import COLUMNS, HOIMetrics
+from mamihoi.metrics.functional import estimate_floor_height
 
 LENGTHS = [100, 61, 25, 90]
 
@@ -35,8 +36,10 @@ def _assert_same(a: dict[str, float], b: dict[str, float], *, rel: float = 1e-6,
         {},
         {"contact_definition": "reference", "penetration_reduction": "reference", "released_rotation_bug": True},
         {"floor_height": 0.01},
+        {"foot_height_definition": "reference"},
+        {"floor_quantile": 0.1},
     ],
-    ids=["paper", "released", "given-floor"],
+    ids=["paper", "released", "given-floor", "released-foot-height", "quantile-floor"],
 )
 def test_matches_the_slow_per_frame_reference(boxes, pair, options) -> None:
     prediction, target = pair
@@ -49,12 +52,15 @@ def test_matches_the_slow_per_frame_reference(boxes, pair, options) -> None:
     for key in ("Cprec", "Crec", "TSR"):  # the data is not trivial
         assert 0.0 < got[key] < 1.0, key
     assert got["Phand_cm"] > 0.0 and got["FS_cm"] > 0.0 and got["Dhand_cm"] > 0.0
+    # the predictions have static toe phases: every estimated floor is a real DBSCAN estimate, not the 0 fallback
+    floors = estimate_floor_height(prediction.joints, prediction.mask)
+    assert bool((floors != 0).all()) and len(set(floors.tolist())) == len(LENGTHS)
 
 
 def test_reference_protocol_sets_the_released_options(boxes, pair) -> None:
     a = HOIMetrics.reference_protocol(boxes)
     b = HOIMetrics(boxes, contact_definition="reference", penetration_reduction="reference",
-                   released_rotation_bug=True)
+                   released_rotation_bug=True, foot_height_definition="reference", dhand_definition="reference")
     a.update(*pair)
     b.update(*pair)
     _assert_same(_values(a), _values(b), rel=0, abs_=0)

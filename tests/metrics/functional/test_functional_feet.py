@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from _metrics_testing import slow_floor, slow_lowest_median
 
 from mamihoi.metrics.functional import dbscan_lowest_cluster_median, estimate_floor_height, foot_height, foot_sliding
 
@@ -68,50 +69,6 @@ def test_foot_height_of_a_lifted_body_rises_by_the_lift() -> None:
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def _slow_dbscan_labels(x: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
-    """DBSCAN labels by the textbook O(n^2) expansion in scikit-learn's order: points visited in input order,
-    each unlabelled core point starts a cluster that grows through the neighbourhoods of its core points
-    (labels assigned when popped); neighbourhoods are inclusive, ``|x_i - x_j| <= eps``; noise is -1."""
-    n = len(x)
-    neighbours = [[j for j in range(n) if abs(x[i] - x[j]) <= eps] for i in range(n)]
-    core = [len(nb) >= min_samples for nb in neighbours]
-    labels = [-1] * n
-    cluster = 0
-    for i in range(n):
-        if labels[i] != -1 or not core[i]:
-            continue
-        stack = [i]
-        while stack:
-            k = stack.pop()
-            if labels[k] != -1:
-                continue
-            labels[k] = cluster
-            if core[k]:
-                stack.extend(j for j in neighbours[k] if labels[j] == -1)
-        cluster += 1
-    return np.asarray(labels)
-
-
-def _slow_lowest_median(x: np.ndarray, eps: float = 0.005, min_samples: int = 3) -> float:
-    """lijiaman/chois_release ``evaluation_metrics.py``, ``determine_floor_height_and_contacts``: the smallest
-    ``np.median`` over ``np.unique(labels)``, the noise label -1 included."""
-    labels = _slow_dbscan_labels(x, eps, min_samples)
-    return min(float(np.median(x[labels == label])) for label in np.unique(labels))
-
-
-def _slow_floor(joints: np.ndarray) -> float:
-    """``determine_floor_height_and_contacts`` re-derived for one unpadded sequence ``[T, J, 3]``: toe joints
-    10 / 11, 3-D step to the next frame (the last frame repeats the last step) < 5 mm is static, heights of
-    the left toe's static frames then the right toe's, DBSCAN eps 5 mm, min_samples 3; 0 without static."""
-    heights = []
-    for toe in (10, 11):
-        vel = np.linalg.norm(joints[1:, toe] - joints[:-1, toe], axis=1)
-        vel = np.append(vel, vel[-1])
-        heights.append(joints[:, toe, 2][vel < 0.005])
-    static = np.concatenate(heights)
-    return _slow_lowest_median(static) if len(static) else 0.0
-
-
 def _random_heights(rng: np.random.Generator, n: int) -> np.ndarray:
     """Heights with ties (a 1 mm grid for half the draws), several clusters, noise and outliers, metres."""
     kind = rng.integers(0, 4)
@@ -143,7 +100,7 @@ def test_dbscan_lowest_median_matches_a_slow_dbscan() -> None:
         for b, r in enumerate(rows):
             order = valid[b, perm].numpy()
             x = heights[b, perm].numpy()[order]
-            assert got[b].item() == _slow_lowest_median(x, 0.005, min_samples), (trial, b)
+            assert got[b].item() == slow_lowest_median(x, 0.005, min_samples), (trial, b)
 
 
 def test_dbscan_neighbourhoods_are_inclusive_and_noise_is_a_group() -> None:
@@ -180,7 +137,7 @@ def test_floor_matches_the_released_estimate_on_random_walks() -> None:
     padded = joints.copy()
     padded[~mask] = np.nan
     got = estimate_floor_height(torch.from_numpy(padded), torch.from_numpy(mask))
-    expected = [_slow_floor(joints[b, :n]) for b, n in enumerate(lengths)]
+    expected = [slow_floor(joints[b, :n]) for b, n in enumerate(lengths)]
     assert got.tolist() == pytest.approx(expected, abs=0, rel=0)
     assert got[3].item() == 0.0 and len(set(expected)) == len(expected)
 
