@@ -5,7 +5,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from mamihoi.metrics.functional import object_start_end_error, waypoint_xy_error
+from mamihoi.metrics.functional import (
+    MaskedValue,
+    PrecisionRecallF1,
+    StartEnd,
+    object_start_end_error,
+    precision_recall_f1,
+    waypoint_xy_error,
+)
 
 
 def _pair(frames: int = 100, lengths: tuple[int, ...] = (70, 100)):
@@ -43,6 +50,19 @@ def test_waypoint_error_is_undefined_without_waypoint_frames() -> None:
     error, valid = waypoint_xy_error(pred, target, mask)
     assert valid.tolist() == [False, True]
     assert error[0] == 0.0
+
+
+def test_returns_are_named_tuples() -> None:
+    """Tuple unpacking and the field names give the same tensors (the documented return convention)."""
+    target, pred, mask = _pair()
+    pred += 0.01
+    both = object_start_end_error(pred, target, mask)
+    assert isinstance(both, StartEnd) and both.start is both[0] and both.end is both[1]
+    txy = waypoint_xy_error(pred, target, mask)
+    assert isinstance(txy, MaskedValue) and txy.value is txy[0] and txy.valid is txy[1]
+    counts = precision_recall_f1(torch.tensor([1]), torch.tensor([1]), torch.tensor([3]))
+    assert isinstance(counts, PrecisionRecallF1)
+    assert (counts.precision.item(), counts.recall.item()) == (0.5, 0.25)
 
 
 def test_condition_inputs_are_checked() -> None:

@@ -35,6 +35,37 @@ def test_contact_on_both_sides_of_the_threshold(boxes, threshold: float, below: 
     assert contact_frames(dist, mask, threshold).tolist() == [[True, False, True]]
 
 
+def test_distances_take_the_library_rest_vertices_as_they_are(boxes) -> None:
+    """``ObjectLibrary.padded_vertices`` hands out raw rest vertices (offset: the box's mean is not 0) and pads
+    a smaller object with zeros; the distance must equal the brute-force distance to the posed vertices
+    ``c + s R (v - m)`` (m the real vertices' mean; ``mamihoi.data.batch.HOIMotion``'s object pose) whether
+    the vertices come raw or centred."""
+    index = torch.tensor([0, 1])
+    vertices, vertex_mask = boxes.padded_vertices(index)
+    # zero padding as the library pads a smaller object (both boxes here have the same vertex count)
+    vertices = torch.cat([vertices, torch.zeros(2, 7, 3)], dim=1)
+    vertex_mask = torch.cat([vertex_mask, torch.zeros(2, 7, dtype=torch.bool)], dim=1)
+    gen = torch.Generator().manual_seed(0)
+    rot = axis_angle_to_matrix(torch.randn(2, 4, 3, generator=gen, dtype=torch.float64))
+    com = torch.randn(2, 4, 3, generator=gen, dtype=torch.float64)
+    scale = torch.tensor([0.8, 1.3], dtype=torch.float64)
+    hands = com[:, :, None, None, :] + 0.2 * torch.randn(2, 4, 2, 5, 3, generator=gen, dtype=torch.float64)
+    mask = torch.ones(2, 4, dtype=torch.bool)
+    expected = torch.empty(2, 4, 2, dtype=torch.float64)
+    for b in range(2):
+        real = vertices[b][vertex_mask[b]].double()
+        for t in range(4):
+            posed = com[b, t] + scale[b] * (real - real.mean(0)) @ rot[b, t].T
+            expected[b, t] = torch.cdist(hands[b, t].reshape(-1, 3), posed).min(dim=1).values.reshape(2, 5).amin(1)
+    raw = hand_object_distance(hands, com, rot, scale, vertices.double(), mask, vertex_mask=vertex_mask)
+    torch.testing.assert_close(raw, expected)
+    weights = vertex_mask[..., None].double()
+    mean = (vertices.double() * weights).sum(1, keepdim=True) / weights.sum(1, keepdim=True)
+    centred = (vertices.double() - mean) * weights
+    torch.testing.assert_close(hand_object_distance(hands, com, rot, scale, centred, mask, vertex_mask=vertex_mask),
+                               expected)
+
+
 def test_padded_frames_are_never_in_contact(boxes) -> None:
     vertices, _ = boxes.padded_vertices(torch.tensor([0]))
     centred = (vertices - vertices.mean(dim=1, keepdim=True)).double()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from mamihoi.metrics.functional import hand_distance_on_contact, task_success, transport_frames
+from mamihoi.metrics.functional import MaskedValue, hand_distance_on_contact, task_success, transport_frames
 
 
 def test_hand_distance_on_ground_truth_contact_frames() -> None:
@@ -16,6 +16,20 @@ def test_hand_distance_on_ground_truth_contact_frames() -> None:
     assert valid.tolist() == [True]
     value, valid = hand_distance_on_contact(distance, torch.zeros_like(contact), mask)
     assert valid.tolist() == [False] and value.item() == 0.0
+
+
+def test_hand_distance_drop_zero_and_named_fields() -> None:
+    """``drop_zero``: DON738110198/MaMi-HOI ``train/trainer_control_GAPA_chois.py`` averages only the sequences
+    whose D_hand is > 0, so a sequence touching the object on every contact frame (value exactly 0) is left out
+    like one without contact frames."""
+    distance = torch.tensor([[[0.0], [0.0]], [[0.02], [0.04]], [[0.5], [0.5]]], dtype=torch.float64)
+    contact = torch.tensor([[True, True], [True, True], [False, False]])
+    mask = torch.ones(3, 2, dtype=torch.bool)
+    kept = hand_distance_on_contact(distance, contact, mask)
+    dropped = hand_distance_on_contact(distance, contact, mask, drop_zero=True)
+    assert isinstance(kept, MaskedValue) and kept.valid.tolist() == [True, True, False]
+    assert dropped.valid.tolist() == [False, True, False]
+    torch.testing.assert_close(dropped.value, torch.tensor([0.0, 0.03, 0.0], dtype=torch.float64))
 
 
 def _carry(frames: int = 10):
