@@ -152,3 +152,33 @@ def test_nearest_vertex_backends_agree(boxes, pair) -> None:
         metric.update(*pair)
         values[backend] = _values(metric)
     _assert_same(values["kdtree"], values["brute"], rel=1e-9, abs_=1e-12)
+
+
+@pytest.mark.parametrize("definition", ["paper", "reference"])
+def test_a_body_lifted_by_10_cm_scores_10_cm_higher_feet(boxes, pair, definition) -> None:
+    """Hfeet is measured from the ground plane z = 0 (paper Appendix B.3), in both definitions; FS, measured
+    from the floor estimated from the motion itself, does not move."""
+    prediction, target = pair
+    lifted = dataclasses.replace(prediction, joints=prediction.joints + torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64))
+    values = []
+    for motion in (prediction, lifted):
+        metric = HOIMetrics(boxes, foot_height_definition=definition)["feet"]
+        metric.update(motion)
+        values.append({k: float(v) for k, v in metric.compute().items()})
+    assert values[1]["Hfeet_cm"] - values[0]["Hfeet_cm"] == pytest.approx(10.0, rel=1e-9)
+    assert values[1]["FS_cm"] == pytest.approx(values[0]["FS_cm"], rel=1e-9)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_values_keep_the_input_dtype(boxes, pair, dtype) -> None:
+    prediction, target = (
+        dataclasses.replace(m, **{f: getattr(m, f).to(dtype) for f in ("joints", "joint_rot", "object_com",
+                                                                        "object_rot", "object_scale", "hand_points")})
+        for m in pair
+    )
+    metric = HOIMetrics(boxes)
+    with pytest.warns(UserWarning, match="before the ``update``"):
+        assert all(v.dtype == torch.get_default_dtype() for v in metric.compute().values())  # before any update
+    metric.update(prediction, target)
+    assert {v.dtype for v in metric.compute().values()} == {dtype}
+    assert {v.dtype for v in HOIMetrics(boxes, contact_averaging="frame")(prediction, target).values()} == {dtype}
