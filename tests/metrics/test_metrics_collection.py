@@ -42,6 +42,10 @@ def _assert_same(a: dict[str, float], b: dict[str, float], *, rel: float = 1e-6,
     ids=["paper", "released", "given-floor", "released-foot-height", "quantile-floor"],
 )
 def test_matches_the_slow_per_frame_reference(boxes, pair, options) -> None:
+    """Every column against per-frame loops on posed vertices. The "released" options re-derive the released
+    P_hand (DON738110198/MaMi-HOI ``train/trainer_control_GAPA_chois.py``, ``compute_hand_penetration_metric``:
+    world points mapped with ``R (p - c)``, mean of ``|min(sdf, 0)|`` over all hand points and frames) and the
+    released contact (joints 22 / 23 within 5 cm, ``t2m_eval/evaluation_metrics.py``, ``compute_metrics``)."""
     prediction, target = pair
     metric = HOIMetrics(boxes, **options)
     metric.update(prediction, target)
@@ -159,7 +163,8 @@ def test_a_body_lifted_by_10_cm_scores_10_cm_higher_feet(boxes, pair, definition
     """Hfeet is measured from the ground plane z = 0 (paper Appendix B.3), in both definitions; FS, measured
     from the floor estimated from the motion itself, does not move."""
     prediction, target = pair
-    lifted = dataclasses.replace(prediction, joints=prediction.joints + torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64))
+    lift = torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64)
+    lifted = dataclasses.replace(prediction, joints=prediction.joints + lift)
     values = []
     for motion in (prediction, lifted):
         metric = HOIMetrics(boxes, foot_height_definition=definition)["feet"]

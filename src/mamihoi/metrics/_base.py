@@ -5,7 +5,8 @@ averaging). A sequence where a value is undefined (e.g. no waypoint frame inside
 that key's mean; a key with no contributing sequence at all reports 0.
 
 Output dtype: ``compute()`` returns each value in the dtype of the prediction's ``joints`` (promoted over
-updates: float64 motions give float64 values); torch's default dtype before any update. The totals are float64 whatever the inputs.
+updates: float64 motions give float64 values); torch's default dtype before any update. The totals are
+float64 whatever the inputs.
 """
 
 from __future__ import annotations

@@ -65,8 +65,8 @@ def waypoint_xy_error(
         validate_args: check the inputs (see :func:`object_start_end_error`).
 
     Returns:
-        :class:`MaskedValue` ``(value [B] metres, valid [B] bool)``; ``valid`` is False (and the error 0) for a sequence too short
-        to contain any waypoint frame.
+        :class:`MaskedValue` ``(value [B] metres, valid [B] bool)``; ``valid`` is False (and the error 0)
+        for a sequence too short to contain any waypoint frame.
     """
     lengths = _checked(pred_com, target_com, mask, validate_args)
     if len(frames) == 0:
