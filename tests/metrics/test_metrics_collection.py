@@ -10,6 +10,7 @@ from _metrics_testing import pad, random_motion_pair, reference_metrics, select,
 
 from mamihoi.body.proxies import hand_proxy_points
 from mamihoi.metrics import COLUMNS, HOIMetrics
+from mamihoi.metrics.functional import estimate_floor_height
 
 LENGTHS = [100, 61, 25, 90]
 
@@ -35,10 +36,16 @@ def _assert_same(a: dict[str, float], b: dict[str, float], *, rel: float = 1e-6,
         {},
         {"contact_definition": "reference", "penetration_reduction": "reference", "released_rotation_bug": True},
         {"floor_height": 0.01},
+        {"foot_height_definition": "reference"},
+        {"floor_quantile": 0.1},
     ],
-    ids=["paper", "released", "given-floor"],
+    ids=["paper", "released", "given-floor", "released-foot-height", "quantile-floor"],
 )
 def test_matches_the_slow_per_frame_reference(boxes, pair, options) -> None:
+    """Every column against per-frame loops on posed vertices. The "released" options re-derive the released
+    P_hand (DON738110198/MaMi-HOI ``train/trainer_control_GAPA_chois.py``, ``compute_hand_penetration_metric``:
+    world points mapped with ``R (p - c)``, mean of ``|min(sdf, 0)|`` over all hand points and frames) and the
+    released contact (joints 22 / 23 within 5 cm, ``t2m_eval/evaluation_metrics.py``, ``compute_metrics``)."""
     prediction, target = pair
     metric = HOIMetrics(boxes, **options)
     metric.update(prediction, target)
@@ -49,12 +56,15 @@ def test_matches_the_slow_per_frame_reference(boxes, pair, options) -> None:
     for key in ("Cprec", "Crec", "TSR"):  # the data is not trivial
         assert 0.0 < got[key] < 1.0, key
     assert got["Phand_cm"] > 0.0 and got["FS_cm"] > 0.0 and got["Dhand_cm"] > 0.0
+    # the predictions have static toe phases: every estimated floor is a real DBSCAN estimate, not the 0 fallback
+    floors = estimate_floor_height(prediction.joints, prediction.mask)
+    assert bool((floors != 0).all()) and len(set(floors.tolist())) == len(LENGTHS)
 
 
 def test_reference_protocol_sets_the_released_options(boxes, pair) -> None:
     a = HOIMetrics.reference_protocol(boxes)
     b = HOIMetrics(boxes, contact_definition="reference", penetration_reduction="reference",
-                   released_rotation_bug=True)
+                   released_rotation_bug=True, foot_height_definition="reference", dhand_definition="reference")
     a.update(*pair)
     b.update(*pair)
     _assert_same(_values(a), _values(b), rel=0, abs_=0)
@@ -146,3 +156,34 @@ def test_nearest_vertex_backends_agree(boxes, pair) -> None:
         metric.update(*pair)
         values[backend] = _values(metric)
     _assert_same(values["kdtree"], values["brute"], rel=1e-9, abs_=1e-12)
+
+
+@pytest.mark.parametrize("definition", ["paper", "reference"])
+def test_a_body_lifted_by_10_cm_scores_10_cm_higher_feet(boxes, pair, definition) -> None:
+    """Hfeet is measured from the ground plane z = 0 (paper Appendix B.3), in both definitions; FS, measured
+    from the floor estimated from the motion itself, does not move."""
+    prediction, target = pair
+    lift = torch.tensor([0.0, 0.0, 0.1], dtype=torch.float64)
+    lifted = dataclasses.replace(prediction, joints=prediction.joints + lift)
+    values = []
+    for motion in (prediction, lifted):
+        metric = HOIMetrics(boxes, foot_height_definition=definition)["feet"]
+        metric.update(motion)
+        values.append({k: float(v) for k, v in metric.compute().items()})
+    assert values[1]["Hfeet_cm"] - values[0]["Hfeet_cm"] == pytest.approx(10.0, rel=1e-9)
+    assert values[1]["FS_cm"] == pytest.approx(values[0]["FS_cm"], rel=1e-9)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_values_keep_the_input_dtype(boxes, pair, dtype) -> None:
+    prediction, target = (
+        dataclasses.replace(m, **{f: getattr(m, f).to(dtype) for f in ("joints", "joint_rot", "object_com",
+                                                                        "object_rot", "object_scale", "hand_points")})
+        for m in pair
+    )
+    metric = HOIMetrics(boxes)
+    with pytest.warns(UserWarning, match="before the ``update``"):
+        assert all(v.dtype == torch.get_default_dtype() for v in metric.compute().values())  # before any update
+    metric.update(prediction, target)
+    assert {v.dtype for v in metric.compute().values()} == {dtype}
+    assert {v.dtype for v in HOIMetrics(boxes, contact_averaging="frame")(prediction, target).values()} == {dtype}
