@@ -32,18 +32,28 @@ def hand_signed_distance(
 ) -> Tensor:
     """Signed distance of world hand points to the motion's objects, metres: ``[B, T, N, 3] -> [B, T, N]``.
 
-    Points go to the rest frame with ``R^T (p - c) / s + m`` (``R (p - c) / s + m`` with
-    ``released_rotation_bug``), the rest-frame SDF is queried there and scaled by s. Padded frames read 0.
+    Points go to the mesh frame with ``R^T (p - c) / s + m``, the SDF is queried there and scaled by s. Padded
+    frames read 0. ``released_rotation_bug`` reproduces chois_release ``trainer_chois.py``
+    (``compute_hand_penetration_metric``): it maps points into the release rest frame of the SDF files
+    (``rest_object_geo``, see :mod:`mamihoi.data.sdf_grid`) with ``R_rel (p - c)`` instead of ``R_rel^T (p - c)``,
+    where ``R_rel = R R_ref^T`` is the rotation relative to the object's reference pose
+    (``objects.reference_rotations``, identity when the objects have none). In the mesh frame that is
+    ``R_ref^T R_rel (p - c) / s + m``.
     """
     batch, frames, count, _ = points.shape
     mask = motion.mask
     check_scale("object_scale", motion.object_scale, batch)
     check_finite("hand_points", points, mask)
     _, _, mean = centred_vertices(objects, motion.object_index, points)
+    rotation = zero_padding(motion.object_rot, mask)
+    references = getattr(objects, "reference_rotations", None)
+    if released_rotation_bug and references is not None:
+        ref = references[motion.object_index.to(references.device)].to(rotation)[:, None]  # [B, 1, 3, 3]
+        rotation = ref.transpose(-1, -2) @ rotation @ ref.transpose(-1, -2)  # so that R' (p - c) = R_ref^T R_rel (p - c)
     rest = world_to_object(
         zero_padding(points, mask),
         zero_padding(motion.object_com, mask),
-        zero_padding(motion.object_rot, mask),
+        rotation,
         motion.object_scale.to(points),
         vertex_mean=mean,
         released_rotation_bug=released_rotation_bug,
