@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from _adapter_dits import perturb_
-from mamihoi.adapters import GAPA
+from mamihoi.adapters import GAPA, debug_checks
 
 
 def naive_gapa(gapa: GAPA, motion, geometry, mask=None):
@@ -248,12 +248,15 @@ def test_bad_inputs_are_named(motion_shape, geometry_shape, mask, match) -> None
         gapa(torch.randn(*motion_shape), torch.randn(*geometry_shape), mask)
 
 
-def test_non_finite_geometry_is_rejected() -> None:
-    gapa = GAPA(16, 12, heads=2, dim_head=8)
+def test_non_finite_geometry_is_rejected_when_checks_are_on() -> None:
     geometry = torch.randn(2, 3, 12)
     geometry[1, 2, 0] = float("inf")
+    motion = torch.randn(2, 5, 16)
+    assert not torch.isfinite(GAPA(16, 12, heads=2, dim_head=8)(motion, geometry)).all()  # default: no check
     with pytest.raises(ValueError, match="NaN or inf"):
-        gapa(torch.randn(2, 5, 16), geometry)
+        GAPA(16, 12, heads=2, dim_head=8, check_inputs=True)(motion, geometry)
+    with debug_checks(), pytest.raises(ValueError, match="NaN or inf"):
+        GAPA(16, 12, heads=2, dim_head=8)(motion, geometry)
 
 
 @pytest.mark.parametrize("option", [{"heads": 0}, {"gamma_init": 0.0}, {"dropout": 1.0}, {"chunk_size": 0}])

@@ -9,7 +9,8 @@ import torch
 from torch import nn
 
 from _adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, sinusoid, trained_dit
-from mamihoi.adapters import GAPA, KHA, freeze_base
+from mamihoi.adapters import GAPA, KHA, adapter_state_dict, debug_checks, freeze_base
+from mamihoi.adapters._surgery import base_class
 
 HINT_DIM, GEO_DIM = 6, 9
 
@@ -95,7 +96,11 @@ def test_one_step_changes_output_and_remove_restores_exactly(dit) -> None:
     assert freeze_base(dit) == sum(v.numel() for v in base_state.values() if v.is_floating_point())
     plain = dit(x, t)  # after freezing: frozen eval MultiheadAttention takes its (numerically different) fast path
     kha, gapa, handle_k, handle_g = adapters_for(dit)
-    assert set(dit.state_dict()) == set(base_state)  # hooks add nothing to the model's state
+    saved = adapter_state_dict(dit)  # the adapters are registered in the model, under their hosts
+    assert set(dit.state_dict()) == set(base_state) | set(saved) and not set(base_state) & set(saved)
+    stack = "encoder.layers" if isinstance(dit, MDMLike) else "blocks"
+    assert dit.get_submodule(f"{stack}.0.kha") is kha and dit.get_submodule(f"{stack}.2.gapa") is gapa
+    assert all(key.startswith((f"{stack}.0.kha.", f"{stack}.2.gapa.")) for key in saved)
     optimiser = torch.optim.SGD([*kha.parameters(), *gapa.parameters()], lr=0.1)
     loss = (run(dit, kha, gapa, x, t, hint, geometry) - torch.randn_like(plain)).pow(2).mean()
     loss.backward()
@@ -104,10 +109,12 @@ def test_one_step_changes_output_and_remove_restores_exactly(dit) -> None:
     optimiser.step()
     after = run(dit, kha, gapa, x, t, hint, geometry).detach()
     assert not torch.allclose(after, plain, atol=1e-6)
-    assert all(torch.equal(v, base_state[k]) for k, v in dit.state_dict().items())  # base frozen
+    assert all(torch.equal(dit.state_dict()[k], v) for k, v in base_state.items())  # base frozen
     handle_k.remove()
     handle_g.remove()
     assert kha.attachment is None and gapa.attachment is None
+    assert set(dit.state_dict()) == set(base_state)  # unregistered
+    assert all(type(block) is base_class(block) for block in dit.modules())  # own classes back
     assert torch.equal(dit(x, t), plain)
     handle_k.remove()  # idempotent
 
@@ -165,7 +172,8 @@ def test_errors_name_the_problem(dit) -> None:
         kha.condition(hint[..., :5]).__enter__()
     bad = hint.clone()
     bad[0, 0, 0] = float("inf")
-    with pytest.raises(ValueError, match="NaN or inf"):
+    assert not torch.isfinite(run(dit, kha, gapa, x, t, bad, geometry)).all()  # checks are off by default
+    with debug_checks(), pytest.raises(ValueError, match="NaN or inf"):
         run(dit, kha, gapa, x, t, bad, geometry)
     with kha.condition(hint), gapa.condition(geometry), pytest.raises(RuntimeError, match="called in order"):
         block = dit_blocks(dit)[1]

@@ -166,7 +166,7 @@ def test_bad_inputs_are_named(x_shape, hint_shape, prefix, match) -> None:
 
 
 def test_non_finite_hint_and_bad_layout_are_rejected() -> None:
-    kha = KHA.from_blocks(adaln_blocks(), hint_dim=7)
+    kha = KHA.from_blocks(adaln_blocks(), hint_dim=7, check_inputs=True)
     hint = torch.randn(2, 5, 7)
     hint[0, 3, 1] = float("nan")
     with pytest.raises(ValueError, match="NaN or inf"):

@@ -1,11 +1,13 @@
 """MaMi-HOI adapters for any motion DiT: GAPA (geometry) and KHA (waypoints), attachable without editing the model.
 
->>> from mamihoi.adapters import GAPA, KHA, freeze_base
+>>> from mamihoi.adapters import GAPA, KHA, freeze_base, adapter_state_dict, debug_checks
 """
 
-from mamihoi.adapters._hooks import AttachmentHandle
+from mamihoi.adapters._hooks import AttachmentHandle, debug_checks
 from mamihoi.adapters.freezing import freeze_base
 from mamihoi.adapters.gapa import GAPA
 from mamihoi.adapters.kha import KHA
+from mamihoi.adapters.state import adapter_state_dict, load_adapter_state_dict
 
-__all__ = ["GAPA", "KHA", "AttachmentHandle", "freeze_base"]
+__all__ = ["GAPA", "KHA", "AttachmentHandle", "adapter_state_dict", "debug_checks", "freeze_base",
+           "load_adapter_state_dict"]

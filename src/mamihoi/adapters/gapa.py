@@ -29,11 +29,13 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.utils.checkpoint import checkpoint
 
+from mamihoi.adapters._surgery import renest, unnest
 from mamihoi.adapters._hooks import (
     AttachableAdapter,
     AttachmentHandle,
     HookBinding,
     check_finite,
+    checks_on,
     frame_count,
     from_batch_first,
     to_batch_first,
@@ -62,8 +64,15 @@ class GAPA(AttachableAdapter):
             [B, heads, chunk, K, psi_hidden] intermediate stays within ``max_chunk_elements``.
         max_chunk_elements: element budget of that intermediate when ``chunk_size`` is None.
         checkpoint_chunks: recompute each chunk in backward (bounded training memory) when there is more than one.
-        check_inputs: check that geometry (valid tokens) is finite; costs one host sync per call.
+        check_inputs: check that geometry (valid tokens) is finite; costs one host sync per call, so it is off by
+            default (``with mamihoi.adapters.debug_checks():`` turns it on for every adapter).
+
+    A new GAPA is exactly the identity (zero output layer); attached, the model's output is the plain model's
+    bit for bit in eval mode, or in train mode when the forward draws the same random numbers (GAPA runs after its
+    hooked module, so it shifts no earlier dropout mask; its own attention dropout draws after it).
     """
+
+    default_name = "gapa"
 
     def __init__(
         self,
@@ -80,7 +89,7 @@ class GAPA(AttachableAdapter):
         chunk_size: int | None = None,
         max_chunk_elements: int = 2**25,
         checkpoint_chunks: bool = True,
-        check_inputs: bool = True,
+        check_inputs: bool = False,
     ) -> None:
         super().__init__()
         for name, value in (("dim", dim), ("geometry_dim", geometry_dim), ("heads", heads), ("dim_head", dim_head),
@@ -170,7 +179,7 @@ class GAPA(AttachableAdapter):
         if geometry_mask is not None:
             geometry = torch.where(geometry_mask[..., None], geometry, torch.zeros((), dtype=geometry.dtype,
                                                                                      device=geometry.device))
-        if self.check_inputs:
+        if checks_on(self.check_inputs):
             check_finite(geometry, what="GAPA: geometry (valid tokens)")
         batch, frames, _ = motion.shape
         tokens = geometry.shape[1]
@@ -241,17 +250,20 @@ class GAPA(AttachableAdapter):
         return pooled @ w2.T + weights.sum(-1, keepdim=True) * b2
 
     # -- attach / condition ----------------------------------------------------------------------------------
-    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd") -> AttachmentHandle:
+    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd",
+               host: nn.Module | None = None, name: str | None = None) -> AttachmentHandle:
         """Refine the output of ``module_or_blocks`` (a block; for a list/ModuleList of blocks, its last block).
 
         The hooked module's output must be a tensor of ``layout`` ("btd": [B, N, dim]; "tbd": [N, B, dim]);
         its first ``prefix_tokens`` tokens are left untouched and the other N - prefix_tokens are refined.
         Geometry comes from ``with gapa.condition(geometry, geometry_mask): model(...)``.
+        The GAPA becomes the submodule ``host.<name>`` (default: the hooked module, ``"gapa"``), so it follows
+        the model's train/eval, ``.to()``, ``state_dict`` and ``parameters()``.
         Returns a handle whose ``remove()`` restores the model exactly.
         """
-        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout)
+        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout, host=host, name=name)
 
-    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str]:
+    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str, nn.Module]:
         if isinstance(target, (list, tuple, nn.ModuleList)):
             if len(target) == 0:
                 raise ValueError("GAPA.attach: the block list is empty")
@@ -259,8 +271,8 @@ class GAPA(AttachableAdapter):
         if not isinstance(target, nn.Module):
             raise TypeError(f"GAPA.attach: expected an nn.Module or a list of blocks, got {type(target).__name__}")
         binding = _GAPABinding(self, prefix_tokens=prefix_tokens, layout=layout)
-        binding.handles.append(target.register_forward_hook(binding.after_block, with_kwargs=True))
-        return binding, f"GAPA on {type(target).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}"
+        binding.forward_hook(target, binding.after_block)
+        return binding, f"GAPA on {type(target).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}", target
 
     def _pack_condition(self, geometry: Tensor, geometry_mask: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
         """``condition(geometry [B, K, geometry_dim], geometry_mask [B, K] bool | None = None)``."""
@@ -285,7 +297,8 @@ class _GAPABinding(HookBinding):
             raise TypeError(
                 f"GAPA: the hooked {type(module).__name__} returned {type(output).__name__}; a tensor is required"
             )
-        tokens = to_batch_first(output, self.layout, what=f"GAPA: output of the hooked {type(module).__name__}")
+        padded, valid = unnest(output)  # nested from nn.TransformerEncoder's padding fast path (batch-first)
+        tokens = to_batch_first(padded, self.layout, what=f"GAPA: output of the hooked {type(module).__name__}")
         frame_count(tokens, self.prefix_tokens, what=f"GAPA: output of the hooked {type(module).__name__}")
         if tokens.shape[-1] != self.adapter.dim:
             raise ValueError(
@@ -296,4 +309,4 @@ class _GAPABinding(HookBinding):
         refined = self.adapter(frames, geometry, geometry_mask)
         if self.prefix_tokens:
             refined = torch.cat([prefix, refined], dim=1)
-        return from_batch_first(refined, self.layout)
+        return renest(from_batch_first(refined, self.layout), valid)

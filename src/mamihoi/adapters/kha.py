@@ -16,7 +16,6 @@ Unlike the released code, which used the hint embedding of frame 0 only, every f
 
 from __future__ import annotations
 
-import copy
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -30,11 +29,13 @@ from mamihoi.adapters._hooks import (
     HookBinding,
     check_finite,
     check_layout,
+    checks_on,
     frame_count,
     from_batch_first,
     module_sequence,
     to_batch_first,
 )
+from mamihoi.adapters._surgery import base_class, hook_free_deepcopy, own_parameters, renest, unnest
 
 
 def _infer_width(block: nn.Module) -> int | None:
@@ -69,8 +70,16 @@ class KHA(AttachableAdapter):
         hint_hidden: hidden width of the hint encoder (hint_dim -> hint_hidden -> ReLU -> dim); None: dim.
         scale: conditioning scale multiplying every residual (a float attribute; also settable per
             ``condition(..., scale=...)`` and per ``forward(..., scale=...)``).
-        check_inputs: check that the hint is finite (one host sync per call).
+        check_inputs: check that the hint is finite (one host sync per call; off by default, and on for every
+            adapter inside ``with mamihoi.adapters.debug_checks():``).
+
+    Identity at init: the zero linears make every residual exactly zero, so the attached model's output is the
+    plain model's bit for bit in eval mode, and in train mode only when the blocks draw no random numbers
+    (dropout 0). With dropout, the copy block l runs between main blocks l and l + 1 and draws its own dropout
+    masks, which shifts the masks of the main blocks after block 0: same distribution, other numbers.
     """
+
+    default_name = "kha"
 
     def __init__(
         self,
@@ -80,7 +89,7 @@ class KHA(AttachableAdapter):
         hint_dim: int,
         hint_hidden: int | None = None,
         scale: float = 1.0,
-        check_inputs: bool = True,
+        check_inputs: bool = False,
     ) -> None:
         super().__init__()
         for name, value in (("dim", dim), ("hint_dim", hint_dim), ("hint_hidden", hint_hidden or dim)):
@@ -111,12 +120,14 @@ class KHA(AttachableAdapter):
         hint_hidden: int | None = None,
         dim: int | None = None,
         scale: float = 1.0,
-        check_inputs: bool = True,
+        check_inputs: bool = False,
     ) -> KHA:
         """Build a KHA whose copy mirrors ``blocks`` (nn.ModuleList / nn.Sequential / list of blocks).
 
         Args:
-            blocks: the main stack's transformer blocks; left untouched (deep-copied).
+            blocks: the main stack's transformer blocks; left untouched. The copy carries none of their hooks
+                (forward, pre-forward, backward, state-dict; a warning names any that no adapter put there) and
+                none of the adapters attached to them.
             hint_dim: hint feature size.
             copy_weights: start the copy from the blocks' current weights (True), or re-initialise it with each
                 submodule's ``reset_parameters`` (False; parameters of modules without one stay copied, with a
@@ -135,7 +146,13 @@ class KHA(AttachableAdapter):
                     f"KHA.from_blocks: cannot infer the token width of {type(modules[0]).__name__} "
                     "(no MultiheadAttention or LayerNorm inside); pass dim=..."
                 )
-        copies = [copy.deepcopy(block) for block in modules]
+        copies = []
+        for index, block in enumerate(modules):
+            clone, foreign = hook_free_deepcopy(block)
+            if foreign:
+                warnings.warn(f"KHA.from_blocks: the copy of block {index} does not carry its hooks {foreign}",
+                              stacklevel=2)
+            copies.append(clone)
         for index, block in enumerate(copies):
             block.requires_grad_(True)
             if not copy_weights:
@@ -181,7 +198,7 @@ class KHA(AttachableAdapter):
             )
         if hint.shape[2] != self.hint_dim:
             raise ValueError(f"KHA: hint has {hint.shape[2]} features, expected hint_dim={self.hint_dim}")
-        if self.check_inputs:
+        if checks_on(self.check_inputs):
             check_finite(hint, what="KHA: hint")
         embedding = self.hint_encoder(hint).to(tokens.dtype)  # [B, frames, dim]
         if prefix_tokens:
@@ -221,34 +238,36 @@ class KHA(AttachableAdapter):
         return residuals
 
     # -- attach / condition ----------------------------------------------------------------------------------
-    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd") -> AttachmentHandle:
+    def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd",
+               host: nn.Module | None = None, name: str | None = None) -> AttachmentHandle:
         """Hook the copy into the main ``blocks`` (the sequence it mirrors, called in order once per forward).
 
         Each main block's input tensor must be its first positional argument; its other arguments are passed to
         the copy block unchanged. Hint comes from ``with kha.condition(hint, scale=None): model(...)``.
+        The KHA becomes the submodule ``host.<name>`` (default: the first block, ``"kha"``), so it follows the
+        model's train/eval, ``.to()``, ``state_dict`` and ``parameters()``.
         Returns a handle whose ``remove()`` restores the model exactly.
         """
-        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout)
+        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout, host=host, name=name)
 
-    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str]:
+    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str, nn.Module]:
         main = module_sequence(target, what="KHA.attach(blocks)")
         if len(main) != len(self.blocks):
             raise ValueError(f"KHA.attach: got {len(main)} blocks but the copy has {len(self.blocks)}")
         for index, (block, twin) in enumerate(zip(main, self.blocks)):
-            shapes = [tuple(p.shape) for p in block.parameters()]
-            if type(block) is not type(twin) or shapes != [tuple(p.shape) for p in twin.parameters()]:
+            shapes = [tuple(p.shape) for p in own_parameters(block)]
+            if base_class(block) is not type(twin) or shapes != [tuple(p.shape) for p in twin.parameters()]:
                 raise ValueError(
                     f"KHA.attach: block {index} ({type(block).__name__}) does not match the copy "
                     f"({type(twin).__name__}): attach to the blocks KHA was built from"
                 )
         binding = _KHABinding(self, prefix_tokens=prefix_tokens, layout=layout)
-        binding.handles.append(main[0].register_forward_pre_hook(binding.before_stack, with_kwargs=True))
+        binding.forward_pre_hook(main[0], binding.before_stack)
         for index, block in enumerate(main):
-            hook = _BlockHook(binding, index)
             # prepend: the residual is part of the layer's own output, before any other forward hook (e.g. GAPA).
-            binding.handles.append(block.register_forward_hook(hook, with_kwargs=True, prepend=True))
+            binding.forward_hook(block, _BlockHook(binding, index), prepend=True)
         description = f"KHA on {len(main)} x {type(main[0]).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}"
-        return binding, description
+        return binding, description, main[0]
 
     def _pack_condition(self, hint: Tensor, *, scale: float | None = None) -> tuple[Tensor, float | None]:
         """``condition(hint [B, frames, hint_dim], scale=None)``."""
@@ -271,6 +290,7 @@ class _CopyRun:
     state: Tensor
     next_block: int
     scale: float | None
+    valid: Tensor | None  # [B, N_max] valid tokens when the main stack runs on nested tensors, else None
 
 
 class _KHABinding(HookBinding):
@@ -290,8 +310,13 @@ class _KHABinding(HookBinding):
                 f"KHA: main block 0 ({type(module).__name__}) must receive its input tensor as the first "
                 "positional argument"
             )
-        state = self.adapter.copy_stack_input(args[0], hint, prefix_tokens=self.prefix_tokens, layout=self.layout)
-        self.run = _CopyRun(state=state, next_block=0, scale=scale)
+        stack_input, valid = unnest(args[0])
+        if valid is not None:
+            # nn.TransformerEncoder's padding fast path: tokens past the longest sequence are cut off.
+            hint = hint[:, : max(stack_input.shape[1] - self.prefix_tokens, 0)]
+        state = self.adapter.copy_stack_input(stack_input, hint, prefix_tokens=self.prefix_tokens,
+                                              layout=self.layout)
+        self.run = _CopyRun(state=state, next_block=0, scale=scale, valid=valid)
 
     def after_block(self, index: int, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor:
         run = self.run
@@ -301,9 +326,11 @@ class _KHABinding(HookBinding):
                                "be called in order, once each per forward")
         if not isinstance(output, Tensor):
             raise TypeError(f"KHA: main block {index} returned {type(output).__name__}; a tensor is required")
+        if run.valid is not None:  # the copy runs padded, masked as the nested main stack
+            kwargs = {**kwargs, "src_key_padding_mask": ~run.valid}
         run.state = _block_tensor(self.adapter.blocks[index](run.state, *args[1:], **kwargs), index)
-        residual = self.adapter.residual(index, run.state, scale=run.scale)
-        if residual.shape != output.shape:
+        residual = renest(self.adapter.residual(index, run.state, scale=run.scale), run.valid)
+        if not output.is_nested and residual.shape != output.shape:
             raise ValueError(f"KHA: copy block {index} residual {tuple(residual.shape)} does not match the main "
                              f"block output {tuple(output.shape)}")
         run.next_block = index + 1
