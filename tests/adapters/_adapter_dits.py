@@ -8,12 +8,12 @@ import torch
 from torch import Tensor, nn
 
 
-def sinusoid(t: Tensor, width: int) -> Tensor:
-    """[B] timesteps -> [B, width] sinusoidal features."""
+def sinusoid(t: Tensor, width: int, dtype: torch.dtype = torch.float32) -> Tensor:
+    """[B] timesteps -> [B, width] sinusoidal features of ``dtype``."""
     half = width // 2
     freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32) / half)
     angles = t.float()[:, None] * freqs[None]
-    return torch.cat([angles.sin(), angles.cos()], dim=-1)
+    return torch.cat([angles.sin(), angles.cos()], dim=-1).to(dtype)
 
 
 class MDMLike(nn.Module):
@@ -30,7 +30,7 @@ class MDMLike(nn.Module):
 
     def forward(self, x: Tensor, t: Tensor, padding: Tensor | None = None) -> Tensor:
         """x [B, T, feat], t [B], padding [B, T] bool (True = pad) -> [B, T, feat]."""
-        time_token = self.time(sinusoid(t, self.dim))[None]  # [1, B, D]
+        time_token = self.time(sinusoid(t, self.dim, self.inp.weight.dtype))[None]  # [1, B, D]
         tokens = torch.cat([time_token, self.inp(x).transpose(0, 1)], dim=0)  # [1 + T, B, D]
         if padding is not None:
             padding = torch.cat([padding.new_zeros(padding.shape[0], 1), padding], dim=1)
@@ -71,7 +71,7 @@ class AdaLNDiT(nn.Module):
         self.final = nn.Linear(dim, feat)
 
     def forward(self, x: Tensor, t: Tensor, padding: Tensor | None = None) -> Tensor:
-        c = self.time(sinusoid(t, self.dim))
+        c = self.time(sinusoid(t, self.dim, self.inp.weight.dtype))
         h = self.inp(x)
         for block in self.blocks:
             h = block(h, c, key_padding_mask=padding)

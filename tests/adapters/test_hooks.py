@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import threading
 
 import pytest
 import torch
@@ -43,7 +44,7 @@ def run(model, kha, gapa, x, t, hint, geometry, padding=None, mask=None):
 def explicit(model, kha, gapa, x, t, hint, geometry, padding=None):
     """The same composition without hooks: KHA residuals from its forward, GAPA called directly."""
     if isinstance(model, MDMLike):
-        tokens = torch.cat([model.time(sinusoid(t, model.dim))[None], model.inp(x).transpose(0, 1)], dim=0)
+        tokens = torch.cat([model.time(sinusoid(t, model.dim, model.inp.weight.dtype))[None], model.inp(x).transpose(0, 1)], dim=0)
         pad = None if padding is None else torch.cat([padding.new_zeros(padding.shape[0], 1), padding], 1)
         kwargs = {"src_mask": None, "is_causal": False, "src_key_padding_mask": pad}
         residuals = kha(tokens, hint, prefix_tokens=1, layout="tbd", **kwargs)
@@ -51,7 +52,7 @@ def explicit(model, kha, gapa, x, t, hint, geometry, padding=None):
             tokens = block(tokens, **kwargs) + residual
         frames = gapa(tokens[1:].transpose(0, 1), geometry)
         return model.out(frames)
-    c = model.time(sinusoid(t, model.dim))
+    c = model.time(sinusoid(t, model.dim, model.inp.weight.dtype))
     h = model.inp(x)
     residuals = kha(h, hint, c, key_padding_mask=padding)
     for block, residual in zip(model.blocks, residuals):
@@ -245,3 +246,95 @@ def test_bf16_autocast_attached_model_is_finite(dit) -> None:
     assert torch.isfinite(out).all()
     assert gapa.gamma_raw.grad is not None and torch.isfinite(gapa.gamma_raw.grad)
     assert all(torch.isfinite(p.grad).all() for p in kha.parameters() if p.grad is not None)
+
+
+def test_deepcopy_of_the_model_alone_copies_its_registered_adapters(dit) -> None:
+    x, t, hint, geometry = inputs()
+    kha, gapa, _, _ = adapters_for(dit, perturbed=True)
+    reference = run(dit, kha, gapa, x, t, hint, geometry).detach()
+    dit2 = copy.deepcopy(dit)
+    stack = "encoder.layers" if isinstance(dit, MDMLike) else "blocks"
+    kha2, gapa2 = dit2.get_submodule(f"{stack}.0.kha"), dit2.get_submodule(f"{stack}.2.gapa")
+    assert kha2 is not kha and gapa2 is not gapa and kha2.attachment is not None
+    assert torch.equal(run(dit2, kha2, gapa2, x, t, hint, geometry), reference)
+
+
+def test_eval_train_and_dtype_of_the_model_reach_attached_adapters() -> None:
+    model = trained_dit("mdm", dropout=0.3)
+    x, t, hint, geometry = inputs()
+    kha, gapa, _, _ = adapters_for(model, perturbed=True)
+    model.train()
+    assert kha.training and all(block.training for block in kha.blocks) and gapa.training
+    assert not torch.equal(run(model, kha, gapa, x, t, hint, geometry), run(model, kha, gapa, x, t, hint, geometry))
+    model.eval()  # turns off the copy's dropout too: sampling is deterministic
+    assert not kha.training and not any(m.training for m in kha.modules()) and not gapa.training
+    assert torch.equal(run(model, kha, gapa, x, t, hint, geometry), run(model, kha, gapa, x, t, hint, geometry))
+    model.to(torch.float64)
+    assert {p.dtype for p in [*kha.parameters(), *gapa.parameters()]} == {torch.float64}
+    out = run(model, kha, gapa, x.double(), t, hint.double(), geometry.double())
+    assert out.dtype == torch.float64
+    kha.detach(), gapa.detach()
+    explicit_out = explicit(model, kha, gapa, x.double(), t, hint.double(), geometry.double())
+    torch.testing.assert_close(out, explicit_out, rtol=1e-12, atol=1e-12)
+
+
+def test_identity_at_init_in_train_mode_needs_the_same_random_draws() -> None:
+    """With dropout in train mode the copy block l draws its masks between main blocks l and l + 1, which shifts
+    the later main blocks' masks: the output is not the plain one for the same seed. It is bit for bit when the
+    copy draws nothing (here: the copy in eval mode), and always with dropout 0 (test_identity_at_init_bit_for_bit)."""
+    model = trained_dit("mdm", dropout=0.3).train()
+    x, t, hint, geometry = inputs()
+    torch.manual_seed(7)
+    plain = model(x, t)
+    kha, gapa, _, _ = adapters_for(model)
+    model.train()
+    torch.manual_seed(7)
+    assert not torch.equal(run(model, kha, gapa, x, t, hint, geometry), plain)
+    kha.blocks.eval()
+    torch.manual_seed(7)
+    assert torch.equal(run(model, kha, gapa, x, t, hint, geometry), plain)
+
+
+def test_host_and_name_of_the_registration(dit) -> None:
+    blocks = dit_blocks(dit)
+    kha = KHA.from_blocks(blocks, hint_dim=HINT_DIM)
+    handle = kha.attach(blocks, host=dit, name="waypoints", **attach_options(dit))
+    assert dit.waypoints is kha and "registered as" in repr(handle)
+    handle.remove()
+    assert not hasattr(dit, "waypoints")
+    with pytest.raises(ValueError, match="inside the container ModuleList"):
+        kha.attach(blocks, host=blocks)
+    with pytest.raises(ValueError, match="already has an attribute 'inp'"):
+        kha.attach(blocks, host=dit, name="inp")
+    gapa = GAPA(dit.dim, GEO_DIM)
+    with pytest.raises(ValueError, match="part of the adapter itself"):
+        gapa.attach(gapa.motion_norm)  # would make the module tree a cycle
+    assert gapa.attachment is None and not gapa.motion_norm._forward_hooks
+    with pytest.raises(ValueError, match="identifier"):
+        kha.attach(blocks, name="a.b")
+    assert kha.attachment is None and len(blocks[0]._forward_pre_hooks) == 0  # failed attaches leave nothing
+    assert all(type(block) is base_class(block) for block in blocks)
+
+
+def test_two_threads_in_one_condition_is_an_error() -> None:
+    gapa = GAPA(8, 3, heads=2, dim_head=4)
+    geometry = torch.randn(1, 2, 3)
+    inside, release = threading.Event(), threading.Event()
+
+    def worker() -> None:
+        with gapa.condition(geometry):
+            inside.set()
+            release.wait(10)
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    try:
+        assert inside.wait(10)
+        with pytest.raises(RuntimeError, match="serves one forward at a time"):
+            with gapa.condition(geometry):
+                pass
+    finally:
+        release.set()
+        thread.join(10)
+    with gapa.condition(geometry), gapa.condition(geometry * 2):  # the worker left; nesting in one thread is fine
+        assert torch.equal(gapa._current_condition()[0], geometry * 2)
