@@ -12,9 +12,9 @@ from mamihoi.adapters._hooks import AttachableAdapter
 def freeze_base(model: nn.Module, *, keep: Iterable[nn.Module] = ()) -> int:
     """Set ``requires_grad=False`` on every parameter of ``model`` outside adapters; return how many were frozen.
 
-    Parameters inside any GAPA/KHA submodule of ``model`` (e.g. a model that composes the adapters) and inside
-    the modules in ``keep`` stay as they are. Adapters attached with hooks are not submodules, so they are never
-    touched. Switch back with ``model.requires_grad_(True)``.
+    Parameters inside any GAPA/KHA submodule of ``model`` (a model that composes the adapters, or adapters that
+    ``attach`` registered in it) and inside the modules in ``keep`` stay as they are. Switch back with
+    ``model.requires_grad_(True)`` (which also makes the adapters trainable again).
     """
     kept = {id(p) for module in model.modules() if isinstance(module, AttachableAdapter) for p in module.parameters()}
     for module in keep:

@@ -1,0 +1,99 @@
+"""Cost of the adapters' input checks (finite hint / geometry) in a sampling loop, checks on against off.
+
+    .venv/bin/python benchmarks/bench_adapter_checks.py [--steps 20] [--repeats 5] [--device cpu|cuda]
+
+A sequence-first ``nn.TransformerEncoder`` denoiser with a time token (MDM style; the paper's sizes by default:
+dim 512, 4 layers, 4 heads, T = 120 frames, batch 1) with a KHA and a dense GAPA (``--tokens`` geometry tokens)
+attached by hooks. One "step" is one denoiser call under ``torch.no_grad()``, as in a sampler. Each check is
+``bool(torch.isfinite(x).all())``: a host sync per adapter call (two per step here), which is why they are off
+by default; ``with debug_checks():`` turns them on. The two modes are timed interleaved (on, off, on, off, ...)
+in one process; steps/s are medians over ``--repeats`` loops of ``--steps`` steps. Prints a table; writes no file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import interleaved_timeit, machine, markdown_table  # noqa: E402
+
+from mamihoi.adapters import GAPA, KHA, debug_checks  # noqa: E402
+
+
+class Denoiser(nn.Module):
+    """x [B, T, feat], t [B] -> [B, T, feat]; tokens [1 + T, B, dim] through an nn.TransformerEncoder."""
+
+    def __init__(self, feat: int, dim: int, heads: int, layers: int) -> None:
+        super().__init__()
+        self.dim = dim
+        self.inp = nn.Linear(feat, dim)
+        self.time = nn.Sequential(nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, dim))
+        layer = nn.TransformerEncoderLayer(dim, heads, dim_feedforward=2 * dim, dropout=0.1)
+        self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+        self.out = nn.Linear(dim, feat)
+
+    def forward(self, x: Tensor, t: Tensor) -> Tensor:
+        half = self.dim // 2
+        freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=x.device) / half)
+        angles = t.float()[:, None] * freqs[None]
+        time_token = self.time(torch.cat([angles.sin(), angles.cos()], dim=-1))[None]
+        tokens = self.encoder(torch.cat([time_token, self.inp(x).transpose(0, 1)], dim=0))
+        return self.out(tokens[1:]).transpose(0, 1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--dim", type=int, default=512)
+    parser.add_argument("--layers", type=int, default=4)
+    parser.add_argument("--frames", type=int, default=120)
+    parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--tokens", type=int, default=64, help="GAPA geometry tokens")
+    args = parser.parse_args()
+    device = torch.device(args.device)
+    torch.manual_seed(0)
+    feat, hint_dim, geometry_dim = 12, 24, 256
+    model = Denoiser(feat, args.dim, 4, args.layers)
+    kha = KHA.from_blocks(model.encoder.layers, hint_dim=hint_dim)
+    gapa = GAPA(args.dim, geometry_dim, heads=4, dim_head=64)
+    kha.attach(model.encoder.layers, layout="tbd", prefix_tokens=1)
+    gapa.attach(model.encoder.layers, layout="tbd", prefix_tokens=1)
+    model.to(device).eval()  # the adapters are registered in the model: they follow
+    x = torch.randn(args.batch, args.frames, feat, device=device)
+    hint = torch.randn(args.batch, args.frames, hint_dim, device=device)
+    geometry = torch.randn(args.batch, args.tokens, geometry_dim, device=device)
+
+    def sample() -> None:
+        state = x
+        with torch.no_grad(), kha.condition(hint), gapa.condition(geometry):
+            for step in range(args.steps):
+                t = torch.full((args.batch,), args.steps - step, device=device)
+                state = model(state, t)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+
+    def checks_on() -> None:
+        with debug_checks():
+            sample()
+
+    stats = interleaved_timeit({"checks on": checks_on, "checks off (default)": sample}, repeats=args.repeats)
+    rows = [{"mode": name, "steps/s": args.steps / s["median_s"], "median loop (s)": s["median_s"],
+             "spread": s["spread"]} for name, s in stats.items()]
+    gain = stats["checks on"]["median_s"] / stats["checks off (default)"]["median_s"] - 1.0
+    print(f"machine: {machine()}")
+    print(f"device={device}, dim={args.dim}, layers={args.layers}, T={args.frames}, B={args.batch}, "
+          f"K={args.tokens}, {args.steps} steps x {args.repeats} repeats, torch {torch.__version__}")
+    print(markdown_table(rows, ["mode", "steps/s", "median loop (s)", "spread"]))
+    print(f"steps/s gain of checks off: {100 * gain:+.1f}%")
+
+
+if __name__ == "__main__":
+    main()
