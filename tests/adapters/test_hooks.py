@@ -44,7 +44,8 @@ def run(model, kha, gapa, x, t, hint, geometry, padding=None, mask=None):
 def explicit(model, kha, gapa, x, t, hint, geometry, padding=None):
     """The same composition without hooks: KHA residuals from its forward, GAPA called directly."""
     if isinstance(model, MDMLike):
-        tokens = torch.cat([model.time(sinusoid(t, model.dim, model.inp.weight.dtype))[None], model.inp(x).transpose(0, 1)], dim=0)
+        time_token = model.time(sinusoid(t, model.dim, model.inp.weight.dtype))[None]
+        tokens = torch.cat([time_token, model.inp(x).transpose(0, 1)], dim=0)
         pad = None if padding is None else torch.cat([padding.new_zeros(padding.shape[0], 1), padding], 1)
         kwargs = {"src_mask": None, "is_causal": False, "src_key_padding_mask": pad}
         residuals = kha(tokens, hint, prefix_tokens=1, layout="tbd", **kwargs)

@@ -280,10 +280,11 @@ class AttachableAdapter(nn.Module):
         packed = self._pack_condition(*args, **kwargs)
         me = threading.get_ident()
         with _CONDITION_LOCK:
-            if self._condition_stack and self._condition_thread != me:
+            owner = getattr(self, "_condition_thread", None)  # absent in adapters pickled before it existed
+            if self._condition_stack and owner != me:
                 name = type(self).__name__
                 raise RuntimeError(
-                    f"{name}.condition entered from thread {me} while thread {self._condition_thread} is inside "
+                    f"{name}.condition entered from thread {me} while thread {owner} is inside "
                     f"it: one attached {name} serves one forward at a time; give each thread its own copy, "
                     "copy.deepcopy(model) (the adapter is registered in the model)"
                 )

@@ -29,7 +29,6 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.utils.checkpoint import checkpoint
 
-from mamihoi.adapters._surgery import renest, unnest
 from mamihoi.adapters._hooks import (
     AttachableAdapter,
     AttachmentHandle,
@@ -40,6 +39,7 @@ from mamihoi.adapters._hooks import (
     from_batch_first,
     to_batch_first,
 )
+from mamihoi.adapters._surgery import renest, unnest
 
 
 def _inverse_softplus(value: float) -> float:
