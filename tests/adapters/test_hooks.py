@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import copy
+import threading
 
 import pytest
 import torch
 from torch import nn
 
 from _adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, sinusoid, trained_dit
-from mamihoi.adapters import GAPA, KHA, freeze_base
+from mamihoi.adapters import GAPA, KHA, adapter_state_dict, debug_checks, freeze_base
+from mamihoi.adapters._surgery import base_class
 
 HINT_DIM, GEO_DIM = 6, 9
 
@@ -42,7 +44,8 @@ def run(model, kha, gapa, x, t, hint, geometry, padding=None, mask=None):
 def explicit(model, kha, gapa, x, t, hint, geometry, padding=None):
     """The same composition without hooks: KHA residuals from its forward, GAPA called directly."""
     if isinstance(model, MDMLike):
-        tokens = torch.cat([model.time(sinusoid(t, model.dim))[None], model.inp(x).transpose(0, 1)], dim=0)
+        time_token = model.time(sinusoid(t, model.dim, model.inp.weight.dtype))[None]
+        tokens = torch.cat([time_token, model.inp(x).transpose(0, 1)], dim=0)
         pad = None if padding is None else torch.cat([padding.new_zeros(padding.shape[0], 1), padding], 1)
         kwargs = {"src_mask": None, "is_causal": False, "src_key_padding_mask": pad}
         residuals = kha(tokens, hint, prefix_tokens=1, layout="tbd", **kwargs)
@@ -50,7 +53,7 @@ def explicit(model, kha, gapa, x, t, hint, geometry, padding=None):
             tokens = block(tokens, **kwargs) + residual
         frames = gapa(tokens[1:].transpose(0, 1), geometry)
         return model.out(frames)
-    c = model.time(sinusoid(t, model.dim))
+    c = model.time(sinusoid(t, model.dim, model.inp.weight.dtype))
     h = model.inp(x)
     residuals = kha(h, hint, c, key_padding_mask=padding)
     for block, residual in zip(model.blocks, residuals):
@@ -95,7 +98,11 @@ def test_one_step_changes_output_and_remove_restores_exactly(dit) -> None:
     assert freeze_base(dit) == sum(v.numel() for v in base_state.values() if v.is_floating_point())
     plain = dit(x, t)  # after freezing: frozen eval MultiheadAttention takes its (numerically different) fast path
     kha, gapa, handle_k, handle_g = adapters_for(dit)
-    assert set(dit.state_dict()) == set(base_state)  # hooks add nothing to the model's state
+    saved = adapter_state_dict(dit)  # the adapters are registered in the model, under their hosts
+    assert set(dit.state_dict()) == set(base_state) | set(saved) and not set(base_state) & set(saved)
+    stack = "encoder.layers" if isinstance(dit, MDMLike) else "blocks"
+    assert dit.get_submodule(f"{stack}.0.kha") is kha and dit.get_submodule(f"{stack}.2.gapa") is gapa
+    assert all(key.startswith((f"{stack}.0.kha.", f"{stack}.2.gapa.")) for key in saved)
     optimiser = torch.optim.SGD([*kha.parameters(), *gapa.parameters()], lr=0.1)
     loss = (run(dit, kha, gapa, x, t, hint, geometry) - torch.randn_like(plain)).pow(2).mean()
     loss.backward()
@@ -104,10 +111,12 @@ def test_one_step_changes_output_and_remove_restores_exactly(dit) -> None:
     optimiser.step()
     after = run(dit, kha, gapa, x, t, hint, geometry).detach()
     assert not torch.allclose(after, plain, atol=1e-6)
-    assert all(torch.equal(v, base_state[k]) for k, v in dit.state_dict().items())  # base frozen
+    assert all(torch.equal(dit.state_dict()[k], v) for k, v in base_state.items())  # base frozen
     handle_k.remove()
     handle_g.remove()
     assert kha.attachment is None and gapa.attachment is None
+    assert set(dit.state_dict()) == set(base_state)  # unregistered
+    assert all(type(block) is base_class(block) for block in dit.modules())  # own classes back
     assert torch.equal(dit(x, t), plain)
     handle_k.remove()  # idempotent
 
@@ -165,7 +174,8 @@ def test_errors_name_the_problem(dit) -> None:
         kha.condition(hint[..., :5]).__enter__()
     bad = hint.clone()
     bad[0, 0, 0] = float("inf")
-    with pytest.raises(ValueError, match="NaN or inf"):
+    assert not torch.isfinite(run(dit, kha, gapa, x, t, bad, geometry)).all()  # checks are off by default
+    with debug_checks(), pytest.raises(ValueError, match="NaN or inf"):
         run(dit, kha, gapa, x, t, bad, geometry)
     with kha.condition(hint), gapa.condition(geometry), pytest.raises(RuntimeError, match="called in order"):
         block = dit_blocks(dit)[1]
@@ -237,3 +247,95 @@ def test_bf16_autocast_attached_model_is_finite(dit) -> None:
     assert torch.isfinite(out).all()
     assert gapa.gamma_raw.grad is not None and torch.isfinite(gapa.gamma_raw.grad)
     assert all(torch.isfinite(p.grad).all() for p in kha.parameters() if p.grad is not None)
+
+
+def test_deepcopy_of_the_model_alone_copies_its_registered_adapters(dit) -> None:
+    x, t, hint, geometry = inputs()
+    kha, gapa, _, _ = adapters_for(dit, perturbed=True)
+    reference = run(dit, kha, gapa, x, t, hint, geometry).detach()
+    dit2 = copy.deepcopy(dit)
+    stack = "encoder.layers" if isinstance(dit, MDMLike) else "blocks"
+    kha2, gapa2 = dit2.get_submodule(f"{stack}.0.kha"), dit2.get_submodule(f"{stack}.2.gapa")
+    assert kha2 is not kha and gapa2 is not gapa and kha2.attachment is not None
+    assert torch.equal(run(dit2, kha2, gapa2, x, t, hint, geometry), reference)
+
+
+def test_eval_train_and_dtype_of_the_model_reach_attached_adapters() -> None:
+    model = trained_dit("mdm", dropout=0.3)
+    x, t, hint, geometry = inputs()
+    kha, gapa, _, _ = adapters_for(model, perturbed=True)
+    model.train()
+    assert kha.training and all(block.training for block in kha.blocks) and gapa.training
+    assert not torch.equal(run(model, kha, gapa, x, t, hint, geometry), run(model, kha, gapa, x, t, hint, geometry))
+    model.eval()  # turns off the copy's dropout too: sampling is deterministic
+    assert not kha.training and not any(m.training for m in kha.modules()) and not gapa.training
+    assert torch.equal(run(model, kha, gapa, x, t, hint, geometry), run(model, kha, gapa, x, t, hint, geometry))
+    model.to(torch.float64)
+    assert {p.dtype for p in [*kha.parameters(), *gapa.parameters()]} == {torch.float64}
+    out = run(model, kha, gapa, x.double(), t, hint.double(), geometry.double())
+    assert out.dtype == torch.float64
+    kha.detach(), gapa.detach()
+    explicit_out = explicit(model, kha, gapa, x.double(), t, hint.double(), geometry.double())
+    torch.testing.assert_close(out, explicit_out, rtol=1e-12, atol=1e-12)
+
+
+def test_identity_at_init_in_train_mode_needs_the_same_random_draws() -> None:
+    """With dropout in train mode the copy block l draws its masks between main blocks l and l + 1, which shifts
+    the later main blocks' masks: the output is not the plain one for the same seed. It is bit for bit when the
+    copy draws nothing (here: the copy in eval mode), and always with dropout 0 (test_identity_at_init_bit_for_bit)."""
+    model = trained_dit("mdm", dropout=0.3).train()
+    x, t, hint, geometry = inputs()
+    torch.manual_seed(7)
+    plain = model(x, t)
+    kha, gapa, _, _ = adapters_for(model)
+    model.train()
+    torch.manual_seed(7)
+    assert not torch.equal(run(model, kha, gapa, x, t, hint, geometry), plain)
+    kha.blocks.eval()
+    torch.manual_seed(7)
+    assert torch.equal(run(model, kha, gapa, x, t, hint, geometry), plain)
+
+
+def test_host_and_name_of_the_registration(dit) -> None:
+    blocks = dit_blocks(dit)
+    kha = KHA.from_blocks(blocks, hint_dim=HINT_DIM)
+    handle = kha.attach(blocks, host=dit, name="waypoints", **attach_options(dit))
+    assert dit.waypoints is kha and "registered as" in repr(handle)
+    handle.remove()
+    assert not hasattr(dit, "waypoints")
+    with pytest.raises(ValueError, match="inside the container ModuleList"):
+        kha.attach(blocks, host=blocks)
+    with pytest.raises(ValueError, match="already has an attribute 'inp'"):
+        kha.attach(blocks, host=dit, name="inp")
+    gapa = GAPA(dit.dim, GEO_DIM)
+    with pytest.raises(ValueError, match="part of the adapter itself"):
+        gapa.attach(gapa.motion_norm)  # would make the module tree a cycle
+    assert gapa.attachment is None and not gapa.motion_norm._forward_hooks
+    with pytest.raises(ValueError, match="identifier"):
+        kha.attach(blocks, name="a.b")
+    assert kha.attachment is None and len(blocks[0]._forward_pre_hooks) == 0  # failed attaches leave nothing
+    assert all(type(block) is base_class(block) for block in blocks)
+
+
+def test_two_threads_in_one_condition_is_an_error() -> None:
+    gapa = GAPA(8, 3, heads=2, dim_head=4)
+    geometry = torch.randn(1, 2, 3)
+    inside, release = threading.Event(), threading.Event()
+
+    def worker() -> None:
+        with gapa.condition(geometry):
+            inside.set()
+            release.wait(10)
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    try:
+        assert inside.wait(10)
+        with pytest.raises(RuntimeError, match="serves one forward at a time"):
+            with gapa.condition(geometry):
+                pass
+    finally:
+        release.set()
+        thread.join(10)
+    with gapa.condition(geometry), gapa.condition(geometry * 2):  # the worker left; nesting in one thread is fine
+        assert torch.equal(gapa._current_condition()[0], geometry * 2)
