@@ -1,6 +1,6 @@
 """Sampling one sequence's plan: where the object and person start, the paths, the phase timing.
 
-Phases: stand -> walk to the object -> reach (hands blend onto the grasps while bending) -> [carry: lift ->
+Phases: stand -> walk to the object (or start next to it) -> reach (hands blend onto the grasps while bending) -> [carry: lift ->
 walk carrying -> put down] or [push / pull: walk holding it on the floor] -> release -> stand.
 """
 
@@ -17,7 +17,20 @@ from mamihoi.data.synthetic.objects import Grasp, ObjectSpec
 from mamihoi.data.synthetic.posture import LIFT_VIA, LiftPlan, Placement, solve_lift, solve_pick
 from mamihoi.data.synthetic.timeline import Channels, Timeline
 
-__all__ = ["SequencePlan", "plan_sequence"]
+__all__ = ["SequencePlan", "plan_sequence", "NEAR_START_SHARE", "APPROACH_DISTANCE", "WALK_STEP", "STEP_SECONDS",
+           "TRANSPORT_LENGTH", "MAX_TURN", "DURATIONS"]
+
+# Timing and distances (seconds, metres, radians), drawn uniformly. Windows of 4 s cut every second should show
+# manipulation, as in FullBodyManipulation: the person starts at the object (NEAR_START_SHARE) or a step or two
+# away, grasps within about 2.5 s, and the transport takes most of the sequence.
+NEAR_START_SHARE = 0.5
+APPROACH_DISTANCE = (0.5, 1.0)  # from the pick stance, behind it
+WALK_STEP = {"carry": (0.36, 0.44), "push": (0.32, 0.40), "pull": (0.28, 0.36)}  # times the subject's size
+STEP_SECONDS = {"carry": (0.55, 0.68), "push": (0.55, 0.68), "pull": (0.6, 0.72)}
+TRANSPORT_LENGTH = {"carry": (1.6, 3.2), "push": (1.4, 2.8), "pull": (1.1, 2.2)}
+MAX_TURN = {"carry": 2.0 * np.pi / 3.0, "push": np.pi / 2.0, "pull": np.pi / 2.0}
+DURATIONS = {"idle_start": (0.15, 0.4), "reach": (0.8, 1.05), "hold": (0.1, 0.2), "lift": (1.1, 1.4),
+             "put": (1.1, 1.4), "release": (0.6, 0.8), "idle_end": (0.15, 0.35)}
 
 
 @dataclass
@@ -74,9 +87,8 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     s = body.height_scale
     scale = float(rng.uniform(*spec.scale_range))
     grasp = spec.grasp(action)
-    walk_step = {"carry": rng.uniform(0.36, 0.44), "push": rng.uniform(0.28, 0.34),
-                 "pull": rng.uniform(0.26, 0.32)}[action] * s
-    transport_slot = rng.uniform(0.55, 0.68) if action == "carry" else rng.uniform(0.62, 0.75)
+    walk_step = rng.uniform(*WALK_STEP[action]) * s
+    transport_slot = rng.uniform(*STEP_SECONDS[action])
     if action == "carry":
         pick = solve_pick(body, spec, scale, grasp, knees_behind=0.08)
     else:
@@ -88,40 +100,43 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     # Object rest axes = body frame axes at the pick, so the body yaw equals the object yaw there.
     pick_yaw = object_yaw
     pick_xy = object_xy - _rotate2(pick_yaw, pick.offset[:2])
-    start_xy = pick_xy + _rotate2(pick_yaw, [rng.uniform(-1.0, 1.0), rng.uniform(1.3, 2.3)])
-    to_pick = pick_xy - start_xy
-    start_dir = _rotate2(rng.uniform(-0.35, 0.35), to_pick / np.linalg.norm(to_pick))
-    approach = Path(start_xy, pick_xy, start_dir, forward_of_heading(np.array(pick_yaw)))
+    near = rng.random() < NEAR_START_SHARE
+    if near:  # already standing at the object: no approach walk
+        start_xy, start_yaw = pick_xy, pick_yaw
+    else:
+        start_xy = pick_xy + _rotate2(pick_yaw, [rng.uniform(-0.4, 0.4), rng.uniform(*APPROACH_DISTANCE)])
+        to_pick = pick_xy - start_xy
+        start_dir = _rotate2(rng.uniform(-0.35, 0.35), to_pick / np.linalg.norm(to_pick))
+        approach = Path(start_xy, pick_xy, start_dir, forward_of_heading(np.array(pick_yaw)))
+        start_yaw = float(approach.angle[0] + np.pi / 2.0)
 
-    approach_step, approach_slot = rng.uniform(0.45, 0.56) * s, rng.uniform(0.5, 0.6)
+    approach_step, approach_slot = rng.uniform(0.45, 0.56) * s, rng.uniform(0.48, 0.58)
     direction = forward_of_heading(np.array(pick_yaw)) * (-1.0 if action == "pull" else 1.0)
-    length = rng.uniform(1.0, 2.2) * (0.8 if action == "pull" else 1.0)
-    turn = float(rng.choice([0.0, 1.0, 1.0]) * rng.uniform(-np.pi / 2, np.pi / 2))
-    durations = {
-        "idle_start": rng.uniform(0.3, 0.6), "reach": rng.uniform(0.9, 1.2), "hold": rng.uniform(0.1, 0.25),
-        "lift": rng.uniform(1.2, 1.5), "put": rng.uniform(1.2, 1.5), "release": rng.uniform(0.7, 0.95),
-        "idle_end": rng.uniform(0.3, 0.6),
-    }
+    length = rng.uniform(*TRANSPORT_LENGTH[action])
+    max_turn = MAX_TURN[action]
+    turn = float(rng.choice([0.0, 1.0, 1.0]) * rng.uniform(-max_turn, max_turn))
+    durations = {name: rng.uniform(*bounds) for name, bounds in DURATIONS.items()}
     fixed = sum(durations.values()) - (0.0 if action == "carry" else durations["lift"] + durations["put"])
-    approach_steps = _steps(approach.length, approach_step)
+    approach_steps = 0 if near else _steps(approach.length, approach_step)
     for _ in range(8):  # shorten the transport until the whole sequence fits in max_seconds
         transport = _transport_path(pick_xy, direction, length, turn)
         transport_steps = _steps(transport.length, walk_step)
         total = fixed + approach_steps * approach_slot + transport_steps * transport_slot
         if total <= max_seconds - 0.1:
             break
-        length *= 0.8
+        length *= 0.85
     else:
         raise ValueError(f"plan_sequence: cannot fit a {action} of {spec.name} into {max_seconds} s")
 
     def frames(seconds: float) -> int:
         return max(2, int(round(seconds * fps)))
 
-    tl = Timeline(start_xy, float(approach.angle[0] + np.pi / 2.0), half_width=body.half_width)
+    tl = Timeline(start_xy, start_yaw, half_width=body.half_width)
     zero, hands_off = np.zeros(5), 0.0
     tl.stand(frames(durations["idle_start"]), "idle_start")
-    tl.walk(approach, frames(approach_steps * approach_slot), approach_steps, first_foot=int(rng.integers(2)),
-            backward=False, name="approach")
+    if not near:
+        tl.walk(approach, frames(approach_steps * approach_slot), approach_steps, first_foot=int(rng.integers(2)),
+                backward=False, name="approach")
     reach0, reach1 = tl.stand(frames(durations["reach"]), "reach")
     tl.posture.add(reach0, zero)
     tl.posture.add(reach1, pick.posture)
