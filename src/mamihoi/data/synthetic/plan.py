@@ -30,7 +30,7 @@ STEP_SECONDS = {"carry": (0.55, 0.68), "push": (0.55, 0.68), "pull": (0.6, 0.72)
 TRANSPORT_LENGTH = {"carry": (1.6, 3.2), "push": (1.4, 2.8), "pull": (1.1, 2.2)}
 MAX_TURN = {"carry": 2.0 * np.pi / 3.0, "push": np.pi / 2.0, "pull": np.pi / 2.0}
 DURATIONS = {"idle_start": (0.15, 0.4), "reach": (0.8, 1.05), "hold": (0.1, 0.2), "lift": (1.1, 1.4),
-             "put": (1.1, 1.4), "release": (0.6, 0.8), "idle_end": (0.15, 0.35)}
+             "put": (1.1, 1.4), "release": (0.7, 0.9), "idle_end": (0.15, 0.35)}
 
 
 @dataclass
@@ -117,7 +117,8 @@ def plan_sequence(spec: ObjectSpec, action: str, body: BodyGeometry, rng: np.ran
     turn = float(rng.choice([0.0, 1.0, 1.0]) * rng.uniform(-max_turn, max_turn))
     durations = {name: rng.uniform(*bounds) for name, bounds in DURATIONS.items()}
     fixed = sum(durations.values()) - (0.0 if action == "carry" else durations["lift"] + durations["put"])
-    approach_steps = 0 if near else _steps(approach.length, approach_step)
+    # at most one nominal step per footstep: a short approach in one long stride swings a knee into the object
+    approach_steps = 0 if near else max(2, int(np.ceil(approach.length / approach_step)) + 1)
     for _ in range(8):  # shorten the transport until the whole sequence fits in max_seconds
         transport = _transport_path(pick_xy, direction, length, turn)
         transport_steps = _steps(transport.length, walk_step)
