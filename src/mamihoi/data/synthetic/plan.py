@@ -24,12 +24,12 @@ __all__ = ["SequencePlan", "plan_sequence", "NEAR_START_SHARE", "APPROACH_DISTAN
 # manipulation, as in FullBodyManipulation: the person starts at the object (NEAR_START_SHARE) or a step or two
 # away, grasps within about 2.5 s, and the transport takes most of the sequence.
 NEAR_START_SHARE = 0.5
-APPROACH_DISTANCE = (0.5, 1.0)  # from the pick stance, behind it
+APPROACH_DISTANCE = (0.4, 0.9)  # from the pick stance, behind it
 WALK_STEP = {"carry": (0.36, 0.44), "push": (0.32, 0.40), "pull": (0.28, 0.36)}  # times the subject's size
 STEP_SECONDS = {"carry": (0.55, 0.68), "push": (0.55, 0.68), "pull": (0.6, 0.72)}
 TRANSPORT_LENGTH = {"carry": (1.6, 3.2), "push": (1.4, 2.8), "pull": (1.1, 2.2)}
 MAX_TURN = {"carry": 2.0 * np.pi / 3.0, "push": np.pi / 2.0, "pull": np.pi / 2.0}
-DURATIONS = {"idle_start": (0.15, 0.4), "reach": (0.8, 1.05), "hold": (0.1, 0.2), "lift": (1.1, 1.4),
+DURATIONS = {"idle_start": (0.1, 0.3), "reach": (0.8, 1.05), "hold": (0.1, 0.2), "lift": (1.1, 1.4),
              "put": (1.1, 1.4), "release": (0.7, 0.9), "idle_end": (0.15, 0.35)}
 
 
