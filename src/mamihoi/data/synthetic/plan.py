@@ -1,7 +1,7 @@
 """Sampling one sequence's plan: where the object and person start, the paths, the phase timing.
 
-Phases: stand -> walk to the object (or start next to it) -> reach (hands blend onto the grasps while bending) -> [carry: lift ->
-walk carrying -> put down] or [push / pull: walk holding it on the floor] -> release -> stand.
+Phases: stand -> walk to the object (or start next to it) -> reach (hands blend onto the grasps while bending) ->
+[carry: lift -> walk carrying -> put down] or [push / pull: walk holding it on the floor] -> release -> stand.
 """
 
 from __future__ import annotations
