@@ -124,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--displacement", type=float, default=0.3,
                         help="a displaced window moves the object farther than this, metres (default 0.3)")
     args = parser.parse_args(argv)
-    config = WindowConfig(window=args.window, stride=args.stride)
+    # waypoints play no part here; keep the defaults' min_length unless the window is shorter
+    config = WindowConfig(window=args.window, stride=args.stride, min_length=min(WindowConfig.min_length, args.window),
+                          waypoint_frames=())
     stats = dataset_window_stats(args.root, config)
     print(f"windows of {args.root} (window {config.window}, stride {config.stride}; contact: hand label on "
           f">= {100 * args.contact_fraction:.0f} % of valid frames; displaced: object centre > "
