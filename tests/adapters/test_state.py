@@ -6,13 +6,11 @@ as tests/metrics/test_metrics_ddp.py does.
 
 from __future__ import annotations
 
-import multiprocessing
 from pathlib import Path
 
 import pytest
 import torch
 import torch.distributed as dist
-import torch.multiprocessing as mp
 from torch import nn
 
 from _adapter_dits import attach_options, dit_blocks, perturb_, trained_dit
@@ -114,18 +112,8 @@ def _worker(rank: int, world_size: int, init_file: str, out_dir: str) -> None:
 
 
 @pytest.mark.skipif(not dist.is_available(), reason="torch.distributed is not available")
-def test_ddp_all_reduces_the_gradients_of_attached_adapters(tmp_path: Path) -> None:
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    context = mp.start_processes(
-        _worker, args=(2, str(tmp_path / "init"), str(tmp_path)), nprocs=2, join=False, start_method=method
-    )
-    for _ in range(120):  # at most 120 s, then fail instead of hanging
-        if context.join(timeout=1):
-            break
-    else:
-        for process in context.processes:
-            process.kill()
-        pytest.fail("DDP workers did not finish within 120 s")
+def test_ddp_all_reduces_the_gradients_of_attached_adapters(tmp_path: Path, run_ddp_workers) -> None:
+    run_ddp_workers(_worker)
     both = _adapter_grads([100, 101], ddp=False)  # the average over the two ranks' batches, in one process
     alone = _adapter_grads([100], ddp=False)
     assert any(".kha." in name for name in both) and any(".gapa." in name for name in both)

@@ -7,13 +7,11 @@ The processes are started by ``torch.multiprocessing`` with the ``fork`` method 
 
 from __future__ import annotations
 
-import multiprocessing
 from pathlib import Path
 
 import pytest
 import torch
 import torch.distributed as dist
-import torch.multiprocessing as mp
 from _metrics_testing import box_library, random_motion_pair, select
 
 from mamihoi.metrics import HOIMetrics
@@ -45,18 +43,8 @@ def _worker(rank: int, world_size: int, init_file: str, out_dir: str) -> None:
 
 
 @pytest.mark.skipif(not dist.is_available(), reason="torch.distributed is not available")
-def test_two_process_ddp_equals_one_process(tmp_path: Path) -> None:
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    context = mp.start_processes(
-        _worker, args=(2, str(tmp_path / "init"), str(tmp_path)), nprocs=2, join=False, start_method=method
-    )
-    for _ in range(120):  # at most 120 s, then fail instead of hanging
-        if context.join(timeout=1):
-            break
-    else:
-        for process in context.processes:
-            process.kill()
-        pytest.fail("DDP workers did not finish within 120 s")
+def test_two_process_ddp_equals_one_process(tmp_path: Path, run_ddp_workers) -> None:
+    run_ddp_workers(_worker)
     single = _values(ROWS[0] + ROWS[1])
     for rank in (0, 1):
         got = torch.load(tmp_path / f"rank{rank}.pt")
