@@ -11,7 +11,9 @@ frame ``t`` is token ``prefix_tokens + t``.
 ``attach`` also registers the adapter as a submodule of a host module (by default the hooked block) under a clear
 name, so the model's ``train()``/``eval()``, ``.to()``, ``state_dict``, ``parameters()`` (optimisers, DDP) and
 ``copy.deepcopy`` include it; ``remove()`` unregisters it. Hooks are bound methods of small plain objects
-(:class:`HookBinding` subclasses), so a deep copy of the model is attached to its own copy of the adapter.
+(:class:`HookBinding` subclasses), so a deep copy of the model is attached to its own copy of the adapter, while
+``copy.deepcopy(adapter)`` called on the adapter itself gives a detached copy (same weights; the model is not
+copied), ready to attach elsewhere.
 
 Concurrency: the condition is state of the adapter, so one attached adapter serves one forward at a time;
 ``condition`` raises when a second thread enters it while another thread is inside (use one copy per thread).
@@ -23,6 +25,7 @@ or they run inside ``with debug_checks():``.
 from __future__ import annotations
 
 import contextlib
+import copy
 import threading
 from collections.abc import Iterator, Sequence
 from typing import Any, Literal
@@ -198,7 +201,8 @@ class AttachmentHandle:
 class AttachableAdapter(nn.Module):
     """nn.Module base giving an adapter ``attach`` / ``detach`` / ``condition``.
 
-    Subclasses implement ``_make_binding(target, prefix_tokens, layout) -> (binding, description, default_host)``
+    Subclasses implement ``_make_binding(target, prefix_tokens, layout, **options) -> (binding, description,
+    default_host)``
     (registering their hooks through ``binding.forward_hook`` / ``forward_pre_hook``) and
     ``_pack_condition(*args, **kwargs)`` (validating the condition input, returning what the hooks read back with
     ``_current_condition()``).
@@ -219,11 +223,12 @@ class AttachableAdapter(nn.Module):
         return self._attachment
 
     def attach(self, target: Any, *, prefix_tokens: int = 0, layout: Layout = "btd", host: nn.Module | None = None,
-               name: str | None = None) -> AttachmentHandle:
+               name: str | None = None, **options: Any) -> AttachmentHandle:
         """Hook this adapter into ``target`` (see the subclass) and register it as ``host.<name>``.
 
         ``host`` defaults to the hooked block (GAPA) or the first block (KHA); ``name`` to the class's
-        ``default_name`` ("gapa", "kha"). Returns the removal handle.
+        ``default_name`` ("gapa", "kha"); ``options`` are the subclass's own (KHA: ``inject_into``).
+        Returns the removal handle.
         """
         check_layout(layout, prefix_tokens)
         if self._attachment is not None:
@@ -231,7 +236,7 @@ class AttachableAdapter(nn.Module):
                 f"{type(self).__name__} is already attached ({self._attachment.description}); "
                 "call handle.remove() or adapter.detach() before attaching it again"
             )
-        binding, description, default_host = self._make_binding(target, prefix_tokens, layout)
+        binding, description, default_host = self._make_binding(target, prefix_tokens, layout, **options)
         try:
             host = default_host if host is None else host
             name = self.default_name if name is None else name
@@ -267,8 +272,23 @@ class AttachableAdapter(nn.Module):
         if self._attachment is not None:
             self._attachment.remove()
 
-    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str, nn.Module]:
+    def _make_binding(self, target: Any, prefix_tokens: int, layout: str,
+                      **options: Any) -> tuple[HookBinding, str, nn.Module]:
         raise NotImplementedError
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> AttachableAdapter:
+        """A copy of this module; detached when the adapter itself is what ``copy.deepcopy`` was called on.
+
+        Reached from a model being copied (its host or its hooked blocks), the copy stays attached to the copy
+        of the model. Called on the adapter alone, the copy leaves the attachment (and the model behind it)
+        out: copying an adapter should not copy the model it happens to be attached to.
+        """
+        if not memo and self._attachment is not None:  # empty memo: the top-level object of this deepcopy
+            memo[id(self._attachment)] = None
+        clone = type(self).__new__(type(self))
+        memo[id(self)] = clone
+        clone.__setstate__(copy.deepcopy(self.__dict__, memo))
+        return clone
 
     # -- conditioning ----------------------------------------------------------------------------------------
     @contextlib.contextmanager

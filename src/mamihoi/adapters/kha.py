@@ -12,12 +12,17 @@ branch does not read the main branch after its input, so all residuals can be co
 (``kha(x_0, hint, *block_args)``) or block by block through hooks (``kha.attach(blocks)``). The timestep reaches
 the copy through the blocks' own inputs (adaLN conditioning ``c``, or a time token among the prefix tokens).
 Unlike the released code, which used the hint embedding of frame 0 only, every frame's hint is used.
+
+Two attach options cover the released MaMi-HOI layout on any DiT: ``attach(blocks, inject_into="attn_norm")``
+adds residual l inside main block l, to the output of the named submodule (after attention, before the
+feed-forward), and ``condition(hint, copy_input=x)`` gives the copy its own input ``x`` in place of ``x_0``
+(the release's own input projection, and a time token carrying the waypoint embedding).
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -35,7 +40,8 @@ from mamihoi.adapters._hooks import (
     module_sequence,
     to_batch_first,
 )
-from mamihoi.adapters._surgery import base_class, hook_free_deepcopy, own_parameters, renest, unnest
+from mamihoi.adapters._kha_binding import Hook, KHABinding, block_tensor, injection_points
+from mamihoi.adapters._surgery import base_class, hook_free_deepcopy, own_parameters
 
 
 def _infer_width(block: nn.Module) -> int | None:
@@ -75,8 +81,9 @@ class KHA(AttachableAdapter):
 
     Identity at init: the zero linears make every residual exactly zero, so the attached model's output is the
     plain model's bit for bit in eval mode, and in train mode only when the blocks draw no random numbers
-    (dropout 0). With dropout, the copy block l runs between main blocks l and l + 1 and draws its own dropout
-    masks, which shifts the masks of the main blocks after block 0: same distribution, other numbers.
+    (dropout 0). With dropout, the copy block l runs between main blocks l and l + 1 (with ``inject_into``: inside
+    main block l, at the injection point) and draws its own dropout masks, which shifts the masks drawn after it:
+    same distribution, other numbers.
     """
 
     default_name = "kha"
@@ -233,24 +240,35 @@ class KHA(AttachableAdapter):
         state = self.copy_stack_input(stack_input, hint, prefix_tokens=prefix_tokens, layout=layout)
         residuals = []
         for index, block in enumerate(self.blocks):
-            state = _block_tensor(block(state, *block_args, **block_kwargs), index)
+            state = block_tensor(block(state, *block_args, **block_kwargs), index)
             residuals.append(self.residual(index, state, scale=scale))
         return residuals
 
     # -- attach / condition ----------------------------------------------------------------------------------
     def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd",
-               host: nn.Module | None = None, name: str | None = None) -> AttachmentHandle:
+               host: nn.Module | None = None, name: str | None = None,
+               inject_into: str | Sequence[nn.Module] | None = None) -> AttachmentHandle:
         """Hook the copy into the main ``blocks`` (the sequence it mirrors, called in order once per forward).
 
         Each main block's input tensor must be its first positional argument; its other arguments are passed to
-        the copy block unchanged. Hint comes from ``with kha.condition(hint, scale=None): model(...)``.
-        The KHA becomes the submodule ``host.<name>`` (default: the first block, ``"kha"``), so it follows the
-        model's train/eval, ``.to()``, ``state_dict`` and ``parameters()``.
+        the copy block unchanged. Hint comes from ``with kha.condition(hint, scale=None, copy_input=None):
+        model(...)``. The KHA becomes the submodule ``host.<name>`` (default: the first block, ``"kha"``), so it
+        follows the model's train/eval, ``.to()``, ``state_dict`` and ``parameters()``.
+
+        Args:
+            inject_into: where residual l enters main block l. None: added to the block's output. Otherwise one
+                submodule per block, called once per call of its block, whose output gets the residual, so the
+                rest of the block sees it: a name inside every block (``"attn_norm"`` for mamihoi's
+                ``TransformerBlock``, ``"norm1"`` for a post-norm ``nn.TransformerEncoderLayer``: after
+                attention, before the feed-forward, the released MaMi-HOI's injection point) or a list of
+                modules. Copy block l then runs when that submodule returns, with main block l's arguments.
         Returns a handle whose ``remove()`` restores the model exactly.
         """
-        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout, host=host, name=name)
+        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout, host=host, name=name,
+                              inject_into=inject_into)
 
-    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str, nn.Module]:
+    def _make_binding(self, target: Any, prefix_tokens: int, layout: str,
+                      inject_into: str | Sequence[nn.Module] | None = None) -> tuple[HookBinding, str, nn.Module]:
         main = module_sequence(target, what="KHA.attach(blocks)")
         if len(main) != len(self.blocks):
             raise ValueError(f"KHA.attach: got {len(main)} blocks but the copy has {len(self.blocks)}")
@@ -261,89 +279,33 @@ class KHA(AttachableAdapter):
                     f"KHA.attach: block {index} ({type(block).__name__}) does not match the copy "
                     f"({type(twin).__name__}): attach to the blocks KHA was built from"
                 )
-        binding = _KHABinding(self, prefix_tokens=prefix_tokens, layout=layout)
+        points = injection_points(main, inject_into)
+        binding = KHABinding(self, prefix_tokens=prefix_tokens, layout=layout, points=points)
         binding.forward_pre_hook(main[0], binding.before_stack)
         for index, block in enumerate(main):
+            if points is not None:
+                binding.forward_pre_hook(block, Hook(binding, "before_block", index))
+                binding.forward_hook(points[index], Hook(binding, "at_injection", index), prepend=True)
             # prepend: the residual is part of the layer's own output, before any other forward hook (e.g. GAPA).
-            binding.forward_hook(block, _BlockHook(binding, index), prepend=True)
-        description = f"KHA on {len(main)} x {type(main[0]).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}"
+            binding.forward_hook(block, Hook(binding, "after_block", index), prepend=True)
+        where = "" if points is None else f", inject_into={type(points[0]).__name__}"
+        description = (f"KHA on {len(main)} x {type(main[0]).__name__}, layout={layout!r}, "
+                       f"prefix_tokens={prefix_tokens}{where}")
         return binding, description, main[0]
 
-    def _pack_condition(self, hint: Tensor, *, scale: float | None = None) -> tuple[Tensor, float | None]:
-        """``condition(hint [B, frames, hint_dim], scale=None)``."""
+    def _pack_condition(self, hint: Tensor, *, scale: float | None = None, copy_input: Tensor | None = None
+                        ) -> tuple[Tensor, float | None, Tensor | None]:
+        """``condition(hint [B, frames, hint_dim], scale=None, copy_input=None)``.
+
+        ``copy_input`` replaces main block 0's input as the copy stack's input (before the hint embedding is
+        added): same shape and layout as that input. Use it when the copy reads its own input path, e.g. its
+        own input projection or a time token that carries the waypoints (the released MaMi-HOI)."""
         if not isinstance(hint, Tensor) or hint.dim() != 3 or hint.shape[-1] != self.hint_dim:
             got = tuple(hint.shape) if isinstance(hint, Tensor) else type(hint).__name__
             raise ValueError(f"KHA.condition: hint must be [B, frames, hint_dim={self.hint_dim}], got {got}")
-        return hint, scale
-
-
-def _block_tensor(output: Any, index: int) -> Tensor:
-    if not isinstance(output, Tensor):
-        raise TypeError(f"KHA: copy block {index} returned {type(output).__name__}; blocks must return a tensor")
-    return output
-
-
-@dataclass
-class _CopyRun:
-    """Copy-branch state inside one forward of the hooked stack."""
-
-    state: Tensor
-    next_block: int
-    scale: float | None
-    valid: Tensor | None  # [B, N_max] valid tokens when the main stack runs on nested tensors, else None
-
-
-class _KHABinding(HookBinding):
-    adapter: KHA
-
-    def __init__(self, adapter: KHA, *, prefix_tokens: int, layout: str) -> None:
-        super().__init__(adapter, prefix_tokens=prefix_tokens, layout=layout)
-        self.run: _CopyRun | None = None
-
-    def reset(self) -> None:
-        self.run = None
-
-    def before_stack(self, module: nn.Module, args: tuple, kwargs: dict) -> None:
-        hint, scale = self.adapter._current_condition()
-        if not args or not isinstance(args[0], Tensor):
-            raise TypeError(
-                f"KHA: main block 0 ({type(module).__name__}) must receive its input tensor as the first "
-                "positional argument"
-            )
-        stack_input, valid = unnest(args[0])
-        if valid is not None:
-            # nn.TransformerEncoder's padding fast path: tokens past the longest sequence are cut off.
-            hint = hint[:, : max(stack_input.shape[1] - self.prefix_tokens, 0)]
-        state = self.adapter.copy_stack_input(stack_input, hint, prefix_tokens=self.prefix_tokens,
-                                              layout=self.layout)
-        self.run = _CopyRun(state=state, next_block=0, scale=scale, valid=valid)
-
-    def after_block(self, index: int, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor:
-        run = self.run
-        if run is None or run.next_block != index:
-            expected = "block 0" if run is None else f"block {run.next_block}"
-            raise RuntimeError(f"KHA: main block {index} ran when {expected} was expected; the hooked blocks must "
-                               "be called in order, once each per forward")
-        if not isinstance(output, Tensor):
-            raise TypeError(f"KHA: main block {index} returned {type(output).__name__}; a tensor is required")
-        if run.valid is not None:  # the copy runs padded, masked as the nested main stack
-            kwargs = {**kwargs, "src_key_padding_mask": ~run.valid}
-        run.state = _block_tensor(self.adapter.blocks[index](run.state, *args[1:], **kwargs), index)
-        residual = renest(self.adapter.residual(index, run.state, scale=run.scale), run.valid)
-        if not output.is_nested and residual.shape != output.shape:
-            raise ValueError(f"KHA: copy block {index} residual {tuple(residual.shape)} does not match the main "
-                             f"block output {tuple(output.shape)}")
-        run.next_block = index + 1
-        if run.next_block == len(self.adapter.blocks):
-            self.run = None  # free the copy's activations reference
-        return output + residual.to(output.dtype)
-
-
-class _BlockHook:
-    """Picklable/deep-copyable forward hook of main block ``index``."""
-
-    def __init__(self, binding: _KHABinding, index: int) -> None:
-        self.binding, self.index = binding, index
-
-    def __call__(self, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor:
-        return self.binding.after_block(self.index, module, args, kwargs, output)
+        if copy_input is not None and (not isinstance(copy_input, Tensor) or copy_input.dim() != 3
+                                       or copy_input.shape[-1] != self.dim):
+            got = tuple(copy_input.shape) if isinstance(copy_input, Tensor) else type(copy_input).__name__
+            raise ValueError(f"KHA.condition: copy_input must be a tensor of main block 0's input shape "
+                             f"([B, N, dim={self.dim}] or [N, B, dim={self.dim}]), got {got}")
+        return hint, scale, copy_input

@@ -3,12 +3,17 @@
 Per frame the backbone reads ``[x_t (220) | BPS code (256) | masked condition (220) | condition mask (220)?]``;
 one prefix token ``time_encoder(t) + text_proj(clip)`` precedes the frames. KHA (a trainable copy of the blocks,
 fed the per-frame hint = masked condition [| mask]) gives one zero-initialised residual per block, added inside
-the block after attention (``kha_injection="attention"``, the release) or after the block (``"block"``, what
-hooks on a foreign DiT do). As in the release, KHA's copy has its own input projection (``kha_input_proj``) and
-its time token carries the waypoint embedding (``waypoint_time_fusion``, paper Sec. 3.3). GAPA refines the frame
-tokens after the last block, before the output head, from one geometry token (``gapa_tokens="global"``: the BPS
-code projected to ``gapa_geometry_dim``, the paper's mode) or one token per basis point (``"dense"``). The
-network predicts x0.
+the block after attention (``kha_injection="attention"``, the release) or after the block (``"block"``). As in
+the release, KHA's copy has its own input projection (``kha_input_proj``) and its time token carries the waypoint
+embedding (``waypoint_time_fusion``, paper Sec. 3.3). GAPA refines the frame tokens after the last block, before
+the output head, from one geometry token (``gapa_tokens="global"``: the BPS code projected to
+``gapa_geometry_dim``, the paper's mode) or one token per basis point (``"dense"``). The network predicts x0.
+
+The adapters are composed through their public hooks, exactly as a user attaches them to a foreign DiT:
+``kha.attach(backbone.blocks, prefix_tokens=1, inject_into="attn_norm" | None)`` and
+``gapa.attach(backbone.blocks, prefix_tokens=1)``, both registered on the model (``model.kha``, ``model.gapa``);
+``forward`` computes their inputs (hint, the copy's own input, geometry tokens), enters ``kha.condition`` /
+``gapa.condition`` and runs the plain ``backbone``.
 
 ``model(x_t [B,T,220], timesteps [B] long, conditions) -> x0_hat [B,T,220]`` with the ``conditions`` keys of the
 batch contract (``cond``, ``cond_mask``, ``bps``, ``bps_centre``, ``text_embedding``, ``mask``).
@@ -16,6 +21,7 @@ batch contract (``cond``, ``cond_mask``, ``bps``, ``bps_centre``, ``text_embeddi
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from collections.abc import Mapping
 from typing import Any, Literal
@@ -73,7 +79,8 @@ class MaMiHOI(nn.Module):
         kha_hint_hidden: hidden width of KHA's hint MLP (None: ``dim``).
         kha_scale: KHA conditioning scale.
         kha_injection: where KHA's residual l enters main block l: "attention" (after the attention sub-block,
-            before the feed-forward, as the release) or "block" (after the block, as hooks do).
+            before the feed-forward, as the release: ``kha.attach(..., inject_into="attn_norm")``) or "block"
+            (after the block, ``kha.attach``'s default).
         kha_input_proj: KHA's copy gets its own input projection (a copy of the backbone's, as the release's
             deep-copied decoder); False feeds the copy the backbone's projected tokens.
         waypoint_time_fusion: add the hint embedding to the time token of KHA's copy (paper Sec. 3.3): "first"
@@ -93,6 +100,9 @@ class MaMiHOI(nn.Module):
         bps_basis: [bps_points, 3] basis points (metres, relative to the object centre) for the dense mode;
             stored in the state dict. None in dense mode uses ``mamihoi.data.bps``' fixed basis.
     """
+
+    kha: KHA | None  # registered by kha.attach(..., host=self, name="kha") when use_kha
+    gapa: GAPA | None  # registered by gapa.attach(..., host=self, name="gapa") when use_gapa
 
     def __init__(
         self,
@@ -158,20 +168,28 @@ class MaMiHOI(nn.Module):
             attention_bias=attention_bias, prefix_tokens=1, max_tokens=max_frames + 1,
             position_offset=position_offset,
         )
-        self.kha: KHA | None = None
+        # The adapters hook into the backbone's blocks and register as self.kha / self.gapa (same state-dict keys
+        # as plain attributes), so the model's forward runs the path a user's attached model runs.
         self.kha_input_proj: nn.Linear | None = None
         if use_kha:
-            self.kha = KHA.from_blocks(self.backbone.blocks, hint_dim=self.hint_dim, hint_hidden=kha_hint_hidden,
-                                       dim=dim, scale=kha_scale)
+            kha = KHA.from_blocks(self.backbone.blocks, hint_dim=self.hint_dim, hint_hidden=kha_hint_hidden,
+                                  dim=dim, scale=kha_scale)
+            kha.attach(self.backbone.blocks, prefix_tokens=1, host=self, name="kha",
+                       inject_into="attn_norm" if kha_injection == "attention" else None)
             if kha_input_proj:
                 self.kha_input_proj = copy.deepcopy(self.backbone.input_proj)
-        self.gapa: GAPA | None = None
+        else:
+            self.kha = None
         self.bps_to_geometry: nn.Linear | None = None
         self.dense_geometry: DenseGeometryEncoder | None = None
         if use_gapa:
-            self.gapa = GAPA(dim, gapa_geometry_dim, heads=gapa_heads, dim_head=gapa_dim_head,
-                             coord_dim=gapa_coord_dim, psi_hidden=gapa_psi_hidden, gamma_init=gapa_gamma_init,
-                             dropout=gapa_dropout, chunk_size=gapa_chunk_size)
+            gapa = GAPA(dim, gapa_geometry_dim, heads=gapa_heads, dim_head=gapa_dim_head, coord_dim=gapa_coord_dim,
+                        psi_hidden=gapa_psi_hidden, gamma_init=gapa_gamma_init, dropout=gapa_dropout,
+                        chunk_size=gapa_chunk_size)
+            gapa.attach(self.backbone.blocks, prefix_tokens=1, host=self, name="gapa")
+        else:
+            self.gapa = None
+        if use_gapa:
             if gapa_tokens == "global":
                 self.bps_to_geometry = nn.Linear(bps_code_dim, gapa_geometry_dim)
             else:
@@ -294,22 +312,19 @@ class MaMiHOI(nn.Module):
         weight = (weight / weight.sum(dim=1, keepdim=True).clamp_min(1.0)).to(embedding.dtype)
         return torch.einsum("bt,btd->bd", weight, embedding)[:, None]
 
-    def kha_residuals(self, frames: Tensor, prefix: Tensor, hint: Tensor, tokens: Tensor,
-                      token_mask: Tensor | None, frame_mask: Tensor | None) -> list[Tensor] | None:
-        """KHA's per-block residuals [B, 1 + T, dim] (None without KHA), from its standalone ``kha(...)`` API.
+    def kha_copy_input(self, frames: Tensor, prefix: Tensor, hint: Tensor,
+                       frame_mask: Tensor | None) -> Tensor | None:
+        """The input of KHA's copy stack [B, 1 + T, dim] (``kha.condition(copy_input=...)``), before the hint.
 
-        The copy's input: its own projection of ``frames`` (``kha_input_proj``) or the backbone's ``tokens``, with
-        the time token plus the fused waypoint embedding as its prefix; the hint embedding on every frame."""
-        if self.kha is None:
+        Its own projection of ``frames`` (``kha_input_proj``; else the backbone's) with the time token plus the
+        fused waypoint embedding as its prefix, and the positions. None (the copy reads the backbone's own input
+        tokens) without KHA, or without its own projection and fusion."""
+        if self.kha is None or (self.kha_input_proj is None and self.waypoint_time_fusion == "none"):
             return None
-        if self.kha_input_proj is None and self.waypoint_time_fusion == "none":
-            copy_input = tokens
-        else:
-            copy_prefix = prefix
-            if self.waypoint_time_fusion != "none":
-                copy_prefix = prefix + self.waypoint_time_embedding(hint, frame_mask).to(prefix.dtype)
-            copy_input = self.backbone.embed(frames, copy_prefix, projection=self.kha_input_proj)
-        return self.kha(copy_input, hint, token_mask, prefix_tokens=1)
+        copy_prefix = prefix
+        if self.waypoint_time_fusion != "none":
+            copy_prefix = prefix + self.waypoint_time_embedding(hint, frame_mask).to(prefix.dtype)
+        return self.backbone.embed(frames, copy_prefix, projection=self.kha_input_proj)
 
     def geometry_tokens(self, conditions: Mapping[str, Tensor], code: Tensor) -> Tensor:
         """GAPA's keys/values: [B, 1, geometry_dim] (global) or [B, bps_points, geometry_dim] (dense)."""
@@ -334,19 +349,14 @@ class MaMiHOI(nn.Module):
         self._check(x_t, timesteps, conditions)
         frames, hint, code = self.frame_inputs(x_t, conditions)
         prefix = self.prefix_token(timesteps, conditions["text_embedding"])
-        tokens = self.backbone.embed(frames, prefix)
-        token_mask = self.backbone.token_mask(conditions.get("mask"))
-        residuals = self.kha_residuals(frames, prefix, hint, tokens, token_mask, conditions.get("mask"))
-        in_layer = self.kha_injection == "attention"
-        for index, block in enumerate(self.backbone.blocks):
-            residual = None if residuals is None else residuals[index]
-            tokens = block(tokens, token_mask, attn_residual=residual if in_layer else None)
-            if residual is not None and not in_layer:
-                tokens = tokens + residual
-        motion = tokens[:, 1:]
-        if self.gapa is not None:
-            motion = self.gapa(motion, self.geometry_tokens(conditions, code))
-        return self.backbone.output_proj(motion)
+        frame_mask = conditions.get("mask")
+        with contextlib.ExitStack() as adapters:
+            if self.kha is not None:
+                copy_input = self.kha_copy_input(frames, prefix, hint, frame_mask)
+                adapters.enter_context(self.kha.condition(hint, copy_input=copy_input))
+            if self.gapa is not None:
+                adapters.enter_context(self.gapa.condition(self.geometry_tokens(conditions, code)))
+            return self.backbone(frames, prefix, frame_mask)
 
     def _check(self, x_t: Tensor, timesteps: Tensor, conditions: Mapping[str, Tensor]) -> None:
         if not isinstance(x_t, Tensor) or x_t.dim() != 3 or x_t.shape[-1] != self.feature_dim:
