@@ -6,7 +6,7 @@ import torch
 import trimesh
 
 from mamihoi.body.rotations import axis_angle_to_matrix
-from mamihoi.data.bps import (RestFrameBPS, basis_points, bps_dense_features, bps_offsets, bps_offsets_posed,
+from mamihoi.data.bps import (RestFrameBPS, basis_points, bps_offsets, bps_offsets_posed,
                               dense_surface_sample)
 
 
@@ -85,19 +85,6 @@ def test_leaf_size_is_speed_only_and_sample_count_is_used():
         RestFrameBPS(mesh, leafsize=0)
     with pytest.raises(ValueError, match="surface_samples"):
         RestFrameBPS(mesh, surface_samples=-1)
-
-
-def test_dense_features():
-    basis = basis_points(10)
-    offsets = torch.randn(4, 10, 3)
-    f = bps_dense_features(basis, offsets)
-    assert f.shape == (4, 10, 6)
-    assert torch.equal(f[2, :, :3], basis) and torch.equal(f[..., 3:], offsets)
-    centre = torch.randn(4, 3)
-    f2 = bps_dense_features(basis + centre[:, None], offsets, centre)
-    assert torch.allclose(f2[..., :3], basis.expand(4, 10, 3), atol=1e-6)
-    with pytest.raises(ValueError, match="bps_dense_features"):
-        bps_dense_features(basis, torch.zeros(4, 9, 3))
 
 
 def test_posed_speed_many_windows():

@@ -9,6 +9,7 @@ import torch
 
 from _release_sizes import decoder, decoder_layer, linear
 
+from mamihoi.adapters import KHA
 from mamihoi.models.denoiser import SelfAttention, TransformerBackbone, TransformerBlock
 
 
@@ -96,20 +97,29 @@ def test_positions_are_the_release_rows_from_one() -> None:
     assert torch.allclose(zero.positions[1:], backbone.positions[:-1])
 
 
-def test_attn_residual_enters_before_the_feed_forward() -> None:
+def test_kha_injected_at_attn_norm_enters_before_the_feed_forward() -> None:
     """M control_GAPA_transformer_module.py DecoderLayer.forward: out = pos_ffn(self_attn(x) + control), with
-    self_attn = LN(x + fc(attention)) and pos_ffn(y) = LN(y + w_2 relu(w_1 y))."""
+    self_attn = LN(x + fc(attention)) and pos_ffn(y) = LN(y + w_2 relu(w_1 y)); here the control residual comes
+    from KHA attached with inject_into="attn_norm" (how MaMiHOI injects it), control = Z(copy(x + hint_mlp(h)))."""
     torch.manual_seed(0)
-    block = TransformerBlock(12, heads=2, dim_head=4, ff_dim=9).eval()
-    x, residual = torch.randn(2, 5, 12), torch.randn(2, 5, 12)
+    blocks = torch.nn.ModuleList([TransformerBlock(12, heads=2, dim_head=4, ff_dim=9)]).eval()
+    block = blocks[0]
+    kha = KHA.from_blocks(blocks, hint_dim=3)
+    with torch.no_grad():
+        for p in kha.zero_linears.parameters():
+            p.normal_()
+    x, hint = torch.randn(2, 5, 12), torch.randn(2, 5, 3)
+    plain = block(x)
+    control = kha.zero_linears[0](kha.blocks[0](x + kha.hint_encoder(hint)))
     y = torch.nn.functional.layer_norm(x + block.attn(x), (12,), block.attn_norm.weight, block.attn_norm.bias)
-    y = y + residual
+    y = y + control
     ff = block.ff[2](torch.relu(block.ff[0](y)))
     expected = torch.nn.functional.layer_norm(y + ff, (12,), block.ff_norm.weight, block.ff_norm.bias)
-    assert torch.allclose(block(x, None, attn_residual=residual), expected, atol=1e-6)
-    assert not torch.allclose(block(x) + residual, expected, atol=1e-3)  # not the same as after the block
-    with pytest.raises(ValueError, match="attn_residual must have"):
-        block(x, None, attn_residual=residual[:, :3])
+    with kha.attach(blocks, inject_into="attn_norm"), kha.condition(hint):
+        injected = block(x)
+    assert torch.allclose(injected, expected, atol=1e-6)
+    assert not torch.allclose(plain + control, expected, atol=1e-3)  # not the same as after the block
+    assert torch.equal(block(x), plain)  # removed: the plain block again
 
 
 def test_padded_frames_do_not_reach_valid_outputs() -> None:

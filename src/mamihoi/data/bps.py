@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 __all__ = [
     "BPS_SEED", "BPS_NUM_POINTS", "BPS_RADIUS", "SURFACE_SAMPLES", "BPS_TARGETS", "basis_points",
     "dense_surface_sample", "bps_target_points",
-    "bps_offsets", "bps_offsets_posed", "RestFrameBPS", "bps_dense_features",
+    "bps_offsets", "bps_offsets_posed", "RestFrameBPS",
 ]
 
 BPS_SEED = 20240
@@ -204,25 +204,3 @@ def bps_offsets_posed(
     """Functional form of :meth:`RestFrameBPS.posed` (builds the tree once). Returns ``[W, n, 3]``."""
     bps = RestFrameBPS(rest_surface, workers=workers, eps=eps, surface_samples=surface_samples)
     return bps.posed(basis, rotation, translation, centre, scale)
-
-
-def bps_dense_features(
-    basis: torch.Tensor, offsets: torch.Tensor, centre: torch.Tensor | None = None
-) -> torch.Tensor:
-    """Per-basis-point features for dense geometry tokens: ``[basis position relative to the object | offset]``.
-
-    Args:
-        basis: ``[n, 3]`` (or ``[..., n, 3]``) basis points. Relative to the object centre, unless ``centre``
-            is given, in which case they are absolute positions and ``centre`` is subtracted.
-        offsets: ``[..., n, 3]`` BPS offsets (nearest surface point minus basis point), metres.
-        centre: optional ``[..., 3]`` object centre.
-
-    Returns:
-        ``[..., n, 6]``: channels 0:3 the basis point relative to the object centre, 3:6 the offset.
-        (So ``feature[..., :3] + feature[..., 3:]`` is the nearest surface point relative to the centre.)
-    """
-    if offsets.shape[-1] != 3 or basis.shape[-1] != 3 or basis.shape[-2] != offsets.shape[-2]:
-        raise ValueError(f"bps_dense_features: basis [..., n, 3] and offsets [..., n, 3] must agree, got "
-                         f"{list(basis.shape)} and {list(offsets.shape)}")
-    rel = basis.to(offsets) if centre is None else basis.to(offsets) - centre.to(offsets)[..., None, :]
-    return torch.cat(torch.broadcast_tensors(rel, offsets), dim=-1)

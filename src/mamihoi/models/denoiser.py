@@ -11,10 +11,11 @@ feed-forward, token k at position row k + 1 of the sinusoid table (row 0 is the 
 parameters per block at paper sizes. ``attention_bias=False``, ``activation="gelu"`` (paper Table 5) and
 ``position_offset=0`` are offered.
 
-Every block is called as ``block(tokens [B, N, D], token_mask [B, N] bool | None, attn_residual=None) ->
-[B, N, D]``, so adapters attached to ``backbone.blocks`` with forward hooks see the batch-first layout
-(``layout="btd"``) and the token mask as their second positional argument. ``attn_residual`` is added after the
-attention sub-block, before the feed-forward: where the released MaMi-HOI adds KHA's control residual.
+Every block is called as ``block(tokens [B, N, D], token_mask [B, N] bool | None) -> [B, N, D]``, so adapters
+attached to ``backbone.blocks`` with forward hooks see the batch-first layout (``layout="btd"``) and the token mask
+as their second positional argument. A block's ``attn_norm`` returns the attention sub-block's output, before the
+feed-forward: where the released MaMi-HOI adds KHA's control residual (``kha.attach(blocks,
+inject_into="attn_norm")``).
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ class FeedForward(nn.Sequential):
 
 
 class TransformerBlock(nn.Module):
-    """Post-LN encoder block: ``h = LN(x + drop(attn(x))) [+ attn_residual]``, then ``LN(h + drop(ff(h)))``."""
+    """Post-LN encoder block: ``h = attn_norm(x + drop(attn(x)))``, then ``ff_norm(h + drop(ff(h)))``."""
 
     def __init__(
         self,
@@ -119,20 +120,9 @@ class TransformerBlock(nn.Module):
         self.ff_norm = nn.LayerNorm(dim)
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, tokens: Tensor, token_mask: Tensor | None = None,
-                attn_residual: Tensor | None = None) -> Tensor:
-        """tokens [B, N, D], token_mask [B, N] bool | None, attn_residual [B, N, D] | None -> [B, N, D].
-
-        ``attn_residual`` (e.g. KHA's control residual) is added to the attention sub-block's output, so the
-        feed-forward and its LayerNorm see it (DON738110198/MaMi-HOI
-        manip/model/control_GAPA_transformer_module.py, ``DecoderLayer.forward``).
-        """
+    def forward(self, tokens: Tensor, token_mask: Tensor | None = None) -> Tensor:
+        """tokens [B, N, D], token_mask [B, N] bool | None (True = attend to this key) -> [B, N, D]."""
         tokens = self.attn_norm(tokens + self.drop(self.attn(tokens, token_mask)))
-        if attn_residual is not None:
-            if attn_residual.shape != tokens.shape:
-                raise ValueError(f"attn_residual must have the tokens' shape {tuple(tokens.shape)}, "
-                                 f"got {tuple(attn_residual.shape)}")
-            tokens = tokens + attn_residual.to(tokens.dtype)
         return self.ff_norm(tokens + self.drop(self.ff(tokens)))
 
 
