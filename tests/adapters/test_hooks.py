@@ -260,6 +260,20 @@ def test_deepcopy_of_the_model_alone_copies_its_registered_adapters(dit) -> None
     assert torch.equal(run(dit2, kha2, gapa2, x, t, hint, geometry), reference)
 
 
+def test_deepcopy_of_an_attached_adapter_alone_is_detached(dit) -> None:
+    x, t, hint, geometry = inputs()
+    kha, gapa, _, _ = adapters_for(dit, perturbed=True)
+    reference = run(dit, kha, gapa, x, t, hint, geometry).detach()
+    kha2, gapa2 = copy.deepcopy(kha), copy.deepcopy(gapa)
+    assert kha2.attachment is None and gapa2.attachment is None  # the model was not copied with them
+    assert all(torch.equal(a, b) for a, b in zip(kha2.state_dict().values(), kha.state_dict().values()))
+    other = trained_dit("mdm" if isinstance(dit, MDMLike) else "adaln")
+    blocks, options = dit_blocks(other), attach_options(other)
+    with kha2.attach(blocks, **options), gapa2.attach(blocks[-1], **options):
+        assert torch.equal(run(other, kha2, gapa2, x, t, hint, geometry), reference)
+    assert torch.equal(run(dit, kha, gapa, x, t, hint, geometry), reference)  # the original stays attached
+
+
 def test_eval_train_and_dtype_of_the_model_reach_attached_adapters() -> None:
     model = trained_dit("mdm", dropout=0.3)
     x, t, hint, geometry = inputs()
