@@ -165,3 +165,16 @@ def test_copies_and_pickles_run_their_own_adapters() -> None:
     buffer.seek(0)
     loaded = torch.load(buffer, weights_only=False)
     assert torch.equal(loaded(x_t, t, conditions), reference)
+
+
+def test_torch_compile_traces_the_hooked_model_in_one_graph() -> None:
+    """The conditions and hooks add no graph break (the hand-written forward compiled to one graph too)."""
+    model = _model({}).eval()
+    x_t, t, conditions = make_inputs()
+    torch._dynamo.reset()
+    explained = torch._dynamo.explain(model)(x_t, t, conditions)
+    assert (explained.graph_count, explained.graph_break_count) == (1, 0), explained.break_reasons
+    torch._dynamo.reset()
+    compiled = torch.compile(model, backend="eager")
+    assert torch.equal(compiled(x_t, t, conditions), model(x_t, t, conditions))
+    assert model.kha._condition_stack == [] and model.gapa._condition_stack == []

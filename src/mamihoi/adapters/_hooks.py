@@ -295,9 +295,17 @@ class AttachableAdapter(nn.Module):
     def condition(self, *args: Any, **kwargs: Any) -> Iterator[None]:
         """Supply the adapter's input to every hooked call made inside the ``with`` block (innermost wins).
 
-        One thread at a time: entering from a second thread while another one is inside raises RuntimeError.
+        One thread at a time: entering from a second thread while another one is inside raises RuntimeError
+        (not checked in code that ``torch.compile`` traces, where the thread bookkeeping would break the graph).
         """
         packed = self._pack_condition(*args, **kwargs)
+        if torch.compiler.is_compiling():
+            self._condition_stack.append(packed)
+            try:
+                yield
+            finally:
+                self._condition_stack.pop()
+            return
         me = threading.get_ident()
         with _CONDITION_LOCK:
             owner = getattr(self, "_condition_thread", None)  # absent in adapters pickled before it existed

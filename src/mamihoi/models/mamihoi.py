@@ -350,12 +350,12 @@ class MaMiHOI(nn.Module):
         frames, hint, code = self.frame_inputs(x_t, conditions)
         prefix = self.prefix_token(timesteps, conditions["text_embedding"])
         frame_mask = conditions.get("mask")
-        with contextlib.ExitStack() as adapters:
-            if self.kha is not None:
-                copy_input = self.kha_copy_input(frames, prefix, hint, frame_mask)
-                adapters.enter_context(self.kha.condition(hint, copy_input=copy_input))
-            if self.gapa is not None:
-                adapters.enter_context(self.gapa.condition(self.geometry_tokens(conditions, code)))
+        # plain `with` statements, not an ExitStack: torch.compile traces these without a graph break
+        kha_input = contextlib.nullcontext() if self.kha is None else self.kha.condition(
+            hint, copy_input=self.kha_copy_input(frames, prefix, hint, frame_mask))
+        gapa_input = contextlib.nullcontext() if self.gapa is None else self.gapa.condition(
+            self.geometry_tokens(conditions, code))
+        with kha_input, gapa_input:
             return self.backbone(frames, prefix, frame_mask)
 
     def _check(self, x_t: Tensor, timesteps: Tensor, conditions: Mapping[str, Tensor]) -> None:
