@@ -7,13 +7,14 @@ from __future__ import annotations
 import copy
 import io
 import itertools
+import warnings
 
 import pytest
 import torch
 import torch.nn.functional as F
 from _model_fixtures import TINY, make_inputs, tiny_basis
 
-from mamihoi.adapters import adapter_state_dict
+from mamihoi.adapters import KHA, adapter_state_dict
 from mamihoi.models import MaMiHOI
 
 
@@ -145,6 +146,11 @@ def test_the_adapters_register_on_the_model_under_the_old_keys() -> None:
     assert sorted({key.split(".")[0] for key in adapter_state_dict(model)}) == ["gapa", "kha"]
     assert dict(model.named_modules())["kha"] is model.kha and model.kha.attachment is not None
     assert model.gapa.attachment is not None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the hooks on the blocks and their attn_norm are known adapter hooks
+        clean = KHA.from_blocks(model.backbone.blocks, hint_dim=7)
+    assert all(type(block.attn_norm) is torch.nn.LayerNorm and not block.attn_norm._forward_hooks
+               for block in clean.blocks)
     plain = MaMiHOI.paper("baseline", **TINY)
     assert plain.kha is None and plain.gapa is None
     assert all(not block._forward_hooks for block in plain.backbone.blocks)

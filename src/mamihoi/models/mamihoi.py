@@ -187,9 +187,6 @@ class MaMiHOI(nn.Module):
                         psi_hidden=gapa_psi_hidden, gamma_init=gapa_gamma_init, dropout=gapa_dropout,
                         chunk_size=gapa_chunk_size)
             gapa.attach(self.backbone.blocks, prefix_tokens=1, host=self, name="gapa")
-        else:
-            self.gapa = None
-        if use_gapa:
             if gapa_tokens == "global":
                 self.bps_to_geometry = nn.Linear(bps_code_dim, gapa_geometry_dim)
             else:
@@ -198,6 +195,8 @@ class MaMiHOI(nn.Module):
                     raise ValueError(f"bps_basis must have shape [{bps_points}, 3], got {tuple(basis.shape)}")
                 self.dense_geometry = DenseGeometryEncoder(basis, out_dim=gapa_geometry_dim,
                                                            hidden_dim=dense_hidden_dim)
+        else:
+            self.gapa = None
 
     # -- construction helpers --------------------------------------------------------------------------------
     @property
