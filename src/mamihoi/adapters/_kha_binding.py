@@ -147,16 +147,17 @@ class KHABinding(HookBinding):
         """Run copy block ``index`` with the main block's other arguments; return ``output`` + its residual."""
         run = self.run
         assert run is not None
+        what = (f"main block {index} ({type(module).__name__})" if self.points is None
+                else f"the injection point {type(module).__name__} of main block {index}")
         if not isinstance(output, Tensor):
-            raise TypeError(f"KHA: main block {index}'s {type(module).__name__} returned {type(output).__name__}; "
-                            "a tensor is required")
+            raise TypeError(f"KHA: {what} returned {type(output).__name__}; a tensor is required")
         if run.valid is not None:  # the copy runs padded, masked as the nested main stack
             kwargs = {**kwargs, "src_key_padding_mask": ~run.valid}
         run.state = block_tensor(self.adapter.blocks[index](run.state, *extra, **kwargs), index)
         residual = renest(self.adapter.residual(index, run.state, scale=run.scale), run.valid)
         if not output.is_nested and residual.shape != output.shape:
             raise ValueError(f"KHA: copy block {index} residual {tuple(residual.shape)} does not match the output "
-                             f"{tuple(output.shape)} of {type(module).__name__} in main block {index}")
+                             f"{tuple(output.shape)} of {what}")
         return output + residual.to(output.dtype)
 
 
