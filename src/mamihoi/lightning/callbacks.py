@@ -128,6 +128,11 @@ class MetricsWriter(Callback):
     """Write the logged metrics of ``test`` (and optionally of every validation) to ``metrics.json`` and
     ``metrics.md`` in ``output_dir`` (default: the trainer's log folder).
 
+    ``metrics.json`` maps each logged key (``"test/Te_cm"``...) to its value and, for a module with
+    ``sampling_settings`` (HOIDiffusionModule), ``"settings"`` to what the samples were drawn and scored with (the
+    sampler and its steps, guidance, metric protocol, seed) and the ``ckpt_path`` they came from; ``metrics.md``
+    states the same under its table.
+
     Args:
         output_dir: destination folder; None uses ``trainer.log_dir``.
         prefixes: logged keys starting with one of these are written (``"test/"``, ``"val/"``).
@@ -140,23 +145,33 @@ class MetricsWriter(Callback):
         self.output_dir = None if output_dir is None else Path(output_dir)
         self.prefixes, self.on_validation, self.all_ranks = tuple(prefixes), on_validation, all_ranks
 
-    def _write(self, trainer: L.Trainer, name: str) -> None:
+    def _write(self, trainer: L.Trainer, name: str, pl_module: Any = None, stage: str = "test") -> None:
         if not (trainer.is_global_zero or self.all_ranks):
             return
-        values = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(self.prefixes)}
+        values: dict[str, Any] = {k: float(v) for k, v in trainer.callback_metrics.items()
+                                  if k.startswith(self.prefixes)}
+        settings = getattr(pl_module, "sampling_settings", None)
+        note = ""
+        if callable(settings):
+            used = {**settings(stage), "ckpt_path": getattr(trainer, "ckpt_path", None)}
+            values["settings"] = used
+            note = (f"\nSampled with {used['sampler']} ({used['steps']} steps), guidance {used['guidance'] or 'none'}"
+                    f"{' + release guidance' if used['release_guidance'] else ''}, {used['metric_protocol']} metric "
+                    f"protocol, seed {used['sample_seed']}; checkpoint {used['ckpt_path']}.\n")
         folder = self.output_dir or Path(trainer.log_dir or ".")
         folder.mkdir(parents=True, exist_ok=True)
         suffix = f"_rank{trainer.global_rank}" if self.all_ranks else ""
         _atomic_text(folder / f"{name}{suffix}.json", json.dumps(values, indent=2, sort_keys=True))
         if not self.all_ranks:
-            _atomic_text(folder / f"{name}.md", metrics_markdown({"model": values}))
+            table = {k: v for k, v in values.items() if k != "settings"}
+            _atomic_text(folder / f"{name}.md", metrics_markdown({"model": table}) + note)
 
     def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        self._write(trainer, "metrics")
+        self._write(trainer, "metrics", pl_module, "test")
 
     def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if self.on_validation and not trainer.sanity_checking:
-            self._write(trainer, "metrics_val")
+            self._write(trainer, "metrics_val", pl_module, "val")
 
 
 def _atomic_text(path: Path, text: str) -> None:

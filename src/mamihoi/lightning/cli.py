@@ -4,40 +4,140 @@ HOIDataModule.
 Arguments that the data determine are linked, so a config states them once: ``data.waypoint_frames`` sets the
 model's Txy frames and ``data.window`` the denoiser's position table (``max_frames``). Every run saves its full
 config beside its logs (``config.yaml``, overwritten on a rerun in the same folder); ``--print_config`` shows it.
+
+What a command takes from where:
+
+- ``--ckpt_path``: the weights, the normalisation statistics and the architecture (``model.denoiser`` and
+  ``model.num_train_timesteps``, which the weights only fit). Every other model option (samplers, guidance,
+  metric protocol, seeds, loss weights) comes from the config and the command line, as without a checkpoint, and
+  the saved ``config.yaml`` (and ``metrics.json``) record what was used. (Plain LightningCLI restores all of a
+  checkpoint's hyperparameters over the command line.)
+- Checkpoints go to ``<trainer.default_root_dir>/checkpoints/`` unless a ``ModelCheckpoint`` names its
+  ``dirpath``; a fresh ``fit`` refuses a folder that already holds checkpoints (resume it with ``--ckpt_path``).
+- ``validate``/``test``/``predict`` refuse to run without ``--ckpt_path`` (an untrained model) unless
+  ``--allow_untrained true``.
+- Errors before anything runs (arguments, checkpoint, data folder) are one or two lines and leave no folder
+  behind; a run that fails before writing anything but its config removes the log folder it created.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+from lightning.pytorch.utilities import rank_zero_warn
 
 from mamihoi.data.datamodule import HOIDataModule
+from mamihoi.lightning._cli_support import (
+    ARCHITECTURE_KEYS, LINKED_DENOISER_KEYS, SPECIAL_CKPT_PATHS, CheckpointError, MaMiHOIArgumentParser,
+    architecture_differences, read_checkpoint, remove_stray_folder,
+)
 from mamihoi.lightning.module import HOIDiffusionModule
 
-__all__ = ["MaMiHOICLI", "cli_main"]
+__all__ = ["MaMiHOICLI", "cli_main", "EVALUATION_SUBCOMMANDS"]
+
+#: subcommands that need a trained model (``--ckpt_path``) unless ``--allow_untrained true``
+EVALUATION_SUBCOMMANDS: tuple[str, ...] = ("validate", "test", "predict")
 
 
 class MaMiHOICLI(LightningCLI):
-    """LightningCLI with the data -> model links and an early, readable check of the dataset folder."""
+    """LightningCLI with the data -> model links, checkpoint-aware options and early, readable checks."""
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         parser.link_arguments("data.waypoint_frames", "model.waypoint_frames")
         parser.link_arguments("data.window", "model.denoiser.init_args.max_frames")
 
+    def _prepare_subcommand_parser(self, klass: type, subcommand: str, **kwargs: Any) -> LightningArgumentParser:
+        parser = super()._prepare_subcommand_parser(klass, subcommand, **kwargs)
+        if subcommand in EVALUATION_SUBCOMMANDS:
+            parser.add_argument("--allow_untrained", type=bool, default=False,
+                                help="run without --ckpt_path, i.e. on the untrained initialisation")
+        return parser
+
+    def _subcommand_error(self, message: str) -> None:
+        self._parser(self.config.get("subcommand")).error(message)
+
+    def _parse_ckpt_path(self) -> None:
+        """Check ``--ckpt_path`` and take the architecture from it (only that: see the module docstring)."""
+        subcommand = self.config.get("subcommand")
+        if not subcommand:
+            return
+        ckpt_path = self.config[subcommand].get("ckpt_path")
+        if not ckpt_path or str(ckpt_path) in SPECIAL_CKPT_PATHS or str(ckpt_path).startswith("registry:"):
+            return
+        try:
+            weights_only = self.config[subcommand].get("weights_only") is not False
+            stored = read_checkpoint(ckpt_path, weights_only=weights_only).get("hyper_parameters") or {}
+        except CheckpointError as error:
+            self._subcommand_error(str(error))
+        model = self.config[subcommand].get("model")
+        architecture = {k: stored[k] for k in ARCHITECTURE_KEYS if stored.get(k) is not None}
+        if not architecture or model is None:
+            return  # not a HOIDiffusionModule saved with a rebuildable denoiser: the config's architecture
+        differences = architecture_differences(stored, model)
+        if differences:
+            rank_zero_warn(f"mamihoi {subcommand}: {ckpt_path} was trained with " + ", ".join(differences)
+                           + "; the checkpoint's architecture is used")
+        denoiser = architecture.get("denoiser")
+        if isinstance(denoiser, dict) and isinstance(denoiser.get("init_args"), dict):
+            init_args = dict(denoiser["init_args"])
+            current = model.get("denoiser")
+            for key in LINKED_DENOISER_KEYS:  # set from the data by the links
+                linked = current.get("init_args", {}).get(key) if current is not None else None
+                if linked is not None:
+                    init_args[key] = linked
+            architecture["denoiser"] = {**denoiser, "init_args": init_args}
+        self.config = self.parser.parse_object({subcommand: {"model": architecture}}, self.config)
+
     def before_instantiate_classes(self) -> None:
-        config = self.config.get(self.subcommand) if self.subcommand else self.config
-        data = config.get("data") if config is not None else None
+        subcommand = self.config.get("subcommand")
+        config = self.config.get(subcommand) if subcommand else self.config
+        if config is None:
+            return
+        if subcommand in EVALUATION_SUBCOMMANDS and not config.get("ckpt_path") and not config.get("allow_untrained"):
+            self._subcommand_error(
+                f"no --ckpt_path: {subcommand} would run a model that was never trained. Give the checkpoint of a "
+                "fit (<trainer.default_root_dir>/checkpoints/last.ckpt), or --allow_untrained true to run the "
+                "untrained initialisation anyway")
+        data = config.get("data")
         if data is None:
             return
         root = Path(str(data.get("root"))).expanduser()
         empty = not root.is_dir() or not any(root.iterdir())
         if empty and not data.get("generate_synthetic"):
-            self.parser.error(
+            self._subcommand_error(
                 f"data.root: the dataset folder {root} is missing or empty. Point --data.root at the "
                 f"FullBodyManipulation download, write synthetic data there with `python -m mamihoi.data.synthetic "
                 f"--root {root}`, or add --data.generate_synthetic 64 to generate it on first use.")
+
+    def after_instantiate_classes(self) -> None:
+        """Checkpoints without a ``dirpath`` go to ``<default_root_dir>/checkpoints`` (not the logger's version)."""
+        folder = Path(self.trainer.default_root_dir).expanduser().resolve() / "checkpoints"
+        for callback in self.trainer.callbacks:
+            if isinstance(callback, ModelCheckpoint) and callback.dirpath is None:
+                callback.dirpath = str(folder)
+        if self.subcommand == "fit" and not self.config["fit"].get("ckpt_path"):
+            for callback in self.trainer.callbacks:
+                found = sorted(Path(callback.dirpath).glob("*.ckpt")) if isinstance(callback, ModelCheckpoint) else []
+                if found:
+                    self._subcommand_error(
+                        f"{callback.dirpath} already holds {found[-1].name} from an earlier fit: resume it with "
+                        f"--ckpt_path {found[-1]}, write this run elsewhere with --trainer.default_root_dir, "
+                        "or delete that folder")
+
+    def _run_subcommand(self, subcommand: str) -> None:
+        """Run it; when it fails, remove the log folder it created if that holds nothing but its config."""
+        log_dir = Path(self.trainer.log_dir) if self.trainer.log_dir else None
+        existed = log_dir is None or log_dir.exists()
+        try:
+            super()._run_subcommand(subcommand)
+        except BaseException:
+            if not existed and self.trainer.is_global_zero:
+                remove_stray_folder(log_dir)
+            raise
 
 
 def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOICLI:
@@ -49,6 +149,7 @@ def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOIC
         run=run,
         seed_everything_default=0,
         save_config_kwargs={"overwrite": True},
+        parser_class=MaMiHOIArgumentParser,
         parser_kwargs={"prog": "mamihoi"} if run else {"prog": "mamihoi", "exit_on_error": False},
     )
 

@@ -329,10 +329,18 @@ class HOIDiffusionModule(L.LightningModule):
         meta = {k: (v.detach().cpu() if isinstance(v, Tensor) else v) for k, v in batch.items() if k in keep}
         meta["cond"] = self.representation.denormalize(batch["cond"]).cpu() * batch["cond_mask"].cpu()
         return {"prediction": prediction, "target": target, "sample": x0.cpu(), "batch": meta,
-                "sampler": {**self.predict_sampler.options, "guidance": list(self.guidance),
-                            "release_guidance": bool(self.hparams.get("release_guidance", False)),
-                            "inpaint_conditions": bool(self.hparams.inpaint_conditions)},
+                "sampler": {k: v for k, v in self.sampling_settings("predict").items()
+                            if k not in ("metric_protocol", "sample_seed")},
                 "seed": self._seed("predict", batch_idx)}
+
+    def sampling_settings(self, stage: str = "test") -> dict[str, Any]:
+        """What the samples of ``stage`` (``"val"``, ``"test"``, ``"predict"``) are drawn and scored with: the
+        sampler's options, the guidance and the metric protocol (written beside results, e.g. ``metrics.json``)."""
+        sampler = {"val": self.val_sampler, "test": self.test_sampler, "predict": self.predict_sampler}[stage]
+        return {**sampler.options, "guidance": list(self.guidance),
+                "release_guidance": bool(self.hparams.get("release_guidance", False)),
+                "inpaint_conditions": bool(self.hparams.inpaint_conditions),
+                "metric_protocol": str(self.hparams.metric_protocol), "sample_seed": int(self.hparams.sample_seed)}
 
     # --------------------------------------------------------------------------------------------- sampling
     def sample(self, batch: dict, sampler: DiffusionSampler, *, batch_idx: int = 0, stage: str = "test",
