@@ -49,7 +49,9 @@ def test_fit_test_predict_from_the_command_line(lt_root, tmp_path) -> None:
     saved = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
     assert saved["model"]["denoiser"]["init_args"]["dim"] == 32
     checkpoint = next((tmp_path / "run" / "checkpoints").glob("*.ckpt"))
-    assert main(["fit", "--config", config]) == 0  # a rerun in the same folder overwrites config.yaml
+    assert main(["fit", "--config", config]) == 2  # a fresh fit refuses a folder holding another run's checkpoints
+    assert main(["fit", "--config", config, "--ckpt_path", str(checkpoint), "--trainer.max_steps", "3"]) == 0
+    checkpoint = max((tmp_path / "run" / "checkpoints").glob("*.ckpt"), key=lambda p: p.stat().st_mtime)
 
     assert main(["test", "--config", config, "--ckpt_path", str(checkpoint)]) == 0
     table = (tmp_path / "metrics" / "metrics.md").read_text()

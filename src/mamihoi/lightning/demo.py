@@ -7,7 +7,8 @@ sampled with DPM-Solver++ (20 steps). Writes to ``--output`` (default ``outputs/
 
 - ``metrics.md`` / ``metrics.json``: the table (paper columns and units), step count and wall times;
 - ``samples/{seq}.npz`` for every test window and ``samples/{seq}.gif`` previews (sample beside ground truth);
-- ``data/`` (the dataset and its caches) and ``run/`` (Lightning logs, ``config.yaml``, the checkpoint).
+- ``data/`` (the dataset and its caches) and ``run/``: ``run/checkpoints/last.ckpt`` (replaced by every demo run)
+  and ``run/logs/version_N/`` (Lightning's CSV logs).
 """
 
 from __future__ import annotations
@@ -117,6 +118,8 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, train_minutes: 
     rows["untrained"] = _evaluate(trainer, module, datamodule)
     t = lap("untrained test", t)
 
+    for stale in sorted((output / "run" / "checkpoints").glob("*.ckpt")):
+        stale.unlink()  # the demo trains from scratch: run/checkpoints/last.ckpt is always this run's
     trainer.fit(module, datamodule)
     t = lap("train", t)
     rows["trained"] = _evaluate(trainer, module, datamodule)
