@@ -1,7 +1,8 @@
 """Samplers on the demo-trained model: seconds per 120-frame sequence at batch 32 and the metrics each achieves.
 
-    make demo        # trains the model this benchmark samples from (outputs/demo/run/.../last.ckpt)
-    .venv/bin/python benchmarks/bench_samplers.py [--checkpoint PATH] [--repeats 3] [--max-batches N] [--full]
+    make demo        # trains the model this benchmark samples from (outputs/demo/run/checkpoints/last.ckpt)
+    .venv/bin/python benchmarks/bench_samplers.py --ckpt outputs/demo/run/checkpoints/last.ckpt [--repeats 3]
+        [--max-batches N] [--full]
 
 Samplers: ancestral DDPM with 1000 steps (the paper's protocol, the baseline), DDIM with 50 steps, DPM-Solver++
 (2M) with 10 and 20 steps, all through ``HOIDiffusionModule.sample`` (EMA weights from the checkpoint, the
@@ -11,7 +12,8 @@ in batches of 32, so each window is sampled several times (each batch has its ow
 FS, Phand and the rest of ``HOIMetrics``, the module's protocol) over every sample; a second DDPM-1000 run with
 another seed gives the seed-to-seed noise floor of each metric (and a second DDPM timing). Times: median of
 ``--repeats`` runs for the few-step solvers, of every DDPM-1000 run for DDPM. Goal: a 10-20 step solver within
-5 % of DDPM-1000 on Txy, Te, CF1, FS and Phand. Exit code 3 when there is no demo checkpoint.
+5 % of DDPM-1000 on Txy, Te, CF1, FS and Phand. The checkpoint is always given (no search for the newest file,
+which could be anyone's short run); exit code 3 when that file does not exist.
 """
 
 from __future__ import annotations
@@ -36,11 +38,8 @@ FAST_SOLVERS = ("dpmpp-10", "dpmpp-20")  # the 10-20 step solvers the goal is ab
 NO_CHECKPOINT = 3
 
 
-def find_checkpoint(explicit: Path | None) -> Path | None:
-    if explicit is not None:
-        return explicit if explicit.is_file() else None
-    found = sorted((REPO / "outputs" / "demo").glob("run/**/last.ckpt"), key=lambda p: p.stat().st_mtime)
-    return found[-1] if found else None
+#: where `make demo` writes its checkpoint (it replaces it on every run)
+DEMO_CHECKPOINT = REPO / "outputs" / "demo" / "run" / "checkpoints" / "last.ckpt"
 
 
 def load(checkpoint: Path):
@@ -97,7 +96,8 @@ def ratio(value: float, base: float) -> float:
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", type=Path, default=None, help="default: the newest demo last.ckpt")
+    parser.add_argument("--ckpt", "--checkpoint", dest="checkpoint", type=Path, required=True,
+                        help=f"checkpoint to sample from (the demo's: {DEMO_CHECKPOINT.relative_to(REPO)})")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--samples", type=int, default=64,
                         help="samples drawn (test windows cycled, each batch its own seed); at least the test split")
@@ -115,11 +115,10 @@ def parse_args() -> argparse.Namespace:
 
 def main() -> int:
     args = parse_args()
-    checkpoint = find_checkpoint(args.checkpoint)
-    if checkpoint is None:
-        where = args.checkpoint or REPO / "outputs/demo/run/**/last.ckpt"
-        print(f"bench_samplers: no demo checkpoint at {where}. Run `make demo` first: it trains the small model "
-              "this benchmark samples from.")
+    checkpoint = args.checkpoint
+    if not checkpoint.is_file():
+        print(f"bench_samplers: no checkpoint at {checkpoint}. Run `make demo` first: it trains the small model "
+              f"this benchmark samples from ({DEMO_CHECKPOINT.relative_to(REPO)}).")
         return NO_CHECKPOINT
     module, data = load(checkpoint)
     batches = batches_of(data, args.batch_size, args.samples, args.max_batches)

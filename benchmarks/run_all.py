@@ -31,6 +31,8 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 METRICS_SPEEDUP_GOAL = 20.0  # vectorised HOIMetrics vs the per-frame loop (issue 7, item 4)
 SKIPPED = 3  # exit code of a benchmark that cannot run here (bench_samplers without a demo checkpoint)
+#: the checkpoint `make demo` writes (and replaces on every run): the one the sampler benchmark samples from
+DEMO_CHECKPOINT = REPO / "outputs" / "demo" / "run" / "checkpoints" / "last.ckpt"
 
 #: name -> (script, default args, --quick args, --full args); the result JSON is results/<name>.json
 BENCHMARKS: dict[str, tuple[str, list[str], list[str], list[str]]] = {
@@ -44,8 +46,9 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str], list[str]]] = {
              ["--train-windows", "3000", "--pool", "10", "--reference-windows", "50", "--repeats", "1",
               "--compare-samples", "0"],
              ["--repeats", "3", "--reference-windows", "1000"]),
-    "samplers": ("bench_samplers.py", [],
-                 ["--batch-size", "8", "--max-batches", "1", "--repeats", "1", "--no-noise-floor"], ["--full"]),
+    "samplers": ("bench_samplers.py", ["--ckpt", str(DEMO_CHECKPOINT)],
+                 ["--ckpt", str(DEMO_CHECKPOINT), "--batch-size", "8", "--max-batches", "1", "--repeats", "1",
+                  "--no-noise-floor"], ["--ckpt", str(DEMO_CHECKPOINT), "--full"]),
     "training": ("bench_training.py", [], ["--steps", "10", "--warmup", "2", "--repeats", "1"],
                  ["--steps", "100", "--repeats", "5"]),
 }
@@ -132,7 +135,7 @@ def main() -> int:
 
     start = time.perf_counter()
     load_before = os.getloadavg()
-    if "samplers" in names and args.run_demo and not list((REPO / "outputs" / "demo").glob("run/**/last.ckpt")):
+    if "samplers" in names and args.run_demo and not DEMO_CHECKPOINT.is_file():
         run_demo()
     results = {}
     for name in names:

@@ -3,6 +3,7 @@
 # Also runnable by hand once the data exist:
 #   mamihoi fit  --config configs/demo.yaml
 #   mamihoi test --config configs/demo.yaml --ckpt_path outputs/demo/run/checkpoints/last.ckpt
+# (checkpoints in outputs/demo/run/checkpoints/, each command's logs and config.yaml in outputs/demo/run/logs/version_N/)
 seed_everything: 0
 trainer:
   accelerator: cpu

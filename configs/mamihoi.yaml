@@ -2,6 +2,8 @@
 #   mamihoi fit     --config configs/mamihoi.yaml
 #   mamihoi test    --config configs/mamihoi.yaml --ckpt_path outputs/mamihoi/checkpoints/last.ckpt
 #   mamihoi predict --config configs/mamihoi.yaml --ckpt_path outputs/mamihoi/checkpoints/last.ckpt
+# Checkpoints go to outputs/mamihoi/checkpoints/ (a fresh fit refuses that folder once it holds some: resume
+# with --ckpt_path, or set --trainer.default_root_dir); each command's logs and config.yaml to outputs/mamihoi/lightning_logs/.
 # Paper settings: batch 32 x 2 accumulation, Adam 2e-4, EMA 0.995, 400k steps, 1000-step DDPM at test.
 # Several GPUs / machines: add --trainer.devices N --trainer.num_nodes M --trainer.strategy ddp
 # (keep the effective batch of 64 by lowering accumulate_grad_batches or data.batch_size).
