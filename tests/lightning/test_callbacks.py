@@ -77,3 +77,20 @@ def test_metrics_writer_and_table(tmp_path) -> None:
 
     MetricsWriter().on_test_end(FakeTrainer(), None)
     assert json.loads((tmp_path / "metrics.json").read_text()) == {"test/Te_cm": 1.5}
+
+
+def test_metrics_writer_records_what_produced_the_numbers(tmp_path) -> None:
+    module = HOIDiffusionModule(tiny_denoiser(), test_sampler=DiffusionSampler(sampler="ddim", steps=7),
+                                guidance=["feet_on_floor"], metric_protocol="reference", sample_seed=4)
+
+    class FakeTrainer:
+        is_global_zero, global_rank, sanity_checking, log_dir, ckpt_path = True, 0, False, str(tmp_path), "a.ckpt"
+        callback_metrics = {"test/Te_cm": 1.5}
+
+    MetricsWriter().on_test_end(FakeTrainer(), module)
+    written = json.loads((tmp_path / "metrics.json").read_text())
+    assert written["test/Te_cm"] == 1.5
+    settings = written["settings"]
+    assert (settings["sampler"], settings["steps"], settings["guidance"]) == ("ddim", 7, ["feet_on_floor"])
+    assert (settings["metric_protocol"], settings["sample_seed"], settings["ckpt_path"]) == ("reference", 4, "a.ckpt")
+    assert "Sampled with ddim (7 steps), guidance ['feet_on_floor']" in (tmp_path / "metrics.md").read_text()
