@@ -14,7 +14,6 @@ from mamihoi.data.fullbody import (
     ReaderConfig,
     parse_seq_name,
     read_fullbody,
-    read_reference_poses,
 )
 
 
@@ -90,7 +89,6 @@ def test_reference_poses_are_the_first_record_of_each_object_in_file_order(fb_da
         assert poses[obj].seq_name == record["seq_name"]
         np.testing.assert_array_equal(poses[obj].rotation, record["obj_rot"][0])
         assert poses[obj].scale == pytest.approx(record["obj_scale"][0])
-    assert {k: v.seq_name for k, v in read_reference_poses(root).items()} == {k: v.seq_name for k, v in poses.items()}
 
 
 def test_parse_seq_name():

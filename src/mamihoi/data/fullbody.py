@@ -41,7 +41,7 @@ from mamihoi.data.objects import mesh_path
 __all__ = [
     "TRAIN_FILE", "TEST_FILE", "MESH_DIR", "TEXT_DIR", "CONTACT_DIR", "SDF_DIR", "SEQ_NAME_PATTERN",
     "DatasetFormatError", "ReaderConfig", "SequenceRecord", "FullBodyData", "mesh_path", "parse_seq_name",
-    "read_fullbody", "read_reference_poses", "input_files",
+    "read_fullbody", "input_files",
 ]
 
 logger = logging.getLogger(__name__)
@@ -345,26 +345,6 @@ def _load_pickle(path: Path, problems: list[str]) -> list[Any] | None:
         problems.append(f"{path}: expected a dict of sequence records, got {type(content).__name__}")
         return None
     return list(content.values())
-
-
-def read_reference_poses(root: Path | str, *, splits: tuple[str, ...] = ("train", "test"),
-                         skip_objects: tuple[str, ...] = ("vacuum", "mop")) -> dict[str, ReferencePose]:
-    """Each object's pose at frame 0 of its first record in file order (train file first), from the pickles
-    alone: the release rest frame of the shipped SDF files (see ``FullBodyData.reference_poses``)."""
-    poses: dict[str, ReferencePose] = {}
-    problems: list[str] = []
-    for split in splits:
-        for record in _load_pickle(Path(root) / SPLIT_FILES[split], problems) or []:
-            name = record.get("seq_name") if isinstance(record, dict) else None
-            parsed = SEQ_NAME_PATTERN.match(name) if isinstance(name, str) else None
-            if parsed is None or parsed.group(2) in skip_objects or parsed.group(2) in poses:
-                continue
-            rotation = np.asarray(record["obj_rot"], np.float64)[0]
-            scale = float(np.asarray(record["obj_scale"], np.float64).mean())
-            poses[parsed.group(2)] = ReferencePose(rotation, scale, name)
-    if problems:
-        raise DatasetFormatError(Path(root), problems)
-    return poses
 
 
 def read_fullbody(

@@ -175,8 +175,8 @@ class ObjectLibrary:
                 the folder and computes grids here.
             check_shipped_sdf: verify shipped grids against their meshes (raises :class:`SDFLayoutError`).
             reference_poses: each object's release rest frame (``FullBodyData.reference_poses``); needed to read
-                release SDF files, and kept as ``reference_rotations``. None: read from the pickles under ``root``
-                (:func:`mamihoi.data.fullbody.read_reference_poses`) when a shipped file needs them.
+                release SDF files, and kept as ``reference_rotations``. None: read from the dataset under ``root``
+                (``read_fullbody(root).reference_poses``) when a shipped file needs them.
             process_meshes: load meshes with trimesh's default processing (see :func:`load_object_mesh`).
             num_surface_points: size of the fixed surface sample per object (object-point loss).
             surface_seed: seed of that sample (object i uses ``surface_seed + i``).
@@ -186,9 +186,9 @@ class ObjectLibrary:
         use = [use_shipped_sdf and (shipped / f"{n}.ply.npy").is_file() for n in names]
         release = [u and read_sdf_metadata(shipped, n).get("frame") != MESH_FRAME for n, u in zip(names, use)]
         if reference_poses is None and any(release):
-            from mamihoi.data.fullbody import read_reference_poses  # fullbody imports this module
+            from mamihoi.data.fullbody import read_fullbody  # fullbody imports this module
 
-            reference_poses = read_reference_poses(root)
+            reference_poses = read_fullbody(root).reference_poses
         poses = dict(reference_poses or {})
         meshes, grids = [], []
         for name, shipped_grid in zip(names, use):
