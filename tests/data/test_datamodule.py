@@ -292,3 +292,25 @@ def test_shipped_sdf_folder_can_be_ignored(tmp_path, fb_tiny_clip):
     shipped, computed = dm.object_library.sdf(points, index), own.object_library.sdf(points, index)
     for values, grid in ((shipped, dm.object_library.sdf_grids[0]), (computed, own.object_library.sdf_grids[0])):
         assert values.abs().median() < grid.voxel_size.max()  # both put the vertices on the surface (8^3 grids)
+
+
+def test_release_basis_file_and_eval_frame_seed(fb_prepared, fb_tiny_clip, tmp_path):
+    """The release loads its basis from ``bps.pt`` (``{'obj': [1, 1024, 3]}``, chois_release
+    ``CanoObjectTrajDataset.prep_bps_data``); the evaluation frames follow ``eval_frame_seed``, not ``seed``."""
+    basis = torch.rand(1, 1024, 3, generator=torch.Generator().manual_seed(5), dtype=torch.float64) - 0.5
+    torch.save({"obj": basis.float()}, tmp_path / "bps.pt")
+    dm = _make(fb_prepared.root, fb_tiny_clip, bps_basis=str(tmp_path / "bps.pt"), cache_dir=tmp_path / "c1")
+    dm.setup("test")
+    batch = dm.datasets["test"].__getitems__([0])
+    verts = _posed_vertices_canonical(dm, batch, 0, int(batch["ref_frame"][0]))
+    query = basis[0].float().double().numpy() + verts.mean(0)
+    nearest = verts[((query[:, None] - verts[None]) ** 2).sum(-1).argmin(1)]
+    np.testing.assert_allclose(batch["bps"][0].numpy(), nearest - query, atol=2e-5)
+    other_seed = _make(fb_prepared.root, fb_tiny_clip, seed=7, cache_dir=tmp_path / "c2")
+    other_seed.setup("test")
+    assert torch.equal(other_seed.datasets["test"].split.ref_frame, fb_prepared.datasets["test"].split.ref_frame)
+    other_frames = _make(fb_prepared.root, fb_tiny_clip, eval_frame_seed=7, cache_dir=tmp_path / "c3")
+    other_frames.setup("test")
+    assert not torch.equal(other_frames.datasets["test"].split.ref_frame, fb_prepared.datasets["test"].split.ref_frame)
+    with pytest.raises(FileNotFoundError, match="bps.pt"):
+        _make(fb_prepared.root, fb_tiny_clip, bps_basis=str(tmp_path / "missing" / "bps.pt"))

@@ -9,6 +9,7 @@ any of them rebuilds exactly what depends on it. They live in ``cache_dir`` (def
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from pathlib import Path
@@ -19,7 +20,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget
+from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget, basis_points, load_basis
 from mamihoi.data.cache import KeyedCache, cache_key, fingerprint_files
 from mamihoi.data.dataset import BPS_FRAMES, BPSFrame, HOIWindowDataset, SplitArrays, WindowGeometry, build_split, \
     collate_hoi
@@ -110,6 +111,10 @@ class HOIDataModule(L.LightningDataModule):
         bps_surface_samples: area-uniform surface samples for ``bps_target="surface"``.
         bps_frame: the frame BPS and object-rotation channels refer to: ``"random"`` (the release's
             ``--use_random_frame_bps``: drawn per training sample, fixed per evaluation window) or ``"first"``.
+        bps_basis: a BPS basis file (the release's ``bps.pt``, see :func:`mamihoi.data.bps.load_basis`); None = the
+            library's seeded basis (:func:`mamihoi.data.bps.basis_points`). Part of the caches' key.
+        eval_frame_seed: seed of the evaluation windows' reference frames (``bps_frame="random"``), apart from
+            ``seed`` so that runs trained with other seeds are evaluated on the same inputs.
         shuffle: shuffle the training windows (with a generator seeded by ``seed``).
         drop_last: drop the last incomplete training batch.
         seed: seed of the holdout choice and of the training shuffle.
@@ -150,6 +155,8 @@ class HOIDataModule(L.LightningDataModule):
         bps_target: BPSTarget = "vertices",
         bps_surface_samples: int = SURFACE_SAMPLES,
         bps_frame: BPSFrame = "random",
+        bps_basis: str | Path | None = None,
+        eval_frame_seed: int = 0,
         shuffle: bool = True,
         drop_last: bool = False,
         seed: int = 0,
@@ -170,7 +177,7 @@ class HOIDataModule(L.LightningDataModule):
         if bps_frame not in BPS_FRAMES:
             raise ValueError(f"bps_frame must be one of {BPS_FRAMES}, got {bps_frame!r}")
         self.save_hyperparameters()
-        for key in ("root", "cache_dir", "body_model_folder"):  # plain strings, so checkpoints load with weights_only
+        for key in ("root", "cache_dir", "body_model_folder", "bps_basis"):  # plain strings, so checkpoints load with weights_only
             if self.hparams[key] is not None:
                 self.hparams[key] = str(self.hparams[key])
         self.root = Path(root).expanduser()
@@ -195,6 +202,8 @@ class HOIDataModule(L.LightningDataModule):
         self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
         self.use_shipped_sdf = use_shipped_sdf
         self.bps_target, self.bps_surface_samples, self.bps_frame = bps_target, bps_surface_samples, bps_frame
+        self.bps_basis = load_basis(bps_basis) if bps_basis is not None else basis_points()
+        self.eval_frame_seed = eval_frame_seed
         self._geometry: WindowGeometry | None = None
         self.representation: Representation | None = None
         self.object_library: ObjectLibrary | None = None
@@ -219,7 +228,8 @@ class HOIDataModule(L.LightningDataModule):
             "reader": vars(self.reader_config), "window": vars(self.window_config),
             "holdout": [self.val_split == "holdout", self.val_fraction, self.seed],
             "bps": [self.bps_target, self.bps_surface_samples if self.bps_target == "surface" else None,
-                    self.bps_frame],
+                    self.bps_frame, self.eval_frame_seed,
+                    hashlib.sha256(self.bps_basis.double().numpy().tobytes()).hexdigest()[:16]],
         }
         if entry.startswith("text-"):
             return {"windows": cache_key(self._key_parts(entry[5:])), "text": self._text_identity()}
@@ -271,8 +281,8 @@ class HOIDataModule(L.LightningDataModule):
         for split in [s for s in ("train", "val", "test") if s in missing or f"text-{s}" in missing]:
             payload, _ = self.cache.get_or_build(split, self._key_parts(split), lambda s=split: build_split(
                 records[s], library, self.window_config, train=s == "train", bps_workers=self.bps_workers,
-                bps_target=self.bps_target, surface_samples=self.bps_surface_samples, bps_frame=self.bps_frame,
-                seed=self.seed,
+                basis=self.bps_basis, bps_target=self.bps_target, surface_samples=self.bps_surface_samples,
+                bps_frame=self.bps_frame, seed=self.eval_frame_seed,
             ).to_payload())
             built[split] = SplitArrays.from_payload(payload)
             logger.info("%s windows: %d, ready in %.1f s", split, len(built[split]), time.perf_counter() - clock)
@@ -345,7 +355,7 @@ class HOIDataModule(L.LightningDataModule):
             if source is None or split in self.datasets:
                 continue
             if self._geometry is None:
-                self._geometry = WindowGeometry(self.object_library, target=self.bps_target,
+                self._geometry = WindowGeometry(self.object_library, basis=self.bps_basis, target=self.bps_target,
                                                 surface_samples=self.bps_surface_samples, workers=self.bps_workers)
             self.datasets[split] = HOIWindowDataset(
                 self._load_split(source), self.representation, self._load(f"text-{source}"),

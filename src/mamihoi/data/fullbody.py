@@ -347,6 +347,20 @@ def _load_pickle(path: Path, problems: list[str]) -> list[Any] | None:
     return list(content.values())
 
 
+def _log_scale_spread(splits: dict[str, list[SequenceRecord]], poses: dict[str, ReferencePose]) -> None:
+    """The release bakes each object's reference-pose scale into its rest geometry (BPS, SDF, vertices); mamihoi uses
+    every sequence's own scale. Say where the two differ, so that a user knows when that matters."""
+    spread: dict[str, float] = {}
+    for record in (r for recs in splits.values() for r in recs):
+        ratio = abs(record.obj_scale / poses[record.object_name].scale - 1.0)
+        spread[record.object_name] = max(spread.get(record.object_name, 0.0), ratio)
+    varying = {name: round(value, 4) for name, value in spread.items() if value > 1e-3}
+    if varying:
+        logger.info("object scale differs between sequences of the same object (largest |s / s_ref - 1|): %s; the "
+                    "release uses the reference-pose scale for the object's geometry, mamihoi each sequence's own",
+                    varying)
+
+
 def read_fullbody(
     root: Path | str, *, config: ReaderConfig | None = None, splits: tuple[str, ...] = ("train", "test")
 ) -> FullBodyData:
@@ -433,5 +447,6 @@ def read_fullbody(
         logger.warning("%d sequence(s) were in the file of the other split; they follow their subject", mismatched)
     for recs in result.values():
         recs.sort(key=lambda r: r.seq_name)
+    _log_scale_spread(result, reference_poses)
     return FullBodyData(root=root, splits=result, skipped=skipped, without_text=no_text,
                         reference_poses=reference_poses)
