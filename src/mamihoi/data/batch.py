@@ -7,6 +7,11 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Literal, TypedDict
 
+try:
+    from typing import NotRequired
+except ImportError:  # Python 3.10; typing_extensions comes with torch
+    from typing_extensions import NotRequired
+
 import torch
 
 __all__ = ["HOIBatch", "HOIMotion", "validate_batch", "batch_to", "BATCH_TENSOR_KEYS", "BATCH_LIST_KEYS"]
@@ -21,13 +26,14 @@ class HOIBatch(TypedDict):
     mask: torch.Tensor  # [B,T] bool: True on valid (unpadded) frames
     lengths: torch.Tensor  # [B] long: number of valid frames
     bps: torch.Tensor  # [B,1024,3] float: nearest object surface point minus basis point, metres
-    bps_centre: torch.Tensor  # [B,3] float: object COM at window frame 0, canonical frame
+    bps_centre: torch.Tensor  # [B,3] float: object COM at the window's reference frame, canonical frame
     text_embedding: torch.Tensor  # [B,512] float: frozen CLIP text feature
     rest_offsets: torch.Tensor  # [B,24,3] float: subject's joint offsets from parents, metres
     object_index: torch.Tensor  # [B] long: index into the datamodule's ObjectLibrary
     object_scale: torch.Tensor  # [B] float: per-sequence object scale s
     object_points: torch.Tensor  # [B,100,3] float: s * (v_rest - m), fixed surface sample, object's local frame
-    obj_rot_ref: torch.Tensor  # [B,3,3] float: object rotation (rest -> canonical) at window frame 0
+    obj_rot_ref: torch.Tensor  # [B,3,3] float: object rotation (rest -> canonical) at the reference frame
+    ref_frame: NotRequired[torch.Tensor]  # [B] long: the reference frame of bps / obj_rot_ref (HOIDataModule sets it)
     canon_rot: torch.Tensor  # [B,3,3] float: world -> canonical rotation (canonical = canon_rot @ world + trans)
     canon_trans: torch.Tensor  # [B,3] float: world -> canonical translation
     window_start: torch.Tensor  # [B] long: first frame of the window in its sequence
