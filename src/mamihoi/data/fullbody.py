@@ -41,7 +41,7 @@ from mamihoi.data.objects import mesh_path
 __all__ = [
     "TRAIN_FILE", "TEST_FILE", "MESH_DIR", "TEXT_DIR", "CONTACT_DIR", "SDF_DIR", "SEQ_NAME_PATTERN",
     "DatasetFormatError", "ReaderConfig", "SequenceRecord", "FullBodyData", "mesh_path", "parse_seq_name",
-    "read_fullbody", "read_reference_poses", "input_files",
+    "read_fullbody", "input_files",
 ]
 
 logger = logging.getLogger(__name__)
@@ -347,24 +347,18 @@ def _load_pickle(path: Path, problems: list[str]) -> list[Any] | None:
     return list(content.values())
 
 
-def read_reference_poses(root: Path | str, *, splits: tuple[str, ...] = ("train", "test"),
-                         skip_objects: tuple[str, ...] = ("vacuum", "mop")) -> dict[str, ReferencePose]:
-    """Each object's pose at frame 0 of its first record in file order (train file first), from the pickles
-    alone: the release rest frame of the shipped SDF files (see ``FullBodyData.reference_poses``)."""
-    poses: dict[str, ReferencePose] = {}
-    problems: list[str] = []
-    for split in splits:
-        for record in _load_pickle(Path(root) / SPLIT_FILES[split], problems) or []:
-            name = record.get("seq_name") if isinstance(record, dict) else None
-            parsed = SEQ_NAME_PATTERN.match(name) if isinstance(name, str) else None
-            if parsed is None or parsed.group(2) in skip_objects or parsed.group(2) in poses:
-                continue
-            rotation = np.asarray(record["obj_rot"], np.float64)[0]
-            scale = float(np.asarray(record["obj_scale"], np.float64).mean())
-            poses[parsed.group(2)] = ReferencePose(rotation, scale, name)
-    if problems:
-        raise DatasetFormatError(Path(root), problems)
-    return poses
+def _log_scale_spread(splits: dict[str, list[SequenceRecord]], poses: dict[str, ReferencePose]) -> None:
+    """The release bakes each object's reference-pose scale into its rest geometry (BPS, SDF, vertices); mamihoi uses
+    every sequence's own scale. Say where the two differ, so that a user knows when that matters."""
+    spread: dict[str, float] = {}
+    for record in (r for recs in splits.values() for r in recs):
+        ratio = abs(record.obj_scale / poses[record.object_name].scale - 1.0)
+        spread[record.object_name] = max(spread.get(record.object_name, 0.0), ratio)
+    varying = {name: round(value, 4) for name, value in spread.items() if value > 1e-3}
+    if varying:
+        logger.info("object scale differs between sequences of the same object (largest |s / s_ref - 1|): %s; the "
+                    "release uses the reference-pose scale for the object's geometry, mamihoi each sequence's own",
+                    varying)
 
 
 def read_fullbody(
@@ -453,5 +447,6 @@ def read_fullbody(
         logger.warning("%d sequence(s) were in the file of the other split; they follow their subject", mismatched)
     for recs in result.values():
         recs.sort(key=lambda r: r.seq_name)
+    _log_scale_spread(result, reference_poses)
     return FullBodyData(root=root, splits=result, skipped=skipped, without_text=no_text,
                         reference_poses=reference_poses)
