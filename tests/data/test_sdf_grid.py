@@ -174,3 +174,14 @@ def test_layout_check_catches_a_wrong_frame_and_a_wrong_unit(release_files, tmp_
                       scale=pose.scale)
     with pytest.raises(SDFLayoutError, match="distance unit"):
         check_sdf_grid(misread, mesh)
+
+
+def test_files_of_the_older_synthetic_generator_get_a_clear_error(tmp_path, box, box_grid):
+    """Before the release convention, the generator wrote mesh-frame grids with only a "source" key."""
+    save_sdf_grid(box_grid, tmp_path, "box")
+    meta = json.loads((tmp_path / "box.ply.json").read_text())
+    del meta["frame"]
+    meta["source"] = "mamihoi synthetic (analytic SDF of the primitives)"
+    (tmp_path / "box.ply.json").write_text(json.dumps(meta))
+    with pytest.raises(SDFLayoutError, match="older mamihoi synthetic generator"):
+        load_sdf_grid(tmp_path, "box", mesh=box, reference_pose=ReferencePose(np.eye(3), 1.0))

@@ -275,6 +275,11 @@ def load_sdf_grid(folder: str | os.PathLike, name: str, *, mesh=None, check: boo
     half = float(np.max(meta["extents"])) / 2.0
     values_t = torch.from_numpy(values.reshape(g, g, g).astype(np.float32))
     lo, hi = (centroid - half).float(), (centroid + half).float()
+    if str(meta.get("source", "")).startswith("mamihoi synthetic") and "frame" not in meta \
+            and "reference_sequence" not in meta:
+        raise SDFLayoutError(f"{npy_path} was written by an older mamihoi synthetic generator (mesh frame, before "
+                             "the release convention): regenerate the data set (python -m mamihoi.data.synthetic "
+                             "--root ROOT --overwrite)")
     if meta.get("frame") == MESH_FRAME:
         grid = SDFGrid(values_t, lo, hi)
     else:
