@@ -1,5 +1,6 @@
 # The offline demo (`make demo`, `mamihoi demo`): a small MaMi-HOI (KHA + GAPA) trained for a few minutes on the
 # CPU on synthetic data in the real FullBodyManipulation format (generated into outputs/demo/data first).
+# Shipped with the package: `mamihoi config copy demo.yaml .` writes a copy to edit.
 # Also runnable by hand once the data exist:
 #   mamihoi fit  --config configs/demo.yaml
 #   mamihoi test --config configs/demo.yaml --ckpt_path outputs/demo/run/checkpoints/last.ckpt
@@ -8,8 +9,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_steps: 100000
-  max_time: "00:00:04:00"       # training stops after 4 minutes (the demo's budget), whatever the step count
+  max_steps: 1200               # about 4 minutes on a quiet 2-core CPU; the step count, not the clock, bounds training
   limit_val_batches: 0          # no validation during the demo's short training
   log_every_n_steps: 20
   default_root_dir: outputs/demo/run

@@ -1,7 +1,8 @@
 """The ``mamihoi`` command (also ``python -m mamihoi``).
 
 ``mamihoi fit|validate|test|predict ...`` runs the LightningCLI of :mod:`mamihoi.lightning.cli`; ``mamihoi demo``
-runs the offline demo (:mod:`mamihoi.lightning.demo`). ``--version`` and the top-level help answer at once:
+runs the offline demo (:mod:`mamihoi.lightning.demo`); ``mamihoi config list|print|path|copy`` gives the shipped
+configs (:mod:`mamihoi.config_files`). ``--version`` and the top-level help answer at once:
 Lightning (a few seconds to import) is only imported for the subcommands that need it.
 """
 
@@ -14,7 +15,7 @@ from mamihoi import __version__
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
 
-HELP = f"""usage: mamihoi [-h] [--version] {{fit,validate,test,predict,demo}} ...
+HELP = f"""usage: mamihoi [-h] [--version] {{fit,validate,test,predict,demo,config}} ...
 
 MaMi-HOI {__version__}: text-, geometry- and waypoint-conditioned human-object interaction synthesis by diffusion.
 
@@ -24,6 +25,7 @@ subcommands:
   test       the paper's metric table: mamihoi test --config configs/mamihoi.yaml --ckpt_path best.ckpt
   predict    write samples (npz/GIF):  mamihoi predict --config configs/mamihoi.yaml --ckpt_path best.ckpt
   demo       offline demo on synthetic data (CPU, a few minutes): mamihoi demo --output outputs/demo
+  config     the shipped configs:      mamihoi config list | print NAME | copy NAME DEST
 
 `mamihoi <subcommand> --help` lists every option; `--print_config` prints the full resolved config.
 
@@ -46,9 +48,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mamihoi.lightning.demo import main as demo_main
 
         return demo_main(args[1:])
+    if args[0] == "config":
+        from mamihoi.config_files import main as config_main
+
+        return config_main(args[1:])
     if args[0] not in SUBCOMMANDS:
         sys.stderr.write(f"mamihoi: unknown subcommand {args[0]!r}; choose from "
-                         f"{', '.join((*SUBCOMMANDS, 'demo'))} (see `mamihoi --help`)\n")
+                         f"{', '.join((*SUBCOMMANDS, 'demo', 'config'))} (see `mamihoi --help`)\n")
         return 2
     from mamihoi.lightning.cli import cli_main
 

@@ -1,11 +1,13 @@
 """The offline demo (``make demo``, ``mamihoi demo``, ``python -m mamihoi.lightning.demo``).
 
 On a laptop CPU, with no download: write a synthetic dataset in the real FullBodyManipulation format, train the
-small MaMi-HOI of ``configs/demo.yaml`` for a few minutes, then score three rows on the test windows with the
+small MaMi-HOI of the shipped ``demo.yaml`` for a fixed number of steps (``--steps``, default 1200: about
+4 minutes on a quiet 2-core CPU; progress and an ETA are printed every 10 %), then score three rows on the test windows with the
 paper's metrics: the ground truth itself, the untrained initialisation and the trained model (EMA weights),
 sampled with DPM-Solver++ (20 steps). Writes to ``--output`` (default ``outputs/demo``):
 
-- ``metrics.md`` / ``metrics.json``: the table (paper columns and units), step count and wall times;
+- ``metrics.md`` / ``metrics.json``: the table (paper columns and units), steps trained (and requested) and wall
+  times;
 - ``samples/{seq}.npz`` for every test window and ``samples/{seq}.gif`` previews (sample beside ground truth);
 - ``data/`` (the dataset and its caches) and ``run/``: ``run/checkpoints/last.ckpt`` (replaced by every demo run)
   and ``run/logs/version_N/`` (Lightning's CSV logs).
@@ -14,6 +16,7 @@ sampled with DPM-Solver++ (20 steps). Writes to ``--output`` (default ``outputs/
 from __future__ import annotations
 
 import argparse
+import importlib.resources
 import json
 import logging
 import sys
@@ -22,20 +25,54 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["main", "run_demo", "find_demo_config"]
+__all__ = ["main", "run_demo", "find_demo_config", "DEFAULT_STEPS"]
+
+#: training steps of the demo: about 4 minutes on a quiet 2-core CPU with the shipped demo.yaml
+DEFAULT_STEPS = 1200
 
 #: columns the trained model must improve on over the untrained one (lower, lower, higher is better)
 IMPROVEMENT = {"Txy_cm": "lower", "Te_cm": "lower", "CF1": "higher"}
 
 
 def find_demo_config() -> Path:
-    """``configs/demo.yaml`` of the working directory, else of the source checkout this package runs from."""
-    candidates = [Path.cwd() / "configs" / "demo.yaml", Path(__file__).resolve().parents[3] / "configs" / "demo.yaml"]
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise FileNotFoundError(f"demo: configs/demo.yaml not found (looked in {', '.join(map(str, candidates))}); "
-                            "run from the repository root or pass --config")
+    """The ``demo.yaml`` shipped inside the package (``mamihoi/configs/demo.yaml``), wheel or source checkout."""
+    path = Path(str(importlib.resources.files("mamihoi") / "configs" / "demo.yaml"))
+    if not path.is_file():
+        raise FileNotFoundError(f"demo: the shipped config {path} is missing (broken install?); reinstall mamihoi "
+                                "or pass --config")
+    return path
+
+
+def _progress_callback(total: int, every: float = 0.1):
+    """A Lightning callback printing ``[demo] train: step 120/1200 (10 %), 24 s elapsed, about 3 min 36 s left``
+    each time another ``every`` fraction of ``total`` optimizer steps is done (and at the last step)."""
+    from lightning.pytorch.callbacks import Callback
+
+    class TrainProgress(Callback):
+        def __init__(self) -> None:
+            self.total, self.marks = total, sorted({max(1, round(total * every * k)) for k in range(1, 11)} | {total})
+            self.start = 0.0
+
+        def on_train_start(self, trainer, pl_module) -> None:
+            self.start, self.marks_left = time.perf_counter(), [m for m in self.marks if m > trainer.global_step]
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+            done = trainer.global_step
+            if not self.marks_left or done < self.marks_left[0]:
+                return
+            while self.marks_left and self.marks_left[0] <= done:
+                self.marks_left.pop(0)
+            elapsed = time.perf_counter() - self.start
+            left = elapsed / max(done, 1) * max(self.total - done, 0)
+            print(f"[demo] train: step {done}/{self.total} ({100 * done / self.total:.0f} %), "
+                  f"{_clock(elapsed)} elapsed, about {_clock(left)} left", flush=True)
+
+    return TrainProgress()
+
+
+def _clock(seconds: float) -> str:
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest:02d} s" if minutes else f"{rest} s"
 
 
 def _evaluate(trainer, module, datamodule) -> dict[str, float]:
@@ -67,7 +104,7 @@ def _write_report(output: Path, report: dict) -> None:
         "",
         f"{report['test_windows']} test windows (120 frames), sampled with {report['sampler']}; "
         f"model: {report['parameters']:,} parameters, trained {report['train_steps']} steps "
-        f"({times['train']:.0f} s) on {report['train_windows']} training windows. Contact metrics use the "
+        f"{_stop_note(report)}({times['train']:.0f} s) on {report['train_windows']} training windows. Contact metrics use the "
         f"{report['metric_protocol']} protocol. Positions, heights, sliding and penetration in cm.",
         "",
         metrics_markdown(rows, list(COLUMNS)),
@@ -79,13 +116,33 @@ def _write_report(output: Path, report: dict) -> None:
     (output / "metrics.md").write_text("\n".join(lines) + "\n")
 
 
-def run_demo(output: Path, *, config: Path, sequences: int = 80, train_minutes: float = 4.0, previews: int = 4,
-             seed: int = 0) -> dict:
-    """Run every stage; returns the report written to ``output/metrics.json``."""
+def _stop_note(report: dict) -> str:
+    if report["train_steps"] >= report["requested_steps"]:
+        return ""
+    return f"of {report['requested_steps']} requested, stopped by the {report['max_minutes']}-minute cap "
+
+
+def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DEFAULT_STEPS,
+             max_minutes: float | None = None, previews: int = 4, seed: int = 0, data_root: Path | None = None,
+             overrides: Sequence[str] = (), train_minutes: float | None = None) -> dict:
+    """Run every stage; returns the report written to ``output/metrics.json``.
+
+    Training runs exactly ``steps`` optimizer steps (``trainer.max_steps``), unless the optional wall-time cap
+    ``max_minutes`` stops it first (the report then says so). ``data_root`` reuses an existing dataset instead
+    of generating one in ``output/data``; ``overrides`` are extra command-line arguments of the config
+    (``["--model.denoiser.init_args.dim", "64"]``). ``train_minutes`` is the old name of ``max_minutes``.
+    """
+    if train_minutes is not None and max_minutes is None:
+        max_minutes = train_minutes
+    if steps < 1:
+        raise ValueError(f"demo: steps must be a positive step count, got {steps}")
+    if max_minutes is not None and max_minutes <= 0:
+        raise ValueError(f"demo: max_minutes must be positive (or None for no cap), got {max_minutes}")
     start = time.perf_counter()
     seconds: dict[str, float] = {}
     output.mkdir(parents=True, exist_ok=True)
-    data_root = output / "data"
+    generate = data_root is None
+    data_root = output / "data" if data_root is None else Path(data_root)
 
     def lap(name: str, since: float) -> float:
         now = time.perf_counter()
@@ -94,7 +151,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, train_minutes: 
         return now
 
     t = time.perf_counter()
-    if not (data_root / "train_diffusion_manip_seq_joints24.p").is_file():
+    if generate and not (data_root / "train_diffusion_manip_seq_joints24.p").is_file():
         from mamihoi.data.synthetic import generate_dataset
 
         summary = generate_dataset(data_root, num_sequences=sequences, seed=seed, overwrite=True)
@@ -104,11 +161,13 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, train_minutes: 
     from mamihoi.lightning.callbacks import HOIPredictionWriter
     from mamihoi.lightning.cli import cli_main
 
-    minutes = int(train_minutes)
-    max_time = f"00:00:{minutes:02d}:{round((train_minutes - minutes) * 60):02d}"
-    cli = cli_main(["--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
-                    "--trainer.default_root_dir", str(output / "run"), "--trainer.logger.init_args.save_dir",
-                    str(output / "run"), "--trainer.max_time", max_time], run=False)
+    args = ["--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
+            "--trainer.default_root_dir", str(output / "run"), "--trainer.logger.init_args.save_dir",
+            str(output / "run"), "--trainer.max_steps", str(steps)]
+    if max_minutes is not None:
+        minutes, seconds = divmod(round(max_minutes * 60), 60)
+        args += ["--trainer.max_time", f"00:{minutes // 60:02d}:{minutes % 60:02d}:{seconds:02d}"]
+    cli = cli_main([*args, *overrides], run=False)
     module, datamodule, trainer = cli.model, cli.datamodule, cli.trainer
     datamodule.prepare_data()
     datamodule.setup("fit")
@@ -120,6 +179,9 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, train_minutes: 
 
     for stale in sorted((output / "run" / "checkpoints").glob("*.ckpt")):
         stale.unlink()  # the demo trains from scratch: run/checkpoints/last.ckpt is always this run's
+    trainer.callbacks.append(_progress_callback(steps))
+    cap = f", stopping early after {max_minutes:g} minutes" if max_minutes is not None else ""
+    print(f"[demo] training {steps} steps{cap}", flush=True)
     trainer.fit(module, datamodule)
     t = lap("train", t)
     rows["trained"] = _evaluate(trainer, module, datamodule)
@@ -134,6 +196,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, train_minutes: 
     options = module.test_sampler.options
     report = {
         "rows": rows, "seconds": seconds, "train_steps": int(trainer.global_step),
+        "requested_steps": steps, "max_minutes": max_minutes, "seed": seed,
         "parameters": sum(p.numel() for p in module.denoiser.parameters()),
         "train_windows": len(datamodule.datasets["train"]), "test_windows": len(datamodule.datasets["test"]),
         "sampler": f"{options['sampler']} ({options['steps']} steps)",
@@ -151,14 +214,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=Path("outputs/demo"), help="output folder")
     parser.add_argument("--config", type=Path, default=None, help="demo config (default configs/demo.yaml)")
     parser.add_argument("--sequences", type=int, default=80, help="synthetic sequences to generate")
-    parser.add_argument("--train-minutes", type=float, default=4.0, help="training time budget, minutes")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
+                        help=f"training steps (default {DEFAULT_STEPS}: about 4 minutes on a quiet 2-core CPU)")
+    parser.add_argument("--max-minutes", "--train-minutes", type=float, default=None, dest="max_minutes",
+                        help="optional wall-time cap on training, minutes (default: none; the step count bounds it)")
     parser.add_argument("--previews", type=int, default=4, help="GIF previews to render")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     warnings.filterwarnings("ignore", message=".*NO pretrained weights.*")  # the demo is offline by design
     logging.getLogger("root").setLevel(logging.ERROR)
     report = run_demo(args.output, config=args.config or find_demo_config(), sequences=args.sequences,
-                      train_minutes=args.train_minutes, previews=args.previews, seed=args.seed)
+                      steps=args.steps, max_minutes=args.max_minutes, previews=args.previews, seed=args.seed)
     print((args.output / "metrics.md").read_text())
     if not all(report["improved"].values()):
         print(f"[demo] the trained model did not beat the untrained one on {report['improved']}", file=sys.stderr)
