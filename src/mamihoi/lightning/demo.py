@@ -165,8 +165,8 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
             "--trainer.default_root_dir", str(output / "run"), "--trainer.logger.init_args.save_dir",
             str(output / "run"), "--trainer.max_steps", str(steps)]
     if max_minutes is not None:
-        minutes, seconds = divmod(round(max_minutes * 60), 60)
-        args += ["--trainer.max_time", f"00:{minutes // 60:02d}:{minutes % 60:02d}:{seconds:02d}"]
+        cap_min, cap_s = divmod(round(max_minutes * 60), 60)
+        args += ["--trainer.max_time", f"00:{cap_min // 60:02d}:{cap_min % 60:02d}:{cap_s:02d}"]
     cli = cli_main([*args, *overrides], run=False)
     module, datamodule, trainer = cli.model, cli.datamodule, cli.trainer
     datamodule.prepare_data()

@@ -1,0 +1,71 @@
+"""The offline demo: trains exactly the requested steps, reports them, prints progress, and is deterministic."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from _lt_fixtures import FAST_SAMPLER, LT_DATA, LT_DENOISER
+from mamihoi.lightning.demo import find_demo_config, run_demo
+
+
+def _tiny_demo_config(path: Path) -> Path:
+    """The shipped demo.yaml (its callbacks, logger, optimizer) with the tiny model, sampler and windows."""
+    config = yaml.safe_load(find_demo_config().read_text())
+    config["trainer"]["enable_progress_bar"] = False
+    config["trainer"]["enable_model_summary"] = False
+    config["model"]["denoiser"]["init_args"] = {**LT_DENOISER, "use_kha": True, "use_gapa": True}
+    config["model"]["test_sampler"] = FAST_SAMPLER
+    config["data"] = {**config["data"], **LT_DATA, "batch_size": 2, "eval_batch_size": 2, "bps_workers": 1}
+    path.write_text(yaml.safe_dump(config, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def two_runs(lt_root, tmp_path_factory):
+    base = tmp_path_factory.mktemp("demo")
+    config = _tiny_demo_config(base / "tiny_demo.yaml")
+    return [(run_demo(base / name, config=config, steps=5, previews=0, seed=1, data_root=lt_root), base / name)
+            for name in ("a", "b")]
+
+
+def test_demo_trains_exactly_the_requested_steps(two_runs) -> None:
+    report, output = two_runs[0]
+    checkpoint = torch.load(output / "run" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert checkpoint["global_step"] == report["train_steps"] == report["requested_steps"] == 5
+    assert json.loads((output / "metrics.json").read_text())["train_steps"] == 5
+    assert "trained 5 steps (" in (output / "metrics.md").read_text()  # no "stopped by the cap" note
+
+
+def test_demo_is_deterministic_given_the_seed(two_runs) -> None:
+    (first, _), (second, _) = two_runs
+    assert first["rows"]["trained"] == second["rows"]["trained"]
+    assert first["rows"]["untrained"] == second["rows"]["untrained"]
+    assert first["rows"]["trained"] != first["rows"]["untrained"]  # the 5 steps did change the model
+
+
+def test_demo_prints_progress_with_an_eta(lt_root, tmp_path, capsys) -> None:
+    config = _tiny_demo_config(tmp_path / "tiny_demo.yaml")
+    run_demo(tmp_path / "out", config=config, steps=10, previews=0, data_root=lt_root)
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("[demo] train: step")]
+    assert [line.split()[3] for line in lines] == [f"{k}/10" for k in range(1, 11)]  # every 10 %
+    assert lines[0].endswith("left") and "(100 %)" in lines[-1] and lines[-1].endswith("about 0 s left")
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [({"steps": 0}, "steps must be a positive"),
+                                                  ({"max_minutes": 0}, "max_minutes must be positive")])
+def test_demo_rejects_bad_budgets(kwargs, message, tmp_path) -> None:
+    with pytest.raises(ValueError, match=message):
+        run_demo(tmp_path, config=find_demo_config(), **kwargs)
+
+
+def test_the_optional_wall_time_cap_stops_early_and_says_so(lt_root, tmp_path) -> None:
+    config = _tiny_demo_config(tmp_path / "tiny_demo.yaml")
+    report = run_demo(tmp_path / "out", config=config, steps=10_000, max_minutes=0.01, previews=0, data_root=lt_root)
+    assert 0 < report["train_steps"] < 10_000 and report["max_minutes"] == 0.01
+    assert f"trained {report['train_steps']} steps of 10000 requested, stopped by the 0.01-minute cap" in (
+        tmp_path / "out" / "metrics.md").read_text()
