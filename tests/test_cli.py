@@ -15,7 +15,7 @@ def test_version_flag(capsys) -> None:
 def test_module_entry_point_prints_help() -> None:
     out = subprocess.run([sys.executable, "-m", "mamihoi"], capture_output=True, text=True, check=True).stdout
     assert "usage: mamihoi" in out
-    assert all(name in out for name in ("fit", "validate", "test", "predict", "demo"))
+    assert all(name in out for name in ("fit", "validate", "test", "predict", "demo", "config"))
 
 
 def test_help_and_version_do_not_import_lightning() -> None:

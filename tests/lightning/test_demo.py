@@ -38,7 +38,7 @@ def test_demo_trains_exactly_the_requested_steps(two_runs) -> None:
     checkpoint = torch.load(output / "run" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert checkpoint["global_step"] == report["train_steps"] == report["requested_steps"] == 5
     assert json.loads((output / "metrics.json").read_text())["train_steps"] == 5
-    assert "trained 5 steps (" in (output / "metrics.md").read_text()  # no "stopped by the cap" note
+    assert "trained 5 steps (seed 1, " in (output / "metrics.md").read_text()  # no "stopped by the cap" note
 
 
 def test_demo_is_deterministic_given_the_seed(two_runs) -> None:

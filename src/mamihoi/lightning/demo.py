@@ -2,9 +2,9 @@
 
 On a laptop CPU, with no download: write a synthetic dataset in the real FullBodyManipulation format, train the
 small MaMi-HOI of the shipped ``demo.yaml`` for a fixed number of steps (``--steps``, default 1200: about
-4 minutes on a quiet 2-core CPU; progress and an ETA are printed every 10 %), then score three rows on the test windows with the
-paper's metrics: the ground truth itself, the untrained initialisation and the trained model (EMA weights),
-sampled with DPM-Solver++ (20 steps). Writes to ``--output`` (default ``outputs/demo``):
+4 minutes on a quiet 2-core CPU; progress and an ETA are printed every 10 %), then score three rows on the test
+windows with the paper's metrics: the ground truth itself, the untrained initialisation and the trained model
+(EMA weights), sampled with DPM-Solver++ (20 steps). Writes to ``--output`` (default ``outputs/demo``):
 
 - ``metrics.md`` / ``metrics.json``: the table (paper columns and units), steps trained (and requested) and wall
   times;
@@ -103,9 +103,10 @@ def _write_report(output: Path, report: dict) -> None:
         "# mamihoi demo: metrics on the synthetic test windows",
         "",
         f"{report['test_windows']} test windows (120 frames), sampled with {report['sampler']}; "
-        f"model: {report['parameters']:,} parameters, trained {report['train_steps']} steps "
-        f"{_stop_note(report)}({times['train']:.0f} s) on {report['train_windows']} training windows. Contact metrics use the "
-        f"{report['metric_protocol']} protocol. Positions, heights, sliding and penetration in cm.",
+        f"model: {report['parameters']:,} parameters, trained {report['train_steps']} steps {_stop_note(report)}"
+        f"(seed {report['seed']}, {times['train']:.0f} s) on {report['train_windows']} training windows. "
+        f"Contact metrics use the {report['metric_protocol']} protocol. "
+        "Positions, heights, sliding and penetration in cm.",
         "",
         metrics_markdown(rows, list(COLUMNS)),
         "Wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + ".",
@@ -163,7 +164,8 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
 
     args = ["--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
             "--trainer.default_root_dir", str(output / "run"), "--trainer.logger.init_args.save_dir",
-            str(output / "run"), "--trainer.max_steps", str(steps)]
+            str(output / "run"), "--trainer.max_steps", str(steps),
+            "--trainer.enable_progress_bar", "false"]  # the [demo] progress lines replace Lightning's epoch bars
     if max_minutes is not None:
         cap_min, cap_s = divmod(round(max_minutes * 60), 60)
         args += ["--trainer.max_time", f"00:{cap_min // 60:02d}:{cap_min % 60:02d}:{cap_s:02d}"]
@@ -222,6 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     warnings.filterwarnings("ignore", message=".*NO pretrained weights.*")  # the demo is offline by design
+    warnings.filterwarnings("ignore", message=".*LightningCLI's args parameter.*")  # the demo's own argv
     logging.getLogger("root").setLevel(logging.ERROR)
     report = run_demo(args.output, config=args.config or find_demo_config(), sequences=args.sequences,
                       steps=args.steps, max_minutes=args.max_minutes, previews=args.previews, seed=args.seed)
