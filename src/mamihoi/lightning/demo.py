@@ -130,7 +130,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
 
     Training runs exactly ``steps`` optimizer steps (``trainer.max_steps``), unless the optional wall-time cap
     ``max_minutes`` stops it first (the report then says so). ``data_root`` reuses an existing dataset instead
-    of generating one in ``output/data``; ``overrides`` are extra command-line arguments of the config
+    of generating one in ``output/data`` (rewritten on every run, so it always matches this version and ``sequences``); ``overrides`` are extra command-line arguments of the config
     (``["--model.denoiser.init_args.dim", "64"]``). ``train_minutes`` is the old name of ``max_minutes``.
     """
     if train_minutes is not None and max_minutes is None:
@@ -152,7 +152,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
         return now
 
     t = time.perf_counter()
-    if generate and not (data_root / "train_diffusion_manip_seq_joints24.p").is_file():
+    if generate:  # rewritten every run (7 s here): data left by an older version or other settings never linger
         from mamihoi.data.synthetic import generate_dataset
 
         summary = generate_dataset(data_root, num_sequences=sequences, seed=seed, overwrite=True)
