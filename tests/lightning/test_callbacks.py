@@ -94,3 +94,64 @@ def test_metrics_writer_records_what_produced_the_numbers(tmp_path) -> None:
     assert (settings["sampler"], settings["steps"], settings["guidance"]) == ("ddim", 7, ["feet_on_floor"])
     assert (settings["metric_protocol"], settings["sample_seed"], settings["ckpt_path"]) == ("reference", 4, "a.ckpt")
     assert "Sampled with ddim (7 steps), guidance ['feet_on_floor']" in (tmp_path / "metrics.md").read_text()
+
+
+def _legend_lines(text: str) -> dict[str, str]:
+    """Legend bullets of a metrics table, column -> line."""
+    legend = text.split("scores the ground truth against itself")[0]
+    lines = [line for line in legend.splitlines() if line.startswith("- `")]
+    return {line[3:line.index("`", 3)]: line for line in lines}
+
+
+def test_every_metric_column_has_a_legend_entry_with_unit_and_direction() -> None:
+    """Units and directions are read here from each metric class's own metadata (output_units: 100 = cm;
+    higher_is_better_by_key), independently of mamihoi.lightning.legend; a metric output without a legend
+    description or ground-truth note fails."""
+    from mamihoi.lightning.legend import DESCRIPTIONS, GROUND_TRUTH_NOTES
+    from mamihoi.metrics import (
+        COLUMNS, ConditionMatching, FootQuality, GroundTruthDifference, HandObjectInteraction, HandPenetration,
+    )
+
+    expected = {}
+    for cls in (ConditionMatching, FootQuality, HandObjectInteraction, HandPenetration, GroundTruthDifference):
+        for name, factor in zip(cls.output_names, cls.output_units, strict=True):
+            unit = "cm" if factor == 100.0 else "dimensionless"
+            assert (factor == 100.0) == name.endswith("_cm"), name  # the suffix states the unit
+            better = cls.higher_is_better_by_key[name]
+            arrow, words = {True: ("↑", "higher is better"), False: ("↓", "lower is better"),
+                            None: ("·", "no better direction")}[better]
+            expected[name] = f"- `{name}` {arrow} ({unit}, {words}): "
+    assert set(COLUMNS) <= set(expected)
+    assert set(expected) <= set(DESCRIPTIONS) and set(expected) <= set(GROUND_TRUTH_NOTES)
+    text = metrics_markdown({"ground truth": {}, "model": {}}, list(expected))
+    lines = _legend_lines(text)
+    assert set(lines) == set(expected)
+    for name, start in expected.items():
+        assert lines[name].startswith(start) and DESCRIPTIONS[name] in lines[name]
+    assert 'README, section "Metrics"' in text
+    assert expected["Te_cm"].startswith("- `Te_cm` ↓ (cm, lower") and expected["CF1"].startswith("- `CF1` ↑")
+    assert expected["Cpct"].startswith("- `Cpct` · (dimensionless")
+
+
+def test_ground_truth_notes_only_with_a_ground_truth_row() -> None:
+    from mamihoi.lightning.legend import GROUND_TRUTH_NOTES
+
+    with_gt = metrics_markdown({"ground truth": {"CF1": 1.0, "Hfeet_cm": 2.0}, "model": {"CF1": 0.5}})
+    assert "ground truth against itself" in with_gt
+    assert f"- `Hfeet_cm`: {GROUND_TRUTH_NOTES['Hfeet_cm']}." in with_gt
+    assert "evaluation_metrics.py, compute_metrics" in with_gt  # CF1 of ground truth: why not always 1
+    without = metrics_markdown({"model": {"CF1": 0.5}})
+    assert "against itself" not in without and "- `CF1` ↑" in without
+    assert "Columns" not in metrics_markdown({"model": {"CF1": 0.5}}, legend=False)
+
+
+def test_metrics_writer_table_has_a_legend(tmp_path) -> None:
+    class FakeTrainer:
+        is_global_zero, global_rank, sanity_checking, log_dir = True, 0, False, str(tmp_path)
+        callback_metrics = {"test/Te_cm": 1.5, "test/CF1": 0.5, "test/loss": 2.0}
+
+    MetricsWriter().on_test_end(FakeTrainer(), None)
+    lines = _legend_lines((tmp_path / "metrics.md").read_text())
+    assert lines["test/Te_cm"].startswith("- `test/Te_cm` ↓ (cm, lower is better)")
+    assert lines["test/CF1"].startswith("- `test/CF1` ↑ (dimensionless, higher is better)")
+    assert lines["test/loss"] == "- `test/loss`: not a mamihoi.metrics output"

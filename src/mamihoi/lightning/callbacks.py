@@ -16,7 +16,9 @@ from typing import Any
 import lightning as L
 from lightning.pytorch.callbacks import BasePredictionWriter, Callback
 
-__all__ = ["HOIPredictionWriter", "MetricsWriter", "metrics_markdown"]
+from mamihoi.lightning.legend import metrics_legend
+
+__all__ = ["HOIPredictionWriter", "MetricsWriter", "metrics_markdown", "metrics_legend"]
 
 
 class HOIPredictionWriter(BasePredictionWriter):
@@ -106,8 +108,14 @@ class HOIPredictionWriter(BasePredictionWriter):
                               title=title, fps=self.preview_fps, stride=self.preview_stride)
 
 
-def metrics_markdown(rows: Mapping[str, Mapping[str, float]], columns: Sequence[str] | None = None) -> str:
-    """A Markdown table: one row per entry of ``rows`` (name -> {column: value}), columns in ``columns`` order."""
+def metrics_markdown(rows: Mapping[str, Mapping[str, float]], columns: Sequence[str] | None = None, *,
+                     legend: bool = True) -> str:
+    """A Markdown table: one row per entry of ``rows`` (name -> {column: value}), columns in ``columns`` order.
+
+    With ``legend`` the table is followed by :func:`mamihoi.lightning.legend.metrics_legend`: each column's
+    unit, direction and meaning (from the metric classes), and, for a row named ``"ground truth"``, why the
+    ground truth scores what it does against itself.
+    """
     if columns is None:
         columns = list(dict.fromkeys(key for values in rows.values() for key in values))
     header = "| | " + " | ".join(columns) + " |\n|---|" + "---:|" * len(columns) + "\n"
@@ -115,7 +123,10 @@ def metrics_markdown(rows: Mapping[str, Mapping[str, float]], columns: Sequence[
     for name, values in rows.items():
         cells = [_format(values.get(column)) for column in columns]
         body += f"| {name} | " + " | ".join(cells) + " |\n"
-    return header + body
+    if not legend:
+        return header + body
+    ground_truth = any(name.strip().lower() == "ground truth" for name in rows)
+    return header + body + "\n" + metrics_legend(columns, ground_truth_row=ground_truth)
 
 
 def _format(value: float | None) -> str:
