@@ -103,7 +103,7 @@ class HOIPredictionWriter(BasePredictionWriter):
 
         rest, faces = mesh if mesh is not None else (None, None)
         panels, drawn = panels_from_arrays(arrays, rest, faces)
-        title = f"{arrays['seq_name']}: {str(arrays['text'])[:60]}"
+        title = f"{arrays['seq_name']}: {arrays['text']}"  # wrapped to the figure width by render_preview
         return render_preview(self.output_dir / f"{stem}.gif", panels, faces=drawn, waypoints=arrays["waypoints"],
                               title=title, fps=self.preview_fps, stride=self.preview_stride)
 

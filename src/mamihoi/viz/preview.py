@@ -1,26 +1,27 @@
-"""Animated previews (GIF) of sampled interactions with matplotlib + imageio: skeleton, object mesh, floor and
+"""Animated previews (GIF) of sampled interactions with matplotlib + Pillow: skeleton, object mesh, floor and
 waypoints, one panel per motion (e.g. the sample beside its ground truth), for a person to look at.
 
-Bones of the body's left side are blue, the right side red, the spine grey; a hand marker turns green on frames
-whose contact channel exceeds 0.5. Waypoints are drawn as crosses on the floor (x, y given) and a black dot
-(the final x, y, z). The camera is fixed for the whole clip, framing every panel alike.
+Bones of the body's left side are blue, the right side red, the spine grey. The middle fingers and toes carry a
+marker that turns large and green on frames whose contact channel (left hand, right hand, left foot, right foot)
+exceeds 0.5. The given object positions are drawn in every panel: a cross on the floor under each waypoint and a
+hollow circle where x, y and z are given (start and end). A legend under the panels keys all of this; each panel
+is framed on its own motion (layout in :mod:`mamihoi.viz.layout`), the camera fixed for the whole clip.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from mamihoi.body.skeleton import LEFT_MIDDLE, NUM_JOINTS, PARENTS, RIGHT_MIDDLE
+from mamihoi.body.skeleton import NUM_JOINTS, PARENTS
+from mamihoi.viz.layout import OBJECT_COLOUR as _OBJECT_COLOUR
+from mamihoi.viz.layout import SIDE_COLOURS as _SIDES
 
 __all__ = ["PreviewPanel", "render_preview", "preview_faces", "panels_from_arrays"]
 
-_OBJECT_COLOUR = (0.95, 0.65, 0.25)
-_SIDES = {"left": (0.12, 0.35, 0.85), "right": (0.85, 0.2, 0.15), "centre": (0.35, 0.35, 0.35)}
 
 
 def _side(joint: int) -> str:
@@ -113,24 +114,35 @@ def render_preview(
     title: str = "",
     fps: int = 15,
     stride: int = 2,
-    panel_size: float = 4.0,
+    panel_size: float = 3.6,
     dpi: int = 80,
     elevation: float = 22.0,
     azimuth: float = -60.0,
+    shared_view: bool = False,
+    colours: int = 32,
 ) -> Path:
     """Render ``panels`` side by side as an animated GIF at ``path`` (written atomically).
 
+    Each panel is framed on its own motion: the bounding box of its joints and object over all frames and of the
+    waypoints, 10 cm margin, floor included, equal scale on x, y, z (``shared_view``: one box for all panels).
+    The title is wrapped to the figure width; a legend under the panels keys colours and markers.
+
     Args:
         panels: motions of equal length T. faces: ``[F, 3]`` faces of the panels' object vertices.
-        waypoints: ``[K, 3]`` given object COM positions (z NaN where only x, y are given).
-        title: figure title (the frame number is appended). fps: playback rate of the GIF.
+        waypoints: ``[K, 3]`` given object COM positions, metres (z NaN where only x, y are given).
+        title: figure title. fps: playback rate of the GIF.
         stride: draw every ``stride``-th frame (30 fps data at stride 2 plays in real time at 15 fps).
-        panel_size: inches per panel. dpi: resolution. elevation, azimuth: camera angles in degrees.
+        panel_size: inches per panel (square). dpi: resolution. elevation, azimuth: camera angles in degrees.
+        shared_view: frame every panel alike. colours: GIF palette size (2-256).
     """
-    import imageio.v3 as iio
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+    from mamihoi.viz.layout import (
+        CONTACT_COLOUR, CONTACT_JOINTS, FREE_COLOUR, contact_frames, fit_view, frame_limits, legend_handles,
+        title_width, wrap_title, write_gif,
+    )
 
     if not panels:
         raise ValueError("render_preview: no panels")
@@ -141,77 +153,75 @@ def render_preview(
         raise ValueError(f"render_preview: stride and fps must be >= 1, got {stride}, {fps}")
     if any(p.object_vertices is not None for p in panels) and faces is None:
         raise ValueError("render_preview: object vertices given without faces")
+    given = np.zeros((0, 3)) if waypoints is None else np.asarray(waypoints, dtype=np.float64).reshape(-1, 3)
+    flat = ~np.isfinite(given[:, 2])
+    on_floor = np.concatenate([given[:, :2], np.zeros((len(given), 1))], axis=1)  # every waypoint's xy mark
+    limits = [frame_limits(p.joints, *([] if p.object_vertices is None else [p.object_vertices]), on_floor,
+                           given[~flat]) for p in panels]
+    if shared_view:
+        limits = [(np.min([lo for lo, _ in limits], axis=0), np.max([hi for _, hi in limits], axis=0))] * len(panels)
 
-    points = [p.joints.reshape(-1, 3) for p in panels]
-    points += [p.object_vertices.reshape(-1, 3) for p in panels if p.object_vertices is not None]
-    cloud = np.concatenate(points)
-    lo, hi = np.nanmin(cloud, axis=0), np.nanmax(cloud, axis=0)
-    centre = (lo + hi) / 2
-    half = max(float(np.max(hi[:2] - lo[:2])) / 2 + 0.2, 1.0)
-    top = max(float(hi[2]) + 0.1, 2.0)  # metres shown above the floor (same scale as x, y)
-
-    bones = {side: [(PARENTS[j], j) for j in range(1, NUM_JOINTS) if _side(j) == side] for side in _SIDES}
-    figure = Figure(figsize=(panel_size * len(panels), panel_size), dpi=dpi)
+    width = panel_size * len(panels)
+    heading = wrap_title(title, title_width(width - 0.2, 9.0)) if title else ""
+    head = (heading.count("\n") + 1) * 9.0 * 1.3 / 72 + 0.12 if heading else 0.05
+    handles = legend_handles(objects=faces is not None, waypoints=len(given) > 0,
+                             contacts=any(p.contacts is not None for p in panels))
+    columns = min(len(handles), max(1, int(width / 1.45)))
+    foot = -(-len(handles) // columns) * 0.17 + 0.12
+    height = panel_size + head + foot
+    figure = Figure(figsize=(width, height), dpi=dpi)
     canvas = FigureCanvasAgg(figure)
-    heading = figure.suptitle(title, fontsize=8)
-    ticks = np.arange(np.ceil(-half / 0.5), np.floor(half / 0.5) + 1) * 0.5  # 0.5 m floor grid
-    floor = [((centre[0] + x, centre[1] - half, 0.0), (centre[0] + x, centre[1] + half, 0.0)) for x in ticks]
-    floor += [((centre[0] - half, centre[1] + y, 0.0), (centre[0] + half, centre[1] + y, 0.0)) for y in ticks]
+    if heading:
+        figure.text(0.5, 1 - 0.06 / height, heading, ha="center", va="top", fontsize=9)
+    figure.legend(handles=handles, loc="lower center", ncol=columns, fontsize=7, frameon=False,
+                  bbox_to_anchor=(0.5, 0.0), handlelength=1.5, columnspacing=1.0)
+    counter = figure.text(0.995, foot / height, "", ha="right", va="bottom", fontsize=7, color="0.3")
+    bones = {side: [(PARENTS[j], j) for j in range(1, NUM_JOINTS) if _side(j) == side] for side in _SIDES}
     updates = []
-    for column, panel in enumerate(panels):
-        axis = figure.add_subplot(1, len(panels), column + 1, projection="3d")
-        axis.set_title(panel.title, fontsize=9, y=0.92)
+    for column, (panel, (lo, hi)) in enumerate(zip(panels, limits)):
+        axis = figure.add_axes((column / len(panels), foot / height, 1 / len(panels), panel_size / height),
+                               projection="3d")
         axis.view_init(elev=elevation, azim=azimuth)
-        axis.set_xlim(centre[0] - half, centre[0] + half)
-        axis.set_ylim(centre[1] - half, centre[1] + half)
-        axis.set_zlim(0.0, top)
-        axis.set_box_aspect((1.0, 1.0, top / (2 * half)), zoom=1.25)
         axis.set_axis_off()
-        axis.add_collection3d(Line3DCollection(floor, colors=(0.75, 0.75, 0.75), linewidths=0.5))
-        if waypoints is not None and len(waypoints):
-            flat = ~np.isfinite(waypoints[:, 2])
-            axis.scatter(waypoints[flat, 0], waypoints[flat, 1], np.zeros(flat.sum()), marker="x", color="k", s=18)
-            axis.scatter(waypoints[~flat, 0], waypoints[~flat, 1], waypoints[~flat, 2], marker="o", color="k", s=10)
+        fit_view(axis, lo, hi)
+        axis.text2D(0.5, 0.99, panel.title, transform=axis.transAxes, ha="center", va="top", fontsize=9)
+        axis.add_collection3d(Line3DCollection(_floor_grid(lo, hi), colors=(0.8, 0.8, 0.8), linewidths=0.5))
+        if len(given):
+            axis.scatter(on_floor[:, 0], on_floor[:, 1], on_floor[:, 2], marker="x", color="k", s=22,
+                         depthshade=False)
+            axis.scatter(*given[~flat].T, marker="o", facecolors="none", edgecolors="k", s=22, depthshade=False)
         lines = {side: (axis.plot([], [], [], color=colour, lw=1.8)[0], _bone_path(panel.joints, bones[side]))
                  for side, colour in _SIDES.items()}
-        hands = [axis.plot([], [], [], marker="o", ms=4, ls="", color="0.2")[0] for _ in range(2)]
+        marks = axis.scatter(*panel.joints[0, list(CONTACT_JOINTS)].T, s=8, depthshade=False)
         mesh = None
         if panel.object_vertices is not None:
             mesh = Poly3DCollection([], linewidths=0.0, alpha=0.9)
             axis.add_collection3d(mesh)
-        updates.append((panel, lines, hands, mesh))
-    figure.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.93, wspace=0.0)
+        updates.append((panel, lines, marks, contact_frames(panel.contacts, frames), mesh))
 
     images = []
     for t in range(0, frames, stride):
-        for panel, lines, hands, mesh in updates:
+        for panel, lines, marks, touching, mesh in updates:
             for line, path_points in lines.values():
                 line.set_data_3d(path_points[t, :, 0], path_points[t, :, 1], path_points[t, :, 2])
-            for side, (marker, joint) in enumerate(zip(hands, (LEFT_MIDDLE, RIGHT_MIDDLE))):
-                x, y, z = panel.joints[t, joint]
-                marker.set_data_3d([x], [y], [z])
-                touching = panel.contacts is not None and float(panel.contacts[t, side]) > 0.5
-                marker.set_color((0.1, 0.75, 0.2) if touching else (0.2, 0.2, 0.2))
+            marks._offsets3d = tuple(panel.joints[t, list(CONTACT_JOINTS)].T)
+            marks.set_color([CONTACT_COLOUR if c else FREE_COLOUR for c in touching[t]])
+            marks.set_sizes(np.where(touching[t], 30.0, 8.0))
             if mesh is not None:
                 triangles = panel.object_vertices[t][faces]
                 mesh.set_verts(triangles)
                 mesh.set_facecolor(_shade(triangles))
-        heading.set_text(f"{title}  frame {t}/{frames - 1}".strip())
+        counter.set_text(f"frame {t}/{frames - 1}")
         canvas.draw()
         images.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
+    return write_gif(path, images, fps=fps, colours=colours)
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from mamihoi.viz.export import atomic_path
 
-    temporary = atomic_path(path)
-    try:
-        iio.imwrite(temporary, np.stack(images), extension=".gif", duration=int(round(1000 / fps)), loop=0)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    return path
+def _floor_grid(lo: np.ndarray, hi: np.ndarray, step: float = 0.5) -> list:
+    """Segments of a ``step``-metre floor grid (z = 0) over the x, y range of ``lo..hi``."""
+    xs = np.arange(np.ceil(lo[0] / step), np.floor(hi[0] / step) + 1) * step
+    ys = np.arange(np.ceil(lo[1] / step), np.floor(hi[1] / step) + 1) * step
+    return ([((x, lo[1], 0.0), (x, hi[1], 0.0)) for x in xs] + [((lo[0], y, 0.0), (hi[0], y, 0.0)) for y in ys])
 
 
 def panels_from_arrays(
