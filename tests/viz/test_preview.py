@@ -34,7 +34,7 @@ def test_gif_has_one_image_per_drawn_frame_and_shows_content(tmp_path) -> None:
     path = render_preview(tmp_path / "p.gif", panels, faces=faces, waypoints=waypoints, stride=4, dpi=40)
     images = iio.imread(path, index=None)
     assert images.shape[0] == 3  # frames 0, 4, 8
-    assert images.shape[2] == 2 * images.shape[1]  # two square panels side by side
+    assert images.shape[2] == 2 * 3.6 * 40  # two 3.6-inch panels side by side at 40 dpi
     # the skeleton's blue / red bones and the orange object are drawn (not a blank canvas)
     pixels = images[0].reshape(-1, 3).astype(int)
     blue = ((pixels[:, 2] > 150) & (pixels[:, 0] < 100)).sum()
@@ -58,13 +58,13 @@ def test_preview_argument_checks(tmp_path) -> None:
 
 
 def test_failed_write_leaves_no_file(tmp_path, monkeypatch) -> None:
-    import imageio.v3 as iio
+    from PIL import Image
 
-    def broken(path, images, **kwargs):
+    def broken(self, path, *args, **kwargs):
         open(path, "wb").write(b"GIF89a-partial")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(iio, "imwrite", broken)
+    monkeypatch.setattr(Image.Image, "save", broken)
     with pytest.raises(KeyboardInterrupt):
         render_preview(tmp_path / "p.gif", [PreviewPanel("a", _walk(2))], dpi=30)
     assert list(tmp_path.iterdir()) == []
@@ -84,3 +84,33 @@ def test_preview_faces_decimates_large_meshes() -> None:
     np.testing.assert_allclose(np.linalg.norm(kept, axis=1), 1.0, atol=1e-6)
     assert np.ptp(kept, axis=0).min() > 1.6
     assert (small[:, 0] != small[:, 1]).all() and (small[:, 1] != small[:, 2]).all()
+
+
+def test_contact_frames_are_marked_in_the_gif(tmp_path) -> None:
+    import imageio.v3 as iio
+
+    verts, faces = _box(9)
+    contacts = np.zeros((9, 4))
+    contacts[4:, 0] = 1.0  # left hand in contact from frame 4
+    path = render_preview(tmp_path / "p.gif", [PreviewPanel("sample", _walk(9), verts, contacts)], faces=faces,
+                          stride=4, dpi=40)
+    pixels = iio.imread(path, index=None).reshape(3, -1, 3).astype(int)
+    green = ((pixels[..., 1] > 150) & (pixels[..., 0] < 90) & (pixels[..., 2] < 110)).sum(axis=1)
+    # the legend's contact swatch is green in every image; the hand marker adds to it on contact frames
+    assert green[1] > green[0] + 5 and green[2] > green[0] + 5
+
+
+def test_demo_sized_preview_is_small(tmp_path) -> None:
+    """120 frames, two panels, an object mesh, the prediction writer's defaults (stride 2): 60 images."""
+    import imageio.v3 as iio
+
+    verts, faces = _box(120)
+    contacts = np.zeros((120, 4))
+    contacts[40:90, :2] = 1.0
+    panels = [PreviewPanel("sample", _walk(120), verts, contacts),
+              PreviewPanel("ground truth", _walk(120, 0.3), verts, contacts)]
+    waypoints = np.array([[0.5, -0.5, 0.25], [0.8, -0.5, np.nan], [1.6, -0.5, 0.25]])
+    path = render_preview(tmp_path / "p.gif", panels, faces=faces, waypoints=waypoints, title="sub1_box_000: "
+                          "carry the box to the right", stride=2)
+    assert iio.imread(path, index=None).shape[0] == 60
+    assert path.stat().st_size < 250_000

@@ -59,16 +59,18 @@ def fit_view(axis, lo: np.ndarray, hi: np.ndarray, *, fill: float = 0.96) -> flo
     axis.set_xlim(lo[0], hi[0])
     axis.set_ylim(lo[1], hi[1])
     axis.set_zlim(lo[2], hi[2])
-    axis.set_box_aspect(tuple(hi - lo), zoom=1.0)
-    axis.figure.canvas.draw()  # lays out the projection for the current size
     corners = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1)
-    x, y, _ = proj3d.proj_transform(*corners, axis.get_proj())
-    pixels = axis.transData.transform(np.stack([x, y], axis=1))
-    box = axis.bbox
-    # the view is centred on the box centre, so scaling about the axes centre keeps it centred
-    centre = np.array([(box.x0 + box.x1) / 2, (box.y0 + box.y1) / 2])
-    reach = np.abs(pixels - centre).max(axis=0)
-    zoom = fill * float(min(box.width / 2 / max(reach[0], 1e-9), box.height / 2 / max(reach[1], 1e-9)))
+    zoom = 1.0
+    for _ in range(2):  # the projection is close to, not exactly, linear in the zoom: refine once
+        axis.set_box_aspect(tuple(hi - lo), zoom=zoom)
+        axis.figure.canvas.draw()  # lays out the projection for the current size
+        x, y, _ = proj3d.proj_transform(*corners, axis.get_proj())
+        pixels = axis.transData.transform(np.stack([x, y], axis=1))
+        box = axis.bbox
+        # the view is centred on the box centre, so scaling about the axes centre keeps it centred
+        centre = np.array([(box.x0 + box.x1) / 2, (box.y0 + box.y1) / 2])
+        reach = np.abs(pixels - centre).max(axis=0)
+        zoom *= fill * float(min(box.width / 2 / max(reach[0], 1e-9), box.height / 2 / max(reach[1], 1e-9)))
     axis.set_box_aspect(tuple(hi - lo), zoom=zoom)
     return zoom
 
@@ -120,9 +122,11 @@ def legend_handles(*, objects: bool = True, waypoints: bool = True, contacts: bo
     return handles
 
 
-def write_gif(path: str | os.PathLike, images: Sequence[np.ndarray], *, fps: int, colours: int = 32) -> Path:
+def write_gif(path: str | os.PathLike, images: Sequence[np.ndarray], *, fps: int, colours: int = 32,
+              keep: Sequence[tuple[float, float, float]] = ()) -> Path:
     """Write RGB frames ``[H, W, 3]`` uint8 as a looping GIF at ``path`` (atomically) with one palette of at most
-    ``colours`` colours built from a sample of the frames."""
+    ``colours`` colours built from a sample of the frames; the RGB colours ``keep`` (0-1) get palette entries
+    even when they cover few pixels (e.g. the contact markers)."""
     from PIL import Image
 
     from mamihoi.viz.export import atomic_path
@@ -132,6 +136,11 @@ def write_gif(path: str | os.PathLike, images: Sequence[np.ndarray], *, fps: int
     if not 2 <= colours <= 256:
         raise ValueError(f"write_gif: colours must be in [2, 256], got {colours}")
     sample = np.concatenate(list(images[:: max(1, len(images) // 8)]), axis=0)
+    if keep:  # each kept colour as a band of 1/colours of the sample, so median cut gives it its own box
+        rows = max(1, sample.shape[0] // colours)
+        bands = [np.broadcast_to(np.round(np.asarray(c) * 255).astype(np.uint8), (rows, sample.shape[1], 3))
+                 for c in keep]
+        sample = np.concatenate([sample, *bands], axis=0)
     palette = Image.fromarray(sample).quantize(colors=colours, method=Image.Quantize.MEDIANCUT)
     frames = [Image.fromarray(np.ascontiguousarray(image)).quantize(palette=palette, dither=Image.Dither.NONE)
               for image in images]

@@ -214,7 +214,8 @@ def render_preview(
         counter.set_text(f"frame {t}/{frames - 1}")
         canvas.draw()
         images.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
-    return write_gif(path, images, fps=fps, colours=colours)
+    key = [CONTACT_COLOUR, FREE_COLOUR, _OBJECT_COLOUR, (0.0, 0.0, 0.0), *_SIDES.values()]
+    return write_gif(path, images, fps=fps, colours=colours, keep=key)
 
 
 def _floor_grid(lo: np.ndarray, hi: np.ndarray, step: float = 0.5) -> list:
