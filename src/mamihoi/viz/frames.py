@@ -2,7 +2,8 @@
 the object (a shaded mesh, or a point cloud without faces) and a floor grid. Headless (Agg canvas).
 
 Bones of the body's left side are blue, the right side red, the spine grey. Every panel uses the same camera and
-the same size of view (centred on that frame), with a 0.5 m floor grid, so panels compare directly.
+the same size of view (centred on that frame, equal scale on x, y, z, zoomed to fill the panel), with a 0.5 m
+floor grid, so panels compare directly. The title is wrapped to the strip's width; a legend keys the colours.
 """
 
 from __future__ import annotations
@@ -141,12 +142,23 @@ def render_frame_strip(
         halves.append(max(float((hi - lo)[:2].max()) / 2.0, float(hi[2]) / 2.0))
     half = max(max(halves), 0.9) + 0.1
 
-    fig = Figure(figsize=(panel_size * len(shown), panel_size + (0.4 if title else 0.0)), dpi=dpi)
+    from mamihoi.viz.layout import fit_view, legend_handles, title_width, wrap_title
+
+    width = panel_size * len(shown)
+    heading = wrap_title(title, title_width(width - 0.2, 10.0)) if title else ""
+    head = (heading.count("\n") + 1) * 10.0 * 1.3 / 72 + 0.1 if heading else 0.0
+    handles = legend_handles(objects=verts is not None, waypoints=False, contacts=False)
+    foot = 0.3
+    height = panel_size + head + foot
+    fig = Figure(figsize=(width, height), dpi=dpi)
     FigureCanvasAgg(fig)
+    if heading:
+        fig.text(0.5, 1 - 0.05 / height, heading, ha="center", va="top", fontsize=10)
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=7, frameon=False)
     bones = [(j, PARENTS[j]) for j in range(1, NUM_JOINTS)]
     colours = [_COLOURS[_side(j)] for j, _ in bones]
     for i, frame in enumerate(shown):
-        ax = fig.add_subplot(1, len(shown), i + 1, projection="3d")
+        ax = fig.add_axes((i / len(shown), foot / height, 1 / len(shown), panel_size / height), projection="3d")
         centre = centres[i]
         x_lim, y_lim = (centre[0] - half, centre[0] + half), (centre[1] - half, centre[1] + half)
         ticks = np.arange(np.ceil(x_lim[0] / 0.5), np.floor(x_lim[1] / 0.5) + 1) * 0.5  # 0.5 m floor grid
@@ -166,16 +178,10 @@ def render_frame_strip(
         segments = [(joints[frame, j], joints[frame, p]) for j, p in bones]
         ax.add_collection3d(Line3DCollection(segments, colors=colours, linewidths=2.2))
         ax.scatter(*joints[frame].T, s=5, c="k", depthshade=False)
-        ax.set_xlim(*x_lim)
-        ax.set_ylim(*y_lim)
-        ax.set_zlim(0.0, 2.0 * half)
-        ax.set_box_aspect((1.0, 1.0, 1.0))
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
-        ax.set_title(f"frame {frame}", fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.86 if title else 0.95, wspace=0.0)
+        fit_view(ax, np.array([x_lim[0], y_lim[0], 0.0]), np.array([x_lim[1], y_lim[1], 2.0 * half]))
+        ax.text2D(0.5, 0.99, f"frame {frame}", transform=ax.transAxes, ha="center", va="top", fontsize=9)
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
