@@ -348,17 +348,15 @@ def _load_pickle(path: Path, problems: list[str]) -> list[Any] | None:
 
 
 def _log_scale_spread(splits: dict[str, list[SequenceRecord]], poses: dict[str, ReferencePose]) -> None:
-    """The release bakes each object's reference-pose scale into its rest geometry (BPS, SDF, vertices); mamihoi uses
-    every sequence's own scale. Say where the two differ, so that a user knows when that matters."""
+    """Log where a sequence's object scale differs from its reference pose's: the release bakes the latter into the
+    rest geometry (BPS, SDF, vertices), mamihoi uses each sequence's own."""
     spread: dict[str, float] = {}
-    for record in (r for recs in splits.values() for r in recs):
-        ratio = abs(record.obj_scale / poses[record.object_name].scale - 1.0)
-        spread[record.object_name] = max(spread.get(record.object_name, 0.0), ratio)
+    for r in (r for recs in splits.values() for r in recs):
+        spread[r.object_name] = max(spread.get(r.object_name, 0.0), abs(r.obj_scale / poses[r.object_name].scale - 1))
     varying = {name: round(value, 4) for name, value in spread.items() if value > 1e-3}
     if varying:
-        logger.info("object scale differs between sequences of the same object (largest |s / s_ref - 1|): %s; the "
-                    "release uses the reference-pose scale for the object's geometry, mamihoi each sequence's own",
-                    varying)
+        logger.info("object scale differs between sequences of one object (largest |s / s_ref - 1|): %s; the release "
+                    "uses the reference-pose scale for the geometry, mamihoi each sequence's own", varying)
 
 
 def read_fullbody(
