@@ -16,7 +16,6 @@ windows with the paper's metrics: the ground truth itself, the untrained initial
 from __future__ import annotations
 
 import argparse
-import importlib.resources
 import json
 import logging
 import sys
@@ -36,11 +35,9 @@ IMPROVEMENT = {"Txy_cm": "lower", "Te_cm": "lower", "CF1": "higher"}
 
 def find_demo_config() -> Path:
     """The ``demo.yaml`` shipped inside the package (``mamihoi/configs/demo.yaml``), wheel or source checkout."""
-    path = Path(str(importlib.resources.files("mamihoi") / "configs" / "demo.yaml"))
-    if not path.is_file():
-        raise FileNotFoundError(f"demo: the shipped config {path} is missing (broken install?); reinstall mamihoi "
-                                "or pass --config")
-    return path
+    from mamihoi.config_files import config_path
+
+    return config_path("demo")
 
 
 def _progress_callback(total: int, every: float = 0.1):
