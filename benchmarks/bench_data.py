@@ -117,8 +117,8 @@ class PhaseLog(logging.Handler):
 
 
 # The cache build studied here computes every training window's BPS (frame 0, surface target). The paper settings
-# (random reference frame, vertex target: the data module's defaults) leave the training BPS to the batches; the
-# cost of that is the "batch_bps" row.
+# (random reference frame, vertex target: the data module's defaults) leave the training BPS to the batches
+# (timed by benchmarks/bench_batch_bps.py); their build is the "paper settings" row.
 CACHED_BPS = {"bps_frame": "first", "bps_target": "surface"}
 
 
@@ -201,30 +201,11 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
             "max_distance_error_m": float(distance_error), "train_windows": len(split)}
 
 
-def batch_bps_cost(root: Path, cache_dir: Path, workers: int, seed: int, batches: int = 20) -> dict:
-    """Paper settings (the defaults): cache build seconds, and milliseconds per batch of 32 training windows
-    with and without the random-frame BPS (median of ``batches``; the same windows and draws for both)."""
+def paper_build(root: Path, cache_dir: Path, workers: int) -> dict:
+    """Paper settings (the defaults: random reference frame, vertex targets): cache build seconds. The training BPS
+    then moves into the batches; ``benchmarks/bench_batch_bps.py`` times that."""
     seconds, _ = build_once(root, cache_dir, workers, settings={})
-    data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers)
-    data.setup("fit")
-    dataset = data.datasets["train"]
-    rng = np.random.default_rng(seed)
-    with_bps, without = [], []
-    geometry_bps = dataset.geometry.bps
-    for b in range(batches + 1):
-        items = [(int(i), int(d)) for i, d in zip(rng.integers(0, len(dataset), 32), rng.integers(0, 2 ** 40, 32))]
-        start = time.perf_counter()
-        dataset.__getitems__(items)
-        middle = time.perf_counter()
-        dataset.geometry.bps = lambda obj, scale, rot, centre: torch.zeros(len(obj), 1024, 3)  # noqa: B023
-        dataset.__getitems__(items)
-        end = time.perf_counter()
-        dataset.geometry.bps = geometry_bps
-        if b:  # the first batch builds the k-d trees
-            with_bps.append(middle - start)
-            without.append(end - middle)
-    return {"build_s": seconds, "batch_ms": 1e3 * statistics.median(with_bps),
-            "batch_without_bps_ms": 1e3 * statistics.median(without)}
+    return {"build_s": seconds}
 
 
 def shape_costs(windows: int, poses: int, workers: int, seed: int) -> list[dict]:
@@ -331,9 +312,9 @@ def main() -> None:
             experiment = {"surface_samples": args.compare_samples, "seconds": seconds}
             print(f"build with {args.compare_samples} surface samples: {seconds:.1f} s", flush=True)
         windows = reference["train_windows"]
-        paper = batch_bps_cost(root, work / "cache_paper", args.workers, args.seed)
-        print(f"paper settings: build {paper['build_s']:.1f} s; a batch of 32 {paper['batch_ms']:.0f} ms "
-              f"({paper['batch_without_bps_ms']:.0f} ms without the random-frame BPS)", flush=True)
+        paper = paper_build(root, work / "cache_paper", args.workers)
+        print(f"paper settings: build {paper['build_s']:.1f} s (batch cost: benchmarks/bench_batch_bps.py)",
+              flush=True)
         shapes = shape_costs(windows, args.shape_poses, args.workers, args.seed)
         reference_total = reference["s_per_window"] * windows
         phases = [line for line in logs[-1] if re.search(r"in \d+(\.\d+)? s", line)]
