@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_batch_bps.py [--sequences 64] [--batch-size 32] [--repeats 30] [--threads 1]
 
-Data: ``--sequences`` synthetic sequences (``mamihoi.data.synthetic``, the real on-disk format) in a temporary
+Data: ``--sequences`` synthetic sequences (``mamihoi.synthetic``, the real on-disk format) in a temporary
 folder. Two ``HOIDataModule``s on it, ``bps_frame="random"`` (the paper settings: each training window's BPS is
 computed when it is served, at the drawn frame) and ``bps_frame="first"`` (the BPS of every window comes from the
 cache); both with vertex targets. Each repeat times one ``__getitems__`` of the same ``--batch-size`` random
@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import interleaved_timeit, markdown_table  # noqa: E402
 
 from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
-from mamihoi.data.synthetic import generate_dataset  # noqa: E402
+from mamihoi.synthetic import generate_dataset  # noqa: E402
 
 
 def main() -> None:

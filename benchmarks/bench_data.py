@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_data.py [--train-windows 28900] [--pool 40] [--repeats 2]
 
 Data ("fast raw records", not 3000 freshly synthesised sequences, which would take ~25 min here): a pool of
-``--pool`` sequences from the synthetic generator (``mamihoi.data.synthetic.generate_dataset``, real on-disk
+``--pool`` sequences from the synthetic generator (``mamihoi.synthetic.generate_dataset``, real on-disk
 format, its objects, meshes and SDF grids) is expanded into a folder of ~``--train-windows`` training windows:
 copy i of a pool sequence is cropped to a random sub-range (start 0-29 frames, end trimmed 0-29 frames), so
 window starts and lengths vary, and written with the synthetic writer under a new ``seq_name`` with its own
@@ -58,8 +58,8 @@ from mamihoi.data.fullbody import (  # noqa: E402
     CONTACT_DIR, MESH_DIR, SDF_DIR, TEST_FILE, TEXT_DIR, TRAIN_FILE, parse_seq_name, read_fullbody,
 )
 from mamihoi.data.objects import ObjectLibrary  # noqa: E402
-from mamihoi.data.synthetic import generate_dataset  # noqa: E402
-from mamihoi.data.synthetic.writer import write_annotations, write_split  # noqa: E402
+from mamihoi.synthetic import generate_dataset  # noqa: E402
+from mamihoi.synthetic.writer import write_annotations, write_split  # noqa: E402
 from mamihoi.data.windows import WindowConfig, window_starts  # noqa: E402
 
 GOAL_S = 60.0  # issue 4: "about a minute"

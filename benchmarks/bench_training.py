@@ -126,7 +126,7 @@ def main() -> None:
     elif (demo_data / "train_diffusion_manip_seq_joints24.p").is_file():
         data_root, source = demo_data, "outputs/demo/data (the demo's dataset)"
     else:
-        from mamihoi.data.synthetic import generate_dataset
+        from mamihoi.synthetic import generate_dataset
 
         temporary = tempfile.TemporaryDirectory(prefix="mamihoi_bench_training_")
         data_root = Path(temporary.name) / "data"

@@ -10,11 +10,11 @@ import torch
 
 from _fullbody_fake import write_fake_dataset
 from mamihoi.data import datamodule as dm_module
-from mamihoi.data.batch import validate_batch
+from mamihoi.format.batch import validate_batch
 from mamihoi.data.bps import basis_points, bps_offsets
 from mamihoi.data.datamodule import EpochSampler, EpochShuffleSampler, HOIDataModule
 from mamihoi.data.fullbody import DatasetFormatError, read_fullbody
-from mamihoi.data.representation import NORMALISED_CHANNELS
+from mamihoi.format.representation import NORMALISED_CHANNELS
 from mamihoi.data.windows import from_canonical, waypoint_mask
 
 pytestmark = pytest.mark.filterwarnings("ignore:CLIPTextEncoder")

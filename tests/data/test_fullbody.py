@@ -123,7 +123,7 @@ def test_custom_split_config(fb_dataset):
 
 # ------------------------------------------------------------------------------------------------- bad inputs
 def test_missing_root_gives_hint(tmp_path):
-    with pytest.raises(FileNotFoundError, match="python -m mamihoi.data.synthetic --root"):
+    with pytest.raises(FileNotFoundError, match="python -m mamihoi.synthetic --root"):
         read_fullbody(tmp_path / "nope")
 
 

@@ -10,7 +10,7 @@ from mamihoi.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rotati
 from mamihoi.body.skeleton import LEFT_HIP, forward_kinematics
 from mamihoi.data.fullbody import read_fullbody
 from mamihoi.data.objects import load_object_mesh
-from mamihoi.data.representation import FEATURE_DIM, MinMaxStats, unpack_features
+from mamihoi.format.representation import FEATURE_DIM, MinMaxStats, unpack_features
 from mamihoi.data.windows import (
     WindowConfig,
     canonical_transform,

@@ -14,7 +14,7 @@ from torch import Tensor, nn
 
 from mamihoi.body.rotations import axis_angle_to_matrix, matrix_to_rot6d
 from mamihoi.body.skeleton import DEFAULT_REST_OFFSETS, forward_kinematics
-from mamihoi.data.representation import FEATURE_DIM, MinMaxStats, Representation, pack_features
+from mamihoi.format.representation import FEATURE_DIM, MinMaxStats, Representation, pack_features
 
 BPS_POINTS = 64  # the real batch has 1024; the contract leaves the count free
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from _diffusion_toys import condition_keys, make_batch
-from mamihoi.data.representation import CONTACTS, JOINT_POS
+from mamihoi.format.representation import CONTACTS, JOINT_POS
 from mamihoi.diffusion.guidance import FeetOnFloorGuidance, HandObjectContactGuidance, ObjectAboveFloorGuidance
 from mamihoi.diffusion.objective import object_points_world
 from mamihoi.diffusion.samplers import sample

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from _diffusion_toys import RecordingModel, TinyDenoiser, condition_keys, make_batch
-from mamihoi.data.representation import NORMALISED_CHANNELS
+from mamihoi.format.representation import NORMALISED_CHANNELS
 from mamihoi.diffusion.conditions import null_conditions
 from mamihoi.diffusion.samplers import DiffusionSampler, guided_x0, sample
 from mamihoi.diffusion.schedule import make_sampling_scheduler, make_train_scheduler

@@ -51,7 +51,7 @@ def shared_dataset(tmp_path_factory) -> Path:
     register_tiny_clip(base / "clip")
     if not (base / "ready").exists():
         from mamihoi.data.datamodule import HOIDataModule
-        from mamihoi.data.synthetic import generate_dataset
+        from mamihoi.synthetic import generate_dataset
 
         generate_dataset(root, num_sequences=8, seed=3, sdf_grid_dim=16, test_fraction=0.5, overwrite=True)
         HOIDataModule(root, **LT_DATA).prepare_data()

@@ -33,7 +33,7 @@ def test_unknown_key_wrong_type_and_missing_root_are_reported(lt_root, tmp_path,
     assert "fk_weight" in capsys.readouterr().err
     assert main(["fit", "--config", config, "--data.root", str(tmp_path / "nowhere")]) == 2
     err = capsys.readouterr().err
-    assert "nowhere" in err and "python -m mamihoi.data.synthetic" in err
+    assert "nowhere" in err and "python -m mamihoi.synthetic" in err
 
 
 def test_fit_test_predict_from_the_command_line(lt_root, tmp_path) -> None:

@@ -13,7 +13,7 @@ import trimesh
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.data.objects import ObjectLibrary, SDFGrid
 
 BOX_EXTENTS = (0.4, 0.3, 0.2)

@@ -17,9 +17,9 @@ import pytest
 import torch
 
 from mamihoi.body.rotations import axis_angle_to_matrix
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.data.objects import ObjectLibrary
-from mamihoi.data.synthetic import generate_dataset
+from mamihoi.synthetic import generate_dataset
 from mamihoi.metrics.penetration import HandPenetration
 
 

@@ -10,7 +10,7 @@ import torch
 
 from mamihoi.body.rotations import axis_angle_to_matrix, rotation_z
 from mamihoi.body.skeleton import DEFAULT_REST_OFFSETS, forward_kinematics
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.data.windows import rotations_to_canonical, to_canonical
 from mamihoi.viz import export
 from mamihoi.viz.export import (

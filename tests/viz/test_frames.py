@@ -7,7 +7,7 @@ from matplotlib.image import imread
 
 from mamihoi.body import DEFAULT_REST_OFFSETS
 from mamihoi.body.skeleton import rest_pose_joints
-from mamihoi.data.synthetic.objects import CATALOG
+from mamihoi.synthetic.objects import CATALOG
 from mamihoi.viz import posed_object_vertices, render_frame_strip
 
 

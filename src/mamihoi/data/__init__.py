@@ -3,6 +3,6 @@ datamodule. Import submodules explicitly (``from mamihoi.data.objects import Obj
 light batch types are re-exported here.
 """
 
-from mamihoi.data.batch import HOIBatch, HOIMotion
+from mamihoi.format.batch import HOIBatch, HOIMotion
 
 __all__ = ["HOIBatch", "HOIMotion"]

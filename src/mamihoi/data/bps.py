@@ -32,51 +32,20 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from mamihoi.format.bps_basis import BPS_NUM_POINTS, BPS_RADIUS, BPS_SEED, basis_points, load_basis
+
 __all__ = [
     "BPS_SEED", "BPS_NUM_POINTS", "BPS_RADIUS", "SURFACE_SAMPLES", "BPS_TARGETS", "basis_points",
     "dense_surface_sample", "bps_target_points", "load_basis",
     "bps_offsets", "bps_offsets_posed", "RestFrameBPS",
 ]
 
-BPS_SEED = 20240
-BPS_NUM_POINTS = 1024
-BPS_RADIUS = 1.0
 SURFACE_SAMPLES = 4000
 KD_LEAFSIZE = 64  # exact either way; up to 1.5x faster queries than scipy's 16 on thin and round objects
 
 ArrayLike = Union[np.ndarray, torch.Tensor]
 BPSTarget = Literal["vertices", "surface"]
 BPS_TARGETS: tuple[str, ...] = ("vertices", "surface")
-
-
-def basis_points(n: int = BPS_NUM_POINTS, radius: float = BPS_RADIUS, seed: int = BPS_SEED) -> torch.Tensor:
-    """``[n, 3]`` float32 points uniform inside the ball of ``radius`` metres (deterministic for a seed)."""
-    if n < 1 or radius <= 0:
-        raise ValueError(f"basis_points: need n >= 1 and radius > 0, got n={n}, radius={radius}")
-    g = torch.Generator().manual_seed(seed)
-    direction = torch.nn.functional.normalize(torch.randn(n, 3, generator=g, dtype=torch.float64), dim=-1)
-    r = radius * torch.rand(n, 1, generator=g, dtype=torch.float64) ** (1.0 / 3.0)
-    return (direction * r).float()
-
-
-def load_basis(path: str | Path) -> torch.Tensor:
-    """A BPS basis from a file: the release's ``bps.pt`` (lijiaman/chois_release, DON738110198/MaMi-HOI: a dict with
-    ``'obj'`` of shape ``[1, n, 3]``, loaded by ``CanoObjectTrajDataset.prep_bps_data``), a tensor ``[n, 3]`` saved
-    with ``torch.save``, or a ``.npy`` array ``[n, 3]``. Returns ``[n, 3]`` float32, metres."""
-    path = Path(path).expanduser()
-    if not path.is_file():
-        raise FileNotFoundError(f"BPS basis file not found: {path} (the release ships it as bps.pt at its root)")
-    if path.suffix == ".npy":
-        data = torch.from_numpy(np.load(path))
-    else:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-        data = data["obj"] if isinstance(data, dict) and "obj" in data else data
-    basis = torch.as_tensor(data).float()
-    basis = basis[0] if basis.dim() == 3 and basis.shape[0] == 1 else basis
-    if basis.dim() != 2 or basis.shape[1] != 3 or len(basis) == 0:
-        raise ValueError(f"{path}: expected basis points [n, 3] (or the release's {{'obj': [1, n, 3]}}), "
-                         f"got shape {list(basis.shape)}")
-    return basis
 
 
 def dense_surface_sample(mesh, count: int = SURFACE_SAMPLES, *, seed: int = 0) -> np.ndarray:

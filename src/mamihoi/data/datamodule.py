@@ -26,7 +26,7 @@ from mamihoi.data.dataset import BPS_FRAMES, BPSFrame, HOIWindowDataset, SplitAr
     collate_hoi
 from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
 from mamihoi.data.objects import ObjectLibrary
-from mamihoi.data.representation import MinMaxStats, Representation
+from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.data.sdf_grid import ReferencePose
 from mamihoi.data.windows import WindowConfig, window_stats
 
@@ -92,8 +92,6 @@ class HOIDataModule(L.LightningDataModule):
         text_normalize: L2-normalise text embeddings.
         text_device: where the text tower runs while caches are built.
         cache_dir: cache folder (default ``root/.mamihoi_cache``).
-        generate_synthetic: when > 0 and ``root`` is missing or empty, ``prepare_data`` writes that many
-            synthetic sequences there first (``mamihoi.data.synthetic.generate_dataset``).
         val_split: ``"test"`` (validate on the test windows, as the reference does), ``"holdout"`` (hold out
             ``val_fraction`` of the training sequences, chosen with ``seed``) or ``"none"``.
         val_fraction: fraction of training sequences held out when ``val_split="holdout"``.
@@ -141,7 +139,6 @@ class HOIDataModule(L.LightningDataModule):
         text_normalize: bool = False,
         text_device: str = "cpu",
         cache_dir: str | Path | None = None,
-        generate_synthetic: int = 0,
         val_split: Literal["test", "holdout", "none"] = "test",
         val_fraction: float = 0.1,
         train_subjects: tuple[int, ...] = tuple(range(1, 16)),
@@ -168,8 +165,6 @@ class HOIDataModule(L.LightningDataModule):
             raise ValueError(f"val_fraction must be in (0, 1) with val_split='holdout', got {val_fraction}")
         if batch_size < 1 or (eval_batch_size is not None and eval_batch_size < 1):
             raise ValueError(f"batch sizes must be >= 1, got {batch_size}, {eval_batch_size}")
-        if generate_synthetic < 0:
-            raise ValueError(f"generate_synthetic must be >= 0, got {generate_synthetic}")
         if bps_surface_samples < 0:
             raise ValueError(f"bps_surface_samples must be >= 0, got {bps_surface_samples}")
         if bps_target not in BPS_TARGETS:
@@ -195,8 +190,7 @@ class HOIDataModule(L.LightningDataModule):
                                     f"smplx/SMPLX_NEUTRAL.npz etc.; leave it None to work without SMPL-X)")
         self.batch_size, self.eval_batch_size = batch_size, eval_batch_size or batch_size
         self.num_workers, self.pin_memory, self.shuffle, self.drop_last = num_workers, pin_memory, shuffle, drop_last
-        self.generate_synthetic, self.val_split, self.val_fraction, self.seed = (
-            generate_synthetic, val_split, val_fraction, seed)
+        self.val_split, self.val_fraction, self.seed = val_split, val_fraction, seed
         self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
                               "normalize": text_normalize}
         self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
@@ -215,8 +209,8 @@ class HOIDataModule(L.LightningDataModule):
         if not self.root.is_dir() or not any(self.root.iterdir()):
             raise FileNotFoundError(
                 f"HOIDataModule: dataset root {self.root} is missing or empty. Download FullBodyManipulation "
-                f"(see the README), create synthetic data with `python -m mamihoi.data.synthetic --root "
-                f"{self.root}`, or pass generate_synthetic=N to let prepare_data write N synthetic sequences there."
+                f"(see the README), create synthetic data with `python -m mamihoi.synthetic --root "
+                f"{self.root} --sequences 64` (or mamihoi.synthetic.generate_dataset)."
             )
 
     def _key_parts(self, entry: str) -> dict:
@@ -250,13 +244,7 @@ class HOIDataModule(L.LightningDataModule):
 
     # -------------------------------------------------------------------------------------------- building
     def prepare_data(self) -> None:
-        """Generate synthetic data if asked, validate the dataset, and build the missing or stale caches."""
-        if self.generate_synthetic > 0 and (not self.root.is_dir() or not any(self.root.iterdir())):
-            from mamihoi.data.synthetic import generate_dataset
-
-            logger.info("writing %d synthetic sequences to %s", self.generate_synthetic, self.root)
-            generate_dataset(self.root, num_sequences=self.generate_synthetic, seed=self.seed,
-                             sdf_grid_dim=self.sdf_grid_dim)
+        """Validate the dataset and build the missing or stale caches."""
         self._check_root()
         self._files_fingerprint = None
         missing = [e for e in self._entries() if not self.cache.exists(e, self._key_parts(e))]
@@ -319,7 +307,7 @@ class HOIDataModule(L.LightningDataModule):
                                        reference_poses=poses)
 
     def _text_encoder(self):
-        from mamihoi.models.text_encoder import CLIPTextEncoder
+        from mamihoi.data.text_encoder import CLIPTextEncoder
 
         return CLIPTextEncoder(self.text_settings["model_name"], pretrained=self.text_settings["pretrained"],
                                cache_dir=self.cache_dir / "text", normalize=self.text_settings["normalize"],

@@ -26,10 +26,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mamihoi.data.batch import BATCH_LIST_KEYS, HOIBatch
+from mamihoi.format.batch import BATCH_LIST_KEYS, HOIBatch
 from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget, RestFrameBPS, basis_points, bps_target_points
 from mamihoi.data.objects import ObjectLibrary
-from mamihoi.data.representation import Representation
+from mamihoi.format.representation import Representation
 from mamihoi.data.windows import (
     FrameStore,
     WindowConfig,

@@ -372,7 +372,7 @@ def read_fullbody(
     if not root.is_dir():
         raise FileNotFoundError(
             f"FullBodyManipulation root {root} does not exist; download the release (see README) or create "
-            f"synthetic data with `python -m mamihoi.data.synthetic --root {root}`"
+            f"synthetic data with `python -m mamihoi.synthetic --root {root}`"
         )
     unknown = [s for s in splits if s not in SPLIT_FILES]
     if unknown:

@@ -278,7 +278,7 @@ def load_sdf_grid(folder: str | os.PathLike, name: str, *, mesh=None, check: boo
     if str(meta.get("source", "")).startswith("mamihoi synthetic") and "frame" not in meta \
             and "reference_sequence" not in meta:
         raise SDFLayoutError(f"{npy_path} was written by an older mamihoi synthetic generator (mesh frame, before "
-                             "the release convention): regenerate the data set (python -m mamihoi.data.synthetic "
+                             "the release convention): regenerate the data set (python -m mamihoi.synthetic "
                              "--root ROOT --overwrite)")
     if meta.get("frame") == MESH_FRAME:
         grid = SDFGrid(values_t, lo, hi)

@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 
 from mamihoi.body.skeleton import LEFT_FOOT, LEFT_MIDDLE, NUM_JOINTS, RIGHT_FOOT, RIGHT_MIDDLE
-from mamihoi.data.representation import CONTACTS, JOINT_POS
+from mamihoi.format.representation import CONTACTS, JOINT_POS
 from mamihoi.diffusion.objective import object_points_world
 
 Denormalize = Callable[[Tensor], Tensor]

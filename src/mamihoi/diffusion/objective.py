@@ -34,7 +34,7 @@ from torch import Tensor, nn
 from mamihoi.body.rotations import rot6d_to_matrix
 from mamihoi.body.skeleton import FOOT_JOINTS, HAND_JOINTS, NUM_JOINTS, NUM_ROT_JOINTS
 from mamihoi.body.skeleton import forward_kinematics, global_to_local
-from mamihoi.data.representation import CONTACTS, FEATURE_DIM, JOINT_POS, JOINT_ROT6D, OBJ_COM, OBJ_ROT
+from mamihoi.format.representation import CONTACTS, FEATURE_DIM, JOINT_POS, JOINT_ROT6D, OBJ_COM, OBJ_ROT
 from mamihoi.diffusion.conditions import CONDITION_GROUPS, conditions_from_batch, drop_conditions, sample_dropout
 from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS, add_noise, make_train_scheduler
 

@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 
 from mamihoi.body.skeleton import LEFT_FOOT, LEFT_MIDDLE, RIGHT_FOOT, RIGHT_MIDDLE
-from mamihoi.data.representation import CONTACTS, OBJ_COM, OBJ_ROT
+from mamihoi.format.representation import CONTACTS, OBJ_COM, OBJ_ROT
 from mamihoi.diffusion.objective import fk_joints, object_points_world
 from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS
 

@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 import torch
 from torch import Tensor
 
-from mamihoi.data.representation import FEATURE_DIM, NORMALISED_CHANNELS
+from mamihoi.format.representation import FEATURE_DIM, NORMALISED_CHANNELS
 from mamihoi.diffusion.conditions import CONDITION_GROUPS, check_groups, null_conditions
 from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS, SAMPLERS, add_noise, make_sampling_scheduler
 from mamihoi.diffusion.schedule import make_train_scheduler

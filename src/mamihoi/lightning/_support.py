@@ -15,7 +15,7 @@ from typing import Any, Literal
 import torch
 from torch import Tensor, nn
 
-from mamihoi.data.representation import MinMaxStats
+from mamihoi.format.representation import MinMaxStats
 
 __all__ = [
     "GUIDANCE_NAMES", "GuidanceName", "step_seed", "seeded", "build_guidance", "read_baseline_checkpoint",

@@ -107,11 +107,11 @@ class MaMiHOICLI(LightningCLI):
             return
         root = Path(str(data.get("root"))).expanduser()
         empty = not root.is_dir() or not any(root.iterdir())
-        if empty and not data.get("generate_synthetic"):
+        if empty:
             self._subcommand_error(
                 f"data.root: the dataset folder {root} is missing or empty. Point --data.root at the "
-                f"FullBodyManipulation download, write synthetic data there with `python -m mamihoi.data.synthetic "
-                f"--root {root}`, or add --data.generate_synthetic 64 to generate it on first use.")
+                f"FullBodyManipulation download, write synthetic data there with `python -m mamihoi.synthetic "
+                f"--root {root} --sequences 64`.")
 
     def after_instantiate_classes(self) -> None:
         """Checkpoints without a ``dirpath`` go to ``<default_root_dir>/checkpoints`` (not the logger's version)."""

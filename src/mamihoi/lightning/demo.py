@@ -150,7 +150,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
 
     t = time.perf_counter()
     if generate:  # rewritten every run (7 s here): data left by an older version or other settings never linger
-        from mamihoi.data.synthetic import generate_dataset
+        from mamihoi.synthetic import generate_dataset
 
         summary = generate_dataset(data_root, num_sequences=sequences, seed=seed, overwrite=True)
         print(f"[demo] wrote {summary.num_train} training and {summary.num_test} test sequences to {data_root}")

@@ -27,8 +27,8 @@ from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
 from torch import Tensor, nn
 
-from mamihoi.data.batch import HOIMotion
-from mamihoi.data.representation import MinMaxStats, Representation
+from mamihoi.format.batch import HOIMotion
+from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.diffusion import (
     DiffusionObjective, DiffusionSampler, ReleaseReconstructionGuidance, conditions_from_batch,
 )

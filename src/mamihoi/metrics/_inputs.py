@@ -11,7 +11,7 @@ from typing import Literal, Protocol, runtime_checkable
 import torch
 from torch import Tensor
 
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.metrics.functional._checks import check_finite, check_mask, check_scale
 from mamihoi.metrics.functional.contact import MIDDLE_FINGER_JOINTS
 

@@ -7,7 +7,7 @@ from typing import Any
 from torch import Tensor
 from torchmetrics import MetricCollection
 
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.metrics._inputs import ContactDefinition, ObjectGeometry
 from mamihoi.metrics.condition import ConditionMatching
 from mamihoi.metrics.contact import ContactAveraging, HandDistanceDefinition, HandObjectInteraction
@@ -27,7 +27,7 @@ class HOIMetrics(MetricCollection):
     """The paper's metric suite as one torchmetrics collection (DDP-synchronised, padding-safe).
 
     ``update(prediction, target, objects=None, body_vertices=None)`` takes decoded
-    :class:`~mamihoi.data.batch.HOIMotion` batches (same frame, same mask) and, optionally, the prediction's
+    :class:`~mamihoi.format.batch.HOIMotion` batches (same frame, same mask) and, optionally, the prediction's
     body vertices ``[B, T, N, 3]`` (read only by ``dhand_definition="reference"``); ``compute()`` returns the
     columns of :data:`COLUMNS` in that order, in the paper's units (cm for positions, heights, sliding and
     penetration), in the dtype of the prediction's joints.

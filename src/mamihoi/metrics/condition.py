@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.metrics._base import SequenceMeanMetric
 from mamihoi.metrics._inputs import check_motion_pair, check_values
 from mamihoi.metrics.functional.condition import WAYPOINT_FRAMES, object_start_end_error, waypoint_xy_error

@@ -7,7 +7,7 @@ from typing import Any, ClassVar, Literal
 import torch
 from torch import Tensor
 
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.metrics._base import SequenceMeanMetric
 from mamihoi.metrics._inputs import (
     ContactDefinition,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, Literal
 
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.metrics._base import SequenceMeanMetric
 from mamihoi.metrics._inputs import check_motion_pair, check_values
 from mamihoi.metrics.functional.feet import estimate_floor_height, foot_height, foot_sliding

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from mamihoi.data.batch import HOIMotion
+from mamihoi.format.batch import HOIMotion
 from mamihoi.metrics._base import SequenceMeanMetric
 from mamihoi.metrics._inputs import check_motion_pair, check_values
 from mamihoi.metrics.functional.reconstruction import mpjpe, rotation_error, translation_error

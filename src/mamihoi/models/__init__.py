@@ -1,4 +1,4 @@
-"""The denoiser: CHOIS-style backbone, condition encoders, the MaMiHOI composition and the CLIP text encoder.
+"""The denoiser: CHOIS-style backbone, condition encoders and the MaMiHOI composition.
 
 >>> from mamihoi.models import MaMiHOI
 >>> model = MaMiHOI.paper("baseline", dim=32, depth=1, heads=2, dim_head=16, ff_dim=32, bps_points=8,
@@ -14,20 +14,23 @@ from mamihoi.models.conditioning import (
 )
 from mamihoi.models.denoiser import FeedForward, SelfAttention, TransformerBackbone, TransformerBlock
 from mamihoi.models.mamihoi import PAPER_VARIANTS, MaMiHOI
-from mamihoi.models.text_encoder import CLIPTextEncoder, TextEncoderWeightsError
 
 __all__ = [
     "PAPER_VARIANTS",
     "BPSEncoder",
-    "CLIPTextEncoder",
     "DenseGeometryEncoder",
     "FeedForward",
     "MaMiHOI",
     "SelfAttention",
-    "TextEncoderWeightsError",
     "TimestepEncoder",
     "TransformerBackbone",
     "TransformerBlock",
     "sinusoidal_position_table",
     "timestep_sinusoid",
 ]
+
+
+def __getattr__(name: str):
+    if name in ("CLIPTextEncoder", "TextEncoderWeightsError"):
+        raise ImportError(f"mamihoi.models.{name} moved to mamihoi.data.text_encoder.{name}")
+    raise AttributeError(f"module 'mamihoi.models' has no attribute {name!r}")

@@ -2,7 +2,7 @@
 
 Shapes are batch-first; geometry is in metres in the canonical window frame (see ``docs/internals.md``).
 The text condition needs no module of its own here: the model projects the frozen CLIP feature with one
-``nn.Linear`` (see :class:`mamihoi.models.MaMiHOI`), and :mod:`mamihoi.models.text_encoder` produces it.
+``nn.Linear`` (see :class:`mamihoi.models.MaMiHOI`), and :mod:`mamihoi.data.text_encoder` produces it.
 """
 
 from __future__ import annotations

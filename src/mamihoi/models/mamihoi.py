@@ -30,6 +30,7 @@ import torch
 from torch import Tensor, nn
 
 from mamihoi.adapters import GAPA, KHA, freeze_base
+from mamihoi.format.bps_basis import basis_points
 from mamihoi.models.conditioning import BPSEncoder, DenseGeometryEncoder, TimestepEncoder
 from mamihoi.models.denoiser import Activation, TransformerBackbone
 
@@ -98,7 +99,7 @@ class MaMiHOI(nn.Module):
         gapa_chunk_size: frames per chunk of GAPA's dense psi term (None: automatic).
         dense_hidden_dim: hidden width of the dense geometry token MLP.
         bps_basis: [bps_points, 3] basis points (metres, relative to the object centre) for the dense mode;
-            stored in the state dict. None in dense mode uses ``mamihoi.data.bps``' fixed basis.
+            stored in the state dict. None in dense mode uses ``mamihoi.format.bps_basis``' fixed basis.
     """
 
     kha: KHA | None  # registered by kha.attach(..., host=self, name="kha") when use_kha
@@ -190,7 +191,7 @@ class MaMiHOI(nn.Module):
             if gapa_tokens == "global":
                 self.bps_to_geometry = nn.Linear(bps_code_dim, gapa_geometry_dim)
             else:
-                basis = _default_basis(bps_points) if bps_basis is None else bps_basis
+                basis = basis_points(bps_points) if bps_basis is None else bps_basis
                 if basis.shape != (bps_points, 3):
                     raise ValueError(f"bps_basis must have shape [{bps_points}, 3], got {tuple(basis.shape)}")
                 self.dense_geometry = DenseGeometryEncoder(basis, out_dim=gapa_geometry_dim,
@@ -429,13 +430,3 @@ def _check_shapeless(stored: Mapping[str, Any], settings: Mapping[str, Any]) -> 
             raise ValueError(f"from_baseline: {key}={new!r} but the baseline was trained with {key}={old!r}; weight "
                              f"shapes cannot show this, so the loaded backbone would compute something else: pass "
                              f"{key}={old!r}")
-
-
-def _default_basis(num_points: int) -> Tensor:
-    """The data pipeline's fixed BPS basis (so dense tokens describe the same points the data was built on)."""
-    try:
-        from mamihoi.data import bps as bps_module
-    except ImportError as error:
-        raise ValueError("gapa_tokens='dense' needs the BPS basis: pass bps_basis=[N, 3] tensor") from error
-    basis = torch.as_tensor(bps_module.basis_points(num_points), dtype=torch.float32)
-    return basis

@@ -49,9 +49,9 @@ from torch import Tensor
 
 from mamihoi.body.rotations import matrix_to_axis_angle
 from mamihoi.body.skeleton import global_to_local
-from mamihoi.data.batch import HOIMotion
-from mamihoi.data.representation import OBJ_COM
-from mamihoi.data.windows import from_canonical, rotations_from_canonical
+from mamihoi.format.batch import HOIMotion
+from mamihoi.format.representation import OBJ_COM
+from mamihoi.format.canonical import from_canonical, rotations_from_canonical
 
 __all__ = ["NPZ_KEYS", "FPS", "motion_to_world", "sequence_arrays", "write_npz", "object_vertices",
            "write_ply_sequence", "atomic_path", "sequence_file_stem"]

@@ -38,7 +38,7 @@ def test_contact_on_both_sides_of_the_threshold(boxes, threshold: float, below: 
 def test_distances_take_the_library_rest_vertices_as_they_are(boxes) -> None:
     """``ObjectLibrary.padded_vertices`` hands out raw rest vertices (offset: the box's mean is not 0) and pads
     a smaller object with zeros; the distance must equal the brute-force distance to the posed vertices
-    ``c + s R (v - m)`` (m the real vertices' mean; ``mamihoi.data.batch.HOIMotion``'s object pose) whether
+    ``c + s R (v - m)`` (m the real vertices' mean; ``mamihoi.format.batch.HOIMotion``'s object pose) whether
     the vertices come raw or centred."""
     index = torch.tensor([0, 1])
     vertices, vertex_mask = boxes.padded_vertices(index)

@@ -1,0 +1,127 @@
+"""``generate_dataset``: a complete FullBodyManipulation-format folder from a seed, deterministic."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mamihoi.synthetic.body import BodyGeometry
+from mamihoi.synthetic.objects import get_object, object_names
+from mamihoi.synthetic.sequence import GeneratedSequence, generate_sequence
+from mamihoi.synthetic.subjects import TEST_SUBJECTS, TRAIN_SUBJECTS, make_subject
+from mamihoi.synthetic.writer import (
+    prepare_root,
+    reference_poses,
+    write_annotations,
+    write_object_files,
+    write_split,
+)
+
+__all__ = ["DatasetSummary", "generate_dataset", "generate_sequences"]
+
+
+@dataclass
+class DatasetSummary:
+    """What :func:`generate_dataset` wrote.
+
+    Attributes:
+        root: the dataset folder. num_train, num_test: sequences per split. objects: object names written.
+        seconds: wall time. sequences: names per split. actions: action -> count.
+    """
+
+    root: Path
+    num_train: int
+    num_test: int
+    objects: list[str]
+    seconds: float
+    sequences: dict[str, list[str]] = field(default_factory=dict)
+    actions: dict[str, int] = field(default_factory=dict)
+
+
+def _split_plan(num_sequences: int, test_fraction: float, seed: int) -> np.ndarray:
+    """Boolean ``[N]``: which sequences go to the test subjects (both splits non-empty when N >= 2)."""
+    num_test = int(round(test_fraction * num_sequences))
+    if num_sequences >= 2:
+        num_test = min(max(num_test, 1), num_sequences - 1)
+    order = np.random.default_rng([int(seed), 104729]).permutation(num_sequences)
+    is_test = np.zeros(num_sequences, dtype=bool)
+    is_test[order[:num_test]] = True
+    return is_test
+
+
+def _check_arguments(num_sequences: int, objects: Sequence[str] | None, test_fraction: float) -> tuple[str, ...]:
+    if not isinstance(num_sequences, (int, np.integer)) or num_sequences < 1:
+        raise ValueError(f"num_sequences must be an integer >= 1, got {num_sequences!r}")
+    if not 0.0 <= test_fraction <= 1.0:
+        raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    names = tuple(objects) if objects is not None else object_names()
+    if not names:
+        raise ValueError("objects must not be empty")
+    for name in names:
+        get_object(name)  # raises a KeyError naming the valid objects
+    return names
+
+
+def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[str] | None = None,
+                       test_fraction: float = 0.2, fps: int = 30) -> list[GeneratedSequence]:
+    """Synthesize ``num_sequences`` sequences in memory (sequence ``i`` uses its own seeded stream)."""
+    names = _check_arguments(num_sequences, objects, test_fraction)
+    is_test = _split_plan(num_sequences, test_fraction, seed)
+    # Objects in a seeded round robin, so that every object appears once there are enough sequences.
+    order = np.random.default_rng([int(seed), 15485863]).permutation(len(names))
+    bodies: dict[int, tuple] = {}
+    out = []
+    for i in range(num_sequences):
+        rng = np.random.default_rng([int(seed), int(i)])
+        pool = TEST_SUBJECTS if is_test[i] else TRAIN_SUBJECTS
+        subject_id = int(pool[int(rng.integers(len(pool)))])
+        if subject_id not in bodies:
+            subject = make_subject(subject_id, seed)
+            bodies[subject_id] = (subject, BodyGeometry(subject.rest_offsets))
+        subject, body = bodies[subject_id]
+        first = names[int(order[i % len(names)])]
+        out.append(generate_sequence(i, subject, body, rng, names, first_object=first, fps=fps))
+    return out
+
+
+def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0,
+                     objects: Sequence[str] | None = None, sdf_grid_dim: int = 64, test_fraction: float = 0.2,
+                     fps: int = 30, overwrite: bool = False) -> DatasetSummary:
+    """Write a synthetic dataset in the real FullBodyManipulation format under ``root``.
+
+    Args:
+        root: output folder (created). Nothing is written or cached outside it.
+        num_sequences: number of sequences (4-12 s each at ``fps``).
+        seed: everything is a deterministic function of the arguments.
+        objects: object names to draw from (default: the whole catalogue, see
+            :func:`mamihoi.synthetic.object_names`).
+        sdf_grid_dim: samples per axis of the SDF grids (the release ships 256).
+        test_fraction: share of sequences performed by the test subjects 16-17 (the rest by 1-15).
+        fps: frames per second.
+        overwrite: replace dataset files already under ``root`` (otherwise an error).
+    """
+    start = time.perf_counter()
+    _check_arguments(num_sequences, objects, test_fraction)
+    if sdf_grid_dim < 2:
+        raise ValueError(f"sdf_grid_dim must be >= 2, got {sdf_grid_dim}")
+    root = prepare_root(root, overwrite=overwrite)
+    sequences = generate_sequences(num_sequences, seed=seed, objects=objects, test_fraction=test_fraction,
+                                   fps=fps)
+    used = sorted({s.object_name for s in sequences})
+    records = {split: [s.record for s in sequences if s.split == split] for split in ("train", "test")}
+    write_object_files(root, [get_object(n) for n in used], reference_poses(records["train"], records["test"]),
+                       sdf_grid_dim=sdf_grid_dim)
+    for split in ("train", "test"):
+        write_split(root, split, records[split])
+    for s in sequences:
+        write_annotations(root, s.seq_name, s.text, s.contacts)
+    actions: dict[str, int] = {}
+    for s in sequences:
+        actions[s.action] = actions.get(s.action, 0) + 1
+    names = {split: [s.seq_name for s in sequences if s.split == split] for split in ("train", "test")}
+    return DatasetSummary(root=root, num_train=len(names["train"]), num_test=len(names["test"]), objects=used,
+                          seconds=time.perf_counter() - start, sequences=names, actions=actions)

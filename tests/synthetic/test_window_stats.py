@@ -1,0 +1,164 @@
+"""Windows of a generated set show manipulation, and the sentences say what the motion does.
+
+Everything is measured from the files on disk (``read_fullbody``), the way a model sees the data.
+"""
+
+import re
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from mamihoi.data.fullbody import read_fullbody
+from mamihoi.data.objects import mesh_path
+from mamihoi.synthetic import generate_dataset, get_object
+from mamihoi.synthetic.window_stats import dataset_window_stats, main, summarize, window_interaction
+
+WINDOW, STRIDE, MIN_LENGTH = 120, 30, 30  # WindowConfig defaults
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("windows")
+    generate_dataset(root, num_sequences=24, seed=0, sdf_grid_dim=8, test_fraction=0.5)
+    return root
+
+
+@pytest.fixture(scope="module")
+def data(root):
+    return read_fullbody(root)
+
+
+def _centres(root, record) -> np.ndarray:
+    """Object centre ``[T, 3]``: scale * R @ (rest vertex mean) + t, the vertex mean taken from the .obj file."""
+    mean = trimesh.load(mesh_path(root, record.object_name), force="mesh", process=False).vertices.mean(0)
+    return record.obj_scale * np.einsum("tij,j->ti", record.obj_rot, mean) + record.obj_trans
+
+
+def _windows(num_frames: int, train: bool) -> list[tuple[int, int]]:
+    """(start, valid length) of one sequence's windows: test = the first window; train = starts every STRIDE
+    frames while at least MIN_LENGTH frames remain (the padded tail windows of ``WindowConfig``)."""
+    if not train:
+        return [(0, min(num_frames, WINDOW))]
+    return [(s, min(num_frames - s, WINDOW)) for s in range(0, num_frames - MIN_LENGTH + 1, STRIDE)]
+
+
+def test_window_measures_match_a_loop_over_windows(root, data):
+    stats = dataset_window_stats(root)
+    for split in ("train", "test"):
+        s = stats[split]
+        expected = []
+        for i, record in enumerate(data.splits[split]):
+            centre = _centres(root, record)
+            hand = record.contacts[:, :2].max(axis=1) > 0.5
+            for start, length in _windows(record.num_frames, split == "train"):
+                c = centre[start:start + length]
+                distance = max(float(np.linalg.norm(p - c[0])) for p in c)
+                expected.append((i, start, length, hand[start:start + length].mean(), distance))
+        got = list(zip(s.seq_index, s.start, s.length, s.contact_fraction, s.displacement))
+        assert len(got) == len(expected)
+        for g, e in zip(got, expected):
+            assert g[:3] == e[:3]
+            np.testing.assert_allclose(g[3:], e[3:], atol=1e-5)
+
+
+def test_most_windows_show_contact_and_a_moving_object(root):
+    stats = dataset_window_stats(root)
+    assert len(stats["test"].seq_index) == 12
+    for split in ("train", "test"):
+        row = summarize(stats[split], contact_fraction=0.2, displacement=0.3)
+        assert row.contact_share >= 0.7, (split, row)
+        assert row.displaced_share >= 0.6, (split, row)
+
+
+def _expected_direction(angle_deg: float) -> str:
+    """Direction words for a displacement at ``angle_deg`` (counter-clockwise from the person's forward)."""
+    side, a = ("left" if angle_deg > 0 else "right"), abs(angle_deg)
+    if a <= 25:
+        return "forward"
+    if a <= 65:
+        return f"forward and to the {side}"
+    if a <= 115:
+        return f"to the {side}"
+    if a <= 155:
+        return f"backward and to the {side}"
+    return "backward"
+
+
+_TURN = re.compile(r"(?:turn(?:ing)?(?: it)?|steer it) (?:to the )?(left|right)")
+_DIRECTION = re.compile(r"\b(forward and to the (?:left|right)|backward and to the (?:left|right)|to the (?:left|right)"
+                        r"|forward|backward)\b")
+
+
+def test_sentences_match_what_the_motion_does(root, data):
+    actions = set()
+    for record in data.splits["train"] + data.splits["test"]:
+        text = record.text
+        assert get_object(record.object_name).display in text
+        action = ("carry" if re.match(r"(Lift|Pick up|Carry) ", text) else
+                  "push" if re.match(r"(Push|Walk while pushing) ", text) else
+                  "pull" if re.match(r"(Pull|Walk backwards|Drag) ", text) else None)
+        assert action is not None, text
+        actions.add(action)
+        centre = _centres(root, record)
+        held = np.flatnonzero(record.contacts[:, :2].max(axis=1) > 0.5)
+        first, last = held[0], held[-1]
+        # The person's frame at the grasp: the pelvis' left axis (rest +x; facing is rest -y).
+        left = Rotation.from_rotvec(record.root_orient[first]).apply([1.0, 0.0, 0.0])[:2]
+        left /= np.linalg.norm(left)
+        forward = np.array([left[1], -left[0]])
+        move = centre[last, :2] - centre[first, :2]
+        angle = np.degrees(np.arctan2(move @ left, move @ forward))
+        assert np.linalg.norm(move) > 0.3, text
+        assert abs(centre[-1, 2] - centre[0, 2]) < 0.01, text  # put down / left on the floor where it stood
+        if action == "carry":
+            assert centre[:, 2].max() - centre[0, 2] > 0.10, text  # lifted
+        else:
+            assert np.ptp(centre[:, 2]) < 0.01, text  # stays on the floor
+            pelvis = record.trans[last, :2] - record.trans[first, :2]
+            assert (pelvis @ forward > 0.2) == (action == "push"), text  # pulling: the person walks backwards
+            assert (abs(angle) < 90) == (action == "push"), text
+        turn = _TURN.search(text)
+        rest = _TURN.sub("", text)
+        words = _DIRECTION.findall(rest)
+        assert len(words) == 1, text
+        assert words[0] in {_expected_direction(angle + d) for d in (-10.0, 0.0, 10.0)}, (text, angle)
+        yaw = np.unwrap(np.arctan2(record.obj_rot[:, 1, 0], record.obj_rot[:, 0, 0]))
+        change = np.degrees(yaw[last] - yaw[first])
+        if turn is None:
+            assert abs(change) < 35.0, (text, change)
+        else:
+            assert abs(change) > 25.0 and (change > 0) == (turn.group(1) == "left"), (text, change)
+    assert actions == {"carry", "push", "pull"}
+
+
+def test_first_windows_show_the_action_named(root, data):
+    """A test window is a sequence's first 4 s: nearly all of them must already show the sentence's verb
+    happening (hands on the object for >= 20 % of it; lifted > 10 cm, or pushed / pulled > 20 cm)."""
+    shown = []
+    for record in data.splits["test"]:
+        centre = _centres(root, record)[:WINDOW]
+        hand = record.contacts[:WINDOW, :2].max(axis=1) > 0.5
+        if record.text.startswith(("Lift", "Pick up", "Carry")):
+            moved = centre[:, 2].max() - centre[0, 2] > 0.10
+        else:
+            moved = np.linalg.norm(centre[:, :2] - centre[0, :2], axis=-1).max() > 0.2
+        shown.append(bool(hand.mean() >= 0.2 and moved))
+    assert np.mean(shown) >= 0.9, shown
+
+
+def test_command_line_prints_a_row_per_split(root, capsys):
+    assert main(["--root", str(root)]) == 0
+    out = capsys.readouterr().out
+    stats = dataset_window_stats(root)
+    for split in ("train", "test"):
+        row = summarize(stats[split])
+        line = next(line for line in out.splitlines() if line.startswith(split))
+        assert line.split()[1:3] == [str(row.windows), f"{100 * row.contact_share:.1f}"]
+
+
+def test_an_empty_split_is_a_clear_error(data):
+    empty = type(data)(root=data.root, splits={"train": data.splits["train"], "test": []})
+    with pytest.raises(ValueError, match="split 'test' has no sequences"):
+        window_interaction(empty, "test", {})
