@@ -10,7 +10,7 @@ import torch
 
 open_clip = pytest.importorskip("open_clip")
 
-from mamihoi.models import text_encoder as text_encoder_module  # noqa: E402
+from mamihoi.data import text_encoder as text_encoder_module  # noqa: E402
 from mamihoi.data.text_encoder import CLIPTextEncoder, TextEncoderWeightsError  # noqa: E402
 
 TINY_NAME = "mamihoi-test-tiny-clip"
