@@ -23,4 +23,4 @@ _EXPORTS = {
     "generate_dataset": "mamihoi.synthetic",
 }
 __all__ = ["__version__", *sorted(_EXPORTS)]
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, eager=("__version__",))

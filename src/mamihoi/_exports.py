@@ -7,8 +7,8 @@ import importlib
 from typing import Any, Callable
 
 
-def lazy_exports(package: str, exports: dict[str, str], moved: dict[str, str] | None = None,
-                 ) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+def lazy_exports(package: str, exports: dict[str, str], moved: dict[str, str] | None = None, *,
+                 eager: tuple[str, ...] = ()) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """``(__getattr__, __dir__)`` for ``package``.
 
     Args:
@@ -16,6 +16,7 @@ def lazy_exports(package: str, exports: dict[str, str], moved: dict[str, str] | 
         exports: public name -> module that defines it (``"mamihoi.data.datamodule"``); imported on first access.
         moved: old name -> its new home (``"mamihoi.data.text_encoder.CLIPTextEncoder"``); accessing it raises
             ImportError naming the new home.
+        eager: names the package defines itself, listed by ``dir()`` too.
     """
     moved = moved or {}
 
@@ -27,6 +28,6 @@ def lazy_exports(package: str, exports: dict[str, str], moved: dict[str, str] | 
         raise AttributeError(f"module {package!r} has no attribute {name!r}")
 
     def __dir__() -> list[str]:
-        return sorted(exports)
+        return sorted([*exports, *eager])
 
     return __getattr__, __dir__

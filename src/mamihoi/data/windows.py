@@ -21,6 +21,7 @@ from mamihoi.body.skeleton import NUM_JOINTS, NUM_ROT_JOINTS, PELVIS, forward_ki
 from mamihoi.format.canonical import (
     canonical_transform,
     from_canonical,
+    left_multiply,
     rotations_from_canonical,
     rotations_to_canonical,
     to_canonical,
@@ -230,7 +231,7 @@ def gather_windows(store: FrameStore, index: WindowIndex, rows: torch.Tensor | N
     ref = obj_rot[arange, ref_frame]
     rel = torch.bmm(obj_rot.reshape(n, window * 3, 3), ref.transpose(1, 2)).reshape(n, window, 3, 3)
     six = store.joint_rot6d[frames].reshape(n, window, NUM_ROT_JOINTS, 2, 3)
-    six = _left_multiply(rot[:, :2, :2], six)  # rows 0, 1 of canon_rot @ G (canon_rot is a z rotation)
+    six = left_multiply(rot[:, :2, :2], six)  # rows 0, 1 of canon_rot @ G (canon_rot is a z rotation)
     features = torch.cat([
         com, rel.reshape(n, window, 9), joints.reshape(n, window, 72), six.reshape(n, window, 132),
         store.contacts[frames],

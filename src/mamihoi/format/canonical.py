@@ -19,7 +19,10 @@ import torch
 from mamihoi.body.rotations import rotation_z
 from mamihoi.body.skeleton import LEFT_HIP, PELVIS
 
-__all__ = ["canonical_transform", "to_canonical", "from_canonical", "rotations_to_canonical", "rotations_from_canonical"]
+__all__ = [
+    "canonical_transform", "to_canonical", "from_canonical", "rotations_to_canonical", "rotations_from_canonical",
+    "left_multiply",
+]
 
 
 def canonical_transform(
@@ -69,7 +72,7 @@ def from_canonical(points: torch.Tensor, canon_rot: torch.Tensor, canon_trans: t
     return torch.bmm(flat, canon_rot.to(points.dtype)).reshape(points.shape)
 
 
-def _left_multiply(rot: torch.Tensor, matrices: torch.Tensor) -> torch.Tensor:
+def left_multiply(rot: torch.Tensor, matrices: torch.Tensor) -> torch.Tensor:
     """``rot[n] @ matrices[n, k]`` for ``rot [N, r, c]``, ``matrices [N, ..., c, 3]`` -> ``[N, ..., r, 3]``."""
     N, r, c = rot.shape
     lead = matrices.shape[1:-2]
@@ -80,9 +83,9 @@ def _left_multiply(rot: torch.Tensor, matrices: torch.Tensor) -> torch.Tensor:
 
 def rotations_to_canonical(rot: torch.Tensor, canon_rot: torch.Tensor) -> torch.Tensor:
     """World rotations ``[N, ..., 3, 3]`` -> canonical: ``canon_rot @ rot``."""
-    return _left_multiply(canon_rot, rot)
+    return left_multiply(canon_rot, rot)
 
 
 def rotations_from_canonical(rot: torch.Tensor, canon_rot: torch.Tensor) -> torch.Tensor:
     """Inverse of :func:`rotations_to_canonical`: ``canon_rot^T @ rot``."""
-    return _left_multiply(canon_rot.transpose(1, 2), rot)
+    return left_multiply(canon_rot.transpose(1, 2), rot)
