@@ -198,7 +198,7 @@ def test_bad_data_builds_nothing(tmp_path, fb_tiny_clip):
 
 def test_missing_root_has_a_hint(tmp_path, fb_tiny_clip):
     dm = _make(tmp_path / "absent", fb_tiny_clip)
-    with pytest.raises(FileNotFoundError, match="generate_synthetic"):
+    with pytest.raises(FileNotFoundError, match="python -m mamihoi.synthetic --root"):
         dm.prepare_data()
     with pytest.raises(ValueError, match="val_split"):
         _make(tmp_path, fb_tiny_clip, val_split="nope")
@@ -211,8 +211,15 @@ def test_state_dict_carries_stats(fb_prepared, fb_tiny_clip, tmp_path):
     torch.testing.assert_close(other.representation.stat_max, fb_prepared.representation.stat_max)
 
 
-def test_generate_synthetic_fills_an_empty_root(tmp_path, fb_tiny_clip):
-    dm = _make(tmp_path / "synthetic", fb_tiny_clip, generate_synthetic=3)
+def _synthetic_root(root):
+    from mamihoi.synthetic import generate_dataset
+
+    generate_dataset(root, num_sequences=3, seed=0, sdf_grid_dim=8)
+    return root
+
+
+def test_reads_a_generated_dataset(tmp_path, fb_tiny_clip):
+    dm = _make(_synthetic_root(tmp_path / "synthetic"), fb_tiny_clip)
     dm.setup("fit")  # without a Trainer, setup runs prepare_data itself
     batch = validate_batch(next(iter(dm.train_dataloader())))
     assert len(dm.datasets["val"]) == 1 and len(dm.object_library) >= 1
@@ -280,7 +287,7 @@ def test_paths_are_stored_as_strings_in_hparams(fb_prepared) -> None:
 
 
 def test_shipped_sdf_folder_can_be_ignored(tmp_path, fb_tiny_clip):
-    dm = _make(tmp_path / "synthetic", fb_tiny_clip, generate_synthetic=3)
+    dm = _make(_synthetic_root(tmp_path / "synthetic"), fb_tiny_clip)
     dm.setup("test")
     assert all(g.rotation is not None for g in dm.object_library.sdf_grids)  # release files, release frame
     own = _make(tmp_path / "synthetic", fb_tiny_clip, use_shipped_sdf=False)
