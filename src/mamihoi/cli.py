@@ -52,6 +52,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mamihoi.config_files import main as config_main
 
         return config_main(args[1:])
+    if args[0] == "view":  # the interactive viewer / HTML export (mamihoi.viz.viewer; needs the viewer extra)
+        from mamihoi.viz.viewer import main as view_main
+
+        return view_main(args[1:])
     if args[0] not in SUBCOMMANDS:
         sys.stderr.write(f"mamihoi: unknown subcommand {args[0]!r}; choose from "
                          f"{', '.join((*SUBCOMMANDS, 'demo', 'config'))} (see `mamihoi --help`)\n")
