@@ -38,7 +38,7 @@ def result() -> ViewerResult:
     return walking_result()
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def make_result():
     """:func:`walking_result` itself, for tests that vary it."""
     return walking_result
