@@ -7,50 +7,13 @@ from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.body.smplx_body import SMPLX_JOINTS24, SMPLXBody, smplx_model_file
 
 V, J = 10475, 55
-SMPLX_PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 15, 15, 15,
-                 20, 25, 26, 20, 28, 29, 20, 31, 32, 20, 34, 35, 20, 37, 38,
-                 21, 40, 41, 21, 43, 44, 21, 46, 47, 21, 49, 50, 21, 52, 53]
-
-
-def fake_rest_joints() -> np.ndarray:
-    """A 55-joint rest skeleton: our 24-joint rest pose for the body, fingers fanned out past the wrists."""
-    body = S.rest_pose_joints().double().numpy()
-    joints = np.zeros((J, 3))
-    joints[:22] = body[:22]
-    joints[22:25] = body[15] + [[0, -0.05, 0.0], [0.03, -0.08, 0.03], [-0.03, -0.08, 0.03]]
-    for side, wrist, first in ((1.0, 20, 25), (-1.0, 21, 40)):
-        for finger in range(5):
-            for seg in range(3):
-                j = first + 3 * finger + seg
-                joints[j] = body[wrist] + [side * (0.09 + 0.03 * seg), 0.02 * (finger - 2), -0.01]
-    return joints
 
 
 @pytest.fixture(scope="module")
-def model_folder(tmp_path_factory):
-    """A fake SMPL-X model with the real file layout and 55-joint tree; every vertex rigidly bound to one joint."""
-    rng = np.random.default_rng(0)
-    joints = fake_rest_joints()
-    owner = np.arange(V) % J
-    v_template = joints[owner] + rng.normal(scale=0.01, size=(V, 3))
-    regressor = np.zeros((J, V))
-    regressor[owner, np.arange(V)] = 1.0
-    regressor /= regressor.sum(1, keepdims=True)
-    weights = np.zeros((V, J))
-    weights[np.arange(V), owner] = 1.0
-    kintree = np.stack([np.array(SMPLX_PARENTS), np.arange(J)]).astype(np.int64)
-    kintree[0, 0] = -1
-    shapedirs = np.zeros((V, 3, 20))
-    shapedirs[:, 2, 0] = 0.01  # beta_0 lifts everything by 1 cm
-    root = tmp_path_factory.mktemp("body_models")
-    path = smplx_model_file(root, "neutral")
-    path.parent.mkdir(parents=True)
-    np.savez(path, v_template=v_template, f=np.arange(V - V % 3).reshape(-1, 3).astype(np.int64),
-             J_regressor=regressor.astype(np.float32), weights=weights.astype(np.float32), kintree_table=kintree, shapedirs=shapedirs,
-             posedirs=np.zeros((V, 3, 486), np.float32), hands_componentsl=np.eye(45), hands_componentsr=np.eye(45),
-             hands_meanl=np.zeros(45), hands_meanr=np.zeros(45), lmk_faces_idx=np.arange(51, dtype=np.int64),
-             lmk_bary_coords=np.full((51, 3), 1 / 3))
-    return root, v_template, owner
+def model_folder(fake_smplx):
+    """The fake SMPL-X model of tests/conftest.py: real file layout and 55-joint tree, each vertex bound to one
+    joint."""
+    return fake_smplx
 
 
 @pytest.fixture(scope="module")

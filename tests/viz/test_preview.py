@@ -114,3 +114,46 @@ def test_demo_sized_preview_is_small(tmp_path) -> None:
                           "carry the box to the right", stride=2)
     assert iio.imread(path, index=None).shape[0] == 60
     assert path.stat().st_size < 250_000
+
+
+def _body_pixels(image: np.ndarray) -> int:
+    """Pixels of the Lambert-shaded body mesh colour (a multiple of BODY_MESH_COLOUR, 0.62 : 0.70 : 0.86)."""
+    px = image.reshape(-1, 3).astype(float)
+    blue = np.maximum(px[:, 2], 1.0)
+    return int(((px[:, 2] > 80) & (np.abs(px[:, 0] / blue - 0.62 / 0.86) < 0.05)
+                & (np.abs(px[:, 1] / blue - 0.70 / 0.86) < 0.05)).sum())
+
+
+def test_smplx_mesh_drawn_when_a_model_folder_is_configured(tmp_path, fake_smplx) -> None:
+    """With the fake SMPL-X model of tests/conftest.py (each vertex rigidly bound to one joint) and identity
+    rotations, the mesh of frame t is the template moved by ``root_t - J_0``; the GIF shows it, without the folder
+    it does not."""
+    import imageio.v3 as iio
+
+    from mamihoi.viz.preview import panels_from_arrays
+
+    folder, v_template, owner = fake_smplx
+    joints = _walk(5)
+    arrays = {"global_jpos": joints, "joint_rot": np.broadcast_to(np.eye(3), (5, 22, 3, 3)).copy(),
+              "contacts": np.zeros((5, 4)), "gt_global_jpos": joints, "gt_contacts": np.zeros((5, 4)),
+              "gt_joint_rot": np.broadcast_to(np.eye(3), (5, 22, 3, 3)).copy()}
+    panels, _ = panels_from_arrays(arrays, body_model_folder=folder, max_body_faces=400)
+    skeleton, _ = panels_from_arrays(arrays)
+    assert skeleton[0].body_vertices is None
+    root_rest = v_template[owner == 0].mean(axis=0)  # J_0: the regressor averages the root's vertices
+    mesh = panels[0].body_vertices
+    assert 0 < len(panels[0].body_faces) <= 400 and mesh.shape[0] == 5
+    # every kept vertex is a template vertex shifted by the root's motion
+    shift = joints[:, 0] - root_rest
+    offsets = mesh - shift[:, None]
+    matches = np.abs(offsets[0][:, None] - v_template[None].astype(np.float32)).max(axis=-1).min(axis=1)
+    assert matches.max() < 1e-4 and np.allclose(offsets, offsets[0], atol=1e-4)
+
+    with_mesh = iio.imread(render_preview(tmp_path / "m.gif", panels, stride=4, dpi=40), index=None)
+    without = iio.imread(render_preview(tmp_path / "s.gif", skeleton, stride=4, dpi=40), index=None)
+    # (a few anti-aliased edges of the blue bones share the hue)
+    assert _body_pixels(with_mesh[0]) > 10 * _body_pixels(without[0]) + 200
+    blue_bones = ((with_mesh[0][..., 2] > 150) & (with_mesh[0][..., 0] < 100)).sum()
+    assert blue_bones < ((without[0][..., 2] > 150) & (without[0][..., 0] < 100)).sum()  # legend swatch only
+    with pytest.raises(ValueError, match="body_vertices and body_faces together"):
+        PreviewPanel("x", joints, body_vertices=mesh)

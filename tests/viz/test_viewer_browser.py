@@ -107,7 +107,8 @@ class Browser:
                 break
             time.sleep(0.25)
         else:
-            pytest.fail(f"the page did not reach frame {frame}: {self.evaluate('JSON.stringify(window.__VISER4D__ && window.__VISER4D__.debug)')}")
+            state = self.evaluate("JSON.stringify(window.__VISER4D__ && window.__VISER4D__.debug)")
+            pytest.fail(f"the page did not reach frame {frame}: {state}")
         self.evaluate("new Promise(r => { let n = 0; const f = () => (++n > 20 ? r(n) : requestAnimationFrame(f));"
                       " requestAnimationFrame(f); })")
         png = base64.b64decode(self.call("Page.captureScreenshot", session=True, format="png")["data"])

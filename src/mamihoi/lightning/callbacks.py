@@ -33,6 +33,8 @@ class HOIPredictionWriter(BasePredictionWriter):
         preview: also render a GIF preview.
         max_previews: render at most this many previews per process (None: all).
         preview_fps: GIF frame rate. preview_stride: draw every n-th frame.
+        body_model_folder: SMPL-X model folder (``smplx/SMPLX_NEUTRAL.npz``): previews draw the body mesh instead
+            of the skeleton. None: the datamodule's ``body_model_folder`` when it has one, else skeletons.
     """
 
     def __init__(
@@ -45,6 +47,7 @@ class HOIPredictionWriter(BasePredictionWriter):
         max_previews: int | None = 8,
         preview_fps: int = 15,
         preview_stride: int = 2,
+        body_model_folder: str | None = None,
     ) -> None:
         super().__init__(write_interval="batch")
         if ply_every < 1 or preview_stride < 1 or preview_fps < 1:
@@ -54,6 +57,7 @@ class HOIPredictionWriter(BasePredictionWriter):
         self.write_ply, self.ply_every = write_ply, ply_every
         self.preview, self.max_previews = preview, max_previews
         self.preview_fps, self.preview_stride = preview_fps, preview_stride
+        self.body_model_folder = body_model_folder
         self.written: list[Path] = []
         self._previews = 0
 
@@ -80,7 +84,8 @@ class HOIPredictionWriter(BasePredictionWriter):
             if self.write_ply and mesh is not None:
                 paths.append(self._write_ply(stem, arrays, *mesh))
             if self.preview and (self.max_previews is None or self._previews < self.max_previews):
-                paths.append(self._write_preview(stem, arrays, mesh))
+                body = self.body_model_folder or getattr(datamodule, "body_model_folder", None)
+                paths.append(self._write_preview(stem, arrays, mesh, body))
                 self._previews += 1
         self.written.extend(paths)
         return paths
@@ -98,11 +103,12 @@ class HOIPredictionWriter(BasePredictionWriter):
         return write_ply_sequence(self.output_dir / f"{stem}_ply", verts, faces, every=self.ply_every,
                                   prefix="object")
 
-    def _write_preview(self, stem: str, arrays: Mapping[str, Any], mesh: tuple[Any, Any] | None) -> Path:
+    def _write_preview(self, stem: str, arrays: Mapping[str, Any], mesh: tuple[Any, Any] | None,
+                       body_model_folder: Any = None) -> Path:
         from mamihoi.viz.preview import panels_from_arrays, render_preview
 
         rest, faces = mesh if mesh is not None else (None, None)
-        panels, drawn = panels_from_arrays(arrays, rest, faces)
+        panels, drawn = panels_from_arrays(arrays, rest, faces, body_model_folder=body_model_folder)
         title = f"{arrays['seq_name']}: {arrays['text']}"  # wrapped to the figure width by render_preview
         return render_preview(self.output_dir / f"{stem}.gif", panels, faces=drawn, waypoints=arrays["waypoints"],
                               title=title, fps=self.preview_fps, stride=self.preview_stride)

@@ -1,5 +1,6 @@
-"""Animated previews (GIF) of sampled interactions with matplotlib + Pillow: skeleton, object mesh, floor and
-waypoints, one panel per motion (e.g. the sample beside its ground truth), for a person to look at.
+"""Animated previews (GIF) of sampled interactions with matplotlib + Pillow: skeleton (or the SMPL-X body mesh
+when an SMPL-X model folder is configured, :mod:`mamihoi.viz.body_mesh`), object mesh, floor and waypoints, one
+panel per motion (e.g. the sample beside its ground truth), for a person to look at.
 
 Bones of the body's left side are blue, the right side red, the spine grey. The middle fingers and toes carry a
 marker that turns large and green on frames whose contact channel (left hand, right hand, left foot, right foot)
@@ -10,6 +11,7 @@ is framed on its own motion (layout in :mod:`mamihoi.viz.layout`), the camera fi
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from mamihoi.body.skeleton import NUM_JOINTS, PARENTS
+from mamihoi.viz.body_mesh import BODY_MESH_COLOUR
 from mamihoi.viz.layout import OBJECT_COLOUR as _OBJECT_COLOUR
 from mamihoi.viz.layout import SIDE_COLOURS as _SIDES
 
@@ -38,12 +41,15 @@ class PreviewPanel:
     Attributes:
         title: panel title. joints: ``[T, 24, 3]`` metres, z up. object_vertices: ``[T, V, 3]`` or None.
         contacts: ``[T, 4]`` contact channels (left hand, right hand, ...) or None.
+        body_vertices: ``[T, Vb, 3]`` body mesh drawn instead of the bones, with body_faces ``[Fb, 3]``, or None.
     """
 
     title: str
     joints: np.ndarray
     object_vertices: np.ndarray | None = None
     contacts: np.ndarray | None = None
+    body_vertices: np.ndarray | None = None
+    body_faces: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.joints = np.asarray(self.joints, dtype=np.float32)
@@ -55,6 +61,15 @@ class PreviewPanel:
             if self.object_vertices.ndim != 3 or self.object_vertices.shape[0] != frames:
                 raise ValueError(f"PreviewPanel.object_vertices: expected [{frames}, V, 3], got "
                                  f"{list(self.object_vertices.shape)}")
+        if (self.body_vertices is None) != (self.body_faces is None):
+            raise ValueError("PreviewPanel: give body_vertices and body_faces together (or neither)")
+        if self.body_vertices is not None:
+            self.body_vertices = np.asarray(self.body_vertices, dtype=np.float32)
+            self.body_faces = np.asarray(self.body_faces, dtype=np.int64)
+            if (self.body_vertices.ndim != 3 or self.body_vertices.shape[0] != frames
+                    or self.body_faces.max() >= self.body_vertices.shape[1]):
+                raise ValueError(f"PreviewPanel.body_vertices: expected [{frames}, V, 3] with body_faces indexing V, "
+                                 f"got {list(self.body_vertices.shape)}")
         if self.contacts is not None and np.asarray(self.contacts).shape[:1] != (frames,):
             raise ValueError(f"PreviewPanel.contacts: expected [{frames}, 4], got {list(np.shape(self.contacts))}")
 
@@ -89,12 +104,12 @@ def preview_faces(
     return first[used], remap[merged]
 
 
-def _shade(triangles: np.ndarray) -> np.ndarray:
+def _shade(triangles: np.ndarray, colour: Sequence[float] = _OBJECT_COLOUR) -> np.ndarray:
     """Lambert-shaded RGB per triangle ``[F, 3, 3] -> [F, 3]`` (light from above, two-sided)."""
     normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
     light = np.array([-0.4, -0.5, 0.77]) / np.linalg.norm([-0.4, -0.5, 0.77])
-    return np.clip((0.45 + 0.55 * np.abs(normal @ light))[:, None] * np.array(_OBJECT_COLOUR)[None], 0.0, 1.0)
+    return np.clip((0.45 + 0.55 * np.abs(normal @ light))[:, None] * np.array(colour)[None], 0.0, 1.0)
 
 
 def _bone_path(joints: np.ndarray, bones: Sequence[tuple[int, int]]) -> np.ndarray:
@@ -190,18 +205,23 @@ def render_preview(
             axis.scatter(on_floor[:, 0], on_floor[:, 1], on_floor[:, 2], marker="x", color="k", s=22,
                          depthshade=False)
             axis.scatter(*given[~flat].T, marker="o", facecolors="none", edgecolors="k", s=22, depthshade=False)
-        lines = {side: (axis.plot([], [], [], color=colour, lw=1.8)[0], _bone_path(panel.joints, bones[side]))
-                 for side, colour in _SIDES.items()}
+        lines = {} if panel.body_vertices is not None else {
+            side: (axis.plot([], [], [], color=colour, lw=1.8)[0], _bone_path(panel.joints, bones[side]))
+            for side, colour in _SIDES.items()}
+        body = None
+        if panel.body_vertices is not None:
+            body = Poly3DCollection([], linewidths=0.0)
+            axis.add_collection3d(body)
         marks = axis.scatter(*panel.joints[0, list(CONTACT_JOINTS)].T, s=8, depthshade=False)
         mesh = None
         if panel.object_vertices is not None:
             mesh = Poly3DCollection([], linewidths=0.0, alpha=0.9)
             axis.add_collection3d(mesh)
-        updates.append((panel, lines, marks, contact_frames(panel.contacts, frames), mesh))
+        updates.append((panel, lines, marks, contact_frames(panel.contacts, frames), mesh, body))
 
     images = []
     for t in range(0, frames, stride):
-        for panel, lines, marks, touching, mesh in updates:
+        for panel, lines, marks, touching, mesh, body in updates:
             for line, path_points in lines.values():
                 line.set_data_3d(path_points[t, :, 0], path_points[t, :, 1], path_points[t, :, 2])
             marks._offsets3d = tuple(panel.joints[t, list(CONTACT_JOINTS)].T)
@@ -211,10 +231,14 @@ def render_preview(
                 triangles = panel.object_vertices[t][faces]
                 mesh.set_verts(triangles)
                 mesh.set_facecolor(_shade(triangles))
+            if body is not None:
+                triangles = panel.body_vertices[t][panel.body_faces]
+                body.set_verts(triangles)
+                body.set_facecolor(_shade(triangles, BODY_MESH_COLOUR))
         counter.set_text(f"frame {t}/{frames - 1}")
         canvas.draw()
         images.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
-    key = [CONTACT_COLOUR, FREE_COLOUR, _OBJECT_COLOUR, (0.0, 0.0, 0.0), *_SIDES.values()]
+    key = [CONTACT_COLOUR, FREE_COLOUR, _OBJECT_COLOUR, (0.0, 0.0, 0.0), *_SIDES.values(), BODY_MESH_COLOUR]
     return write_gif(path, images, fps=fps, colours=colours, keep=key)
 
 
@@ -227,11 +251,13 @@ def _floor_grid(lo: np.ndarray, hi: np.ndarray, step: float = 0.5) -> list:
 
 def panels_from_arrays(
     arrays: Mapping[str, np.ndarray], rest_vertices: np.ndarray | None = None, faces: np.ndarray | None = None,
-    *, max_faces: int = 500,
+    *, max_faces: int = 500, body_model_folder: str | os.PathLike | None = None, max_body_faces: int = 800,
 ) -> tuple[list[PreviewPanel], np.ndarray | None]:
     """Sample and ground-truth panels from the arrays of :func:`mamihoi.viz.export.sequence_arrays`.
 
-    Returns ``(panels, preview_faces)``; without ``rest_vertices`` the panels have no object mesh.
+    Returns ``(panels, preview_faces)``; without ``rest_vertices`` the panels have no object mesh. With
+    ``body_model_folder`` (SMPL-X, ``smplx/SMPLX_NEUTRAL.npz``) each panel draws the body mesh, decimated to at
+    most ``max_body_faces`` faces (:func:`preview_faces`), instead of the skeleton.
     """
     from mamihoi.viz.export import object_vertices
 
@@ -243,5 +269,14 @@ def panels_from_arrays(
         if rest_vertices is not None:
             verts = object_vertices(rest_vertices, arrays[f"{prefix}obj_com"], arrays[f"{prefix}obj_rot"],
                                     float(arrays["obj_scale"]))[:, index]
-        panels.append(PreviewPanel(name, arrays[f"{prefix}global_jpos"], verts, arrays[f"{prefix}contacts"]))
+        body_vertices = body_faces = None
+        if body_model_folder is not None:
+            from mamihoi.viz.body_mesh import smplx_mesh_frames
+
+            body_vertices, all_faces = smplx_mesh_frames(arrays[f"{prefix}joint_rot"],
+                                                         arrays[f"{prefix}global_jpos"][:, 0], body_model_folder)
+            keep, body_faces = preview_faces(body_vertices[0], all_faces, max_faces=max_body_faces)
+            body_vertices = body_vertices[:, keep]
+        panels.append(PreviewPanel(name, arrays[f"{prefix}global_jpos"], verts, arrays[f"{prefix}contacts"],
+                                   body_vertices, body_faces))
     return panels, drawn_faces
