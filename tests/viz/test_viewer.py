@@ -124,3 +124,15 @@ def test_mamihoi_view_cli(tmp_path, result, capsys) -> None:
     assert steps[3]["/sample/object"]["kind"] == "FrameMessage"  # no mesh anywhere: an axes frame
     assert main(["view", str(tmp_path / "missing")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_live_server_serves_the_client_and_the_timeline(result) -> None:
+    import urllib.request
+
+    server = HOIViewer(result).serve(port=0, block=False)
+    try:
+        assert server.num_steps == result.frames and server.fps == result.fps
+        with urllib.request.urlopen(f"http://127.0.0.1:{server.get_port()}/", timeout=30) as reply:
+            assert reply.status == 200 and b"<html" in reply.read().lower()
+    finally:
+        server.stop()

@@ -144,3 +144,20 @@ def test_load_errors_name_the_problem(tmp_path) -> None:
     motion = ViewerMotion(np.zeros((2, 24, 3)), np.zeros((2, 3)), np.zeros((2, 3, 3)))
     with pytest.raises(ValueError, match="ground truth has 3 frames, the sample 2"):
         ViewerResult(motion, ViewerMotion(np.zeros((3, 24, 3)), np.zeros((3, 3)), np.zeros((3, 3, 3))))
+
+
+def test_viewer_draws_smplx_meshes_from_a_model_folder(make_result, fake_smplx) -> None:
+    """Identity rotations on the fake SMPL-X model (tests/conftest.py): frame t's mesh is the template moved by
+    ``root_t - J_0``; without joint rotations the viewer says what is missing."""
+    from mamihoi.viz.viewer import HOIViewer
+
+    folder, v_template, owner = fake_smplx
+    result = make_result(ground_truth=False)
+    with pytest.raises(ValueError, match="needs its joint rotations"):
+        HOIViewer(result, body_model_folder=folder)
+    result.sample.joint_rot = np.broadcast_to(np.eye(3, dtype=np.float32), (FRAMES, 22, 3, 3)).copy()
+    nodes = {n.name: n for n in HOIViewer(result, body_model_folder=folder).nodes}
+    assert "/sample/body/bones" not in nodes
+    vertices = nodes["/sample/body/mesh"].frames["vertices"]
+    shift = result.sample.joints[:, 0] - v_template[owner == 0].mean(axis=0)
+    assert np.allclose(vertices, v_template[None] + shift[:, None], atol=1e-4)

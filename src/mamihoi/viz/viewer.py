@@ -128,16 +128,22 @@ class HOIViewer:
 
     def html(self, *, dark_mode: bool = False) -> str:
         """The self-contained page (a string); see :meth:`export_html`."""
+        import contextlib
+        import io
+
         from viser4d import _viser as bridge
 
-        server = self._server(host="127.0.0.1", port=0, verbose=False)
-        try:
-            serializer = server._export_serializer(0, None)
-            script = f"document.title = {json.dumps(self._title())};\n{_URL_FRAME}"
-            bridge.append_serializer_message(serializer, bridge.run_javascript_message(script).as_serializable_dict())
-            return serializer.as_html(dark_mode=dark_mode)
-        finally:
-            server.stop()
+        # a throw-away server on a free local port; viser prints its address banner even when not verbose
+        with contextlib.redirect_stdout(io.StringIO()):
+            server = self._server(host="127.0.0.1", port=0, verbose=False)
+            try:
+                serializer = server._export_serializer(0, None)
+                script = f"document.title = {json.dumps(self._title())};\n{_URL_FRAME}"
+                bridge.append_serializer_message(serializer,
+                                                 bridge.run_javascript_message(script).as_serializable_dict())
+                return serializer.as_html(dark_mode=dark_mode)
+            finally:
+                server.stop()
 
     def export_html(self, path: str | os.PathLike, *, dark_mode: bool = False) -> Path:
         """Write the page to ``path`` atomically: a single HTML file holding viser's client, the scene and the
