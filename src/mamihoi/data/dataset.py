@@ -55,8 +55,8 @@ class SplitArrays:
 
     Attributes:
         frames: world-frame features (:class:`FrameStore`). windows: :class:`WindowIndex`.
-        seq_names, texts, object_names: ``[S]`` lists. object_index ``[S]`` long (ObjectLibrary order),
-        object_scale ``[S]``, rest_offsets ``[S, 24, 3]``.
+        seq_names, texts, object_names: ``[S]`` lists.
+        object_index, object_scale, rest_offsets: ``[S]`` long (ObjectLibrary order), ``[S]``, ``[S, 24, 3]``.
         ref_frame: ``[N]`` long, each window's reference frame (see the module docstring).
         obj_rot_ref: ``[N, 3, 3]`` object rotation rest -> canonical at the reference frame.
         bps: ``[N, n, 3]`` offsets at the reference frame, metres, or None when the frame is drawn per call
