@@ -28,5 +28,10 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 
+# Documentation site (mkdocs-material + mkdocstrings) into site/; the same build runs in tests/test_docs.py.
+.PHONY: docs
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict --site-dir site
+
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import lightning as L
 import numpy as np
@@ -128,7 +129,7 @@ def test_every_metric_column_has_a_legend_entry_with_unit_and_direction() -> Non
     assert set(lines) == set(expected)
     for name, start in expected.items():
         assert lines[name].startswith(start) and DESCRIPTIONS[name] in lines[name]
-    assert 'README, section "Metrics"' in text
+    assert "docs/metrics.md" in text and (Path(__file__).parents[2] / "docs" / "metrics.md").exists()
     assert expected["Te_cm"].startswith("- `Te_cm` ↓ (cm, lower") and expected["CF1"].startswith("- `CF1` ↑")
     assert expected["Cpct"].startswith("- `Cpct` · (dimensionless")
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 __all__ = ["ColumnInfo", "column_info", "metrics_legend", "DESCRIPTIONS", "GROUND_TRUTH_NOTES"]
 
 #: where the metric definitions are documented
-METRICS_DOCS = "README, section \"Metrics\" (paper Appendix B)"
+METRICS_DOCS = "docs/metrics.md (paper Appendix B)"
 
 #: one line per output key of the metric classes: what the number measures
 DESCRIPTIONS: dict[str, str] = {
