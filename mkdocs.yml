@@ -77,13 +77,16 @@ nav:
       - Configs and CLI: concepts/configs-cli.md
       - Outputs and run folders: concepts/outputs.md
       - Contracts between packages: internals.md
+      - Layers: concepts/layout.md
   - Metrics: metrics.md
   - Differences from the release: differences-from-release.md
   - Glossary: glossary.md
   - API reference:
       - adapters: reference/adapters.md
       - body: reference/body.md
+      - format: reference/format.md
       - data: reference/data.md
+      - synthetic: reference/synthetic.md
       - models: reference/models.md
       - diffusion: reference/diffusion.md
       - metrics: reference/metrics.md
