@@ -1,0 +1,410 @@
+"""Long sequences from overlapping windows (paper Table 4): N frames from a model trained on W-frame windows.
+
+Windows start every ``W - overlap`` frames; the last one is moved back to end at frame N - 1, so every window is a
+full window and no frame is dropped. Window k+1:
+
+1. takes its canonical frame from the generated world pose at its first frame (the first overlap frame), with
+   the training rule (:func:`mamihoi.data.windows.canonical_transform`);
+2. is conditioned like a training window: frame 0 in full (object and human), the waypoints of the path that fall
+   inside it (object COM, the channels given by the path's mask), the BPS of the object posed at its frame 0;
+3. has its first ``overlap`` frames (all 220 channels) *known*: window k's frames re-expressed in window k+1's
+   canonical frame, inpainted at every denoising step by the sampler (:func:`mamihoi.diffusion.samplers.sample`).
+
+Seams. CHOIS (lijiaman/chois_release ``manip/model/transformer_object_motion_cond_diffusion.py``,
+``p_sample_loop_sliding_window_w_canonical``) overwrites the overlap frames of x_t with the clean previous frames
+at every step but the last, then crossfades (``interpolate_transition``: linear for positions, slerp for
+rotations) from the previous frames into the last step's output over the overlap. Our sampler sets the known
+entries of x0 at every step *including* the last, so the overlap frames of window k+1 equal window k's exactly
+and that crossfade would be the identity: we take the inpainted values, and keep window k's world frames there.
+The continuity past the overlap is the model's (it sees the known frames at every step).
+
+``sample_window(batch, known, known_mask, window_index) -> x0`` samples one window batch (a
+:class:`~mamihoi.data.batch.HOIBatch`-like dict whose ``motion`` is a zero placeholder giving the shape);
+:func:`module_window_sampler` builds it from a ``HOIDiffusionModule``, which may also be passed directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple, Protocol
+
+import torch
+from torch import Tensor
+
+from mamihoi.body.rotations import matrix_to_rot6d, rot6d_to_matrix
+from mamihoi.data.batch import HOIMotion
+from mamihoi.data.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, Representation, project_to_rotation
+from mamihoi.data.windows import canonical_transform, from_canonical, to_canonical
+
+__all__ = [
+    "WindowSampler", "LongSequenceInputs", "LongSequence", "SeamSpeed", "plan_windows", "default_waypoint_mask",
+    "world_to_window", "window_to_world", "module_window_sampler", "sample_long_sequence", "inputs_from_dataset",
+    "seam_speed_ratio",
+]
+
+WindowSampler = Callable[[dict, Tensor, Tensor, int], Tensor]
+
+
+class _BPS(Protocol):
+    def bps(self, object_index: Tensor, scale: Tensor, rot: Tensor, centre: Tensor) -> Tensor: ...
+
+
+@dataclass
+class LongSequenceInputs:
+    """World-frame start state, waypoint path and per-sequence conditions of B long sequences (metres, z up).
+
+    Attributes:
+        joints0: ``[B, 24, 3]`` frame-0 joints. joint_rot0: ``[B, 22, 3, 3]`` frame-0 global joint rotations.
+        object_com0: ``[B, 3]`` frame-0 object centre. object_rot0: ``[B, 3, 3]`` frame-0 object rotation,
+            rest -> world.
+        waypoints: ``[B, N, 3]`` object-COM path; read only where ``waypoint_mask`` is True (any value elsewhere).
+        waypoint_mask: ``[B, N, 3]`` bool, which coordinates of which frames are given (see
+            :func:`default_waypoint_mask`); x and y must be given together (the canonical frame turns them).
+        text_embedding: ``[B, D]`` (every window) or ``[B, K, D]`` (one per window).
+        rest_offsets: ``[B, 24, 3]``. trans2joint: ``[B, 3]`` subject's ``trans - root joint`` (canonical frame).
+        object_index: ``[B]`` long (the BPS geometry's objects). object_scale: ``[B]``.
+        object_points: ``[B, P, 3]`` surface sample in the object's frame (guidance, see ``HOIBatch``).
+    """
+
+    joints0: Tensor
+    joint_rot0: Tensor
+    object_com0: Tensor
+    object_rot0: Tensor
+    waypoints: Tensor
+    waypoint_mask: Tensor
+    text_embedding: Tensor
+    rest_offsets: Tensor
+    trans2joint: Tensor
+    object_index: Tensor
+    object_scale: Tensor
+    object_points: Tensor
+
+    def shape(self) -> tuple[int, int]:
+        """``(B, N)`` after checking every field's shape (ValueError naming the field otherwise)."""
+        if self.waypoints.dim() != 3:
+            raise ValueError(f"LongSequenceInputs.waypoints: expected [B, N, 3], got {list(self.waypoints.shape)}")
+        B, N = self.waypoints.shape[:2]
+        want = {"joints0": (B, 24, 3), "joint_rot0": (B, 22, 3, 3), "object_com0": (B, 3),
+                "object_rot0": (B, 3, 3), "waypoints": (B, N, 3), "waypoint_mask": (B, N, 3),
+                "rest_offsets": (B, 24, 3), "trans2joint": (B, 3), "object_index": (B,), "object_scale": (B,)}
+        for name, shape in want.items():
+            if tuple(getattr(self, name).shape) != shape:
+                raise ValueError(f"LongSequenceInputs.{name}: expected shape {list(shape)} (B, N from waypoints "
+                                 f"[B, N, 3]), got {list(getattr(self, name).shape)}")
+        if self.waypoint_mask.dtype != torch.bool:
+            raise TypeError(f"LongSequenceInputs.waypoint_mask: expected a bool tensor, got {self.waypoint_mask.dtype}")
+        if bool((self.waypoint_mask[..., 0] != self.waypoint_mask[..., 1]).any()):
+            raise ValueError("LongSequenceInputs.waypoint_mask: x and y must be given together (the canonical frame "
+                             "of each window rotates them into each other)")
+        if self.text_embedding.dim() not in (2, 3) or self.text_embedding.shape[0] != B:
+            raise ValueError(f"LongSequenceInputs.text_embedding: expected [{B}, D] or [{B}, K, D], "
+                             f"got {list(self.text_embedding.shape)}")
+        if self.object_points.dim() != 3 or self.object_points.shape[0] != B:
+            raise ValueError(f"LongSequenceInputs.object_points: expected [{B}, P, 3], "
+                             f"got {list(self.object_points.shape)}")
+        return B, N
+
+
+@dataclass
+class LongSequence:
+    """The result of :func:`sample_long_sequence`.
+
+    Attributes:
+        motion: ``[B, N]`` world-frame motion. starts: first frame of each window. known: frames inpainted at the
+        start of each window (0 for the first). canon_rot ``[B, K, 3, 3]``, canon_trans ``[B, K, 3]``: each
+        window's world -> canonical transform. window_samples: each window's normalised sample ``[B, W, 220]``.
+    """
+
+    motion: HOIMotion
+    starts: tuple[int, ...]
+    known: tuple[int, ...]
+    canon_rot: Tensor
+    canon_trans: Tensor
+    window_samples: list[Tensor]
+
+    @property
+    def seams(self) -> tuple[int, ...]:
+        """The last known frame f of each window after the first: (f, f + 1) is where generated frames begin."""
+        return tuple(s + n - 1 for s, n in zip(self.starts[1:], self.known[1:]))
+
+
+def plan_windows(num_frames: int, window: int, overlap: int) -> tuple[list[int], list[int]]:
+    """Window starts and known-frame counts: ``[0, s, 2 s, ..., N - W]`` with ``s = W - overlap``.
+
+    One window when ``N <= W`` (padded when shorter). The last window starts at ``N - W``, so its known prefix is
+    every frame already generated (``>= overlap``). Window count: ``1 + ceil((N - W) / (W - overlap))``.
+    """
+    if not isinstance(num_frames, int) or num_frames < 1:
+        raise ValueError(f"num_frames must be an integer >= 1, got {num_frames!r}")
+    if not isinstance(window, int) or window < 2:
+        raise ValueError(f"window must be an integer >= 2, got {window!r}")
+    if not isinstance(overlap, int) or not 1 <= overlap < window:
+        raise ValueError(f"overlap must be an integer in [1, window={window}), got {overlap!r}")
+    if num_frames <= window:
+        return [0], [0]
+    stride = window - overlap
+    count = 1 + -(-(num_frames - window) // stride)
+    starts = [k * stride for k in range(count - 1)] + [num_frames - window]
+    known = [0] + [starts[k - 1] + window - starts[k] for k in range(1, count)]
+    return starts, known
+
+
+def default_waypoint_mask(num_frames: int, window: int, overlap: int,
+                          waypoint_frames: Sequence[int] = (29, 59, 89)) -> Tensor:
+    """``[N, 3]`` bool: the training pattern on the grid of windows ``s = 0, W - overlap, ...``: COM x, y at
+    window frames ``waypoint_frames`` and x, y, z at each window's last frame (clipped to the sequence).
+
+    The last, moved-back window of :func:`plan_windows` thus sees the grid's waypoints after the frames it knows
+    (the pattern continues every ``W - overlap`` frames) and the sequence's last frame in x, y, z.
+    """
+    starts, _ = plan_windows(num_frames, window, overlap)
+    mask = torch.zeros(num_frames, 3, dtype=torch.bool)
+    for s in range(0, len(starts) * (window - overlap), window - overlap):
+        frames = torch.tensor([s + f for f in waypoint_frames if s + f < min(s + window, num_frames) - 1],
+                              dtype=torch.long)
+        mask[frames, :2] = True
+        mask[min(s + window, num_frames) - 1] = True
+    return mask
+
+
+def _rows_2x2(rot: Tensor, six: Tensor) -> Tensor:
+    """Rows 0, 1 of ``rot @ G`` for a z rotation ``rot [B, 3, 3]`` and 6D rows of G ``[B, T, J, 6]``."""
+    rows = six.reshape(*six.shape[:-1], 2, 3)
+    return torch.einsum("bij,btkjc->btkic", rot[:, :2, :2].to(six.dtype), rows).reshape(six.shape)
+
+
+def world_to_window(world: dict[str, Tensor], canon_rot: Tensor, canon_trans: Tensor, obj_rot_ref: Tensor) -> Tensor:
+    """Raw 220-d canonical frames ``[B, T, 220]`` of world frames (as :func:`mamihoi.data.windows.gather_windows`).
+
+    ``world``: ``joints [B,T,24,3]``, ``rot6d [B,T,22,6]``, ``com [B,T,3]``, ``obj_rot [B,T,3,3]`` (rest -> world),
+    ``contacts [B,T,4]``; ``obj_rot_ref [B,3,3]``: the canonical object rotation the rotation channels are
+    relative to (the window's frame 0).
+    """
+    B, T = world["com"].shape[:2]
+    rot = canon_rot.to(world["com"].dtype)
+    obj = torch.einsum("bij,btjk->btik", rot, world["obj_rot"])
+    rel = obj @ obj_rot_ref.to(obj.dtype).transpose(1, 2)[:, None]
+    return torch.cat([to_canonical(world["com"], rot, canon_trans), rel.reshape(B, T, 9),
+                      to_canonical(world["joints"], rot, canon_trans).reshape(B, T, 72),
+                      _rows_2x2(rot, world["rot6d"]).reshape(B, T, 132), world["contacts"]], dim=-1)
+
+
+def window_to_world(raw: Tensor, canon_rot: Tensor, canon_trans: Tensor, obj_rot_ref: Tensor) -> dict[str, Tensor]:
+    """Inverse of :func:`world_to_window` on raw frames ``[B, T, 220]``; the relative object rotation is first
+    projected to the nearest rotation (as :meth:`~mamihoi.data.representation.Representation.decode` does)."""
+    B, T = raw.shape[:2]
+    rot = canon_rot.to(raw.dtype)
+    rel = project_to_rotation(raw[..., 3:12].reshape(B, T, 3, 3))
+    obj = torch.einsum("bji,btjk->btik", rot, rel @ obj_rot_ref.to(raw.dtype)[:, None])
+    return {"com": from_canonical(raw[..., 0:3], rot, canon_trans), "obj_rot": obj,
+            "joints": from_canonical(raw[..., 12:84].reshape(B, T, 24, 3), rot, canon_trans),
+            "rot6d": _rows_2x2(rot.transpose(1, 2), raw[..., 84:216].reshape(B, T, 22, 6)),
+            "contacts": raw[..., 216:220]}
+
+
+class _WithKnown:
+    """A ``DiffusionSampler`` stand-in that adds known entries to whatever the caller passes (its own options)."""
+
+    def __init__(self, base: Any, known: Tensor, known_mask: Tensor) -> None:
+        self.base, self.known, self.known_mask = base, known, known_mask
+        self.options = base.options
+
+    def __call__(self, model: Any, conditions: Any, shape: Sequence[int], **kwargs: Any) -> Tensor:
+        if bool(self.known_mask.any()):
+            mask = self.known_mask.to(conditions["mask"].device)
+            known = self.known.to(mask.device)
+            if kwargs.get("known") is not None:  # the module's own inpainted waypoints (inpaint_conditions)
+                known = torch.where(mask, known, kwargs["known"])
+                mask = mask | kwargs["known_mask"]
+            kwargs["known"], kwargs["known_mask"] = known, mask
+        return self.base(model, conditions, shape, **kwargs)
+
+
+def module_window_sampler(module: Any, sampler: Any = None, *, stage: str = "predict",
+                          guided: bool = True) -> WindowSampler:
+    """A window sampler from a ``HOIDiffusionModule``: ``module.sample`` with ``sampler`` (default the module's
+    ``predict_sampler``), its guidance when ``guided``, the seed of ``(stage, batch index = window index)``."""
+    base = module.predict_sampler if sampler is None else sampler
+
+    def sample_window(batch: dict, known: Tensor, known_mask: Tensor, index: int) -> Tensor:
+        return module.sample(batch, _WithKnown(base, known, known_mask), batch_idx=index, stage=stage, guided=guided)
+
+    return sample_window
+
+
+def _is_module(obj: Any) -> bool:
+    return all(hasattr(obj, name) for name in ("sample", "predict_sampler", "representation"))
+
+
+def sample_long_sequence(
+    sample_window: WindowSampler | Any,
+    inputs: LongSequenceInputs,
+    geometry: _BPS,
+    *,
+    window: int,
+    overlap: int = 10,
+    representation: Representation | None = None,
+    heading: Literal["root_x", "left_hip"] = "root_x",
+    device: torch.device | str | None = None,
+) -> LongSequence:
+    """Generate ``N = inputs.waypoints.shape[1]`` frames window after window (see the module docstring).
+
+    Args:
+        sample_window: ``(batch, known [B,W,220], known_mask [B,W,220] bool, window_index) -> x0 [B,W,220]``
+            (normalised), or a ``HOIDiffusionModule`` (its predict sampler, guidance and statistics).
+        inputs: start state, path and conditions, world frame.
+        geometry: ``geometry.bps(object_index, scale, rot [B,3,3], centre [B,3]) -> [B, n, 3]``, the BPS of the
+            objects posed in a window's canonical frame (``mamihoi.data.dataset.WindowGeometry``).
+        window: frames per window W (the model's). overlap: known frames shared by consecutive windows (paper:
+            10 of 120).
+        representation: the model's normalisation (default: the module's).
+        heading: canonical heading rule of the training windows.
+        device: where the windows are built (default: the module's, else the inputs').
+
+    Returns:
+        :class:`LongSequence` with the ``[B, N]`` world-frame motion.
+    """
+    if _is_module(sample_window):
+        representation = sample_window.representation if representation is None else representation
+        device = sample_window.device if device is None else device
+        sample_window = module_window_sampler(sample_window)
+    if representation is None:
+        raise ValueError("representation is required when sample_window is a plain callable (the model's "
+                         "normalisation statistics)")
+    B, N = inputs.shape()
+    starts, known = plan_windows(N, window, overlap)
+    K = len(starts)
+    if inputs.text_embedding.dim() == 3 and inputs.text_embedding.shape[1] != K:
+        raise ValueError(f"text_embedding: [B, K, D] needs K = {K} windows for N={N}, window={window}, "
+                         f"overlap={overlap}, got K={inputs.text_embedding.shape[1]}")
+    device = torch.device(device) if device is not None else inputs.waypoints.device
+    f32 = {"device": device, "dtype": torch.float32}
+    path = torch.where(inputs.waypoint_mask, inputs.waypoints, 0.0).to(**f32)
+    path_mask = inputs.waypoint_mask.to(device)
+    world = {"joints": torch.zeros(B, N, 24, 3, **f32), "rot6d": torch.zeros(B, N, 22, 6, **f32),
+             "com": torch.zeros(B, N, 3, **f32), "obj_rot": torch.zeros(B, N, 3, 3, **f32),
+             "contacts": torch.zeros(B, N, 4, **f32)}
+    world["joints"][:, 0], world["com"][:, 0] = inputs.joints0.to(**f32), inputs.object_com0.to(**f32)
+    world["rot6d"][:, 0] = matrix_to_rot6d(inputs.joint_rot0.to(**f32))
+    world["obj_rot"][:, 0] = inputs.object_rot0.to(**f32)
+    trans2joint = inputs.trans2joint.to(**f32)
+    frame = torch.arange(window, device=device)
+    rots, transes, samples = [], [], []
+    for k, (s, n_known) in enumerate(zip(starts, known)):
+        length = min(window, N - s)
+        rot, trans = canonical_transform(world["joints"][:, s], world["rot6d"][:, s, 0], trans2joint,
+                                         heading=heading)
+        ref = rot @ world["obj_rot"][:, s]
+        have = max(n_known, 1)  # frame 0 is always given (the start state, or the previous window's)
+        raw = torch.zeros(B, window, FEATURE_DIM, **f32)
+        raw[:, :have] = world_to_window({key: v[:, s:s + have] for key, v in world.items()}, rot, trans, ref)
+        given = torch.zeros(B, window, 3, dtype=torch.bool, device=device)
+        given[:, have:length] = path_mask[:, s + have:s + length]
+        raw[:, :length, OBJ_COM] = torch.where(given[:, :length], to_canonical(path[:, s:s + length], rot, trans),
+                                               raw[:, :length, OBJ_COM])
+        cond_mask = torch.zeros(B, window, FEATURE_DIM, dtype=torch.bool, device=device)
+        cond_mask[:, 0, OBJECT] = cond_mask[:, 0, HUMAN] = True
+        cond_mask[:, :, OBJ_COM] |= given
+        normalised = representation.normalize(raw)
+        known_mask = (frame < n_known)[None, :, None].expand(B, window, FEATURE_DIM)
+        centre = to_canonical(world["com"][:, s], rot, trans)
+        mask = (frame < length)[None].expand(B, window)
+        text = inputs.text_embedding if inputs.text_embedding.dim() == 2 else inputs.text_embedding[:, k]
+        batch = {
+            "motion": torch.zeros(B, window, FEATURE_DIM, **f32), "cond": torch.where(cond_mask, normalised, 0.0),
+            "cond_mask": cond_mask, "mask": mask, "lengths": torch.full((B,), length, device=device),
+            "bps": geometry.bps(inputs.object_index.cpu(), inputs.object_scale.cpu(), ref.cpu(), centre.cpu())
+            .to(**f32), "bps_centre": centre, "text_embedding": text.to(**f32),
+            "rest_offsets": inputs.rest_offsets.to(**f32), "object_index": inputs.object_index.to(device),
+            "object_scale": inputs.object_scale.to(**f32), "object_points": inputs.object_points.to(**f32),
+            "obj_rot_ref": ref, "ref_frame": torch.zeros(B, dtype=torch.long, device=device), "canon_rot": rot,
+            "canon_trans": trans, "window_start": torch.full((B,), s, device=device),
+        }
+        x0 = sample_window(batch, torch.where(known_mask, normalised, 0.0), known_mask.clone(), k)
+        if tuple(x0.shape) != (B, window, FEATURE_DIM):
+            raise ValueError(f"sample_window must return [{B}, {window}, {FEATURE_DIM}], got {list(x0.shape)}")
+        new = window_to_world(representation.denormalize(x0[:, n_known:length].to(**f32)), rot, trans, ref)
+        for key, value in new.items():  # the known frames keep window k's values: no round trip drift
+            world[key][:, s + n_known:s + length] = value
+        rots.append(rot), transes.append(trans), samples.append(x0)
+    motion = HOIMotion(joints=world["joints"], joint_rot=rot6d_to_matrix(world["rot6d"]), object_com=world["com"],
+                       object_rot=world["obj_rot"], contacts=world["contacts"],
+                       mask=torch.ones(B, N, dtype=torch.bool, device=device),
+                       object_index=inputs.object_index.to(device), object_scale=inputs.object_scale.to(**f32))
+    return LongSequence(motion=motion, starts=tuple(starts), known=tuple(known), canon_rot=torch.stack(rots, 1),
+                        canon_trans=torch.stack(transes, 1), window_samples=samples)
+
+
+def inputs_from_dataset(dataset: Any, rows: Sequence[int], num_frames: int | None = None, *,
+                        overlap: int = 10) -> tuple[LongSequenceInputs, HOIMotion]:
+    """Inputs and world-frame ground truth of windows ``rows`` of a ``HOIWindowDataset``, as long sequences.
+
+    Each sequence starts at its window's first frame and runs ``num_frames`` frames (default: as many as the
+    shortest of them has left); the path is the ground-truth object COM under :func:`default_waypoint_mask` with
+    the dataset's window and waypoint frames. ``trans2joint`` (x, y) is read back from the window's canonical
+    transform (its frame-0 root joint sits at ``-trans2joint`` in x, y under the ``root_x`` heading).
+    """
+    split, config = dataset.split, dataset.config
+    rows_t = torch.as_tensor(list(rows), dtype=torch.long)
+    seq, start = split.windows.seq_index[rows_t], split.windows.start[rows_t]
+    first = split.frames.seq_offset[seq] + start
+    left = split.frames.seq_length[seq] - start
+    N = int(left.min()) if num_frames is None else num_frames
+    if N > int(left.min()):
+        raise ValueError(f"num_frames={N} exceeds the {int(left.min())} frames the shortest sequence has left")
+    index = first[:, None] + torch.arange(N)[None]
+    store = split.frames
+    root = to_canonical(store.joints[first, 0][:, None], split.windows.canon_rot[rows_t],
+                        split.windows.canon_trans[rows_t])[:, 0]
+    trans2joint = torch.zeros(len(rows_t), 3)
+    if config.heading == "root_x":
+        trans2joint[:, :2] = -root[:, :2]
+    obj, scale = split.object_index[seq], split.object_scale[seq]
+    truth = HOIMotion(joints=store.joints[index], joint_rot=rot6d_to_matrix(store.joint_rot6d[index]),
+                      object_com=store.object_com[index], object_rot=store.object_rot[index],
+                      contacts=store.contacts[index], mask=torch.ones(len(rows_t), N, dtype=torch.bool),
+                      object_index=obj, object_scale=scale)
+    mask = default_waypoint_mask(N, config.window, overlap, config.waypoint_frames)
+    inputs = LongSequenceInputs(
+        joints0=truth.joints[:, 0], joint_rot0=truth.joint_rot[:, 0], object_com0=truth.object_com[:, 0],
+        object_rot0=truth.object_rot[:, 0], waypoints=truth.object_com,
+        waypoint_mask=mask[None].expand(len(rows_t), N, 3).clone(), text_embedding=dataset.text_embedding[seq],
+        rest_offsets=split.rest_offsets[seq], trans2joint=trans2joint, object_index=obj, object_scale=scale,
+        object_points=dataset.library.object_points(obj, scale))
+    return inputs, truth
+
+
+class SeamSpeed(NamedTuple):
+    """Per sequence ``[B]``: ``ratio = seam_max / within``; joint speeds in m/s."""
+
+    ratio: Tensor
+    seam_max: Tensor
+    within: Tensor
+
+
+def seam_speed_ratio(joints: Tensor, seams: Sequence[int], *, fps: float = 30.0,
+                     quantile: float = 0.99) -> SeamSpeed:
+    """Largest joint speed across the seams over the ``quantile`` of joint speeds elsewhere.
+
+    Speed of joint j between frames t and t + 1: ``|x_{t+1} - x_t| * fps``. Seam pairs: ``(f, f + 1)`` for f in
+    ``seams`` (:attr:`LongSequence.seams`); every other pair, all joints pooled, gives the quantile.
+
+    Args:
+        joints: ``[B, N, J, 3]`` metres. seams: frame numbers in ``[0, N - 1)``. fps: frames per second.
+    """
+    if joints.dim() != 4 or joints.shape[-1] != 3:
+        raise ValueError(f"joints: expected [B, N, J, 3], got {list(joints.shape)}")
+    pairs = joints.shape[1] - 1
+    if not seams or any(not 0 <= f < pairs for f in seams):
+        raise ValueError(f"seams: expected frame numbers in [0, {pairs}) (at least one), got {list(seams)}")
+    if not 0.0 < quantile <= 1.0:
+        raise ValueError(f"quantile must be in (0, 1], got {quantile}")
+    speed = torch.linalg.vector_norm(joints[:, 1:] - joints[:, :-1], dim=-1) * fps  # [B, N-1, J]
+    at_seam = torch.zeros(pairs, dtype=torch.bool, device=joints.device)
+    at_seam[list(seams)] = True
+    if bool(at_seam.all()):
+        raise ValueError("seams: every frame pair is a seam, nothing is left to compare with")
+    seam_max = speed[:, at_seam].flatten(1).amax(dim=1)
+    within = torch.quantile(speed[:, ~at_seam].flatten(1).double(), quantile, dim=1).to(speed.dtype)
+    return SeamSpeed(seam_max / within, seam_max, within)
