@@ -111,6 +111,25 @@ def test_window_plan_counts_and_covers(N, W, overlap, count):
     assert starts[:-1] == list(range(0, (count - 1) * (W - overlap), W - overlap))
 
 
+@pytest.mark.parametrize("N", [120, 230, 340, 560, 600])
+def test_window_plan_is_the_release_loop_where_it_covers_every_frame(N):
+    """lijiaman/chois_release manip/model/transformer_object_motion_cond_diffusion.py,
+    p_sample_loop_sliding_window_w_canonical: windows at ``range(0, N, W - overlap)``, stopping at the first that
+    would run past the end (its frames are dropped). Where that loop covers every frame, the plans agree; elsewhere
+    ours moves the last window back to end at N - 1 (560: the release would stop at frame 549)."""
+    W, overlap = 120, 10
+    release = []
+    for t in range(0, N, W - overlap):
+        if t + W > N:
+            break
+        release.append(t)
+    starts, _ = plan_windows(N, W, overlap)
+    if release[-1] + W == N:
+        assert starts == release
+    else:
+        assert starts[:-1] == release and starts[-1] == N - W > release[-1]
+
+
 @pytest.mark.parametrize("args,needle", [((100, 32, 32), "overlap"), ((100, 32, 40), "overlap"),
                                          ((100, 32, 0), "overlap"), ((0, 32, 5), "num_frames"),
                                          ((-3, 32, 5), "num_frames"), ((100, 1, 0), "window")])
@@ -281,7 +300,7 @@ def trained(tmp_path_factory):
               enable_checkpointing=False, limit_val_batches=0, default_root_dir=str(tmp_path_factory.mktemp("ls"))
               ).fit(module, dm)
     dm.setup("test")
-    return module.eval(), dm.datasets["test"], dm._geometry
+    return module.eval(), dm.datasets["test"], dm.datasets["test"].geometry
 
 
 def test_one_window_equals_the_module_sampling_the_dataset_window(trained):

@@ -1,6 +1,6 @@
 """Diffusion: cosine schedule (x0 prediction) on diffusers schedulers, the training objective with its
 auxiliary losses and condition dropout, samplers (DDPM / DDIM / DPM-Solver++) with classifier-free guidance
-and inpainting, and reconstruction guidance (ours, and the release's).
+and inpainting, reconstruction guidance (ours, and the release's), and long sequences from overlapping windows.
 """
 
 from mamihoi.diffusion.conditions import (
@@ -15,6 +15,12 @@ from mamihoi.diffusion.guidance import (
     HandObjectContactGuidance,
     ObjectAboveFloorGuidance,
     ReconstructionGuidance,
+)
+from mamihoi.diffusion.long_sequence import (
+    LongSequence,
+    LongSequenceInputs,
+    module_window_sampler,
+    sample_long_sequence,
 )
 from mamihoi.diffusion.objective import DiffusionLoss, DiffusionObjective
 from mamihoi.diffusion.release_guidance import ReleaseReconstructionGuidance
@@ -35,6 +41,8 @@ __all__ = [
     "DiffusionLoss",
     "DiffusionObjective",
     "DiffusionSampler",
+    "LongSequence",
+    "LongSequenceInputs",
     "FeetOnFloorGuidance",
     "HandObjectContactGuidance",
     "ObjectAboveFloorGuidance",
@@ -45,6 +53,8 @@ __all__ = [
     "guided_x0",
     "make_sampling_scheduler",
     "make_train_scheduler",
+    "module_window_sampler",
     "null_conditions",
     "sample",
+    "sample_long_sequence",
 ]
