@@ -10,7 +10,9 @@ path (the training waypoint pattern on the window grid, ``default_waypoint_mask`
 sampler and seeds. Quality, world frame, against the captured sequence: Te (object COM at the last frame, cm), Txy
 (COM x, y at the path's waypoints, cm), C% and FS (``HOIMetrics`` with the module's protocol). Seams: for every
 sequence of two windows or more, the largest joint speed across a seam over the 99th percentile of the other joint
-speeds (``seam_speed_ratio``; goal below 1.5), and the same statistic of the captured motion at the same frames.
+speeds (``seam_speed_ratio``; goal below 1.5), the same statistic of the captured motion at the same frames, and
+at the first window's frame pair (0, 1), where a single window passes from its given frame 0 to generated frames
+(what the model does at a given -> generated boundary without any stitching).
 Cost: a ``--cost_frames`` path (the longest test sequence's path stretched in time) timed against the sum of
 sampling its windows one by one with exactly the batches the long run built, interleaved (long, windows, long,
 ...), medians of ``--repeats``; goal: ratio below 1.1. ``main(argv)`` returns the measurements as a dict.
@@ -80,7 +82,7 @@ def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
     window = dataset.config.window
     sampler = module_window_sampler(module, module.test_sampler, stage="test")
     metrics = module.make_metrics()
-    txy, seams, seams_truth, frames, windows = [], [], [], [], []
+    txy, seams, seams_truth, starts, frames, windows = [], [], [], [], [], []
     for row in range(min(len(dataset), max_sequences)):
         inputs, truth = inputs_from_dataset(dataset, [row], overlap=overlap)
         with torch.no_grad():
@@ -91,6 +93,7 @@ def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
         error = (out.motion.object_com[0, 1:-1, :2] - truth.object_com[0, 1:-1, :2]).norm(dim=-1)
         txy.append(100 * float(error[given].mean()))
         frames.append(truth.num_frames), windows.append(len(out.starts))
+        starts.append(float(seam_speed_ratio(out.motion.joints, [0]).ratio[0]))  # a window's own start, no seam
         if out.seams:
             seams.append(float(seam_speed_ratio(out.motion.joints, out.seams).ratio[0]))
             seams_truth.append(float(seam_speed_ratio(truth.joints, out.seams).ratio[0]))
@@ -101,6 +104,7 @@ def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
         "Ts_cm": values["Ts_cm"], "seam_ratio_max": max(seams, default=float("nan")),
         "seam_ratio_median": statistics.median(seams) if seams else float("nan"),
         "seam_ratio_truth_max": max(seams_truth, default=float("nan")), "seam_ratios": seams,
+        "start_ratio_max": max(starts), "start_ratio_median": statistics.median(starts),
         "metric_protocol": str(module.hparams.metric_protocol),
     }
 
@@ -174,6 +178,8 @@ def main(argv: list[str] | None = None) -> dict:
           f"FS {q['FS_cm']:.3f} cm")
     print(f"  seam speed / within-window p99: max {q['seam_ratio_max']:.3f}, median {q['seam_ratio_median']:.3f} "
           f"(captured motion at the same frames: max {q['seam_ratio_truth_max']:.3f}; goal < 1.5)")
+    print(f"  the same statistic at frame pair (0, 1) of the first window (given frame 0 -> generated, no seam): "
+          f"max {q['start_ratio_max']:.3f}, median {q['start_ratio_median']:.3f}")
     print(f"cost: {c['frames']} frames = {c['windows']} windows, {c['long_s']:.2f} s vs {c['windows_s']:.2f} s for "
           f"the windows alone: ratio {c['ratio']:.3f} (goal < 1.1; {c['sampler']}, median of {c['repeats']})")
     return result
