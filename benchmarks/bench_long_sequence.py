@@ -107,6 +107,7 @@ def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
         "start_ratio_max": max(starts), "start_ratio_median": statistics.median(starts),
         "metric_protocol": str(module.hparams.metric_protocol),
     }
+    print(f"[bench_long_sequence] quality: {len(frames)} sequences done", flush=True)
 
 
 def cost(module, data, *, overlap: int, frames: int, repeats: int) -> dict:
