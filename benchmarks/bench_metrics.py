@@ -1,6 +1,6 @@
 """Benchmark: the full HOIMetrics suite vs a per-frame reference loop, in the same run.
 
-Data: synthetic but plausible sequences (``tests/metrics/_metrics_testing.py``): a subdivided box object with a
+Data: synthetic but plausible sequences (``mamihoi.metrics._testing``): a subdivided box object with a
 64^3 SDF grid, walking feet, hands hovering near the object (SMPL-X-sized point sets are not needed for the
 comparison; ``--points-per-hand`` sets them), padded batches. The vectorised suite runs on every sequence in
 batches; the per-frame loop (numpy, one frame at a time, posed object vertices, scipy grid interpolation) runs
@@ -22,12 +22,11 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "metrics"))
 
 from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
-from _metrics_testing import box_library, random_motion_pair, reference_metrics, select  # noqa: E402
 
 from mamihoi.metrics import COLUMNS, HOIMetrics  # noqa: E402
+from mamihoi.metrics._testing import box_library, random_motion_pair, reference_metrics, select  # noqa: E402
 
 
 def main() -> None:

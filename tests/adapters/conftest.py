@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from torch import nn
 
-from _adapter_dits import trained_dit
+from tests.adapters._adapter_dits import trained_dit
 
 
 @pytest.fixture(params=["mdm", "adaln"])

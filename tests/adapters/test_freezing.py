@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from _adapter_dits import trained_dit
+from tests.adapters._adapter_dits import trained_dit
 from mamihoi.adapters import GAPA, KHA, freeze_base
 
 HINT_DIM, GEO_DIM = 6, 9

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch import nn
 
-from _adapter_dits import perturb_
+from tests.adapters._adapter_dits import perturb_
 from mamihoi.adapters import GAPA, debug_checks
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-from _adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, sinusoid, trained_dit
+from tests.adapters._adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, sinusoid, trained_dit
 from mamihoi.adapters import GAPA, KHA, adapter_state_dict, debug_checks, freeze_base
 from mamihoi.adapters._surgery import base_class
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch import nn
 
-from _adapter_dits import AdaLNBlock, perturb_, trained_dit
+from tests.adapters._adapter_dits import AdaLNBlock, perturb_, trained_dit
 from mamihoi.adapters import KHA
 
 

@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from _adapter_dits import perturb_, sinusoid, trained_dit
+from tests.adapters._adapter_dits import perturb_, sinusoid, trained_dit
 from mamihoi.adapters import KHA
 from mamihoi.adapters._surgery import base_class
 

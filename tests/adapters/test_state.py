@@ -13,7 +13,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from _adapter_dits import attach_options, dit_blocks, perturb_, trained_dit
+from tests.adapters._adapter_dits import attach_options, dit_blocks, perturb_, trained_dit
 from mamihoi.adapters import GAPA, KHA, adapter_state_dict, freeze_base, load_adapter_state_dict
 
 HINT_DIM, GEO_DIM = 6, 9

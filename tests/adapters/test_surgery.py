@@ -11,7 +11,7 @@ import pytest
 import torch
 from torch import nn
 
-from _adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, trained_dit
+from tests.adapters._adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, trained_dit
 from mamihoi.adapters import GAPA, KHA
 from mamihoi.adapters._surgery import HOOK_DICTS, base_class
 

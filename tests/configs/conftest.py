@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "lightning"))
-
-from _lt_fixtures import shared_dataset  # noqa: E402
+from tests.lightning._lt_fixtures import shared_dataset
 
 
 @pytest.fixture(scope="session")

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from _lt_fixtures import LT_DATA
+from tests.lightning._lt_fixtures import LT_DATA
 from mamihoi.lightning.cli import cli_main
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from _fullbody_fake import write_fake_dataset
+from tests.data._fullbody_fake import write_fake_dataset
 
 
 @pytest.fixture

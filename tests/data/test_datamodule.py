@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from _fullbody_fake import write_fake_dataset
+from tests.data._fullbody_fake import write_fake_dataset
 from mamihoi.data import datamodule as dm_module
 from mamihoi.data.batch import validate_batch
 from mamihoi.data.bps import basis_points, bps_offsets

@@ -8,7 +8,7 @@ import logging
 import numpy as np
 import pytest
 
-from _fullbody_fake import TEST_FILE, TRAIN_FILE, fake_record, rewrite_pickle
+from tests.data._fullbody_fake import TEST_FILE, TRAIN_FILE, fake_record, rewrite_pickle
 from mamihoi.data.fullbody import (
     DatasetFormatError,
     ReaderConfig,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from _diffusion_toys import condition_keys, make_batch
+from tests.diffusion._diffusion_toys import condition_keys, make_batch
 from mamihoi.diffusion.conditions import (
     CONDITION_GROUPS,
     conditions_from_batch,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from _diffusion_toys import condition_keys, make_batch
+from tests.diffusion._diffusion_toys import condition_keys, make_batch
 from mamihoi.data.representation import CONTACTS, JOINT_POS
 from mamihoi.diffusion.guidance import FeetOnFloorGuidance, HandObjectContactGuidance, ObjectAboveFloorGuidance
 from mamihoi.diffusion.objective import object_points_world

@@ -12,7 +12,7 @@ import time
 import pytest
 import torch
 
-from _diffusion_toys import TinyDenoiser, condition_keys, make_batch
+from tests.diffusion._diffusion_toys import TinyDenoiser, condition_keys, make_batch
 from mamihoi.diffusion import DiffusionObjective, sample
 
 STEPS = 300

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from _diffusion_toys import RecordingModel, TinyDenoiser, make_batch
+from tests.diffusion._diffusion_toys import RecordingModel, TinyDenoiser, make_batch
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.data.representation import CONTACTS, JOINT_POS, JOINT_ROT6D, OBJ_COM, OBJ_ROT
 from mamihoi.diffusion.objective import DiffusionObjective

@@ -12,7 +12,7 @@ import math
 
 import torch
 
-from _diffusion_toys import condition_keys, make_batch
+from tests.diffusion._diffusion_toys import condition_keys, make_batch
 from mamihoi.data.representation import CONTACTS
 from mamihoi.diffusion import ReleaseReconstructionGuidance, make_sampling_scheduler, sample
 from mamihoi.diffusion.objective import fk_joints

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from _diffusion_toys import RecordingModel, TinyDenoiser, condition_keys, make_batch
+from tests.diffusion._diffusion_toys import RecordingModel, TinyDenoiser, condition_keys, make_batch
 from mamihoi.data.representation import NORMALISED_CHANNELS
 from mamihoi.diffusion.conditions import null_conditions
 from mamihoi.diffusion.samplers import DiffusionSampler, guided_x0, sample

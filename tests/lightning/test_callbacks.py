@@ -8,7 +8,7 @@ import lightning as L
 import numpy as np
 import pytest
 
-from _lt_fixtures import datamodule, tiny_denoiser
+from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
 from mamihoi.diffusion import DiffusionSampler
 from mamihoi.lightning import HOIDiffusionModule, HOIPredictionWriter, MetricsWriter, metrics_markdown
 from mamihoi.viz.export import NPZ_KEYS

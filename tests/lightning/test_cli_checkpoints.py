@@ -10,7 +10,7 @@ import pytest
 import torch
 import yaml
 
-from _lt_fixtures import tiny_config
+from tests.lightning._lt_fixtures import tiny_config
 from mamihoi.cli import main
 
 CSV = {"class_path": "lightning.pytorch.loggers.CSVLogger", "init_args": {"save_dir": "RUN", "name": "logs"}}

@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 
-from _lt_fixtures import tiny_config
+from tests.lightning._lt_fixtures import tiny_config
 from mamihoi.metrics import COLUMNS
 
 

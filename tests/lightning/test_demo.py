@@ -9,7 +9,7 @@ import pytest
 import torch
 import yaml
 
-from _lt_fixtures import FAST_SAMPLER, LT_DATA, LT_DENOISER
+from tests.lightning._lt_fixtures import FAST_SAMPLER, LT_DATA, LT_DENOISER
 from mamihoi.lightning.demo import find_demo_config, run_demo
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import yaml
 
-from _lt_fixtures import tiny_config
+from tests.lightning._lt_fixtures import tiny_config
 from mamihoi.cli import main
 from mamihoi.viz.export import NPZ_KEYS
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 
-from _lt_fixtures import datamodule, tiny_denoiser
+from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
 from mamihoi.diffusion import DiffusionSampler
 from mamihoi.lightning import HOIDiffusionModule
 from mamihoi.lightning._support import check_batch

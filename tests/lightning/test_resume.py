@@ -6,7 +6,7 @@ import lightning as L
 import torch
 from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 
-from _lt_fixtures import datamodule, tiny_denoiser
+from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
 from mamihoi.lightning import HOIDiffusionModule
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from _metrics_testing import box_library
+from mamihoi.metrics._testing import box_library
 
 from mamihoi.data.objects import ObjectLibrary
 

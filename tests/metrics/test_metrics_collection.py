@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 import torch
-from _metrics_testing import pad, random_motion_pair, reference_metrics, select, transform_scene
+from mamihoi.metrics._testing import pad, random_motion_pair, reference_metrics, select, transform_scene
 
 from mamihoi.body.proxies import hand_proxy_points
 from mamihoi.metrics import COLUMNS, HOIMetrics

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 import torch.distributed as dist
-from _metrics_testing import box_library, random_motion_pair, select
+from mamihoi.metrics._testing import box_library, random_motion_pair, select
 
 from mamihoi.metrics import HOIMetrics
 

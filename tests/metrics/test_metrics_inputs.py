@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 import torch
-from _metrics_testing import random_motion_pair
+from mamihoi.metrics._testing import random_motion_pair
 
 from mamihoi.metrics import FootQuality, HandObjectInteraction, HandPenetration, HOIMetrics
 

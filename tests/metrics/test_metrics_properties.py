@@ -6,7 +6,7 @@ import dataclasses
 import math
 
 import pytest
-from _metrics_testing import random_motion_pair
+from mamihoi.metrics._testing import random_motion_pair
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

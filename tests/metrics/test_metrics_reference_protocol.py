@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from _metrics_testing import random_motion_pair, slow_floor
+from mamihoi.metrics._testing import random_motion_pair, slow_floor
 
 from mamihoi.metrics import HOIMetrics
 

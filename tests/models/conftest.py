@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from _model_fixtures import TINY, make_inputs
+from tests.models._model_fixtures import TINY, make_inputs
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from _release_sizes import decoder, decoder_layer, linear
+from tests.models._release_sizes import decoder, decoder_layer, linear
 
 from mamihoi.adapters import KHA
 from mamihoi.models.denoiser import SelfAttention, TransformerBackbone, TransformerBlock

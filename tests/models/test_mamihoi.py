@@ -6,8 +6,8 @@ import copy
 
 import pytest
 import torch
-from _model_fixtures import TINY, make_inputs, tiny_basis
-from _release_sizes import decoder, linear, release_components
+from tests.models._model_fixtures import TINY, make_inputs, tiny_basis
+from tests.models._release_sizes import decoder, linear, release_components
 
 from mamihoi.adapters import GAPA, KHA
 from mamihoi.models import PAPER_VARIANTS, MaMiHOI

@@ -12,7 +12,7 @@ import warnings
 import pytest
 import torch
 import torch.nn.functional as F
-from _model_fixtures import TINY, make_inputs, tiny_basis
+from tests.models._model_fixtures import TINY, make_inputs, tiny_basis
 
 from mamihoi.adapters import KHA, adapter_state_dict
 from mamihoi.models import MaMiHOI

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from _metrics_testing import slow_floor, slow_lowest_median
+from mamihoi.metrics._testing import slow_floor, slow_lowest_median
 
 from mamihoi.metrics.functional import dbscan_lowest_cluster_median, estimate_floor_height, foot_height, foot_sliding
 

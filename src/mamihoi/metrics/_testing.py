@@ -1,6 +1,7 @@
-"""Test helpers for the metrics: an offset box object with an analytic SDF grid, random plausible motions,
-and a slow per-frame reference implementation (numpy loops, posed object vertices, scipy interpolation)
-that shares no code with ``mamihoi.metrics``. The benchmark imports this module too.
+"""Test data and slow references for the metrics, used by tests/metrics and benchmarks/bench_metrics.py (not
+public API): an offset box object with an analytic SDF grid, random plausible motions, and a slow per-frame
+reference implementation (numpy loops, posed object vertices, scipy interpolation) that shares no code with
+the rest of ``mamihoi.metrics``.
 """
 
 from __future__ import annotations
