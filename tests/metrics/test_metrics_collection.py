@@ -1,4 +1,5 @@
-"""HOIMetrics against the slow per-frame reference, and its invariances (batching, padding, rigid motions)."""
+"""HOIMetrics beyond the shared harness (test_metric_classes.py): the reference protocol's options, rigid-motion
+invariance, proxy hand points, objects given to ``update``, nearest-vertex backends, the ground plane of Hfeet."""
 
 from __future__ import annotations
 
@@ -6,11 +7,12 @@ import dataclasses
 
 import pytest
 import torch
-from mamihoi.metrics._testing import pad, random_motion_pair, reference_metrics, select, transform_scene
 
 from mamihoi.body.proxies import hand_proxy_points
 from mamihoi.metrics import COLUMNS, HOIMetrics
-from mamihoi.metrics.functional import estimate_floor_height
+from mamihoi.metrics._testing import random_motion_pair, transform_scene
+from tests.metrics.harness import assert_same
+from tests.metrics.harness import values as _values
 
 LENGTHS = [100, 61, 25, 90]
 
@@ -20,45 +22,8 @@ def pair(boxes):
     return random_motion_pair(boxes, LENGTHS, 100, seed=3)
 
 
-def _values(metric: HOIMetrics) -> dict[str, float]:
-    return {k: float(v) for k, v in metric.compute().items()}
-
-
 def _assert_same(a: dict[str, float], b: dict[str, float], *, rel: float = 1e-6, abs_: float = 1e-7) -> None:
-    assert list(a) == list(b)
-    for key in a:
-        assert a[key] == pytest.approx(b[key], rel=rel, abs=abs_), key
-
-
-@pytest.mark.parametrize(
-    "options",
-    [
-        {},
-        {"contact_definition": "reference", "penetration_reduction": "reference", "released_rotation_bug": True},
-        {"floor_height": 0.01},
-        {"foot_height_definition": "reference"},
-        {"floor_quantile": 0.1},
-    ],
-    ids=["paper", "released", "given-floor", "released-foot-height", "quantile-floor"],
-)
-def test_matches_the_slow_per_frame_reference(boxes, pair, options) -> None:
-    """Every column against per-frame loops on posed vertices. The "released" options re-derive the released
-    P_hand (DON738110198/MaMi-HOI ``train/trainer_control_GAPA_chois.py``, ``compute_hand_penetration_metric``:
-    world points mapped with ``R (p - c)``, mean of ``|min(sdf, 0)|`` over all hand points and frames) and the
-    released contact (joints 22 / 23 within 5 cm, ``t2m_eval/evaluation_metrics.py``, ``compute_metrics``)."""
-    prediction, target = pair
-    metric = HOIMetrics(boxes, **options)
-    metric.update(prediction, target)
-    got = _values(metric)
-    assert list(got) == list(COLUMNS)
-    expected = reference_metrics(prediction, target, boxes, **options)
-    _assert_same(got, {k: expected[k] for k in COLUMNS})
-    for key in ("Cprec", "Crec", "TSR"):  # the data is not trivial
-        assert 0.0 < got[key] < 1.0, key
-    assert got["Phand_cm"] > 0.0 and got["FS_cm"] > 0.0 and got["Dhand_cm"] > 0.0
-    # the predictions have static toe phases: every estimated floor is a real DBSCAN estimate, not the 0 fallback
-    floors = estimate_floor_height(prediction.joints, prediction.mask)
-    assert bool((floors != 0).all()) and len(set(floors.tolist())) == len(LENGTHS)
+    assert_same(a, b, rel=rel, abs_=abs_, what="HOIMetrics")
 
 
 def test_reference_protocol_sets_the_released_options(boxes, pair) -> None:
@@ -71,44 +36,7 @@ def test_reference_protocol_sets_the_released_options(boxes, pair) -> None:
     assert a.hand_points_source == "contact: joints 22/23 (middle fingers); penetration: smplx"
 
 
-def test_frame_pooled_contact(boxes, pair) -> None:
-    prediction, target = pair
-    pooled = HOIMetrics(boxes, contact_averaging="frame")
-    pooled.update(prediction, target)
-    got = _values(pooled)
-    # pooling frames = weighting the per-sequence counts; recompute from one-sequence metrics
-    tp = fp = fn = pred = frames = 0
-    for b in range(len(LENGTHS)):
-        single = HOIMetrics(boxes)["interaction"]
-        single.update(select(prediction, [b]), select(target, [b]))
-        p, r = float(single.compute()["Cprec"]), float(single.compute()["Crec"])
-        s_tp, s_fp, s_fn, s_pred, s_frames = single.pooled.tolist()
-        assert p == pytest.approx(s_tp / (s_tp + s_fp) if s_tp + s_fp else 0.0)
-        assert r == pytest.approx(s_tp / (s_tp + s_fn) if s_tp + s_fn else 0.0)
-        tp, fp, fn, pred, frames = tp + s_tp, fp + s_fp, fn + s_fn, pred + s_pred, frames + s_frames
-    precision, recall = tp / (tp + fp), tp / (tp + fn)
-    assert got["Cprec"] == pytest.approx(precision) and got["Crec"] == pytest.approx(recall)
-    assert got["CF1"] == pytest.approx(2 * precision * recall / (precision + recall))
-    assert got["Cpct"] == pytest.approx(pred / frames) and frames == sum(LENGTHS)
 
-
-def test_batch_splits_and_update_order_do_not_change_values(boxes, pair) -> None:
-    prediction, target = pair
-    whole = HOIMetrics(boxes)
-    whole.update(prediction, target)
-    split = HOIMetrics(boxes)
-    for rows in ([3], [0, 2], [1]):
-        split.update(select(prediction, rows), select(target, rows))
-    _assert_same(_values(whole), _values(split), rel=1e-9, abs_=1e-12)
-
-
-def test_extra_padding_changes_nothing(boxes, pair) -> None:
-    prediction, target = pair
-    plain = HOIMetrics(boxes)
-    plain.update(prediction, target)
-    padded = HOIMetrics(boxes)
-    padded.update(pad(prediction, 17, 1e3), pad(target, 17, -7.0))
-    _assert_same(_values(plain), _values(padded), rel=1e-9, abs_=1e-12)
 
 
 @pytest.mark.parametrize("floor_height", [None, 0.0])
@@ -172,18 +100,3 @@ def test_a_body_lifted_by_10_cm_scores_10_cm_higher_feet(boxes, pair, definition
         values.append({k: float(v) for k, v in metric.compute().items()})
     assert values[1]["Hfeet_cm"] - values[0]["Hfeet_cm"] == pytest.approx(10.0, rel=1e-9)
     assert values[1]["FS_cm"] == pytest.approx(values[0]["FS_cm"], rel=1e-9)
-
-
-@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_values_keep_the_input_dtype(boxes, pair, dtype) -> None:
-    prediction, target = (
-        dataclasses.replace(m, **{f: getattr(m, f).to(dtype) for f in ("joints", "joint_rot", "object_com",
-                                                                        "object_rot", "object_scale", "hand_points")})
-        for m in pair
-    )
-    metric = HOIMetrics(boxes)
-    with pytest.warns(UserWarning, match="before the ``update``"):
-        assert all(v.dtype == torch.get_default_dtype() for v in metric.compute().values())  # before any update
-    metric.update(prediction, target)
-    assert {v.dtype for v in metric.compute().values()} == {dtype}
-    assert {v.dtype for v in HOIMetrics(boxes, contact_averaging="frame")(prediction, target).values()} == {dtype}

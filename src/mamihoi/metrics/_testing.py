@@ -211,12 +211,15 @@ def reference_metrics(
     floor_height: float | None = None,
     foot_height_definition: str = "paper",
     floor_quantile: float | None = None,
+    contact_averaging: str = "sequence",
 ) -> dict[str, float]:
-    """Every ``HOIMetrics`` column by per-frame loops over posed object vertices (per-sequence averaging).
+    """Every ``HOIMetrics`` column by per-frame loops over posed object vertices (per-sequence averaging, or
+    for ``contact_averaging="frame"`` contact counts pooled over the frames of all sequences).
 
     D_hand is the hand definition (closest hand point on ground-truth contact frames)."""
     thr = 0.004 if contact_definition == "paper" else 0.05
     rows: dict[str, list[float]] = {}
+    pooled = {"tp": 0, "fp": 0, "fn": 0, "pred": 0, "frames": 0}
 
     def add(key: str, value: float | None) -> None:
         rows.setdefault(key, [])
@@ -279,6 +282,8 @@ def reference_metrics(
             fp += pc and not gc
             fn += gc and not pc
             pred_frames += pc
+        for key, value in (("tp", tp), ("fp", fp), ("fn", fn), ("pred", pred_frames), ("frames", length)):
+            pooled[key] += value
         prec = tp / (tp + fp) if tp + fp else 0.0
         rec = tp / (tp + fn) if tp + fn else 0.0
         add("Cprec", prec)
@@ -314,7 +319,14 @@ def reference_metrics(
         errs = [np.linalg.norm(p["object_rot"][t] @ np.linalg.inv(g["object_rot"][t]) - np.eye(3), "fro")
                 for t in range(length)]
         add("Oobj", float(np.mean(errs)))
-    return {k: float(np.mean(v)) if v else 0.0 for k, v in rows.items()}
+    out = {k: float(np.mean(v)) if v else 0.0 for k, v in rows.items()}
+    if contact_averaging == "frame":
+        tp, fp, fn = pooled["tp"], pooled["fp"], pooled["fn"]
+        prec = tp / (tp + fp) if tp + fp else 0.0
+        rec = tp / (tp + fn) if tp + fn else 0.0
+        out.update(Cprec=prec, Crec=rec, CF1=2 * prec * rec / (prec + rec) if prec + rec else 0.0,
+                   Cpct=pooled["pred"] / pooled["frames"])
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------------------
