@@ -266,6 +266,23 @@ def test_bad_options_are_named(option) -> None:
 
 
 def test_is_plain_module_inside_other_models() -> None:
-    model = nn.Sequential()
-    model.gapa = random_gapa()
-    assert any(name.startswith("gapa.") for name, _ in model.named_parameters())
+    """Held by another model, GAPA is part of it: every parameter and buffer is the model's (under "gapa."),
+    the model's eval() reaches it (dropout off: repeatable outputs), the model's state dict restores the exact
+    outputs in a fresh model, and the model's .double() converts it."""
+    model = nn.Module()
+    model.gapa = random_gapa(dropout=0.5)
+    own = {**dict(model.gapa.named_parameters()), **dict(model.gapa.named_buffers())}
+    assert set(model.state_dict()) == {f"gapa.{name}" for name in own} and own
+    motion, geometry = torch.randn(2, 5, 16), torch.randn(2, 3, 12)
+    model.train()
+    assert not torch.equal(model.gapa(motion, geometry), model.gapa(motion, geometry))  # dropout is on
+    model.eval()
+    out = model.gapa(motion, geometry)
+    assert torch.equal(model.gapa(motion, geometry), out) and not torch.allclose(out, motion)
+    fresh = nn.Module()
+    fresh.gapa = GAPA(16, 12, heads=2, dim_head=8, psi_hidden=10, dropout=0.5)
+    fresh.load_state_dict(model.state_dict())
+    fresh.eval()
+    assert torch.equal(fresh.gapa(motion, geometry), out)
+    model.double()
+    torch.testing.assert_close(model.gapa(motion.double(), geometry.double()), out.double(), atol=1e-5, rtol=1e-5)

@@ -56,12 +56,22 @@ def test_add_noise_is_the_closed_form_forward_process() -> None:
 
 @pytest.mark.parametrize("sampler", ["ddpm", "ddim", "dpmpp"])
 def test_sampling_schedules_start_at_pure_noise_and_end_at_zero(sampler: str) -> None:
+    """Start: the first step is t = 999, where the signal left is sqrt(alpha_bar) < 1e-2 (pure noise, unit
+    sigma). End: the last step lands on noise level zero, so a model that always predicts x0 turns pure noise
+    into exactly x0 (a chain stopping at t > 0 would keep sqrt(1 - alpha_bar) of the noise, or add fresh noise)."""
     scheduler = make_sampling_scheduler(sampler, 10)
     timesteps = scheduler.timesteps.tolist()
     assert len(timesteps) == 10 and timesteps[0] == 999
     assert timesteps == sorted(timesteps, reverse=True)
     assert scheduler.config.prediction_type == "sample"
     assert scheduler.init_noise_sigma == 1.0
+    assert scheduler.alphas_cumprod[999].sqrt().item() < 1e-2
+    gen = torch.Generator().manual_seed(0)
+    x0 = torch.randn(2, 5, 7, generator=gen)
+    x = torch.randn(2, 5, 7, generator=gen)
+    for t in scheduler.timesteps:
+        x = scheduler.step(x0, t, x, generator=gen).prev_sample
+    torch.testing.assert_close(x, x0, atol=1e-5, rtol=1e-5)
 
 
 def test_full_ddpm_is_every_training_step() -> None:

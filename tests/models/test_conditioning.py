@@ -64,10 +64,18 @@ def test_timestep_encoder_shape_and_determinism() -> None:
 
 
 def test_bps_encoder_flattens_point_major() -> None:
-    encoder = BPSEncoder(4, hidden_dim=5, out_dim=3)
-    bps = torch.randn(2, 4, 3)
-    expected = encoder.mlp(bps.reshape(2, 12))
-    assert torch.equal(encoder(bps), expected)
+    """Input feature ``3 i + c`` of the first layer is coordinate c of basis point i, as in lijiaman/chois_release
+    ``trainer_chois.py`` (``input_obj_bps`` [B, 1024, 3] reshaped to [B, 1024*3] for the encoder's first
+    ``nn.Linear``), so released weights read the right inputs. Pinned by values: one nonzero weight per hidden
+    unit, read back from a hand-built BPS whose entries are all distinct."""
+    encoder = BPSEncoder(4, hidden_dim=12, out_dim=3)
+    with torch.no_grad():
+        first = encoder.mlp[0]
+        first.weight.copy_(torch.eye(12))  # hidden unit k passes input feature k through
+        first.bias.zero_()
+    bps = torch.arange(1.0, 13.0).reshape(1, 4, 3)  # point i, coordinate c holds 3 i + c + 1 (> 0: ReLU keeps it)
+    point_major = torch.tensor([[bps[0, i, c] for i in range(4) for c in range(3)]])  # written out, no reshape
+    torch.testing.assert_close(encoder(bps), encoder.mlp[2](point_major))
     with pytest.raises(ValueError, match=r"\[B, 4, 3\]"):
         encoder(torch.randn(2, 5, 3))
 

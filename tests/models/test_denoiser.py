@@ -42,16 +42,38 @@ def test_attention_matches_reference(masked: bool) -> None:
     assert torch.allclose(attn(x, mask), reference_attention(attn, x, mask), atol=1e-5)
 
 
+def _layer_norm(x: torch.Tensor, norm: torch.nn.LayerNorm) -> torch.Tensor:
+    """LayerNorm written out: biased variance over the last axis, then the affine."""
+    mean = x.mean(-1, keepdim=True)
+    var = ((x - mean) ** 2).mean(-1, keepdim=True)
+    return (x - mean) / torch.sqrt(var + norm.eps) * norm.weight + norm.bias
+
+
 def test_block_is_post_layernorm() -> None:
+    """The block equals lijiaman/chois_release ``manip/model/transformer_module.py`` ``DecoderLayer`` written out
+    with raw tensor ops: ``MultiHeadAttention`` returns ``layer_norm(fc(attn) + x)``, then
+    ``PositionwiseFeedForward`` returns ``layer_norm(w_2(relu(w_1(h))) + h)`` (post-LN: the norm after each
+    residual sum). Norm affines are perturbed so that a swapped or missing norm shows; a pre-LN block
+    (``x + attn(norm(x))``) gives different values (checked)."""
     torch.manual_seed(0)
     block = TransformerBlock(12, heads=2, dim_head=4, ff_dim=9, dropout=0.3).eval()
+    with torch.no_grad():
+        for norm in (block.attn_norm, block.ff_norm):
+            norm.weight.uniform_(0.5, 1.5)
+            norm.bias.normal_()
     x = torch.randn(2, 5, 12)
-    h = block.attn_norm(x + block.attn(x))
-    expected = block.ff_norm(h + block.ff(h))
-    assert torch.allclose(block(x), expected, atol=1e-6)
-    # post-LN: every output token is normalised (zero mean, unit variance before the affine, which is 1/0 at init)
-    out = block(x)
-    assert torch.allclose(out.mean(-1), torch.zeros(2, 5), atol=1e-5)
+    w1, w2 = block.ff[0], block.ff[2]
+
+    def ff(h: torch.Tensor) -> torch.Tensor:
+        return torch.relu(h @ w1.weight.T + w1.bias) @ w2.weight.T + w2.bias
+
+    with torch.no_grad():
+        h = _layer_norm(reference_attention(block.attn, x, None) + x, block.attn_norm)
+        expected = _layer_norm(ff(h) + h, block.ff_norm)
+        torch.testing.assert_close(block(x), expected, atol=1e-5, rtol=1e-5)
+        pre = x + reference_attention(block.attn, _layer_norm(x, block.attn_norm), None)
+        pre = pre + ff(_layer_norm(pre, block.ff_norm))
+        assert (block(x) - pre).abs().max() > 0.1
 
 
 def test_released_backbone_sizes() -> None:
