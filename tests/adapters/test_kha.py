@@ -139,11 +139,25 @@ def test_state_dict_round_trip() -> None:
 
 
 def test_works_on_transformer_encoder_layers_sequence_first() -> None:
+    """Sequence-first ("tbd") residuals equal, transposed, those of the same KHA on batch-first copies of the
+    same layers fed the same tokens batch-first: the layout moves axes and nothing else (a hint read along the
+    wrong axis, or the prefix token taken from the batch axis, changes the values)."""
     model = trained_dit("mdm")
     kha = perturb_(KHA.from_blocks(model.encoder.layers, hint_dim=4), seed=1)
     tokens, hint = torch.randn(1 + 5, 2, 32), torch.randn(2, 5, 4)
     residuals = kha(tokens, hint, prefix_tokens=1, layout="tbd")
     assert [tuple(r.shape) for r in residuals] == [(6, 2, 32)] * 3
+    batch_first = []
+    for layer in model.encoder.layers:
+        twin = nn.TransformerEncoderLayer(32, 4, dim_feedforward=64, dropout=0.0, batch_first=True)
+        twin.load_state_dict(layer.state_dict())
+        batch_first.append(twin.eval())
+    twin_kha = KHA.from_blocks(batch_first, hint_dim=4)
+    twin_kha.load_state_dict(kha.state_dict())
+    twin_residuals = twin_kha(tokens.transpose(0, 1), hint, prefix_tokens=1, layout="btd")
+    for a, b in zip(residuals, twin_residuals, strict=True):
+        assert a.abs().max() > 1e-3  # perturbed: the residuals are not the zero init
+        torch.testing.assert_close(a, b.transpose(0, 1), atol=1e-5, rtol=1e-5)
 
 
 @pytest.mark.parametrize(
