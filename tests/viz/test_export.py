@@ -108,12 +108,35 @@ def test_sequence_arrays_keys_shapes_and_waypoints() -> None:
     assert sampler == {"sampler": "dpmpp", "steps": 10, "seed": 7}
 
 
+def test_each_npz_key_holds_its_own_tensor() -> None:
+    """By value, which tensor lands in which key: the prediction's world motion in the plain keys, the target's in
+    the ``gt_`` keys, both cut to the sample's length, and the sample's own (not sample 0's) per-window values."""
+    output = _prediction_output([10, 7])
+    output["batch"]["object_scale"] = torch.tensor([0.9, 1.1])
+    arrays = sequence_arrays(output, 1)
+    canon_rot, canon_trans = _transform(2)
+    for prefix, seed in (("", 1), ("gt_", 2)):  # _prediction_output: prediction from seed 1, target from seed 2
+        world = _world_motion(2, 10, seed)
+        for key, source in (("global_jpos", "joints"), ("joint_rot", "joint_rot"), ("obj_com", "object_com"),
+                            ("obj_rot", "object_rot"), ("contacts", "contacts")):
+            np.testing.assert_allclose(arrays[prefix + key], world[source][1, :7].numpy(), atol=1e-5,
+                                       err_msg=prefix + key)
+    np.testing.assert_allclose(arrays["canon_rot"], canon_rot[1].numpy())
+    np.testing.assert_allclose(arrays["canon_trans"], canon_trans[1].numpy())
+    assert float(arrays["obj_scale"]) == pytest.approx(1.1)
+    np.testing.assert_array_equal(arrays["rest_offsets"], DEFAULT_REST_OFFSETS.numpy())
+    assert (str(arrays["text"]), str(arrays["object_name"]), int(arrays["fps"])) == ("Lift the box.", "box", 30)
+
+
 def test_write_npz_round_trip(tmp_path) -> None:
+    """Every key reads back the array written under it (names, dtypes and values)."""
     arrays = sequence_arrays(_prediction_output([10]), 0)
     path = write_npz(tmp_path / "out" / "seq.npz", arrays)
     loaded = np.load(path)
     assert set(loaded.files) == set(NPZ_KEYS)
-    np.testing.assert_array_equal(loaded["global_jpos"], arrays["global_jpos"])
+    for key in NPZ_KEYS:
+        assert loaded[key].dtype == arrays[key].dtype, key
+        np.testing.assert_array_equal(loaded[key], arrays[key], err_msg=key)
     assert oct(path.stat().st_mode & 0o777) != oct(0o600)  # not mkstemp's private mode
 
 
