@@ -1,5 +1,3 @@
-import time
-
 import numpy as np
 import pytest
 import torch
@@ -87,14 +85,18 @@ def test_leaf_size_is_speed_only_and_sample_count_is_used():
         RestFrameBPS(mesh, surface_samples=-1)
 
 
-def test_posed_speed_many_windows():
-    # Smoke test of the vectorised path: 200 windows x 1024 basis points on a 10k-point sample.
+def test_posed_many_windows_equal_one_window_at_a_time():
+    """The vectorised path over 200 windows gives each window's own offsets (a few windows posed alone agree);
+    its speed is measured in benchmarks/bench_test_timings.py."""
     mesh = trimesh.creation.box(extents=(0.6, 0.4, 0.8))
     bps = RestFrameBPS(mesh)
     W = 200
-    rot = axis_angle_to_matrix(torch.randn(W, 3, generator=torch.Generator().manual_seed(0)))
-    t0 = time.perf_counter()
-    out = bps.posed(basis_points(), rot, torch.zeros(W, 3), torch.zeros(W, 3))
-    elapsed = time.perf_counter() - t0
+    gen = torch.Generator().manual_seed(0)
+    rot = axis_angle_to_matrix(torch.randn(W, 3, generator=gen))
+    trans, centre = torch.randn(W, 3, generator=gen), torch.randn(W, 3, generator=gen) * 0.1
+    out = bps.posed(basis_points(), rot, trans, centre)
     assert out.shape == (W, 1024, 3) and torch.isfinite(out).all()
-    assert elapsed < 20.0, f"{elapsed:.1f} s for {W} windows"
+    for w in (0, 77, 199):
+        alone = bps.posed(basis_points(), rot[w:w + 1], trans[w:w + 1], centre[w:w + 1])
+        torch.testing.assert_close(out[w:w + 1], alone)
+    assert not torch.allclose(out[0], out[77])

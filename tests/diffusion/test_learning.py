@@ -7,8 +7,6 @@ Run with ``-s`` to print the figures.
 
 from __future__ import annotations
 
-import time
-
 import pytest
 import torch
 
@@ -60,12 +58,9 @@ def test_the_loss_falls_tenfold(trained) -> None:
 @pytest.mark.parametrize(("sampler", "steps"), [("ddim", 20), ("dpmpp", 10), ("ddpm", 1000)])
 def test_samples_reproduce_the_training_batch(trained, sampler: str, steps: int) -> None:
     model, batch, _, _ = trained
-    start = time.perf_counter()
     x = sample(model, condition_keys(batch), batch["motion"].shape, sampler=sampler, steps=steps,
                generator=torch.Generator().manual_seed(0))
-    seconds = time.perf_counter() - start
     error = (x - batch["motion"]).abs().mean().item()
-    print(f"\n{sampler} {steps} steps: mean abs error {error:.4f}, {seconds:.3f} s for 4 x 16 frames")
     assert error < 0.04, error
     # the conditions select the sequence: each sample is far from the other sequences
     others = (x - batch["motion"].roll(1, dims=0)).abs().mean().item()

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-import time
+import socket
+import threading
 
 import pytest
 import torch
@@ -113,10 +114,11 @@ def test_random_tower_is_seeded(tiny_clip, tmp_path) -> None:
 def test_hub_tag_offline_fails_fast(monkeypatch, tmp_path) -> None:
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     monkeypatch.setattr(CLIPTextEncoder, "_tag_from_hf_cache", staticmethod(lambda cfg: None))
-    start = time.perf_counter()
+    probes = []
+    monkeypatch.setattr(text_encoder_module, "hub_reachable", lambda: probes.append(1) or True)
     with pytest.raises(TextEncoderWeightsError, match="open_clip_pytorch_model.bin"):
         CLIPTextEncoder("ViT-B-32", pretrained="laion2b_s34b_b79k", cache_dir=tmp_path)
-    assert time.perf_counter() - start < 5.0
+    assert probes == []  # fast because offline means no network probe at all (timings: bench_test_timings.py)
 
 
 def test_hub_tag_without_network_fails_fast(monkeypatch, tmp_path) -> None:
@@ -125,16 +127,27 @@ def test_hub_tag_without_network_fails_fast(monkeypatch, tmp_path) -> None:
     monkeypatch.setattr(CLIPTextEncoder, "_tag_from_hf_cache", staticmethod(lambda cfg: None))
     probes = []
     monkeypatch.setattr(text_encoder_module, "hub_reachable", lambda: probes.append(1) or False)
-    start = time.perf_counter()
     with pytest.raises(TextEncoderWeightsError, match="unreachable"):
         CLIPTextEncoder("ViT-B-32", pretrained="openai", cache_dir=tmp_path)
-    assert probes == [1] and time.perf_counter() - start < 5.0
+    assert probes == [1]  # one bounded probe, then the error (no download attempt)
 
 
-def test_hub_probe_is_bounded() -> None:
-    start = time.perf_counter()
-    assert text_encoder_module.hub_reachable("unreachable.invalid", 443, timeout_s=0.5) is False
-    assert time.perf_counter() - start < 2.0
+def test_hub_probe_is_bounded(monkeypatch) -> None:
+    """A connection attempt that hangs (as DNS can, with no timeout in the standard library) counts as
+    unreachable: the probe gives up on it instead of waiting; the attempt itself gets the timeout."""
+    release, timeouts = threading.Event(), []
+
+    def hanging_connection(address, timeout):
+        timeouts.append(timeout)
+        release.wait(30)  # returns only when the test lets it: a probe that waited would report True
+        return socket.socket()
+
+    monkeypatch.setattr(text_encoder_module.socket, "create_connection", hanging_connection)
+    try:
+        assert text_encoder_module.hub_reachable("hangs.invalid", 443, timeout_s=0.1) is False
+        assert timeouts == [0.1]
+    finally:
+        release.set()
 
 
 def test_bad_arguments(tiny_clip, tmp_path) -> None:
