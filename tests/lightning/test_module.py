@@ -208,3 +208,38 @@ def test_a_denoiser_without_config_is_passed_again_when_loading(lt_root, tmp_pat
     assert loaded.val_sampler.options == FAST.options
     for key, value in module.state_dict().items():
         assert torch.equal(loaded.state_dict()[key], value)
+
+
+@pytest.mark.parametrize("scale", [0.0, 2.5])
+def test_classifier_free_guidance_through_the_module(lt_root, scale: float) -> None:
+    """``HOIDiffusionModule.sample`` with guidance scale w, by hand: one DDIM step from t = 999 lands on noise
+    level zero, so the sample is that step's guided x0, ``x0_u + w (x0_c - x0_u)`` (the formula of
+    ``mamihoi.diffusion.samplers.guided_x0``), clamped to [-1, 1] on the min-max normalised channels (object COM
+    0:3, joint positions 12:84; step 3 of the sampler's documented loop), times the frame mask. x0_c is the
+    denoiser on the sampler's x_T with the batch's conditions, x0_u with the dropped group (text, the only one
+    trained with dropout) zeroed, each computed here in its own call."""
+    dm = datamodule(lt_root, shuffle=False)
+    module = _module(text_dropout=0.2, sample_every_n_epochs=0)
+    batch = next(iter(dm.train_dataloader()))
+    seen = []
+    handle = module.denoiser.register_forward_pre_hook(lambda _, args: seen.append((args[0], args[1])))
+    try:
+        got = module.sample(batch, DiffusionSampler(sampler="ddim", steps=1, guidance_scale=scale))
+    finally:
+        handle.remove()
+    assert len(seen) == 1 and seen[0][0].shape[0] == 2 * batch["motion"].shape[0]  # one call, both branches
+    half = batch["motion"].shape[0]
+    x_t, t = seen[0][0][:half], seen[0][1][:half]
+    assert t.tolist() == [999] * half
+    conditions = {k: batch[k] for k in ("cond", "cond_mask", "bps", "bps_centre", "text_embedding", "mask")
+                  if k in batch}
+    module.denoiser.eval()
+    with torch.no_grad():
+        x0_c = module.denoiser(x_t, t, conditions)
+        x0_u = module.denoiser(x_t, t, {**conditions, "text_embedding": torch.zeros_like(batch["text_embedding"])})
+    assert (x0_c - x0_u).abs().max() > 1e-3  # the text matters, so w is visible in the result
+    expected = x0_u + scale * (x0_c - x0_u)
+    for channels in (slice(0, 3), slice(12, 84)):
+        expected[..., channels] = expected[..., channels].clamp(-1.0, 1.0)
+    expected = expected * batch["mask"][..., None]
+    torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
