@@ -122,6 +122,28 @@ def test_custom_split_config(fb_dataset):
 
 
 # ------------------------------------------------------------------------------------------------- bad inputs
+@pytest.mark.parametrize(("split", "other", "other_file"), [("train", "test", TEST_FILE), ("test", "train", TRAIN_FILE)])
+def test_a_subset_of_splits_reads_only_its_file(fb_dataset, split, other, other_file):
+    """``splits=(split,)``: exactly that split's records (the same as in a full read, value for value), and the
+    other file is not opened: deleting it is no error unless that split is asked for, which names the file."""
+    root, _ = fb_dataset
+    full = read_fullbody(root).splits[split]
+    (root / other_file).unlink()
+    data = read_fullbody(root, splits=(split,))
+    assert list(data.splits) == [split]
+    assert [r.seq_name for r in data.splits[split]] == [r.seq_name for r in full] and full
+    for got, want in zip(data.splits[split], full, strict=True):
+        assert (got.split, got.text, got.subject) == (want.split, want.text, want.subject)
+        np.testing.assert_array_equal(got.obj_trans, want.obj_trans)
+        np.testing.assert_array_equal(got.contacts, want.contacts)
+    with pytest.raises(DatasetFormatError, match=f"{other_file}: missing file"):
+        read_fullbody(root, splits=(other,))
+    with pytest.raises(DatasetFormatError, match=f"{other_file}: missing file"):
+        read_fullbody(root)
+    with pytest.raises(ValueError, match=r"splits: unknown split\(s\) \['val'\]"):
+        read_fullbody(root, splits=("val",))
+
+
 def test_missing_root_gives_hint(tmp_path):
     with pytest.raises(FileNotFoundError, match="python -m mamihoi.data.synthetic --root"):
         read_fullbody(tmp_path / "nope")
