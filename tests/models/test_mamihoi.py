@@ -38,6 +38,9 @@ def _build(variant: str, **kw) -> MaMiHOI:
 
 
 def test_release_totals_are_the_published_ones() -> None:
+    """Pins the oracle, not our model (the old test_release_differences_add_up summed our own pinned numbers):
+    the counts derived layer by layer from the released definitions (_release_sizes.py) must add up to the
+    totals the released models report; our modules are compared with that oracle in the next test."""
     assert RELEASE_TOTALS["baseline"] == 13_160_156 and RELEASE_TOTALS["full"] == 27_797_493
 
 
