@@ -210,8 +210,7 @@ def test_a_denoiser_without_config_is_passed_again_when_loading(lt_root, tmp_pat
         assert torch.equal(loaded.state_dict()[key], value)
 
 
-@pytest.mark.parametrize("scale", [0.0, 2.5])
-def test_classifier_free_guidance_through_the_module(lt_root, scale: float) -> None:
+def test_classifier_free_guidance_through_the_module(lt_root) -> None:
     """``HOIDiffusionModule.sample`` with guidance scale w, by hand: one DDIM step from t = 999 lands on noise
     level zero, so the sample is that step's guided x0, ``x0_u + w (x0_c - x0_u)`` (the formula of
     ``mamihoi.diffusion.samplers.guided_x0``), clamped to [-1, 1] on the min-max normalised channels (object COM
@@ -221,6 +220,11 @@ def test_classifier_free_guidance_through_the_module(lt_root, scale: float) -> N
     dm = datamodule(lt_root, shuffle=False)
     module = _module(text_dropout=0.2, sample_every_n_epochs=0)
     batch = next(iter(dm.train_dataloader()))
+    for scale in (0.0, 2.5):
+        _check_guided_sample(module, batch, scale)
+
+
+def _check_guided_sample(module: HOIDiffusionModule, batch: dict, scale: float) -> None:
     seen = []
     handle = module.denoiser.register_forward_pre_hook(lambda _, args: seen.append((args[0], args[1])))
     try:
