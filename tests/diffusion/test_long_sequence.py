@@ -18,7 +18,7 @@ import pytest
 import torch
 
 from mamihoi.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rotation_z
-from mamihoi.data.representation import MinMaxStats, Representation
+from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.data.windows import (
     FrameStore, WindowIndex, canonical_transform, from_canonical, gather_windows, rotations_to_canonical,
 )
@@ -287,7 +287,7 @@ def trained(tmp_path_factory):
     (BPS at each window's frame 0, as the long sequences compute it)."""
     import lightning as L
 
-    from _lt_fixtures import datamodule, shared_dataset, tiny_denoiser
+    from tests.lightning._lt_fixtures import datamodule, shared_dataset, tiny_denoiser
     from mamihoi.diffusion import DiffusionSampler
     from mamihoi.lightning import HOIDiffusionModule
 

@@ -6,8 +6,8 @@ import copy
 
 import pytest
 import torch
-from _model_fixtures import TINY, make_inputs, tiny_basis
-from _release_sizes import decoder, linear, release_components
+from tests.models._model_fixtures import TINY, make_inputs, tiny_basis
+from tests.models._release_sizes import decoder, linear, release_components
 
 from mamihoi.adapters import GAPA, KHA
 from mamihoi.models import PAPER_VARIANTS, MaMiHOI
@@ -38,6 +38,9 @@ def _build(variant: str, **kw) -> MaMiHOI:
 
 
 def test_release_totals_are_the_published_ones() -> None:
+    """Pins the oracle, not our model (the old test_release_differences_add_up summed our own pinned numbers):
+    the counts derived layer by layer from the released definitions (_release_sizes.py) must add up to the
+    totals the released models report; our modules are compared with that oracle in the next test."""
     assert RELEASE_TOTALS["baseline"] == 13_160_156 and RELEASE_TOTALS["full"] == 27_797_493
 
 

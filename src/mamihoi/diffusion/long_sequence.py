@@ -19,7 +19,7 @@ and that crossfade would be the identity: we take the inpainted values, and keep
 The continuity past the overlap is the model's (it sees the known frames at every step).
 
 ``sample_window(batch, known, known_mask, window_index) -> x0`` samples one window batch (a
-:class:`~mamihoi.data.batch.HOIBatch`-like dict whose ``motion`` is a zero placeholder giving the shape);
+:class:`~mamihoi.format.batch.HOIBatch`-like dict whose ``motion`` is a zero placeholder giving the shape);
 :func:`module_window_sampler` builds it from a ``HOIDiffusionModule``, which may also be passed directly.
 """
 
@@ -33,8 +33,8 @@ import torch
 from torch import Tensor
 
 from mamihoi.body.rotations import matrix_to_rot6d, rot6d_to_matrix
-from mamihoi.data.batch import HOIMotion
-from mamihoi.data.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, Representation, project_to_rotation
+from mamihoi.format.batch import HOIMotion
+from mamihoi.format.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, Representation, project_to_rotation
 from mamihoi.data.windows import canonical_transform, from_canonical, to_canonical
 
 __all__ = [
@@ -192,7 +192,7 @@ def world_to_window(world: dict[str, Tensor], canon_rot: Tensor, canon_trans: Te
 
 def window_to_world(raw: Tensor, canon_rot: Tensor, canon_trans: Tensor, obj_rot_ref: Tensor) -> dict[str, Tensor]:
     """Inverse of :func:`world_to_window` on raw frames ``[B, T, 220]``; the relative object rotation is first
-    projected to the nearest rotation (as :meth:`~mamihoi.data.representation.Representation.decode` does)."""
+    projected to the nearest rotation (as :meth:`~mamihoi.format.representation.Representation.decode` does)."""
     B, T = raw.shape[:2]
     rot = canon_rot.to(raw.dtype)
     rel = project_to_rotation(raw[..., 3:12].reshape(B, T, 3, 3))

@@ -1,6 +1,6 @@
 """What the viewer shows, as plain arrays: :class:`ViewerResult` (a sample, its ground truth when there is one,
 waypoints and the object mesh), loaded from our ``.npz`` export (:mod:`mamihoi.viz.export`), a folder of them or
-an :class:`~mamihoi.data.batch.HOIMotion`. World frame, metres, z up.
+an :class:`~mamihoi.format.batch.HOIMotion`. World frame, metres, z up.
 
 The object mesh comes from, in this order: the ``mesh`` argument (a mesh file or ``(vertices, faces)`` in the
 object's rest frame, as in the dataset), the ``{stem}_ply/`` folder the prediction writer puts beside the
@@ -211,7 +211,7 @@ def result_from_motion(
     motion: Any, index: int = 0, *, ground_truth: Any = None, mesh: Any = None, fps: float = 30.0,
     text: str = "", name: str = "",
 ) -> ViewerResult:
-    """A :class:`ViewerResult` of window ``index`` of an :class:`~mamihoi.data.batch.HOIMotion` (and of its ground
+    """A :class:`ViewerResult` of window ``index`` of an :class:`~mamihoi.format.batch.HOIMotion` (and of its ground
     truth), valid frames only, in the motion's own frame (canonical for model outputs)."""
     length = int(motion.mask[index].sum())
 
