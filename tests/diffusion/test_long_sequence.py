@@ -10,8 +10,6 @@ translation, the 6D rows, the relative object rotation) would bend that path.
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -278,9 +276,6 @@ def test_seam_speed_ratio_against_a_hand_computation():
 
 
 # ------------------------------------------------------------------------------ a tiny trained model, end to end
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lightning"))
-
-
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """(module, test dataset, geometry) after a few training steps of a tiny model on the tiny synthetic set
