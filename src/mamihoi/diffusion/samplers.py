@@ -122,7 +122,7 @@ def sample(
     guidance_last_k: int = 10,
     known: Tensor | None = None,
     known_mask: Tensor | None = None,
-    generator: torch.Generator | None = None,
+    generator: torch.Generator | Sequence[torch.Generator] | None = None,
     clamp: bool = True,
     clamp_channels: ChannelSpec = NORMALISED_CHANNELS,
     num_train_timesteps: int = NUM_TRAIN_TIMESTEPS,
@@ -150,6 +150,7 @@ def sample(
             applied in the last ``guidance_last_k`` steps.
         known, known_mask: ``[B,T,D]`` values and bool mask of entries to inpaint (both or neither).
         generator: random source (initial noise, ancestral noise, inpainting noise): same seed, same sample.
+            A sequence of B generators seeds each sample on its own, so a sample does not depend on its batch.
         clamp: clamp x0 to [-1, 1] on ``clamp_channels`` (None = all channels, as the reference code) each step.
         num_train_timesteps: T of the training schedule.
         device, dtype: of the sample; device defaults to that of the first condition tensor.
@@ -176,9 +177,17 @@ def sample(
     if known is not None and known_mask is not None:
         known, known_mask = known.to(device=device, dtype=dtype), known_mask.to(device)
 
-    gen_device = generator.device if generator is not None else device
+    per_sample = isinstance(generator, Sequence)
+    if per_sample and len(generator) != bsz:
+        raise ValueError(f"generator: got {len(generator)} generators for a batch of {bsz}; pass one per sample")
+    if per_sample:
+        generator = list(generator)  # diffusers' schedulers take a list of per-sample generators
 
     def randn() -> Tensor:
+        if per_sample:
+            return torch.cat([torch.randn((1, frames, dim), generator=g, device=g.device, dtype=dtype).to(device)
+                              for g in generator])
+        gen_device = generator.device if generator is not None else device
         return torch.randn((bsz, frames, dim), generator=generator, device=gen_device, dtype=dtype).to(device)
 
     x = randn() * scheduler.init_noise_sigma

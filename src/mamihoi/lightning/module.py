@@ -344,8 +344,11 @@ class HOIDiffusionModule(L.LightningModule):
 
     # --------------------------------------------------------------------------------------------- sampling
     def sample(self, batch: dict, sampler: DiffusionSampler, *, batch_idx: int = 0, stage: str = "test",
-               guided: bool = False, progress: bool = False) -> Tensor:
-        """Normalised samples ``[B,T,220]`` for the conditions of ``batch`` (EMA weights when the callback is on)."""
+               guided: bool = False, progress: bool = False,
+               generator: torch.Generator | list[torch.Generator] | None = None) -> Tensor:
+        """Normalised samples ``[B,T,220]`` for the conditions of ``batch`` (EMA weights when the callback is on).
+
+        ``generator``: the noise source (one, or one per sample); default seeded by the stage and batch index."""
         conditions = conditions_from_batch(batch)
         options: dict[str, Any] = {}
         if sampler.options["guidance_scale"] != 1.0:
@@ -363,7 +366,8 @@ class HOIDiffusionModule(L.LightningModule):
                 batch, self.representation.denormalize, num_train_timesteps=self.objective.num_train_timesteps)]
         if self.hparams.inpaint_conditions:
             options["known"], options["known_mask"] = batch["cond"], batch["cond_mask"]
-        generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
+        if generator is None:
+            generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
         was_training = self.denoiser.training
         self.denoiser.eval()
         try:

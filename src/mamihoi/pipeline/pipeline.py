@@ -1,0 +1,305 @@
+"""``HOIPipeline``: generate a user's interaction from a trained checkpoint, diffusers-style.
+
+    pipe = HOIPipeline.from_checkpoint("last.ckpt", device="cuda")
+    result = pipe("a person pushes the chair forward", object="chair.obj", waypoints="path.json", seed=[0, 1])
+    result.save("outputs/chair")
+
+Everything the model needs beyond the weights comes from the checkpoint: the normalisation statistics, the
+datamodule's settings (window length, canonical heading rule, text encoder, BPS target and basis, SDF grid size).
+A call builds one window per sample (prompt x seed) the way the datamodule builds a test window
+(:mod:`mamihoi.pipeline.window`) and samples it with the module's own sampling (EMA weights and the checkpoint's
+reconstruction guidance included). Each sample draws its noise from its own generator seeded by its seed, so a
+sample does not depend on what else is in the batch.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mamihoi.data.objects import ObjectLibrary
+from mamihoi.data.representation import Representation
+from mamihoi.pipeline.inputs import Pose, check_text, check_waypoints, parse_pose, read_waypoints
+from mamihoi.pipeline.objects import GenerationObject, load_object, object_assets
+from mamihoi.pipeline.result import HOIResult, result_arrays
+from mamihoi.pipeline.window import WindowRequest, standing_pose, window_batch
+
+__all__ = ["HOIPipeline", "DEFAULT_SAMPLER", "START_DISTANCE"]
+
+DEFAULT_SAMPLER = "dpmpp"
+START_DISTANCE = 0.35  # metres between the object's bounding box and a default start position
+
+
+def _check_checkpoint(payload: Mapping[str, Any], path: str) -> dict[str, Any]:
+    """The datamodule settings of a HOIDiffusionModule checkpoint; a one-line CheckpointError otherwise."""
+    from mamihoi.lightning._cli_support import CheckpointError
+
+    denoiser = payload.get("hyper_parameters", {}).get("denoiser")
+    if not isinstance(denoiser, Mapping) or "class_path" not in denoiser:
+        raise CheckpointError(f"{path}: not a HOIDiffusionModule checkpoint with a stored denoiser config (from "
+                              "another configuration or library?); train with `mamihoi fit`")
+    data = payload.get("datamodule_hyper_parameters")
+    if not isinstance(data, Mapping) or "window" not in data:
+        raise CheckpointError(f"{path}: holds no HOIDataModule settings (window, text encoder, BPS); generation "
+                              "needs a checkpoint of a fit with mamihoi.data.datamodule.HOIDataModule")
+    if "normalisation" not in payload.get("mamihoi", {}):
+        raise CheckpointError(f"{path}: holds no normalisation statistics (checkpoint['mamihoi']); it was not written "
+                              "by a HOIDiffusionModule fit")
+    return dict(data)
+
+
+def _long_sequence_module(num_frames: int, window: int):
+    """``mamihoi.diffusion.long_sequence`` (sampling past one window), or a one-line error when it is missing."""
+    if importlib.util.find_spec("mamihoi.diffusion.long_sequence") is None:
+        raise ValueError(f"num_frames={num_frames} is longer than the model's window of {window} frames; longer "
+                         "sequences need mamihoi.diffusion.long_sequence, which this installation lacks")
+    from mamihoi.diffusion import long_sequence
+
+    return long_sequence
+
+
+def _rot_z(degrees: float) -> np.ndarray:
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class HOIPipeline:
+    """A trained :class:`~mamihoi.lightning.HOIDiffusionModule` ready to generate (see the module docstring).
+
+    Args:
+        module: the trained module (with its normalisation statistics).
+        data_settings: the datamodule's hyperparameters (``window``, ``canonical_heading``, ``text_*``, ``bps_*``,
+            ``sdf_grid_dim``, ``root``).
+        device: where the denoiser runs.
+        cache_dir: cache of user objects' BPS targets and SDF grids (default ``~/.cache/mamihoi/objects``).
+        text_cache_dir: cache of text embeddings (default ``~/.cache/mamihoi/text_embeddings``).
+        checkpoint: the checkpoint path (recorded in the results).
+    """
+
+    def __init__(self, module, data_settings: Mapping[str, Any], *, device: str | torch.device = "cpu",
+                 cache_dir: str | os.PathLike | None = None, text_cache_dir: str | os.PathLike | None = None,
+                 checkpoint: str | None = None) -> None:
+        from mamihoi.data.bps import basis_points, load_basis
+        from mamihoi.lightning._cli_support import CheckpointError
+        from mamihoi.models.text_encoder import CLIPTextEncoder
+
+        self.module = module.to(torch.device(device)).eval()
+        self.settings = dict(data_settings)
+        self.device, self.cache_dir, self.checkpoint = torch.device(device), cache_dir, checkpoint
+        self.window = int(self.settings["window"])
+        self.representation = Representation(module.normalisation)  # CPU copy: batches are built on the CPU
+        basis_file = self.settings.get("bps_basis")
+        self.basis = load_basis(basis_file) if basis_file else basis_points()
+        self.text_encoder = CLIPTextEncoder(self.settings.get("text_model_name", "ViT-B-32"),
+                                            pretrained=self.settings.get("text_pretrained"),
+                                            normalize=bool(self.settings.get("text_normalize", False)),
+                                            cache_dir=text_cache_dir)
+        denoiser = self.module.denoiser
+        where = checkpoint or "the module"
+        for name, have, want in (("text_dim", self.text_encoder.embedding_dim, getattr(denoiser, "text_dim", None)),
+                                 ("bps_points", self.basis.shape[0], getattr(denoiser, "bps_points", None))):
+            if want is not None and have != want:
+                raise CheckpointError(f"{where}: the denoiser takes {name}={want} but its data settings give {have}; "
+                                      "the checkpoint mixes two configurations")
+        max_frames = getattr(denoiser, "hparams", {}).get("max_frames")
+        if max_frames is not None and max_frames < self.window:
+            raise CheckpointError(f"{where}: window {self.window} exceeds the denoiser's max_frames={max_frames}")
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, device: str | torch.device = "cpu", *,
+                        cache_dir: str | os.PathLike | None = None, text_cache_dir: str | os.PathLike | None = None,
+                        weights_only: bool = True) -> HOIPipeline:
+        """Load a ``HOIDiffusionModule`` checkpoint written by ``mamihoi fit`` (or ``Trainer.fit``).
+
+        Raises :class:`~mamihoi.lightning._cli_support.CheckpointError` (one line) for a missing or unreadable
+        file, a checkpoint of something else, or weights that do not fit the configuration stored with them.
+        """
+        from mamihoi.lightning import HOIDiffusionModule
+        from mamihoi.lightning._cli_support import CheckpointError, read_checkpoint
+
+        file = str(Path(path).expanduser())
+        settings = _check_checkpoint(read_checkpoint(file, weights_only=weights_only), file)
+        try:
+            module = HOIDiffusionModule.load_from_checkpoint(file, map_location="cpu", weights_only=weights_only)
+        except (RuntimeError, KeyError, TypeError, ValueError) as error:
+            reason = (str(error).strip().splitlines() or [type(error).__name__])
+            detail = next((line.strip() for line in reason[1:] if line.strip()), reason[0])[:200]
+            raise CheckpointError(f"{file}: its weights do not fit the configuration stored with them (from another "
+                                  f"configuration?): {detail}") from None
+        return cls(module, settings, device=device, cache_dir=cache_dir, text_cache_dir=text_cache_dir,
+                   checkpoint=file)
+
+    # ------------------------------------------------------------------------------------------------ inputs
+    def load_object(self, source: Any, *, scale: float | None = None) -> GenerationObject:
+        """:func:`mamihoi.pipeline.objects.load_object`, resolving names in the training dataset's objects too."""
+        return load_object(source, scale=scale, dataset_root=self.settings.get("root"))
+
+    def _object_start(self, obj: GenerationObject, pose: Pose | None) -> tuple[np.ndarray, np.ndarray]:
+        """World rest -> frame-0 rotation ``[3, 3]`` and centre ``[3]`` of the object placed at ``pose``."""
+        pose = pose or Pose(0.0, 0.0, 0.0)
+        rot = _rot_z(pose.yaw or 0.0)
+        return rot, rot @ obj.vertices.mean(0) + np.array([pose.x, pose.y, pose.z])
+
+    def _body_start(self, obj: GenerationObject, obj_rot: np.ndarray, obj_com: np.ndarray,
+                    start: Pose | None) -> tuple[np.ndarray, np.ndarray]:
+        if start is None:  # in front of the object (its +y side, as the synthetic data stand), facing it
+            distance = float(obj.vertices[:, 1].max()) + START_DISTANCE
+            xy = obj_com[:2] + (obj_rot @ np.array([0.0, distance, 0.0]))[:2]
+            start = Pose(float(xy[0]), float(xy[1]))
+        heading = start.yaw
+        if heading is None:
+            to_object = obj_com[:2] - np.array([start.x, start.y])
+            heading = math.degrees(math.atan2(to_object[1], to_object[0]))
+        return standing_pose(start.x, start.y, heading)
+
+    # ---------------------------------------------------------------------------------------------- sampling
+    def __call__(
+        self,
+        text: str | Sequence[str],
+        object: Any = None,  # noqa: A002 (the issue's name)
+        *,
+        object_pose: Any = None,
+        waypoints: Any = None,
+        num_frames: int | None = None,
+        start: Any = None,
+        sampler: str = DEFAULT_SAMPLER,
+        steps: int | None = None,
+        guidance: float = 1.0,
+        seed: int | Sequence[int] = 0,
+        num_samples: int | None = None,
+        object_scale: float | None = None,
+    ) -> HOIResult:
+        """Generate one sample per (prompt, seed).
+
+        Args:
+            text: a prompt or a list of prompts.
+            object: a mesh file, a library object name, a mesh or a :class:`GenerationObject`; None with a
+                previous result as ``start`` keeps that result's object.
+            object_pose: the object's frame-0 placement ``(x, y[, yaw_degrees])`` or ``{"position", "yaw"}``, its
+                footprint centre on the floor (default the origin); with a previous result, where it left it.
+            waypoints: ``[(frame, x, y), ...]`` or a ``.json`` / ``.csv`` file: the object centre's x, y at those
+                frames (see :mod:`mamihoi.pipeline.inputs`); the object ends at the last one, set down.
+            num_frames: valid frames (30 fps); default the model's window. Longer needs
+                ``mamihoi.diffusion.long_sequence``.
+            start: the body's frame-0 ``(x, y[, heading_degrees])`` (facing the object by default) or a previous
+                :class:`HOIResult` to continue from its last frame (one sample, or one per sample of this call).
+            sampler: ``"dpmpp"``, ``"ddim"`` or ``"ddpm"``. steps: denoising steps (None: the sampler's default).
+            guidance: classifier-free guidance scale (1: off; needs a model trained with condition dropout).
+            seed: one seed (with ``num_samples``: seeds ``seed, seed + 1, ...``) or a list of seeds.
+            num_samples: samples per prompt (default 1, or the number of seeds given).
+            object_scale: factor of the mesh's unit to metres (None: guessed, with a warning when not metres).
+        """
+        from mamihoi.diffusion import DiffusionSampler
+        from mamihoi.diffusion.schedule import SAMPLERS
+
+        prompts = check_text(text)
+        seeds = self._seeds(seed, num_samples)
+        if sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+        num_frames = self.window if num_frames is None else num_frames
+        if not isinstance(num_frames, (int, np.integer)) or num_frames < 2:
+            raise ValueError(f"num_frames must be a whole number >= 2, got {num_frames!r}")
+        previous = start if isinstance(start, HOIResult) else None
+        if object is None and previous is None:
+            raise ValueError("object is missing: give a mesh file (.obj, .ply, .glb) or a library object name")
+        obj = previous.objects[0] if object is None else self.load_object(object, scale=object_scale)
+        requests = self._requests(prompts, seeds, obj, parse_pose(object_pose), read_waypoints(waypoints),
+                                  int(num_frames), previous, None if previous else parse_pose(start, "start"))
+        settings = {"sampler": sampler, "steps": steps, "guidance": guidance}
+        diffusion = DiffusionSampler(sampler=sampler, steps=steps, guidance_scale=guidance,
+                                     num_train_timesteps=self.module.objective.num_train_timesteps)
+        assets = object_assets(obj, self.cache_dir, bps_target=self.settings.get("bps_target", "vertices"),
+                               surface_samples=int(self.settings.get("bps_surface_samples", 4000)),
+                               sdf_grid_dim=int(self.settings.get("sdf_grid_dim", 64)))
+        library = ObjectLibrary([obj.name], [obj.mesh], [assets.sdf])
+        embedding = self.text_encoder.encode(prompts)
+        rows = [p for p in range(len(prompts)) for _ in seeds]
+        all_seeds = [s for _ in prompts for s in seeds]
+        names = [f"sub0_{obj.name}_{i:03d}" for i in range(len(requests))]
+        if num_frames > self.window:
+            long_sequence = _long_sequence_module(int(num_frames), self.window)
+            output = long_sequence.generate(self.sample_window, requests, library, [assets.bps_points],
+                                            embedding[rows], all_seeds, diffusion, window=self.window, names=names)
+        else:
+            output = self.sample_window(requests, library, [assets.bps_points], embedding[rows], all_seeds,
+                                        diffusion, names=names)
+        start_used = "previous result" if previous else start and parse_pose(start, "start").to_dict()
+        inputs = [{"text": r.text, "seed": s, "object": obj.describe(), "num_frames": int(num_frames),
+                   "object_pose": object_pose and parse_pose(object_pose).to_dict(), "start": start_used,
+                   "waypoints": [[int(f), float(x), float(y)] for f, (x, y) in zip(r.waypoint_frames, r.waypoint_xy)],
+                   "end": r.end_com.tolist(), **settings, "checkpoint": self.checkpoint}
+                  for r, s in zip(requests, all_seeds)]
+        return HOIResult(motion=output["prediction"], arrays=result_arrays(output), inputs=inputs,
+                         objects=[obj] * len(requests), sample=output["sample"])
+
+    @staticmethod
+    def _seeds(seed: int | Sequence[int], num_samples: int | None) -> list[int]:
+        if isinstance(seed, (int, np.integer)):
+            count = 1 if num_samples is None else num_samples
+            if count < 1:
+                raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+            return [int(seed) + i for i in range(count)]
+        seeds = [int(s) for s in seed]
+        if not seeds or (num_samples is not None and num_samples != len(seeds)):
+            raise ValueError(f"seed: got {len(seeds)} seeds for num_samples={num_samples}; give one seed per sample")
+        return seeds
+
+    def _requests(self, prompts: list[str], seeds: list[int], obj: GenerationObject, pose: Pose | None,
+                  waypoints: np.ndarray, num_frames: int, previous: HOIResult | None,
+                  start: Pose | None) -> list[WindowRequest]:
+        count = len(prompts) * len(seeds)
+        if previous is not None and len(previous) not in (1, count):
+            raise ValueError(f"start: the previous result has {len(previous)} samples; continue from one or from "
+                             f"{count} (one per prompt and seed)")
+        requests = []
+        for i in range(count):
+            if previous is not None:
+                state = previous.last_state(i if len(previous) == count else 0)
+                obj_rot, obj_com = ((state["object_rot"], state["object_com"]) if pose is None
+                                    else self._object_start(obj, pose))
+                joints, joint_rot, rest = state["joints"], state["joint_rot"], state["rest_offsets"]
+            else:
+                obj_rot, obj_com = self._object_start(obj, pose)
+                joints, joint_rot = self._body_start(obj, obj_rot, obj_com, start)
+                rest = _default_rest_offsets()
+            frames, xy = check_waypoints(waypoints, num_frames, obj_com[:2]) if i == 0 or previous else (frames, xy)
+            end_xy = xy[-1] if len(xy) else obj_com[:2]
+            inner = frames < num_frames - 1
+            requests.append(WindowRequest(
+                text=prompts[i // len(seeds)], object_index=0, joints0=joints, joint_rot0=joint_rot,
+                object_com0=obj_com, object_rot0=obj_rot, waypoint_frames=frames[inner], waypoint_xy=xy[inner],
+                end_com=np.array([end_xy[0], end_xy[1], obj_com[2]]), num_frames=num_frames, rest_offsets=rest))
+        return requests
+
+    def sample_window(self, requests: Sequence[WindowRequest], library: ObjectLibrary,
+                      bps_points: Sequence[np.ndarray], text_embedding: torch.Tensor, seeds: Sequence[int],
+                      sampler, *, names: Sequence[str] | None = None) -> dict[str, Any]:
+        """Sample one window per request (``num_frames`` <= the window): the ``predict_step``-like output
+        (``prediction`` HOIMotion and raw ``sample`` on the CPU, the ``batch`` metadata, ``sampler``, ``seed``)."""
+        from mamihoi.data.batch import batch_to
+
+        module = self.module
+        batch = window_batch(requests, library, bps_points, self.representation, text_embedding,
+                             window=self.window, basis=self.basis,
+                             heading=self.settings.get("canonical_heading", "root_x"), names=names)
+        device_batch = batch_to(batch, self.device)
+        generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
+        x0 = module.sample(device_batch, sampler, stage="predict", guided=True, generator=generators).detach()
+        prediction = module.representation.decode(x0, device_batch).to("cpu")
+        meta = {k: v for k, v in batch.items() if k not in ("motion", "bps", "text_embedding", "object_points")}
+        meta["cond"] = self.representation.denormalize(batch["cond"]) * batch["cond_mask"]
+        return {"prediction": prediction.detach(), "sample": x0.cpu(), "batch": meta,
+                "sampler": {**sampler.options, "guidance": list(module.guidance)}, "seed": list(seeds)}
+
+
+def _default_rest_offsets() -> np.ndarray:
+    from mamihoi.body import DEFAULT_REST_OFFSETS
+
+    return DEFAULT_REST_OFFSETS.numpy().astype(np.float64)
