@@ -1,7 +1,8 @@
 """The ``mamihoi`` command (also ``python -m mamihoi``).
 
 ``mamihoi fit|validate|test|predict ...`` runs the LightningCLI of :mod:`mamihoi.lightning.cli`; ``mamihoi demo``
-runs the offline demo (:mod:`mamihoi.lightning.demo`); ``mamihoi config list|print|path|copy`` gives the shipped
+runs the offline demo (:mod:`mamihoi.lightning.demo`); ``mamihoi generate`` generates a user's interaction from a
+checkpoint (:mod:`mamihoi.pipeline.cli`); ``mamihoi config list|print|path|copy`` gives the shipped
 configs (:mod:`mamihoi.config_files`). ``--version`` and the top-level help answer at once:
 Lightning (a few seconds to import) is only imported for the subcommands that need it.
 """
@@ -15,7 +16,7 @@ from mamihoi import __version__
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
 
-HELP = f"""usage: mamihoi [-h] [--version] {{fit,validate,test,predict,demo,config}} ...
+HELP = f"""usage: mamihoi [-h] [--version] {{fit,validate,test,predict,generate,demo,config}} ...
 
 MaMi-HOI {__version__}: text-, geometry- and waypoint-conditioned human-object interaction synthesis by diffusion.
 
@@ -24,6 +25,7 @@ subcommands:
   validate   validation losses/metrics: mamihoi validate --config configs/mamihoi.yaml --ckpt_path last.ckpt
   test       the paper's metric table: mamihoi test --config configs/mamihoi.yaml --ckpt_path best.ckpt
   predict    write samples (npz/GIF):  mamihoi predict --config configs/mamihoi.yaml --ckpt_path best.ckpt
+  generate   your own interaction:  mamihoi generate --ckpt_path best.ckpt --text "..." --object chair.obj --out DIR
   demo       offline demo on synthetic data (CPU, a few minutes): mamihoi demo --output outputs/demo
   config     the shipped configs:      mamihoi config list | print NAME | copy NAME DEST
 
@@ -48,13 +50,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mamihoi.lightning.demo import main as demo_main
 
         return demo_main(args[1:])
+    if args[0] == "generate":
+        from mamihoi.pipeline.cli import main as generate_main
+
+        return generate_main(args[1:])
     if args[0] == "config":
         from mamihoi.config_files import main as config_main
 
         return config_main(args[1:])
     if args[0] not in SUBCOMMANDS:
         sys.stderr.write(f"mamihoi: unknown subcommand {args[0]!r}; choose from "
-                         f"{', '.join((*SUBCOMMANDS, 'demo', 'config'))} (see `mamihoi --help`)\n")
+                         f"{', '.join((*SUBCOMMANDS, 'generate', 'demo', 'config'))} (see `mamihoi --help`)\n")
         return 2
     from mamihoi.lightning.cli import cli_main
 

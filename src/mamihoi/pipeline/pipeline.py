@@ -206,6 +206,7 @@ class HOIPipeline:
         num_frames = self.window if num_frames is None else num_frames
         if not isinstance(num_frames, (int, np.integer)) or num_frames < 2:
             raise ValueError(f"num_frames must be a whole number >= 2, got {num_frames!r}")
+        long_sequence = _long_sequence_module(int(num_frames), self.window) if num_frames > self.window else None
         previous = start if isinstance(start, HOIResult) else None
         if object is None and previous is None:
             raise ValueError("object is missing: give a mesh file (.obj, .ply, .glb) or a library object name")
@@ -223,8 +224,7 @@ class HOIPipeline:
         rows = [p for p in range(len(prompts)) for _ in seeds]
         all_seeds = [s for _ in prompts for s in seeds]
         names = [f"sub0_{obj.name}_{i:03d}" for i in range(len(requests))]
-        if num_frames > self.window:
-            long_sequence = _long_sequence_module(int(num_frames), self.window)
+        if long_sequence is not None:  # the one place where sampling past one window is wired
             output = long_sequence.generate(self.sample_window, requests, library, [assets.bps_points],
                                             embedding[rows], all_seeds, diffusion, window=self.window, names=names)
         else:

@@ -19,11 +19,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sdf-grid-dim", type=int, default=64, help="SDF grid samples per axis (default 64)")
     parser.add_argument("--test-fraction", type=float, default=0.2,
                         help="share of sequences by the test subjects 16-17 (default 0.2)")
+    parser.add_argument("--unseen-objects", type=int, default=0, metavar="N",
+                        help="N held-out shapes used by test sequences only (unseen-geometry evaluation; default 0)")
     parser.add_argument("--overwrite", action="store_true", help="replace dataset files already in --root")
     args = parser.parse_args(argv)
     summary = generate_dataset(args.root, num_sequences=args.sequences, seed=args.seed, objects=args.objects,
                                sdf_grid_dim=args.sdf_grid_dim, test_fraction=args.test_fraction,
-                               overwrite=args.overwrite)
+                               overwrite=args.overwrite, unseen_objects=args.unseen_objects)
     print(f"wrote {summary.num_train} train + {summary.num_test} test sequences of {len(summary.objects)} objects "
           f"({', '.join(f'{k} {v}' for k, v in sorted(summary.actions.items()))}) to {summary.root} "
           f"in {summary.seconds:.1f} s")

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from mamihoi.data.synthetic.body import BodyGeometry
-from mamihoi.data.synthetic.objects import get_object, object_names
+from mamihoi.data.synthetic.objects import get_object, object_names, unseen_objects as make_unseen_objects
 from mamihoi.data.synthetic.sequence import GeneratedSequence, generate_sequence
 from mamihoi.data.synthetic.subjects import TEST_SUBJECTS, TRAIN_SUBJECTS, make_subject
 from mamihoi.data.synthetic.writer import (
@@ -31,6 +31,7 @@ class DatasetSummary:
     Attributes:
         root: the dataset folder. num_train, num_test: sequences per split. objects: object names written.
         seconds: wall time. sequences: names per split. actions: action -> count.
+        unseen_objects: the held-out shapes (only in test sequences; empty unless asked for).
     """
 
     root: Path
@@ -40,6 +41,7 @@ class DatasetSummary:
     seconds: float
     sequences: dict[str, list[str]] = field(default_factory=dict)
     actions: dict[str, int] = field(default_factory=dict)
+    unseen_objects: list[str] = field(default_factory=list)
 
 
 def _split_plan(num_sequences: int, test_fraction: float, seed: int) -> np.ndarray:
@@ -67,14 +69,22 @@ def _check_arguments(num_sequences: int, objects: Sequence[str] | None, test_fra
 
 
 def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[str] | None = None,
-                       test_fraction: float = 0.2, fps: int = 30) -> list[GeneratedSequence]:
-    """Synthesize ``num_sequences`` sequences in memory (sequence ``i`` uses its own seeded stream)."""
+                       test_fraction: float = 0.2, fps: int = 30, unseen_objects: int = 0) -> list[GeneratedSequence]:
+    """Synthesize ``num_sequences`` sequences in memory (sequence ``i`` uses its own seeded stream).
+
+    ``unseen_objects=N`` adds N held-out shapes (:func:`~mamihoi.data.synthetic.objects.unseen_objects`) used by
+    test sequences only: every second test sequence (the 1st, 3rd...) takes the next one in turn, so no training
+    sequence ever shows them; the other sequences are drawn as without them.
+    """
     names = _check_arguments(num_sequences, objects, test_fraction)
+    held_out = {s.name: s for s in make_unseen_objects(unseen_objects, seed)}
+    unseen_names = tuple(held_out)
     is_test = _split_plan(num_sequences, test_fraction, seed)
     # Objects in a seeded round robin, so that every object appears once there are enough sequences.
     order = np.random.default_rng([int(seed), 15485863]).permutation(len(names))
     bodies: dict[int, tuple] = {}
     out = []
+    test_count = 0
     for i in range(num_sequences):
         rng = np.random.default_rng([int(seed), int(i)])
         pool = TEST_SUBJECTS if is_test[i] else TRAIN_SUBJECTS
@@ -83,14 +93,19 @@ def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[s
             subject = make_subject(subject_id, seed)
             bodies[subject_id] = (subject, BodyGeometry(subject.rest_offsets))
         subject, body = bodies[subject_id]
-        first = names[int(order[i % len(names)])]
-        out.append(generate_sequence(i, subject, body, rng, names, first_object=first, fps=fps))
+        first, pool_names = names[int(order[i % len(names)])], names
+        if is_test[i] and unseen_names:
+            if test_count % 2 == 0:
+                first, pool_names = unseen_names[(test_count // 2) % len(unseen_names)], unseen_names
+            test_count += 1
+        out.append(generate_sequence(i, subject, body, rng, pool_names, first_object=first, fps=fps,
+                                     specs=held_out or None))
     return out
 
 
 def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0,
                      objects: Sequence[str] | None = None, sdf_grid_dim: int = 64, test_fraction: float = 0.2,
-                     fps: int = 30, overwrite: bool = False) -> DatasetSummary:
+                     fps: int = 30, overwrite: bool = False, unseen_objects: int = 0) -> DatasetSummary:
     """Write a synthetic dataset in the real FullBodyManipulation format under ``root``.
 
     Args:
@@ -103,6 +118,8 @@ def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0
         test_fraction: share of sequences performed by the test subjects 16-17 (the rest by 1-15).
         fps: frames per second.
         overwrite: replace dataset files already under ``root`` (otherwise an error).
+        unseen_objects: held-out shapes seen only in the test split (0: none; the output is then unchanged),
+            for the unseen-geometry evaluation; see :func:`generate_sequences`.
     """
     start = time.perf_counter()
     _check_arguments(num_sequences, objects, test_fraction)
@@ -110,10 +127,11 @@ def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0
         raise ValueError(f"sdf_grid_dim must be >= 2, got {sdf_grid_dim}")
     root = prepare_root(root, overwrite=overwrite)
     sequences = generate_sequences(num_sequences, seed=seed, objects=objects, test_fraction=test_fraction,
-                                   fps=fps)
+                                   fps=fps, unseen_objects=unseen_objects)
     used = sorted({s.object_name for s in sequences})
+    held_out = {s.name: s for s in make_unseen_objects(unseen_objects, seed)}
     records = {split: [s.record for s in sequences if s.split == split] for split in ("train", "test")}
-    write_object_files(root, [get_object(n) for n in used], reference_poses(records["train"], records["test"]),
+    write_object_files(root, [held_out[n] if n in held_out else get_object(n) for n in used], reference_poses(records["train"], records["test"]),
                        sdf_grid_dim=sdf_grid_dim)
     for split in ("train", "test"):
         write_split(root, split, records[split])
@@ -124,4 +142,5 @@ def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0
         actions[s.action] = actions.get(s.action, 0) + 1
     names = {split: [s.seq_name for s in sequences if s.split == split] for split in ("train", "test")}
     return DatasetSummary(root=root, num_train=len(names["train"]), num_test=len(names["test"]), objects=used,
-                          seconds=time.perf_counter() - start, sequences=names, actions=actions)
+                          seconds=time.perf_counter() - start, sequences=names, actions=actions,
+                          unseen_objects=[n for n in used if n in held_out])

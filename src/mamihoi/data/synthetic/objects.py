@@ -10,14 +10,14 @@ finger directions.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from mamihoi.data.synthetic.primitives import Box, Cylinder, Primitive, rotation_xyz
+from mamihoi.data.synthetic.primitives import _IDENTITY, Box, Cylinder, Primitive, rotation_xyz
 
-__all__ = ["GraspSpec", "Grasp", "ObjectSpec", "CATALOG", "object_names", "get_object", "PART_GAP"]
+__all__ = ["GraspSpec", "Grasp", "ObjectSpec", "CATALOG", "object_names", "get_object", "PART_GAP", "unseen_objects"]
 
 PART_GAP = 0.001  # metres between touching parts: keeps the bodies disjoint (exact union SDF, no shared edges)
 ACTIONS = ("carry", "push", "pull")
@@ -250,6 +250,42 @@ def get_object(name: str) -> ObjectSpec:
         return CATALOG[name]
     except KeyError:
         raise KeyError(f"unknown synthetic object {name!r}; choose from {object_names()}") from None
+
+
+#: stretch range of the held-out shapes per axis (x, y, z): new proportions, still graspable by the same rules
+UNSEEN_STRETCH = ((0.8, 1.25), (0.8, 1.25), (0.85, 1.2))
+
+
+def _stretched(part: Primitive, f: np.ndarray) -> Primitive:
+    """``part`` under the axis scaling ``diag(f)``; a cylinder's radius scales by ``min(fx, fy)``, so it stays
+    inside the scaled (elliptic) cylinder and disjoint parts stay disjoint."""
+    if isinstance(part, Cylinder):
+        return Cylinder(part.cx * f[0], part.cy * f[1], part.z0 * f[2], part.z1 * f[2], part.radius * min(f[0], f[1]))
+    return Box(tuple(np.asarray(part.centre) * f), tuple(np.asarray(part.size) * f))
+
+
+def unseen_objects(count: int, seed: int = 0) -> tuple[ObjectSpec, ...]:
+    """``count`` held-out shapes: catalogue objects (axis-aligned parts only) with new proportions.
+
+    Shape ``k`` stretches base object ``k`` (in a seeded order) along x, y and z by factors drawn from
+    :data:`UNSEEN_STRETCH`, grasp heights, insets and lateral offsets with it; it is named ``{base}unseen{k}``
+    (no underscore: names are the middle of ``sub{N}_{object}_{idx}``) and keeps the base's display name.
+    """
+    if count < 0:
+        raise ValueError(f"unseen_objects: count must be >= 0, got {count}")
+    bases = [n for n in object_names() if all(isinstance(p, Cylinder) or p.rotation == _IDENTITY
+                                               for p in CATALOG[n].parts)]
+    order = np.random.default_rng([int(seed), 7727]).permutation(len(bases))
+    out = []
+    for k in range(count):
+        base = CATALOG[bases[int(order[k % len(bases)])]]
+        rng = np.random.default_rng([int(seed), 7727, k])
+        f = np.array([rng.uniform(lo, hi) for lo, hi in UNSEEN_STRETCH])
+        grasps = {a: replace(g, height=g.height * f[2], height_right=g.height_right * f[2], lateral=g.lateral * f[0],
+                             inset=g.inset * f[1]) for a, g in base.grasps.items()}
+        out.append(ObjectSpec(f"{base.name}unseen{k}", base.display, tuple(_stretched(p, f) for p in base.parts),
+                              grasps, None if base.carry_lift is None else base.carry_lift * f[2], base.scale_range))
+    return tuple(out)
 
 
 def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,7 +12,7 @@ from mamihoi.body import rotations as R
 from mamihoi.data.synthetic.body import BodyGeometry
 from mamihoi.data.synthetic.labels import contact_labels
 from mamihoi.data.synthetic.motion import SynthesizedMotion, synthesize_motion
-from mamihoi.data.synthetic.objects import get_object
+from mamihoi.data.synthetic.objects import ObjectSpec, get_object
 from mamihoi.data.synthetic.plan import SequencePlan, plan_sequence
 from mamihoi.data.synthetic.posture import PlacementError
 from mamihoi.data.synthetic.subjects import Subject
@@ -59,13 +60,15 @@ def to_record(seq_name: str, subject: Subject, plan: SequencePlan, motion: Synth
 
 
 def generate_sequence(seq_name_index: int, subject: Subject, body: BodyGeometry, rng: np.random.Generator,
-                      objects: tuple[str, ...], *, first_object: str | None = None, fps: int = 30) -> GeneratedSequence:
+                      objects: tuple[str, ...], *, first_object: str | None = None, fps: int = 30,
+                      specs: Mapping[str, ObjectSpec] | None = None) -> GeneratedSequence:
     """Synthesize one sequence for ``subject`` with ``first_object`` (default: drawn from ``objects``) and a
     random action it supports; when the body cannot perform the draw (no reachable placement for the sampled
-    scale and step length), it draws again: three times with ``first_object``, then among all ``objects``."""
+    scale and step length), it draws again: three times with ``first_object``, then among all ``objects``.
+    ``specs`` resolves names outside the catalogue (the held-out shapes of ``unseen_objects``)."""
     for attempt in range(_MAX_ATTEMPTS):
         name = first_object if (first_object is not None and attempt < 3) else objects[int(rng.integers(len(objects)))]
-        spec = get_object(name)
+        spec = specs[name] if specs is not None and name in specs else get_object(name)
         action = spec.actions[int(rng.integers(len(spec.actions)))]
         try:
             plan = plan_sequence(spec, action, body, rng, fps=fps)

@@ -1,0 +1,107 @@
+"""``mamihoi generate``: generate interactions with a trained checkpoint and write them to a folder.
+
+    mamihoi generate --ckpt_path last.ckpt --text "a person pushes the chair" --object chair.obj \\
+        --waypoints path.json --frames 120 --out outputs/chair
+
+Waypoints are a JSON or CSV file of ``frame, x, y`` rows (examples ship in ``mamihoi/pipeline/examples/``:
+``mamihoi generate --print_example json``). Errors are one line on stderr (exit code 2); warnings (a mesh in
+millimetres, a path too fast to walk) one line each. Nothing is written unless the whole generation succeeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["main", "build_parser", "example_path"]
+
+
+def example_path(kind: str = "json") -> Path:
+    """The shipped example waypoints file (``"json"`` or ``"csv"``)."""
+    return Path(str(resources.files("mamihoi.pipeline") / "examples" / f"waypoints.{kind}"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mamihoi generate", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
+    add = parser.add_argument
+    add("--ckpt_path", help="checkpoint of a `mamihoi fit` (HOIDiffusionModule)")
+    add("--text", action="append", help="the interaction; repeat for several prompts in one batch")
+    add("--object", help="mesh file (.obj, .ply, .glb...) or a library object name (e.g. largebox)")
+    add("--object_scale", type=float, default=None, help="factor of the mesh's unit to metres (0.001 for mm); "
+        "default: guessed from its size, with a warning")
+    add("--object_pose", default=None, metavar="X,Y[,YAW]", help="object's frame-0 footprint centre (m) and yaw "
+        "(degrees); default 0,0,0")
+    add("--start", default=None, metavar="X,Y[,HEADING]", help="body's frame-0 position (m) and heading "
+        "(degrees from +x); default in front of the object, facing it")
+    add("--waypoints", default=None, help="JSON or CSV file of frame,x,y rows (see --print_example)")
+    add("--frames", type=int, default=None, help="frames to generate at 30 fps (default: the model's window)")
+    add("--out", help="output folder (refused if it exists, unless --overwrite)")
+    add("--overwrite", action="store_true", help="replace an existing output folder")
+    add("--seed", type=int, default=0, help="seed of the first sample (default 0)")
+    add("--num_samples", type=int, default=1, help="samples per prompt, seeds seed, seed+1, ... (default 1)")
+    add("--sampler", default="dpmpp", choices=("dpmpp", "ddim", "ddpm"), help="sampler (default dpmpp)")
+    add("--steps", type=int, default=None, help="denoising steps (default: the sampler's, dpmpp 20)")
+    add("--guidance", type=float, default=1.0, help="classifier-free guidance scale (default 1: off)")
+    add("--device", default="cpu", help="torch device (cpu, cuda, cuda:1...)")
+    add("--cache_dir", default=None, help="cache of object BPS/SDF (default ~/.cache/mamihoi/objects)")
+    add("--no_gif", action="store_true", help="skip the GIF previews")
+    add("--no_ply", action="store_true", help="skip the per-frame PLY meshes")
+    add("--print_example", choices=("json", "csv"), help="print the example waypoints file and exit")
+    return parser
+
+
+def _fail(message: str) -> int:
+    sys.stderr.write(f"mamihoi generate: error: {message}\n")
+    return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``mamihoi generate``; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    if args.print_example:
+        sys.stdout.write(example_path(args.print_example).read_text())
+        return 0
+    missing = [f"--{name}" for name in ("ckpt_path", "text", "object", "out") if not getattr(args, name)]
+    if missing:
+        return _fail(f"missing {', '.join(missing)} (see `mamihoi generate --help`)")
+    out = Path(args.out).expanduser()
+    if out.exists() and not args.overwrite:  # before loading anything
+        return _fail(f"output folder {out} exists; choose another --out or pass --overwrite")
+    from mamihoi.lightning._cli_support import CheckpointError
+    from mamihoi.models.text_encoder import TextEncoderWeightsError
+    from mamihoi.pipeline import HOIPipeline
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
+        try:
+            pipe = HOIPipeline.from_checkpoint(args.ckpt_path, device=args.device, cache_dir=args.cache_dir)
+            result = pipe(args.text, args.object, object_pose=args.object_pose, waypoints=args.waypoints,
+                          num_frames=args.frames, start=args.start, sampler=args.sampler, steps=args.steps,
+                          guidance=args.guidance, seed=args.seed, num_samples=args.num_samples,
+                          object_scale=args.object_scale)
+            paths = result.save(out, overwrite=args.overwrite, gif=not args.no_gif, ply=not args.no_ply)
+        except (CheckpointError, TextEncoderWeightsError, ValueError, TypeError, FileNotFoundError,
+                FileExistsError) as error:
+            _report(caught)
+            return _fail(str(error).splitlines()[0] if str(error) else type(error).__name__)
+    _report(caught)
+    sys.stdout.write(f"wrote {len(result)} sample(s) to {out}: {', '.join(p.name for p in paths)}\n")
+    return 0
+
+
+def _report(caught: list) -> None:
+    seen = set()
+    for item in caught:
+        text = str(item.message).splitlines()[0]
+        if issubclass(item.category, UserWarning) and text not in seen:
+            seen.add(text)
+            sys.stderr.write(f"mamihoi generate: warning: {text}\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
