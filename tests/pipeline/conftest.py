@@ -1,0 +1,41 @@
+"""A tiny trained checkpoint (3 steps on 4 synthetic sequences, tiny model and CLIP) shared by the module tests."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "lightning"))
+
+from _lt_fixtures import LT_DATA, register_tiny_clip, tiny_denoiser  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory) -> Path:
+    """``tiny.ckpt`` of a HOIDiffusionModule fitted 3 steps with a HOIDataModule (window 32)."""
+    import lightning as L
+
+    from mamihoi.data.datamodule import HOIDataModule
+    from mamihoi.data.synthetic import generate_dataset
+    from mamihoi.lightning import HOIDiffusionModule
+
+    base = tmp_path_factory.mktemp("pipeline_ckpt")
+    register_tiny_clip(base / "clip")
+    generate_dataset(base / "data", num_sequences=4, seed=3, sdf_grid_dim=16, test_fraction=0.5,
+                     objects=("smallbox", "woodchair"))
+    trainer = L.Trainer(max_steps=3, accelerator="cpu", logger=False, enable_progress_bar=False,
+                        enable_model_summary=False, enable_checkpointing=False, default_root_dir=str(base / "run"))
+    trainer.fit(HOIDiffusionModule(tiny_denoiser(), sample_every_n_epochs=0),
+                datamodule=HOIDataModule(str(base / "data"), **LT_DATA))
+    trainer.save_checkpoint(base / "tiny.ckpt")
+    return base / "tiny.ckpt"
+
+
+@pytest.fixture(scope="session")
+def pipe(tiny_checkpoint, tmp_path_factory):
+    from mamihoi.pipeline import HOIPipeline
+
+    cache = tmp_path_factory.mktemp("pipeline_cache")
+    return HOIPipeline.from_checkpoint(tiny_checkpoint, cache_dir=cache / "objects", text_cache_dir=cache / "text")
