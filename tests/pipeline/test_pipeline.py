@@ -68,6 +68,7 @@ def test_continue_from_a_previous_result(pipe, result):
     np.testing.assert_allclose(following.arrays[0]["waypoints"][0], last["object_com"], atol=1e-5)
     assert following.inputs[0]["start"] == "previous result"
     assert following.objects[0].content_hash == result.objects[0].content_hash
+    assert result[0].arrays[0] is result.arrays[0] and len(result[-1]) == 1
 
 
 def test_save_round_trip(result, tmp_path):

@@ -65,6 +65,17 @@ class HOIResult:
     def __len__(self) -> int:
         return len(self.arrays)
 
+    def __getitem__(self, index: int) -> HOIResult:
+        """Sample ``index`` alone (e.g. ``start=result[2]`` to continue one of several samples)."""
+        from mamihoi.viz.export import _select
+
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"HOIResult: sample {index} of {len(self)}")
+        index %= len(self)
+        return HOIResult(motion=_select(self.motion, index), arrays=[self.arrays[index]], inputs=[self.inputs[index]],
+                         objects=[self.objects[index]],
+                         sample=None if self.sample is None else self.sample[index:index + 1])
+
     @property
     def seq_names(self) -> list[str]:
         return [str(a["seq_name"]) for a in self.arrays]
