@@ -236,3 +236,20 @@ def test_bad_sampling_input_is_named(setup) -> None:
         sample(model, conditions, SHAPE, guidance_scale=2.0, cfg_groups=["style"])
     with pytest.raises(ValueError, match="needs at least one condition group"):
         sample(model, conditions, SHAPE, guidance_scale=2.0, cfg_groups=())
+
+
+@pytest.mark.parametrize("sampler, steps", [("ddpm", 8), ("dpmpp", 4)])
+def test_per_sample_generators_make_a_sample_independent_of_its_batch(sampler: str, steps: int) -> None:
+    """One generator per sample: row b of a batch equals that sample drawn alone with the same seed (the
+    ancestral noise of DDPM included), and a wrong generator count is refused."""
+    rows = [torch.zeros(1, 6, 220), torch.ones(1, 6, 220)]
+    conditions = {"mask": torch.ones(2, 6, dtype=torch.bool)}
+    both = sample(nonlinear_model, conditions, (2, 6, 220), sampler=sampler, steps=steps,
+                  generator=[gen(11), gen(12)])
+    for b, seed in enumerate((11, 12)):
+        alone = sample(nonlinear_model, {"mask": conditions["mask"][b:b + 1]}, tuple(rows[b].shape), sampler=sampler,
+                       steps=steps, generator=[gen(seed)])
+        torch.testing.assert_close(both[b:b + 1], alone, atol=1e-6, rtol=0)
+    assert not torch.allclose(both[0], both[1])
+    with pytest.raises(ValueError, match="got 1 generators for a batch of 2"):
+        sample(nonlinear_model, conditions, (2, 6, 220), sampler=sampler, steps=steps, generator=[gen(1)])
