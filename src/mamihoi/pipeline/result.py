@@ -13,8 +13,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -109,20 +107,15 @@ class HOIResult:
             raise ValueError(f"ply_every and gif_stride must be >= 1, got {ply_every}, {gif_stride}")
         if viewer and importlib.util.find_spec("mamihoi.viz.viewer") is None:
             raise ValueError("viewer=True needs mamihoi.viz.viewer, which this installation lacks; save without it")
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".part", dir=folder.parent))
-        try:
+        from mamihoi.viz.export import write_folder
+
+        def fill(staging: Path) -> list[str]:
             names = self._write_all(staging, ply=ply, gif=gif, ply_every=ply_every, gif_stride=gif_stride)
             if viewer:
                 names += _write_viewer_page(staging, [n for n in names if n.endswith(".npz")])
-            if folder.exists():
-                shutil.rmtree(folder)
-            os.replace(staging, folder)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
-        os.chmod(folder, 0o777 & ~_umask())
-        self.files = [folder / n for n in names]
+            return names
+
+        self.files = [folder / n for n in write_folder(folder, fill)]
         return self.files
 
     def _write_all(self, staging: Path, *, ply: bool, gif: bool, ply_every: int, gif_stride: int) -> list[str]:
@@ -171,8 +164,3 @@ def _plain(value: Any) -> Any:
         return str(value)
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask

@@ -38,10 +38,10 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -54,7 +54,9 @@ from mamihoi.data.representation import OBJ_COM
 from mamihoi.data.windows import from_canonical, rotations_from_canonical
 
 __all__ = ["NPZ_KEYS", "FPS", "motion_to_world", "sequence_arrays", "write_npz", "object_vertices",
-           "write_ply_sequence", "atomic_path", "sequence_file_stem"]
+           "write_ply_sequence", "write_folder", "atomic_path", "sequence_file_stem"]
+
+T = TypeVar("T")
 
 FPS = 30
 NPZ_KEYS: tuple[str, ...] = (
@@ -192,20 +194,31 @@ def write_ply_sequence(folder: str | Path, vertices: np.ndarray, faces: np.ndarr
     import trimesh
 
     folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
+
+    def fill(staging: Path) -> None:
+        for t in range(0, vertices.shape[0], every):
+            mesh = trimesh.Trimesh(vertices=vertices[t], faces=np.asarray(faces), process=False)
+            mesh.export(staging / f"{prefix}_{t:04d}.ply", file_type="ply")
+
+    write_folder(folder, fill)
+    return folder
+
+
+def write_folder(folder: str | Path, fill: Callable[[Path], T]) -> T:
+    """Make ``folder`` appear complete or not at all: ``fill(staging)`` writes into a temporary sibling folder,
+    which then replaces ``folder`` (an existing one is removed first). Returns what ``fill`` returns."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".part", dir=folder.parent))
     os.chmod(staging, 0o777 & ~_umask())
     try:
-        faces = np.asarray(faces)
-        for t in range(0, vertices.shape[0], every):
-            mesh = trimesh.Trimesh(vertices=vertices[t], faces=faces, process=False)
-            mesh.export(staging / f"{prefix}_{t:04d}.ply", file_type="ply")
+        out = fill(staging)
         if folder.exists():
             shutil.rmtree(folder)
         os.replace(staging, folder)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    return folder
+    return out
