@@ -40,8 +40,8 @@ def test_old_module_paths_are_the_new_modules():
 @pytest.mark.parametrize("statement, where", [
     ("from mamihoi.models import CLIPTextEncoder", "mamihoi.data.text_encoder"),
     ("from mamihoi.models import FeedForward", "mamihoi.models.denoiser"),
-    ("import mamihoi.data.text_encoder", "mamihoi.data.text_encoder"),
-    ("import mamihoi.synthetic", "mamihoi.synthetic"),
+    ("import mamihoi.models.text_encoder", "mamihoi.data.text_encoder"),
+    ("import mamihoi.data.synthetic", "mamihoi.synthetic"),
 ])
 def test_moved_names_say_where_they_went(statement, where):
     with pytest.raises(ImportError, match=where.replace(".", r"\.")):
