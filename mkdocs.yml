@@ -67,6 +67,7 @@ nav:
       - Adapters on your DiT: tutorials/adapters-on-your-dit.md
       - Train on FullBodyManipulation: tutorials/train-fullbody.md
       - Fine-tune adapters on a baseline: tutorials/finetune-adapters.md
+      - Generate and view: tutorials/generate-and-view.md
   - Concepts:
       - Representation and data flow: concepts/representation.md
       - Data, windows and caches: concepts/data.md
