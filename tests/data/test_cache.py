@@ -1,12 +1,14 @@
-"""Keyed atomic caches: round trip, key changes, stale entries, corrupt files, touched inputs."""
+"""Keyed atomic caches: round trip, key changes, stale entries, corrupt files, touched inputs, changed code."""
 
 from __future__ import annotations
 
 import os
+import shutil
 
 import pytest
 import torch
 
+from mamihoi.data import cache as cache_module
 from mamihoi.data.cache import KeyedCache, atomic_save, cache_key, fingerprint_files
 
 
@@ -71,3 +73,66 @@ def test_touching_an_input_changes_the_key(tmp_path):
 def test_key_is_order_independent_and_setting_sensitive():
     assert cache_key({"a": 1, "b": [1, 2]}) == cache_key({"b": [1, 2], "a": 1})
     assert cache_key({"a": 1}) != cache_key({"a": 1.5})
+
+
+# ------------------------------------------------------------------------- the code part of the key
+BUILDER_FILES = ("data/windows.py", "data/dataset.py", "data/bps.py", "data/sdf_grid.py", "data/fullbody.py",
+                 "data/objects.py", "data/text_encoder.py", "format/representation.py", "format/canonical.py",
+                 "format/bps_basis.py", "body/skeleton.py", "body/rotations.py")
+
+
+def test_the_key_covers_every_module_that_builds_the_cache():
+    found = {p.relative_to(cache_module.PACKAGE_ROOT).as_posix() for p in cache_module.module_sources(
+        cache_module.CACHE_BUILDERS)}
+    assert set(BUILDER_FILES) <= found  # data/text_encoder.py is imported lazily, inside a method
+    assert not {f for f in found if f.startswith(("lightning/", "models/", "diffusion/", "synthetic/", "viz/"))}
+
+
+def _copy_sources(tmp_path):
+    root = tmp_path / "mamihoi"
+    shutil.copytree(cache_module.PACKAGE_ROOT, root, ignore=shutil.ignore_patterns("__pycache__", "*.yaml"))
+    return root
+
+
+def _digest(root):
+    return cache_module.source_digest(cache_module.module_sources(cache_module.CACHE_BUILDERS, root), root)
+
+
+@pytest.mark.parametrize("rel", ["data/windows.py", "format/representation.py", "body/skeleton.py"])
+def test_changing_a_statement_of_a_builder_changes_the_key(tmp_path, rel):
+    root = _copy_sources(tmp_path)
+    before = _digest(root)
+    assert before == cache_module.code_fingerprint()  # the copy is the installed code
+    path = root / rel
+    path.write_text(path.read_text() + "\n_EXTRA = 1\n")
+    assert _digest(root) != before
+
+
+def test_comments_docstrings_and_layout_leave_the_key_alone(tmp_path):
+    root = _copy_sources(tmp_path)
+    before = _digest(root)
+    path = root / "data/windows.py"
+    text = path.read_text()
+    head, body = text.split('"""', 2)[1], text.split('"""', 2)[2]
+    path.write_text('"""' + head + ' A reworded docstring."""\n# a new comment\n\n\n' + body)
+    assert _digest(root) == before
+
+
+def test_a_new_import_joins_the_key(tmp_path):
+    """A module the builders start importing (here lazily, inside a function) is hashed from then on."""
+    root = _copy_sources(tmp_path)
+    (root / "data/helper.py").write_text("VALUE = 1\n")
+    path = root / "data/windows.py"
+    path.write_text(path.read_text() + "\n\ndef _uses_helper():\n    from .helper import VALUE\n    return VALUE\n")
+    before = _digest(root)
+    assert root / "data/helper.py" in cache_module.module_sources(cache_module.CACHE_BUILDERS, root)
+    (root / "data/helper.py").write_text("VALUE = 2\n")
+    assert _digest(root) != before
+
+
+def test_cache_key_includes_the_code(monkeypatch):
+    key = cache_key({"a": 1})
+    monkeypatch.setattr(cache_module, "code_fingerprint", lambda: "another-code-version")
+    assert cache_key({"a": 1}) != key
+    with pytest.raises(ValueError, match="not a module under"):
+        cache_module.module_sources(["mamihoi.data.no_such_module"])

@@ -67,7 +67,7 @@ def test_save_load_round_trip(tmp_path, box, box_grid):
     assert torch.equal(loaded.values, box_grid.values)
     assert torch.allclose(loaded.bounds_min, box_grid.bounds_min, atol=1e-6)
     assert torch.allclose(loaded.bounds_max, box_grid.bounds_max, atol=1e-6)
-    assert not list(tmp_path.glob("*.tmp"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["box.ply.json", "box.ply.npy"]  # no temporary left
 
 
 def test_real_format_reading_rule(tmp_path, box):

@@ -19,8 +19,9 @@ import torch
 
 __all__ = [
     "JOINT_NAMES", "PARENTS", "NUM_JOINTS", "NUM_ROT_JOINTS",
-    "PELVIS", "LEFT_HIP", "RIGHT_HIP", "SPINE1", "SPINE2", "SPINE3", "NECK", "HEAD",
-    "LEFT_ANKLE", "RIGHT_ANKLE", "LEFT_FOOT", "RIGHT_FOOT", "LEFT_ELBOW", "RIGHT_ELBOW",
+    "PELVIS", "LEFT_HIP", "RIGHT_HIP", "SPINE1", "SPINE2", "SPINE3", "NECK", "HEAD", "LEFT_KNEE", "RIGHT_KNEE",
+    "LEFT_ANKLE", "RIGHT_ANKLE", "LEFT_FOOT", "RIGHT_FOOT", "LEFT_COLLAR", "RIGHT_COLLAR", "LEFT_SHOULDER",
+    "RIGHT_SHOULDER", "LEFT_ELBOW", "RIGHT_ELBOW",
     "LEFT_WRIST", "RIGHT_WRIST", "LEFT_MIDDLE", "RIGHT_MIDDLE", "HAND_JOINTS", "FOOT_JOINTS",
     "DEFAULT_REST_OFFSETS", "forward_kinematics", "global_to_local", "rest_pose_joints",
 ]
@@ -38,12 +39,14 @@ NUM_JOINTS = 24
 NUM_ROT_JOINTS = 22
 
 PELVIS, LEFT_HIP, RIGHT_HIP, SPINE1 = 0, 1, 2, 3
+LEFT_KNEE, RIGHT_KNEE = 4, 5
 SPINE2, SPINE3, NECK, HEAD = 6, 9, 12, 15
 LEFT_ANKLE, RIGHT_ANKLE, LEFT_FOOT, RIGHT_FOOT = 7, 8, 10, 11
+LEFT_COLLAR, RIGHT_COLLAR, LEFT_SHOULDER, RIGHT_SHOULDER = 13, 14, 16, 17
 LEFT_ELBOW, RIGHT_ELBOW, LEFT_WRIST, RIGHT_WRIST = 18, 19, 20, 21
 LEFT_MIDDLE, RIGHT_MIDDLE = 22, 23
-HAND_JOINTS: tuple[int, ...] = (20, 21, 22, 23)
-FOOT_JOINTS: tuple[int, ...] = (7, 8, 10, 11)
+HAND_JOINTS: tuple[int, ...] = (LEFT_WRIST, RIGHT_WRIST, LEFT_MIDDLE, RIGHT_MIDDLE)
+FOOT_JOINTS: tuple[int, ...] = (LEFT_ANKLE, RIGHT_ANKLE, LEFT_FOOT, RIGHT_FOOT)
 
 # Plausible adult proportions (SMPL-like, about 1.70 m tall), metres, z up, facing -y, left = +x.
 # Row j is joint j's offset from its parent in the rest pose (row 0, the root, is unused by FK).

@@ -5,8 +5,9 @@ Meshes are read from ``{root}/captured_objects/{name}_cleaned_simplified.obj`` w
 ``apply_transformation_to_obj_geometry``: ``trimesh.load_mesh(path)``); the vertex mean, the BPS targets and the
 metrics all use those vertices. ``process=False`` keeps the file's vertices as they are.
 SDF grids come from ``{root}/rest_object_sdf_256_npy_files`` when shipped (read in their own frame and unit, then
-checked against the mesh), otherwise they are computed with trimesh and cached, keyed by the mesh content and the
-grid settings. See :mod:`mamihoi.data.sdf_grid` for the grid conventions.
+checked against the mesh), otherwise they are computed with trimesh and cached, keyed by the mesh content, the
+grid settings and the source of :mod:`mamihoi.data.sdf_grid` (:func:`mamihoi.data.cache.code_fingerprint`), whose
+docstring gives the grid conventions.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mamihoi.data.cache import code_fingerprint
 from mamihoi.data.sdf_grid import (
     MESH_FRAME,
     ReferencePose,
@@ -38,7 +40,8 @@ __all__ = [
 
 MESH_FOLDER = "captured_objects"
 SHIPPED_SDF_FOLDER = "rest_object_sdf_256_npy_files"
-_CACHE_VERSION = "sdf-v2"  # v2: "frame" key in the json
+#: the code that computes and writes a cached SDF grid (its source fingerprint is part of the cache key)
+_SDF_BUILDERS = ("mamihoi.data.sdf_grid",)
 
 
 def mesh_path(root: str | os.PathLike, name: str) -> Path:
@@ -77,7 +80,8 @@ def _default_cache_dir() -> Path:
 
 def cached_sdf_grid(mesh, name: str, cache_dir: str | os.PathLike, *, grid_dim: int, padding: float) -> SDFGrid:
     """Load the cached grid of ``mesh`` for these settings, or compute and cache it (atomic write)."""
-    key = hashlib.sha256(f"{_CACHE_VERSION}|{mesh_hash(mesh)}|{grid_dim}|{padding!r}".encode()).hexdigest()[:16]
+    code = code_fingerprint(_SDF_BUILDERS)
+    key = hashlib.sha256(f"{code}|{mesh_hash(mesh)}|{grid_dim}|{padding!r}".encode()).hexdigest()[:16]
     file_name = f"{name}_{key}"
     npy = Path(cache_dir) / f"{file_name}.ply.npy"
     if npy.is_file():

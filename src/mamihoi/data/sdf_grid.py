@@ -29,13 +29,14 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+
+from mamihoi._io import atomic_write
 
 __all__ = ["SDFGrid", "ReferencePose", "compute_sdf_grid", "save_sdf_grid", "save_release_sdf_grid", "load_sdf_grid",
            "check_sdf_grid", "SDFLayoutError", "MESH_FRAME"]
@@ -182,19 +183,6 @@ def _paths(folder: str | os.PathLike, name: str) -> tuple[Path, Path]:
     return folder / f"{name}.ply.npy", folder / f"{name}.ply.json"
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_sdf_grid(grid: SDFGrid, folder: str | os.PathLike, name: str, *, extra: dict | None = None) -> Path:
     """Write a mesh-frame grid (metres, no frame transform) as ``{folder}/{name}.ply.npy`` + ``.ply.json``
     atomically (temp file + rename), marked ``"frame": "mesh"``. Returns the npy path.
@@ -234,8 +222,8 @@ def save_release_sdf_grid(values: torch.Tensor, centroid, extents, folder: str |
 
 def _write_pair(folder: str | os.PathLike, name: str, values: torch.Tensor, meta: dict) -> Path:
     npy_path, json_path = _paths(folder, name)
-    _atomic_write(npy_path, lambda f: np.save(f, values.cpu().numpy().astype(np.float32)))
-    _atomic_write(json_path, lambda f: f.write(json.dumps(meta, indent=1).encode()))
+    atomic_write(npy_path, lambda f: np.save(f, values.cpu().numpy().astype(np.float32)))
+    atomic_write(json_path, json.dumps(meta, indent=1))
     return npy_path
 
 

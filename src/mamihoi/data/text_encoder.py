@@ -23,7 +23,6 @@ import json
 import logging
 import os
 import socket
-import tempfile
 import threading
 import warnings
 from collections.abc import Sequence
@@ -32,6 +31,8 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import Tensor
+
+from mamihoi._io import atomic_write
 
 __all__ = ["CLIPTextEncoder", "TextEncoderWeightsError", "default_text_cache_dir", "hub_reachable"]
 
@@ -90,18 +91,6 @@ def _file_sha256(path: Path) -> str:
         for chunk in iter(lambda: handle.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
-
-
-def _atomic_save_npy(path: Path, array: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npy")
-    try:
-        with os.fdopen(descriptor, "wb") as handle:
-            np.save(handle, array)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 class CLIPTextEncoder:
@@ -283,10 +272,7 @@ class CLIPTextEncoder:
             self.cache_folder.mkdir(parents=True, exist_ok=True)
             info = {"model_name": self.model_name, "weights": self.weights_id, "normalize": self.normalize,
                     "embedding_dim": self.embedding_dim}
-            descriptor, temporary = tempfile.mkstemp(dir=self.cache_folder, prefix=".tmp-", suffix=".json")
-            with os.fdopen(descriptor, "w") as handle:
-                json.dump(info, handle, indent=1)
-            os.replace(temporary, meta)
+            atomic_write(meta, json.dumps(info, indent=1))
 
     # -- public ----------------------------------------------------------------------------------------------
     def encode(self, texts: Sequence[str]) -> Tensor:
@@ -317,7 +303,7 @@ class CLIPTextEncoder:
                 row = row.clone()
                 self._memory[text] = row
                 if self.use_cache:
-                    _atomic_save_npy(self._cache_path(text), row.numpy())
+                    atomic_write(self._cache_path(text), lambda f: np.save(f, row.numpy()))
         if not texts:
             return torch.zeros(0, self.embedding_dim)
         return torch.stack([self._memory[text] for text in texts])

@@ -26,13 +26,26 @@ from mamihoi.format.canonical import (
     rotations_to_canonical,
     to_canonical,
 )
-from mamihoi.format.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, MinMaxStats
+from mamihoi.format.representation import (
+    CONTACTS,
+    FEATURE_DIM,
+    HUMAN,
+    JOINT_POS,
+    JOINT_ROT6D,
+    NUM_NORMALISED,
+    OBJ_COM,
+    OBJ_ROT,
+    OBJECT,
+    MinMaxStats,
+)
 
 __all__ = [
     "WindowConfig", "FrameStore", "WindowIndex", "compute_frames", "window_starts", "make_window_index",
     "canonical_transform", "to_canonical", "from_canonical", "rotations_to_canonical", "rotations_from_canonical",
     "frame_indices", "gather_windows", "waypoint_mask", "padding_mask", "window_stats",
 ]
+
+_OBJ_COM_XY = slice(OBJ_COM.start, OBJ_COM.start + 2)  # the waypoints give the object centre's x, y
 
 
 @dataclass(frozen=True)
@@ -232,10 +245,12 @@ def gather_windows(store: FrameStore, index: WindowIndex, rows: torch.Tensor | N
     rel = torch.bmm(obj_rot.reshape(n, window * 3, 3), ref.transpose(1, 2)).reshape(n, window, 3, 3)
     six = store.joint_rot6d[frames].reshape(n, window, NUM_ROT_JOINTS, 2, 3)
     six = left_multiply(rot[:, :2, :2], six)  # rows 0, 1 of canon_rot @ G (canon_rot is a z rotation)
-    features = torch.cat([
-        com, rel.reshape(n, window, 9), joints.reshape(n, window, 72), six.reshape(n, window, 132),
-        store.contacts[frames],
-    ], dim=-1)
+    features = com.new_empty(n, window, FEATURE_DIM)
+    features[..., OBJ_COM] = com
+    features[..., OBJ_ROT] = rel.flatten(-2)
+    features[..., JOINT_POS] = joints.flatten(-2)
+    features[..., JOINT_ROT6D] = six.flatten(-3)
+    features[..., CONTACTS] = store.contacts[frames]
     features = features * valid[..., None]
     return {"features": features, "mask": valid, "obj_rot_ref": ref, "object_com_ref": com[arange, ref_frame],
             "object_com0": com[:, 0]}
@@ -249,7 +264,7 @@ def padding_mask(lengths: torch.Tensor, window: int) -> torch.Tensor:
 def waypoint_mask(lengths: torch.Tensor, window: int, waypoint_frames: Sequence[int] = (29, 59, 89)) -> torch.Tensor:
     """Where the waypoint condition is given: ``[N, W, 220]`` bool.
 
-    Frame 0: all object (12) and human (204) channels. Each waypoint frame before the last valid frame: object
+    Frame 0: all object and human channels (``OBJECT``, ``HUMAN``). Each waypoint frame before the last valid frame: object
     COM x, y. The last valid frame: object COM x, y, z. Contacts and everything else: never.
     """
     lengths = torch.as_tensor(lengths, dtype=torch.long)
@@ -260,7 +275,7 @@ def waypoint_mask(lengths: torch.Tensor, window: int, waypoint_frames: Sequence[
     for f in waypoint_frames:
         if not 0 < f < window:
             raise ValueError(f"waypoint_mask: waypoint frame {f} is outside (0, window={window})")
-        mask[:, f, 0:2] = (f < lengths - 1)[:, None]
+        mask[:, f, _OBJ_COM_XY] = (f < lengths - 1)[:, None]
     mask[torch.arange(N), lengths - 1, OBJ_COM] = True
     return mask
 
@@ -272,14 +287,14 @@ def window_stats(store: FrameStore, index: WindowIndex, *, window: int, chunk: i
     """
     if len(index) == 0:
         raise ValueError("window_stats: no windows")
-    lo = torch.full((75,), float("inf"))
-    hi = torch.full((75,), float("-inf"))
+    lo = torch.full((NUM_NORMALISED,), float("inf"))
+    hi = torch.full((NUM_NORMALISED,), float("-inf"))
     for first in range(0, len(index), chunk):
         rows = torch.arange(first, min(first + chunk, len(index)))
         rot, trans = index.canon_rot[rows], index.canon_trans[rows]
         frames, _ = frame_indices(store, index.seq_index[rows], index.start[rows], index.length[rows], window)
         com = to_canonical(store.object_com[frames], rot, trans).reshape(-1, 3)
-        joints = to_canonical(store.joints[frames], rot, trans).reshape(-1, 72)
+        joints = to_canonical(store.joints[frames], rot, trans).reshape(-1, NUM_JOINTS * 3)
         lo = torch.minimum(lo, torch.cat([com.amin(0), joints.amin(0)]))
         hi = torch.maximum(hi, torch.cat([com.amax(0), joints.amax(0)]))
     return MinMaxStats(min=lo, max=hi)

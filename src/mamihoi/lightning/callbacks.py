@@ -1,14 +1,14 @@
 """Callbacks: the prediction writer (npz, PLY, GIF per sequence) and a metrics-table writer.
 
-Files appear complete or not at all: each is written under a temporary name and renamed (``os.replace``), so
-interrupting ``predict`` (Ctrl-C, an error, a lost machine) never leaves a half-written output behind.
+Files appear complete or not at all: each is written under a temporary name and renamed
+(:func:`mamihoi._io.atomic_write`), so interrupting ``predict`` (Ctrl-C, an error, a lost machine) never leaves a
+half-written output behind.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,6 +16,7 @@ from typing import Any
 import lightning as L
 from lightning.pytorch.callbacks import BasePredictionWriter, Callback
 
+from mamihoi._io import atomic_write
 from mamihoi.lightning.legend import metrics_legend
 
 __all__ = ["HOIPredictionWriter", "MetricsWriter", "metrics_markdown", "metrics_legend"]
@@ -172,10 +173,10 @@ class MetricsWriter(Callback):
         folder = self.output_dir or Path(trainer.log_dir or ".")
         folder.mkdir(parents=True, exist_ok=True)
         suffix = f"_rank{trainer.global_rank}" if self.all_ranks else ""
-        _atomic_text(folder / f"{name}{suffix}.json", json.dumps(values, indent=2, sort_keys=True))
+        atomic_write(folder / f"{name}{suffix}.json", json.dumps(values, indent=2, sort_keys=True))
         if not self.all_ranks:
             table = {k: v for k, v in values.items() if k != "settings"}
-            _atomic_text(folder / f"{name}.md", metrics_markdown({"model": table}) + note)
+            atomic_write(folder / f"{name}.md", metrics_markdown({"model": table}) + note)
 
     def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._write(trainer, "metrics", pl_module, "test")
@@ -183,15 +184,3 @@ class MetricsWriter(Callback):
     def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if self.on_validation and not trainer.sanity_checking:
             self._write(trainer, "metrics_val", pl_module, "val")
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    from mamihoi.viz.export import atomic_path
-
-    temporary = atomic_path(path)
-    try:
-        temporary.write_text(text)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise

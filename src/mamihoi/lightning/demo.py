@@ -24,6 +24,8 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from mamihoi._io import atomic_write
+
 __all__ = ["main", "run_demo", "find_demo_config", "DEFAULT_STEPS"]
 
 #: training steps of the demo: about 4 minutes on a quiet 2-core CPU with the shipped demo.yaml
@@ -93,7 +95,7 @@ def _write_report(output: Path, report: dict) -> None:
     from mamihoi.lightning.callbacks import metrics_markdown
     from mamihoi.metrics import COLUMNS
 
-    (output / "metrics.json").write_text(json.dumps(report, indent=2))
+    atomic_write(output / "metrics.json", json.dumps(report, indent=2))
     rows = report["rows"]
     times = report["seconds"]
     lines = [
@@ -111,7 +113,7 @@ def _write_report(output: Path, report: dict) -> None:
         "Trained vs untrained: " + ", ".join(
             f"{k} {rows['trained'][k]:.3f} vs {rows['untrained'][k]:.3f}" for k in IMPROVEMENT) + ".",
     ]
-    (output / "metrics.md").write_text("\n".join(lines) + "\n")
+    atomic_write(output / "metrics.md", "\n".join(lines) + "\n")
 
 
 def _stop_note(report: dict) -> str:

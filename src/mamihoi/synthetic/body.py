@@ -42,7 +42,7 @@ class BodyGeometry:
             raise ValueError("BodyGeometry: the generator expects a rest skeleton facing -y with its left at +x "
                              f"(got lateral {lateral.round(3)}, forward {forward.round(3)})")
         self.up_rest = up
-        self.leg_upper = off[[4, 5]]  # knees
+        self.leg_upper = off[[S.LEFT_KNEE, S.RIGHT_KNEE]]
         self.leg_lower = off[[S.LEFT_ANKLE, S.RIGHT_ANKLE]]
         self.arm_upper = off[[S.LEFT_ELBOW, S.RIGHT_ELBOW]]
         self.arm_lower = off[[S.LEFT_WRIST, S.RIGHT_WRIST]]

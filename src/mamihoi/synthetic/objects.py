@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mamihoi._io import atomic_write
 from mamihoi.synthetic.primitives import Box, Cylinder, Primitive, rotation_xyz
 
 __all__ = ["GraspSpec", "Grasp", "ObjectSpec", "CATALOG", "object_names", "get_object", "PART_GAP"]
@@ -257,4 +258,4 @@ def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None
     lines = ["# mamihoi synthetic object"]
     lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in np.asarray(vertices, np.float64)]
     lines += [f"f {a} {b} {c}" for a, b, c in np.asarray(faces, np.int64) + 1]
-    Path(path).write_text("\n".join(lines) + "\n")
+    atomic_write(path, "\n".join(lines) + "\n")

@@ -26,10 +26,11 @@ __all__ = ["Placement", "LiftPlan", "solve_pick", "solve_lift", "PlacementError"
 
 # Minimum object distance of body joints (metres): joints sit inside the flesh, so keep a margin.
 TORSO_MARGINS = {S.PELVIS: 0.13, S.SPINE1: 0.13, S.SPINE2: 0.13, S.SPINE3: 0.13, S.NECK: 0.08, S.HEAD: 0.11,
-                 S.LEFT_HIP: 0.09, S.RIGHT_HIP: 0.09, 16: 0.06, 17: 0.06, 13: 0.06, 14: 0.06}
+                 S.LEFT_HIP: 0.09, S.RIGHT_HIP: 0.09, S.LEFT_SHOULDER: 0.06, S.RIGHT_SHOULDER: 0.06,
+                 S.LEFT_COLLAR: 0.06, S.RIGHT_COLLAR: 0.06}
 _KNEE_MARGIN = 0.07
 _REACH_MAX, _REACH_MIN = 0.96, 0.30
-_SHOULDERS = (16, 17)
+_SHOULDERS = (S.LEFT_SHOULDER, S.RIGHT_SHOULDER)
 
 
 LIFT_VIA = 0.45  # fraction of the lift phase at which the via placement is reached

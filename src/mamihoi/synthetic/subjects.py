@@ -12,14 +12,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from mamihoi.body import DEFAULT_REST_OFFSETS
+from mamihoi.body import skeleton as S
 
 __all__ = ["Subject", "make_subject", "TRAIN_SUBJECTS", "TEST_SUBJECTS", "BONE_GROUPS"]
 
 TRAIN_SUBJECTS: tuple[int, ...] = tuple(range(1, 16))
 TEST_SUBJECTS: tuple[int, ...] = (16, 17)
 BONE_GROUPS: dict[str, tuple[int, ...]] = {
-    "hips": (1, 2), "legs": (4, 5, 7, 8), "feet": (10, 11), "spine": (3, 6, 9), "neck": (12, 15),
-    "shoulders": (13, 14, 16, 17), "arms": (18, 19, 20, 21), "hands": (22, 23),
+    "hips": (S.LEFT_HIP, S.RIGHT_HIP), "legs": (S.LEFT_KNEE, S.RIGHT_KNEE, S.LEFT_ANKLE, S.RIGHT_ANKLE),
+    "feet": (S.LEFT_FOOT, S.RIGHT_FOOT), "spine": (S.SPINE1, S.SPINE2, S.SPINE3), "neck": (S.NECK, S.HEAD),
+    "shoulders": (S.LEFT_COLLAR, S.RIGHT_COLLAR, S.LEFT_SHOULDER, S.RIGHT_SHOULDER),
+    "arms": (S.LEFT_ELBOW, S.RIGHT_ELBOW, S.LEFT_WRIST, S.RIGHT_WRIST), "hands": (S.LEFT_MIDDLE, S.RIGHT_MIDDLE),
 }
 _SMPL_PELVIS_FROM_ORIGIN = np.array([-0.0022, -0.0286, -0.2408])  # SMPL's template pelvis joint, turned to z up
 

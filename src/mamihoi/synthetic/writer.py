@@ -20,6 +20,7 @@ import joblib
 import numpy as np
 import torch
 
+from mamihoi._io import atomic_write
 from mamihoi.data.fullbody import CONTACT_DIR, MESH_DIR, SDF_DIR, TEST_FILE, TEXT_DIR, TRAIN_FILE
 from mamihoi.data.objects import load_object_mesh, mesh_path
 from mamihoi.data.sdf_grid import ReferencePose, grid_points, save_release_sdf_grid
@@ -114,13 +115,12 @@ def write_split(root: Path, split: str, records: list[Mapping]) -> Path:
     if split not in ("train", "test"):
         raise ValueError(f"write_split: split must be 'train' or 'test', got {split!r}")
     path = root / (TRAIN_FILE if split == "train" else TEST_FILE)
-    joblib.dump({i: dict(r) for i, r in enumerate(records)}, path)
-    return path
+    return atomic_write(path, lambda f: joblib.dump({i: dict(r) for i, r in enumerate(records)}, f))
 
 
 def write_annotations(root: Path, seq_name: str, sentence: str, contacts: np.ndarray) -> None:
     """Text json and contact labels of one sequence."""
     (root / TEXT_DIR).mkdir(parents=True, exist_ok=True)
     (root / CONTACT_DIR).mkdir(parents=True, exist_ok=True)
-    (root / TEXT_DIR / f"{seq_name}.json").write_text(json.dumps({seq_name: sentence}))
-    np.save(root / CONTACT_DIR / f"{seq_name}.npy", np.asarray(contacts, dtype=np.float32))
+    atomic_write(root / TEXT_DIR / f"{seq_name}.json", json.dumps({seq_name: sentence}))
+    atomic_write(root / CONTACT_DIR / f"{seq_name}.npy", lambda f: np.save(f, np.asarray(contacts, dtype=np.float32)))

@@ -35,9 +35,6 @@ key                  shape            meaning
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import fields, replace
 from pathlib import Path
@@ -47,6 +44,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from mamihoi._io import atomic_folder, atomic_write, temporary_sibling
 from mamihoi.body.rotations import matrix_to_axis_angle
 from mamihoi.body.skeleton import global_to_local
 from mamihoi.format.batch import HOIMotion
@@ -146,32 +144,14 @@ def _select(motion: HOIMotion, index: int) -> HOIMotion:
 
 
 def atomic_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` (same folder, so ``os.replace`` is atomic)."""
-    handle, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(handle)
-    os.chmod(name, 0o666 & ~_umask())  # mkstemp makes 0600 files; outputs get the usual permissions
-    return Path(name)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    """A temporary sibling of ``path`` (same folder, so ``os.replace`` is atomic); :func:`mamihoi._io.atomic_write`
+    does the write, rename and cleanup in one call."""
+    return temporary_sibling(path)
 
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], *, compressed: bool = True) -> Path:
     """Write ``arrays`` to ``path`` atomically: a complete file or none (a temp file, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = atomic_path(path)
-    try:
-        with open(temporary, "wb") as handle:
-            (np.savez_compressed if compressed else np.savez)(handle, **arrays)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda f: (np.savez_compressed if compressed else np.savez)(f, **arrays))
 
 
 def object_vertices(rest_vertices: Tensor | np.ndarray, obj_com: np.ndarray, obj_rot: np.ndarray,
@@ -191,21 +171,12 @@ def write_ply_sequence(folder: str | Path, vertices: np.ndarray, faces: np.ndarr
     """
     import trimesh
 
-    folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".part", dir=folder.parent))
-    os.chmod(staging, 0o777 & ~_umask())
-    try:
-        faces = np.asarray(faces)
+    folder = Path(folder)
+    faces = np.asarray(faces)
+    with atomic_folder(folder) as staging:
         for t in range(0, vertices.shape[0], every):
             mesh = trimesh.Trimesh(vertices=vertices[t], faces=faces, process=False)
             mesh.export(staging / f"{prefix}_{t:04d}.ply", file_type="ply")
-        if folder.exists():
-            shutil.rmtree(folder)
-        os.replace(staging, folder)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return folder

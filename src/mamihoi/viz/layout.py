@@ -20,6 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mamihoi._io import atomic_write
+from mamihoi.body import skeleton as S
+
 __all__ = ["frame_limits", "fit_view", "title_width", "wrap_title", "contact_frames", "legend_handles",
            "write_gif", "CONTACT_COLOUR", "FREE_COLOUR", "OBJECT_COLOUR", "SIDE_COLOURS", "CONTACT_JOINTS"]
 
@@ -28,7 +31,7 @@ SIDE_COLOURS = {"left": (0.12, 0.35, 0.85), "right": (0.85, 0.2, 0.15), "centre"
 CONTACT_COLOUR = (0.1, 0.75, 0.2)
 FREE_COLOUR = (0.55, 0.55, 0.55)
 #: joints marked by the four contact channels: left / right middle finger, left / right toes (``left_foot``)
-CONTACT_JOINTS = (22, 23, 10, 11)
+CONTACT_JOINTS = (S.LEFT_MIDDLE, S.RIGHT_MIDDLE, S.LEFT_FOOT, S.RIGHT_FOOT)
 #: average glyph width of DejaVu Sans as a fraction of the font size, rounded up (so estimates err short)
 _GLYPH_EM = 0.62
 
@@ -129,8 +132,6 @@ def write_gif(path: str | os.PathLike, images: Sequence[np.ndarray], *, fps: int
     even when they cover few pixels (e.g. the contact markers)."""
     from PIL import Image
 
-    from mamihoi.viz.export import atomic_path
-
     if not images:
         raise ValueError("write_gif: no frames")
     if not 2 <= colours <= 256:
@@ -144,14 +145,5 @@ def write_gif(path: str | os.PathLike, images: Sequence[np.ndarray], *, fps: int
     palette = Image.fromarray(sample).quantize(colors=colours, method=Image.Quantize.MEDIANCUT)
     frames = [Image.fromarray(np.ascontiguousarray(image)).quantize(palette=palette, dither=Image.Dither.NONE)
               for image in images]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = atomic_path(path)
-    try:
-        frames[0].save(temporary, format="GIF", save_all=True, append_images=frames[1:], loop=0,
-                       duration=int(round(1000 / fps)), optimize=True)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda f: frames[0].save(f, format="GIF", save_all=True, append_images=frames[1:],
+                                                        loop=0, duration=int(round(1000 / fps)), optimize=True))

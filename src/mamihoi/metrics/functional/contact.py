@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from mamihoi.body import skeleton as S
 from mamihoi.metrics.functional._checks import check_finite, check_float, check_mask, check_scale, zero_padding
 from mamihoi.metrics.functional._results import PrecisionRecallF1
 from mamihoi.metrics.functional.geometry import (
@@ -21,7 +22,7 @@ from mamihoi.metrics.functional.geometry import (
 
 PAPER_CONTACT_THRESHOLD = 0.004
 REFERENCE_CONTACT_THRESHOLD = 0.05
-MIDDLE_FINGER_JOINTS: tuple[int, int] = (22, 23)
+MIDDLE_FINGER_JOINTS: tuple[int, int] = (S.LEFT_MIDDLE, S.RIGHT_MIDDLE)
 
 
 def _check_distance_inputs(

@@ -11,11 +11,12 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from mamihoi.body import skeleton as S
 from mamihoi.metrics.functional._checks import check_finite, check_float, check_mask, zero_padding
 
-ANKLE_JOINTS: tuple[int, int] = (7, 8)
-TOE_JOINTS: tuple[int, int] = (10, 11)
-SLIDING_JOINTS: tuple[int, ...] = (7, 8, 10, 11)
+ANKLE_JOINTS: tuple[int, int] = (S.LEFT_ANKLE, S.RIGHT_ANKLE)
+TOE_JOINTS: tuple[int, int] = (S.LEFT_FOOT, S.RIGHT_FOOT)
+SLIDING_JOINTS: tuple[int, ...] = (*ANKLE_JOINTS, *TOE_JOINTS)
 SLIDING_HEIGHTS: tuple[float, ...] = (0.08, 0.08, 0.04, 0.04)
 STATIC_TOE_STEP = 0.005  # metres per frame (0.15 m/s at 30 fps), the reference's static-foot threshold
 FLOOR_QUANTILE = 0.1  # a robust alternative to the DBSCAN floor (``estimate_floor_height(quantile=...)``)
