@@ -62,7 +62,7 @@ from mamihoi.synthetic import generate_dataset  # noqa: E402
 from mamihoi.synthetic.writer import write_annotations, write_split  # noqa: E402
 from mamihoi.data.windows import WindowConfig, window_starts  # noqa: E402
 
-GOAL_S = 60.0  # issue 4: "about a minute"
+GOAL_S = 60.0  # the target: the paper-settings data build in "about a minute"
 ABOUT = 1.1  # "about": within 10 %; the strict 60 s is reported beside it
 FULLBODY_TRAIN_WINDOWS = 28900
 TIME_KEYS = ("trans", "root_orient", "pose_body", "obj_trans", "obj_rot", "obj_scale")

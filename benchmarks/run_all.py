@@ -29,7 +29,7 @@ from _common import RESULTS_DIR, machine, markdown_table  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-METRICS_SPEEDUP_GOAL = 20.0  # vectorised HOIMetrics vs the per-frame loop (issue 7, item 4)
+METRICS_SPEEDUP_GOAL = 20.0  # the target speed-up of the vectorised HOIMetrics over a per-frame loop
 SKIPPED = 3  # exit code of a benchmark that cannot run here (bench_samplers without a demo checkpoint)
 #: the checkpoint `make demo` writes (and replaces on every run): the one the sampler benchmark samples from
 DEMO_CHECKPOINT = REPO / "outputs" / "demo" / "run" / "checkpoints" / "last.ckpt"

@@ -89,3 +89,14 @@ def test_fk_shape_errors():
         S.forward_kinematics(torch.eye(3).expand(22, 3, 3), torch.zeros(22, 3), torch.zeros(3))
     with pytest.raises(ValueError, match="global_rot"):
         S.global_to_local(torch.eye(3).expand(24, 3, 3))
+
+
+def test_every_index_constant_names_its_joint():
+    """``S.LEFT_SHOULDER`` etc. index the joint they are named after (the middle fingers: ``left_middle``)."""
+    constants = {name: getattr(S, name) for name in S.__all__ if isinstance(getattr(S, name), int)
+                 and name not in ("NUM_JOINTS", "NUM_ROT_JOINTS")}
+    assert len(constants) >= 20
+    for name, index in constants.items():
+        assert S.JOINT_NAMES[index] == name.lower(), name
+    assert [S.JOINT_NAMES[j] for j in S.HAND_JOINTS] == ["left_wrist", "right_wrist", "left_middle", "right_middle"]
+    assert [S.JOINT_NAMES[j] for j in S.FOOT_JOINTS] == ["left_ankle", "right_ankle", "left_foot", "right_foot"]

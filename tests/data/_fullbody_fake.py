@@ -1,7 +1,8 @@
 """Write small FullBodyManipulation-format folders with random smooth motion (reader / window / datamodule tests).
 
 Not the synthetic generator: the motion is random-smooth (no physical meaning), which is all the reader and the
-window code need. Every field follows REFERENCE.md section 7 exactly (obj_trans as T x 3 x 1, betas 1 x 16).
+window code need. Every field has the key, shape and dtype the released loader reads (lijiaman/chois_release
+manip/data/cano_traj_dataset.py, ``CanoObjectTrajDataset``: obj_trans as T x 3 x 1, betas 1 x 16).
 """
 
 from __future__ import annotations

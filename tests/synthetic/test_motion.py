@@ -10,7 +10,7 @@ from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.synthetic import generate_sequences
 from mamihoi.synthetic.body import TOE_HEIGHT
 from mamihoi.synthetic.labels import FOOT_ON, PALM_PROXIES, object_distance
-from mamihoi.synthetic.quality import sequence_quality
+from mamihoi.synthetic.quality import GENERATOR_KEYS, LIBRARY_KEYS, foot_sliding, sequence_quality
 
 
 @pytest.fixture(scope="module")
@@ -66,18 +66,55 @@ def test_palms_rest_on_the_surface_and_the_object_moves_with_them(sequences):
         assert moves.max() > 1e-3
 
 
+def _quality(s, contacts=None):
+    m = s.motion
+    return sequence_quality(s.plan.spec, s.plan.scale, m.joints, m.global_rot, m.obj_trans, m.obj_rot,
+                            s.contacts if contacts is None else contacts)
+
+
 def test_ground_truth_scores_like_captured_data(sequences):
+    """Graded by mamihoi.metrics.functional (paper Appendix B), plus the generator's own contracts."""
     for s in sequences:
-        m = s.motion
-        q = sequence_quality(s.plan.spec, s.plan.scale, m.joints, m.global_rot, m.obj_trans, m.obj_rot, s.contacts)
-        assert q["hand_surface_cm"] < 1.0
-        assert q["middle_joint_cm"] < 5.0 and q["middle_joint_vertex_cm"] < 5.0
-        assert q["max_penetration_cm"] < 0.1
-        assert q["foot_sliding_cm"] < 0.5
-        assert abs(q["foot_height_cm"]) < 1.0
+        q = _quality(s)
+        assert set(q) == set(LIBRARY_KEYS) | set(GENERATOR_KEYS)
+        # the library's metrics on the ground truth
+        assert q["contact_recall"] == 1.0  # every labelled frame: a middle finger within 5 cm of a vertex
+        assert q["contact_precision"] > 0.9  # the hands come near only to grasp
+        assert q["dhand_cm"] < 2.0 and q["penetration_cm"] < 0.01
+        assert q["foot_sliding_cm"] < 0.1
+        assert q["floor_height_cm"] == pytest.approx(100 * TOE_HEIGHT, abs=0.5)  # static toes stand on z = 0
+        assert 100 * TOE_HEIGHT - 1e-6 < q["foot_height_cm"] < 100 * TOE_HEIGHT + 2.0  # no floating feet
+        # what no metric expresses
+        assert q["hand_surface_cm"] < 1.0 and q["max_penetration_cm"] < 0.1
         assert q["object_min_z_cm"] > -1e-4
         assert q["body_object_min_cm"] > 2.0
         assert q["max_joint_speed"] < 7.0 and q["max_joint_accel"] < 80.0
+
+
+def test_contact_scores_compare_the_hands_with_the_labels(sequences):
+    """Labels on everywhere: every frame the hands are near is labelled (precision 1) and C% of the labels is 1.
+    With the true labels recall is 1, so near = labelled / precision and the all-on recall is near / T =
+    C% / precision; the other scores do not depend on the labels."""
+    s = sequences[0]
+    contacts = s.contacts.copy()
+    contacts[:, :2] = 1.0
+    q, base = _quality(s, contacts), _quality(s)
+    assert q["contact_precision"] == 1.0 and q["contact_fraction"] == 1.0 and base["contact_recall"] == 1.0
+    assert q["contact_recall"] == pytest.approx(base["contact_fraction"] / base["contact_precision"], rel=1e-9)
+    assert q["contact_recall"] < 1.0  # the approach frames are not near
+    assert q["penetration_cm"] == base["penetration_cm"] and q["foot_sliding_cm"] == base["foot_sliding_cm"]
+
+
+def test_foot_sliding_is_the_papers_formula(sequences):
+    """FS (paper Appendix B.3) re-derived here: per foot joint (ankles H = 8 cm, toes H = 4 cm), the horizontal
+    step to the next frame weighted by 2 - 2^(h/H) where h < H, summed and divided by T, then averaged."""
+    joints = sequences[0].motion.joints
+    expected = []
+    for joint, limit in ((7, 0.08), (8, 0.08), (10, 0.04), (11, 0.04)):
+        h = joints[:-1, joint, 2] - 0.01
+        step = np.linalg.norm(joints[1:, joint, :2] - joints[:-1, joint, :2], axis=-1)
+        expected.append(np.sum(np.where(h < limit, (2.0 - 2.0 ** (h / limit)) * step, 0.0)) / len(joints))
+    assert foot_sliding(joints, floor_height=0.01) == pytest.approx(float(np.mean(expected)), rel=1e-12)
 
 
 def test_feet_are_pinned_while_labelled_in_contact(sequences):

@@ -60,8 +60,9 @@ def test_preview_argument_checks(tmp_path) -> None:
 def test_failed_write_leaves_no_file(tmp_path, monkeypatch) -> None:
     from PIL import Image
 
-    def broken(self, path, *args, **kwargs):
-        open(path, "wb").write(b"GIF89a-partial")
+    def broken(self, fp, *args, **kwargs):  # half a GIF reaches the file, then Ctrl-C
+        fp.write(b"GIF89a-partial")
+        fp.flush()
         raise KeyboardInterrupt
 
     monkeypatch.setattr(Image.Image, "save", broken)

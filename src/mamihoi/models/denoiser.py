@@ -1,4 +1,5 @@
-"""CHOIS-style transformer backbone of the denoiser (REFERENCE.md section 3).
+"""CHOIS-style transformer backbone of the denoiser (paper Appendix D, Table 5; lijiaman/chois_release
+manip/model/transformer_object_motion_cond_diffusion.py, ``TransformerDiffusionModel``).
 
 Token sequence per sample: ``prefix_tokens`` conditioning tokens (the model uses one: time + text), then one
 token per frame. Full (non-causal) self-attention with a key padding mask, fixed sinusoidal positions,
