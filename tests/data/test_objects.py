@@ -4,6 +4,7 @@ import torch
 import trimesh
 
 import mamihoi.data.objects as objects
+from mamihoi.data.cache import module_sources
 from mamihoi.data.objects import ObjectLibrary, SDFLayoutError, load_object_mesh, mesh_path, save_sdf_grid
 
 
@@ -56,6 +57,10 @@ def test_library_from_root_with_cache(root, tmp_path, monkeypatch):
     assert torch.equal(again.sdf_grids[1].values, lib.sdf_grids[1].values)
     ObjectLibrary.from_root(root, ["smallbox"], sdf_grid_dim=10, cache_dir=tmp_path)
     assert calls == [1, 1, 1]  # other settings, other key
+    assert [p.name for p in module_sources(objects._SDF_BUILDERS)] == ["_io.py", "sdf_grid.py"]  # what the key covers
+    monkeypatch.setattr(objects, "code_fingerprint", lambda modules: "changed-sdf-code")
+    ObjectLibrary.from_root(root, ["smallbox"], sdf_grid_dim=10, cache_dir=tmp_path)
+    assert calls == [1, 1, 1, 1]  # the SDF code changed: rebuilt
 
     assert lib.names == ["smallbox", "smallcyl"] and lib.index_of("smallcyl") == 1
     assert torch.allclose(lib.rest_means[0], torch.tensor([0.1, 0.0, 0.1]), atol=1e-6)
