@@ -131,6 +131,7 @@ def test_a_new_import_joins_the_key(tmp_path):
 
 
 def test_cache_key_includes_the_code(monkeypatch):
+    assert cache_module.CACHE_VERSION == cache_module.code_fingerprint()  # the old name, now derived
     key = cache_key({"a": 1})
     monkeypatch.setattr(cache_module, "code_fingerprint", lambda: "another-code-version")
     assert cache_key({"a": 1}) != key

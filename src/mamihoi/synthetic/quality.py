@@ -94,7 +94,8 @@ def sequence_quality(spec: ObjectSpec, scale: float, joints: np.ndarray, global_
     vertices = torch.from_numpy(np.asarray(mesh_vertices, np.float64))[None]
     rot = torch.from_numpy(np.asarray(obj_rot, np.float64))[None]
     centre = obj_trans + scale * np.einsum("tij,j->ti", obj_rot, np.mean(mesh_vertices, axis=0))  # s R m + t
-    com, scale_t = torch.from_numpy(np.asarray(centre, np.float64))[None], torch.tensor([float(scale)], dtype=torch.float64)
+    com = torch.from_numpy(np.asarray(centre, np.float64))[None]
+    scale_t = torch.tensor([float(scale)], dtype=torch.float64)
     labels = torch.from_numpy(np.asarray(contacts[:, :2]) > 0.5).any(dim=-1)[None]  # [1, T]
     middle = joints_t[None, :, list(MIDDLE_FINGER_JOINTS), None]  # [1, T, 2, 1, 3]
     near = contact_frames(hand_object_distance(middle, com, rot, scale_t, vertices, mask), mask,
@@ -105,7 +106,7 @@ def sequence_quality(spec: ObjectSpec, scale: float, joints: np.ndarray, global_
     dhand = hand_distance_on_contact(hand_distance, labels, mask)
     floor = estimate_floor_height(joints_t[None], mask)
 
-    on = contacts[:, :2] > 0.5
+    on = contacts[:, :2] > 0.5  # [T, 2] per hand
     inside = np.clip(-hand_sdf, 0.0, None)
     feet = foot_proxy_points(joints_t, rot_t).numpy()
     body_points = np.concatenate([joints[:, _BODY_JOINTS], feet.reshape(T, -1, 3)], axis=1)
