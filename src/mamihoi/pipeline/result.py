@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mamihoi._io import atomic_folder
 from mamihoi.format.batch import HOIMotion
 from mamihoi.pipeline.objects import GenerationObject
 
@@ -107,15 +108,11 @@ class HOIResult:
             raise ValueError(f"ply_every and gif_stride must be >= 1, got {ply_every}, {gif_stride}")
         if viewer and importlib.util.find_spec("mamihoi.viz.viewer") is None:
             raise ValueError("viewer=True needs mamihoi.viz.viewer, which this installation lacks; save without it")
-        from mamihoi.viz.export import write_folder
-
-        def fill(staging: Path) -> list[str]:
+        with atomic_folder(folder) as staging:
             names = self._write_all(staging, ply=ply, gif=gif, ply_every=ply_every, gif_stride=gif_stride)
             if viewer:
                 names += _write_viewer_page(staging, [n for n in names if n.endswith(".npz")])
-            return names
-
-        self.files = [folder / n for n in write_folder(folder, fill)]
+        self.files = [folder / n for n in names]
         return self.files
 
     def _write_all(self, staging: Path, *, ply: bool, gif: bool, ply_every: int, gif_stride: int) -> list[str]:

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from mamihoi._io import atomic_write
 from mamihoi.viz.viewer_data import ViewerResult, list_results, load_result, result_from_arrays, result_from_motion
 from mamihoi.viz.viewer_scene import SceneNode, build_scene, camera_pose, ground_truth_offset
 
@@ -148,21 +149,10 @@ class HOIViewer:
     def export_html(self, path: str | os.PathLike, *, dark_mode: bool = False) -> Path:
         """Write the page to ``path`` atomically: a single HTML file holding viser's client, the scene and the
         timeline, which opens offline in a browser (file://). ``?frame=N`` in its URL opens it paused at N."""
-        from mamihoi.viz.export import atomic_path
-
         path = Path(path)
         if path.suffix.lower() not in (".html", ".htm"):
             raise ValueError(f"export_html: {path} should end in .html")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        text = self.html(dark_mode=dark_mode)
-        temporary = atomic_path(path)
-        try:
-            temporary.write_text(text, encoding="utf-8")
-            os.replace(temporary, path)
-        except BaseException:
-            temporary.unlink(missing_ok=True)
-            raise
-        return path
+        return atomic_write(path, self.html(dark_mode=dark_mode))
 
     def serve(self, *, host: str = "127.0.0.1", port: int = 8080, speed: float = 1.0, block: bool = True) -> Any:
         """Start a live viser server showing the result (a free port at or after ``port``). With ``block`` it
