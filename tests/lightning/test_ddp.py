@@ -7,7 +7,8 @@ import os
 import subprocess
 import sys
 
-from tests.lightning._lt_fixtures import tiny_config
+from tests.lightning._lt_fixtures import LT_DATA, tiny_config
+from mamihoi.data.datamodule import HOIDataModule
 from mamihoi.metrics import COLUMNS
 
 
@@ -22,6 +23,9 @@ def test_two_process_ddp_fit_syncs_validation_metrics(lt_root, tmp_path) -> None
         trainer={"max_epochs": 1, "limit_train_batches": 2, "limit_val_batches": 2, "num_sanity_val_steps": 0,
                  "callbacks": [ema, writer]},
         model={"val_sample_batches": 2}, data={"eval_batch_size": 1, "shuffle": False})
+    # the worker processes cannot register the tiny CLIP, so their caches must be ready (other tests share the
+    # dataset with other settings, e.g. bps_frame="first", and may have rebuilt its caches for those)
+    HOIDataModule(lt_root, **LT_DATA).prepare_data()
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     command = [sys.executable, "-m", "mamihoi", "fit", "--config", str(config), "--trainer.strategy", "ddp",
                "--trainer.accelerator", "cpu", "--trainer.devices", "2"]
