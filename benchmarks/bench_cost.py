@@ -6,8 +6,11 @@ Per configuration (baseline, +GAPA, +KHA, full, dense GAPA at the paper's sizes)
 denoising step at batch 1 (a fresh subprocess each, peak RSS minus the RSS before the model was built); latency of
 one denoising step (eval, no grad) at batch 1 and 32 with its ratio to the baseline, next to the ratio of FLOP
 counts (torch.utils.flop_counter). Then the achieved GFLOP/s of a training step (forward, backward, Adam) against
-this CPU's fp32 matmul rate measured in the same run. Goals: full/baseline latency within 1.1x of the FLOP ratio;
-training step at >= 50 % of the matmul rate. A torch.profiler table is printed where a goal is missed.
+this CPU's fp32 matmul rate. Every comparison is interleaved (``_common.interleaved``): the five configurations
+in random order per round at each batch size, and the matmul with both training steps; ratios are medians of the
+per-round ratios. Goals: full/baseline latency ratio within a factor 1.1 of the FLOP ratio, either way (a time
+ratio far below the FLOP ratio is noise, not a win); training step at >= 50 % of the matmul rate. A
+torch.profiler table is printed where a goal is missed.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table, matmul_gflops, peak_growth_mb, timeit, write_results  # noqa: E402
+from _common import compare, goal, interleaved, matmul_fn, peak_growth_mb, timing_columns  # noqa: E402
+from _results import Record  # noqa: E402
 
 from mamihoi.models import MaMiHOI  # noqa: E402
 
@@ -94,7 +98,7 @@ def profile_table(fn, rows: int = 12) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
     parser.add_argument("--frames", type=int, default=120)
     parser.add_argument("--measure-memory", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -102,69 +106,64 @@ def main() -> None:
     if args.measure_memory:
         print(json.dumps({"peak_mb": measure_memory(args.measure_memory, args.frames)}))
         return
+    record = Record("cost")
 
-    rows, profiles = [], {}
+    models, sizes = {}, []
     for variant, label in VARIANTS.items():
-        model = MaMiHOI.paper(variant).eval()
-        counts = model.parameter_counts()
+        models[variant] = MaMiHOI.paper(variant).eval()
         child = subprocess.run([sys.executable, __file__, "--measure-memory", variant, "--frames", str(args.frames)],
                                capture_output=True, text=True, check=True)
-        row = {"variant": variant, "label": label, "params_M": counts["total"] / 1e6,
-               "peak_mem_MB": json.loads(child.stdout.strip().splitlines()[-1])["peak_mb"]}
-        for batch in (1, 32):
-            fn = step_fn(model, batch, args.frames)
-            row[f"flops_b{batch}"] = flops_of(fn)
-            row[f"latency_b{batch}"] = timeit(fn, repeats=args.repeats)
-        rows.append(row)
-        print(f"measured {variant}", flush=True)
+        sizes.append({"label": label, "params_M": models[variant].parameter_counts()["total"] / 1e6,
+                      "peak_mem_MB": json.loads(child.stdout.strip().splitlines()[-1])["peak_mb"]})
+    record.table(f"Parameters and peak memory of one denoising step at batch 1 ({args.frames} frames)", sizes,
+                 ["label", "params_M", "peak_mem_MB"])
 
-    base = rows[0]
-    for row in rows:
-        for batch in (1, 32):
-            row[f"ms_b{batch}"] = row[f"latency_b{batch}"]["median_s"] * 1e3
-            row[f"spread_b{batch}"] = row[f"latency_b{batch}"]["spread"]
-            row[f"time_ratio_b{batch}"] = row[f"latency_b{batch}"]["median_s"] / base[f"latency_b{batch}"]["median_s"]
-            row[f"flop_ratio_b{batch}"] = row[f"flops_b{batch}"] / base[f"flops_b{batch}"]
-
-    matmul = matmul_gflops()
-    training = []
-    for variant in ("baseline", "full"):
-        model = MaMiHOI.paper(variant).train()
-        fn = train_step_fn(model, 32, args.frames)
-        flops = flops_of(fn)
-        timing = timeit(fn, repeats=max(3, args.repeats // 2))
-        gflops = flops / timing["median_s"] / 1e9
-        training.append({"variant": variant, "step_s": timing["median_s"], "spread": timing["spread"],
-                         "GFLOP_per_step": flops / 1e9, "GFLOP_s": gflops, "fraction_of_matmul": gflops / matmul})
-        if gflops / matmul < 0.5:
-            profiles[f"train_{variant}"] = profile_table(fn)
-
-    full = next(row for row in rows if row["variant"] == "full")
-    goals = {}
+    goals, profiles = {}, {}
     for batch in (1, 32):
-        excess = full[f"time_ratio_b{batch}"] / full[f"flop_ratio_b{batch}"]
-        goals[f"latency_vs_flops_b{batch}"] = {"value": excess, "goal": "<= 1.1", "met": excess <= 1.1}
-        if excess > 1.1:
-            profiles[f"step_full_b{batch}"] = profile_table(step_fn(MaMiHOI.paper("full").eval(), batch, args.frames))
-    for entry in training:
-        goals[f"train_{entry['variant']}_matmul_fraction"] = {"value": entry["fraction_of_matmul"], "goal": ">= 0.5",
-                                                             "met": entry["fraction_of_matmul"] >= 0.5}
+        fns = {variant: step_fn(model, batch, args.frames) for variant, model in models.items()}
+        flops = {variant: flops_of(fn) for variant, fn in fns.items()}
+        stats = compare(interleaved(fns, repeats=args.repeats, warmup=1), baseline="baseline")
+        rows = [{"label": VARIANTS[v], **timing_columns(stats[v]), "flop_ratio": flops[v] / flops["baseline"]}
+                for v in VARIANTS]
+        record.table(f"One denoising step at batch {batch} (eval, no grad; {args.repeats} interleaved rounds)",
+                     rows, ["label", "median_ms", "IQR_ms", "range_ms", "rounds", "ratio", "ratio_IQR", "flop_ratio"])
+        record.measurements[f"step_b{batch}"] = {"flops": flops, "stats": stats}
+        excess = stats["full"]["ratio"]["median"] / (flops["full"] / flops["baseline"])
+        goals[f"latency_vs_flops_b{batch}"] = goal(excess, "within", 1.1, "full/baseline time ratio / FLOP ratio")
+        if not goals[f"latency_vs_flops_b{batch}"]["met"]:
+            profiles[f"step_full_b{batch}"] = profile_table(fns["full"])
+    del models
 
-    columns = ["label", "params_M", "peak_mem_MB", "ms_b1", "spread_b1", "time_ratio_b1", "flop_ratio_b1",
-               "ms_b32", "spread_b32", "time_ratio_b32", "flop_ratio_b32"]
-    print(f"\n## Cost per configuration ({args.frames} frames, one denoising step, median of {args.repeats})\n")
-    print(markdown_table(rows, columns))
-    print(f"\n## Training step at batch 32 vs fp32 matmul rate ({matmul:.1f} GFLOP/s measured now)\n")
-    print(markdown_table(training, ["variant", "step_s", "spread", "GFLOP_per_step", "GFLOP_s", "fraction_of_matmul"]))
-    print("\n## Goals\n")
-    print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
+    matmul, matmul_flops = matmul_fn()
+    train_fns = {variant: train_step_fn(MaMiHOI.paper(variant).train(), 32, args.frames)
+                 for variant in ("baseline", "full")}
+    train_flops = {variant: flops_of(fn) for variant, fn in train_fns.items()}
+    stats = compare(interleaved({"matmul": matmul, **train_fns}, repeats=max(3, args.repeats), warmup=1),
+                    baseline="matmul")
+    matmul_rate = matmul_flops / stats["matmul"]["median"] / 1e9
+    training = []
+    for variant, fn in train_fns.items():
+        # per round: (train FLOP/s) / (matmul FLOP/s) = (matmul s / train s) * train FLOPs / matmul FLOPs
+        share = train_flops[variant] / matmul_flops
+        fraction = {k: ([v * share for v in x] if isinstance(x, list) else x * share)
+                    for k, x in stats[variant]["speedup"].items() if k in ("median", "IQR", "range")}
+        training.append({"variant": variant, **timing_columns(stats[variant], "s", 1.0),
+                         "GFLOP_per_step": train_flops[variant] / 1e9,
+                         "GFLOP_s": train_flops[variant] / stats[variant]["median"] / 1e9,
+                         "fraction_of_matmul": fraction["median"], "fraction_IQR": fraction["IQR"]})
+        goals[f"train_{variant}_matmul_fraction"] = goal(fraction["median"], ">=", 0.5)
+        if not goals[f"train_{variant}_matmul_fraction"]["met"]:
+            profiles[f"train_{variant}"] = profile_table(fn)
+    record.table(f"Training step at batch 32 (forward, backward, Adam) vs a 2048^2 fp32 matmul interleaved with it "
+                 f"({matmul_rate:.1f} GFLOP/s median)", training,
+                 ["variant", "median_s", "IQR_s", "range_s", "rounds", "GFLOP_per_step", "GFLOP_s",
+                  "fraction_of_matmul", "fraction_IQR"])
+    record.measurements["training"] = {"flops": train_flops, "matmul_flops": matmul_flops, "stats": stats}
     for name, table in profiles.items():
-        print(f"\n## Profile: {name} (goal missed)\n\n```text\n{table}\n```")
-    for row in rows:
-        row.pop("latency_b1"), row.pop("latency_b32")
-    path = write_results("cost", {"frames": args.frames, "repeats": args.repeats, "matmul_GFLOP_s": matmul,
-                                  "configurations": rows, "training": training, "goals": goals, "profiles": profiles})
-    print(f"\nwrote {path}")
+        record.note(f"Profile {name} (goal missed):\n\n```text\n{table}\n```")
+    record.goals = goals
+    record.measurements["config"] = vars(args)
+    record.write()
 
 
 if __name__ == "__main__":
