@@ -13,8 +13,9 @@ Three implementations share one set of weights (one ``mamihoi.adapters.GAPA``):
 - ``sdpa``: the same LayerNorm and q/k/v/out projections with ``F.scaled_dot_product_attention`` and a residual:
   the cost of plain cross-attention of the same shapes.
 
-``--compile`` adds ``gapa+compile`` (``torch.compile`` of the module, inductor on the CPU). Times are medians of
-``--repeats`` fwd+bwd passes measured in one run, reported as ratios to ``sdpa``; peak memory is the peak RSS
+``--compile`` adds ``gapa+compile`` (``torch.compile`` of the module, inductor on the CPU). Times: ``--repeats``
+interleaved rounds of one fwd+bwd pass of every implementation (random order per round), median, IQR and range;
+the ratio to ``sdpa`` is the median of the per-round ratios; peak memory is the peak RSS
 growth of one fwd+bwd pass in a fresh subprocess per case. Goal: gapa within 3x of sdpa at K = 1024; when it is
 missed, a torch.profiler table of gapa at the largest K is printed, with the FLOPs and bytes of the psi term.
 """
@@ -34,7 +35,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import interleaved_timeit, markdown_table, peak_growth_mb, write_results  # noqa: E402
+from _common import compare, goal, interleaved, peak_growth_mb, timing_columns  # noqa: E402
+from _results import Record  # noqa: E402
 
 from mamihoi.adapters import GAPA  # noqa: E402
 
@@ -181,7 +183,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--geometry-dim", type=int, default=256)
     parser.add_argument("--heads", type=int, default=4)
     parser.add_argument("--dim-head", type=int, default=64)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
     parser.add_argument("--naive-max-gb", type=float, default=4.0, help="skip the naive version above this")
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(GAPA) (inductor)")
     parser.add_argument("--compile-min-tokens", type=int, default=256, help="compile only for K >= this")
@@ -200,6 +202,7 @@ def main() -> None:
     if args.measure_memory:
         print(json.dumps({"peak_mb": measure_memory(args, args.measure_memory, args.tokens[0])}))
         return
+    record = Record("gapa")
     names = list(IMPLEMENTATIONS) + (["gapa+compile"] if args.compile else [])
     check_tokens = 64  # small enough for the naive version anywhere
     max_error = check_naive(args, check_tokens)
@@ -207,7 +210,7 @@ def main() -> None:
     if max_error > 1e-4:
         raise RuntimeError(f"the naive GAPA disagrees with the library's ({max_error:.2e}): the benchmark is wrong")
 
-    rows, notes, profiles, compile_info = [], [], {}, {}
+    rows, notes, profiles, compile_info, timing_samples = [], [], {}, {}, {}
     for tokens in args.tokens:
         runs, rows_here = {}, {}
         for name in names:
@@ -233,49 +236,47 @@ def main() -> None:
                 compile_info[str(tokens)] = {"ok": True, "compile_s": time.perf_counter() - start,
                                              "max_abs_diff_vs_eager": compiled_error(forward, gapa, motion, geometry)}
             runs[name] = run
-        timings = interleaved_timeit(runs, repeats=args.repeats, warmup=1)
+        timings = compare(interleaved(runs, repeats=args.repeats, warmup=1, seed=tokens), baseline="sdpa")
+        timing_samples[str(tokens)] = timings
         for name, row in rows_here.items():
             if name in timings:
-                row.update(ms=timings[name]["median_s"] * 1e3, spread=timings[name]["spread"],
-                           ratio_to_sdpa=timings[name]["median_s"] / timings["sdpa"]["median_s"])
+                row.update(timing_columns(timings[name]))
                 if not args.no_memory:
                     row["peak_MB"] = child_memory(args, name, tokens)
-                print(f"K={tokens} {name}: {row['ms']:.1f} ms (x{row['ratio_to_sdpa']:.2f} sdpa)", flush=True)
+                print(f"K={tokens} {name}: {row['median_ms']:.1f} ms (x{row['ratio']:.2f} sdpa)", flush=True)
             rows.append(row)
         del runs
 
     largest = max(args.tokens)
-    at_largest = {r["implementation"]: r for r in rows if r["K"] == largest and "ms" in r}
-    ratio = at_largest["gapa"]["ratio_to_sdpa"]
-    goals = {f"gapa_vs_sdpa_K{largest}": {"value": ratio, "goal": f"<= {GOAL_RATIO}", "met": ratio <= GOAL_RATIO}}
+    at_largest = {r["implementation"]: r for r in rows if r["K"] == largest and "ratio" in r}
+    ratio = at_largest["gapa"]["ratio"]
+    goals = {f"gapa_vs_sdpa_K{largest}": goal(ratio, "<=", GOAL_RATIO)}
     if "gapa+compile" in at_largest:
-        compiled = at_largest["gapa+compile"]["ratio_to_sdpa"]
-        goals[f"gapa_compiled_vs_sdpa_K{largest}"] = {"value": compiled, "goal": f"<= {GOAL_RATIO}",
-                                                       "met": compiled <= GOAL_RATIO}
+        goals[f"gapa_compiled_vs_sdpa_K{largest}"] = goal(at_largest["gapa+compile"]["ratio"], "<=", GOAL_RATIO)
     cost = psi_cost(args, largest)
     if ratio > GOAL_RATIO:
         gapa, motion, geometry, cotangent = build(args, largest)
         profiles[f"gapa_K{largest}"] = profile_table(step_fn("gapa", gapa, motion, geometry, cotangent))
 
-    print(f"\n## GAPA dense: forward + backward (B={args.batch}, T={args.frames}, dim={args.dim}, "
-          f"geometry_dim={args.geometry_dim}, {args.heads} heads x {args.dim_head}; median of {args.repeats}, "
-          "measured round-robin)\n")
-    print(markdown_table(rows, ["K", "implementation", "ms", "spread", "ratio_to_sdpa", "peak_MB", "note"]))
-    print(f"\nnaive vs library at K={check_tokens}: max |difference| {max_error:.1e}. " + " ".join(notes))
-    print(f"\npsi term at K={largest}: {cost['psi_elements'] / 1e6:.0f} M elements of [B, heads, T, K, 128]; "
-          f"~{cost['psi_GFLOP_fwd_bwd']:.1f} GFLOP of elementwise work and, in eager mode, ~{cost['psi_passes']} "
-          f"passes over that fp32 tensor = ~{cost['psi_GB_moved_fwd_bwd']:.0f} GB moved (fwd+bwd), vs "
-          f"~{cost['attention_GFLOP_fwd_bwd']:.1f} GFLOP of cache-blocked attention matmuls in SDPA.")
+    record.table(f"GAPA dense: forward + backward (B={args.batch}, T={args.frames}, dim={args.dim}, "
+                 f"geometry_dim={args.geometry_dim}, {args.heads} heads x {args.dim_head}; {args.repeats} interleaved "
+                 "rounds, ratio to sdpa per round)", rows,
+                 ["K", "implementation", "median_ms", "IQR_ms", "range_ms", "rounds", "ratio", "ratio_IQR", "peak_MB",
+                  "note"])
+    record.note(f"naive vs library at K={check_tokens}: max |difference| {max_error:.1e}. " + " ".join(notes))
+    record.note(f"psi term at K={largest}: {cost['psi_elements'] / 1e6:.0f} M elements of [B, heads, T, K, 128]; "
+                f"~{cost['psi_GFLOP_fwd_bwd']:.1f} GFLOP of elementwise work and, in eager mode, ~{cost['psi_passes']} "
+                f"passes over that fp32 tensor = ~{cost['psi_GB_moved_fwd_bwd']:.0f} GB moved (fwd+bwd), vs "
+                f"~{cost['attention_GFLOP_fwd_bwd']:.1f} GFLOP of cache-blocked attention matmuls in SDPA.")
     if compile_info:
-        print(f"\ntorch.compile: {json.dumps(compile_info)}")
-    print("\n## Goals\n")
-    print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
+        record.note(f"torch.compile: {json.dumps(compile_info)}")
     for key, table in profiles.items():
-        print(f"\n## Profile: {key} fwd+bwd (goal missed)\n\n```text\n{table}\n```")
-    path = write_results("gapa", {"config": {k: v for k, v in vars(args).items() if k != "measure_memory"},
-                                  "rows": rows, "naive_max_error": max_error, "psi_cost": cost,
-                                  "compile": compile_info, "goals": goals, "profiles": profiles})
-    print(f"\nwrote {path}")
+        record.note(f"Profile {key} fwd+bwd (goal missed):\n\n```text\n{table}\n```")
+    record.goals = goals
+    record.measurements = {"config": {k: v for k, v in vars(args).items() if k != "measure_memory"},
+                           "timings": timing_samples, "naive_max_error": max_error, "psi_cost": cost,
+                           "compile": compile_info}
+    record.write()
 
 
 if __name__ == "__main__":

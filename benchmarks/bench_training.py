@@ -14,15 +14,16 @@ when it exists, else a small synthetic set generated into a temporary folder.
 
 Both start from the same initial weights (a copy taken before any training), after one untimed short run of
 each. Steady state: from the end of step ``--warmup`` to the end of the last step (a callback records the times
-in Lightning). Runs alternate Lightning / bare ``--repeats`` times (who goes first alternates too). The goal
-uses the median step time pooled over all runs, robust to bursts of load on a shared machine: Lightning
-overhead = Lightning median step / bare median step - 1 <= 5 %.
+in Lightning). ``--repeats`` interleaved rounds, each one Lightning run and one bare run in a random order
+(``_common.interleaved``). A run's sample is its median steady-state step time; Lightning overhead = the median
+over rounds of (Lightning / bare of the same round) - 1, goal <= 5 %.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import statistics
 import sys
 import tempfile
@@ -34,7 +35,8 @@ import lightning as L
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table, write_results  # noqa: E402
+from _common import compare, goal, interleaved, timing_columns  # noqa: E402
+from _results import Record  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 GOAL_OVERHEAD = 0.05
@@ -105,7 +107,7 @@ def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=40)
     parser.add_argument("--warmup", type=int, default=5)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
     parser.add_argument("--data-root", type=Path, default=None,
                         help="default: outputs/demo/data if present, else a temporary synthetic set")
     parser.add_argument("--sequences", type=int, default=24, help="synthetic sequences when generating data")
@@ -117,6 +119,7 @@ def parse_args() -> argparse.Namespace:
 
 def main() -> None:
     args = parse_args()
+    record = Record("training")
     warnings.filterwarnings("ignore", message=".*NO pretrained weights.*")
     warnings.filterwarnings("ignore", message=".*does not have many workers.*")
     demo_data = REPO / "outputs" / "demo" / "data"
@@ -140,48 +143,41 @@ def main() -> None:
         print(f"data: {source}, {windows} training windows, batch {datamodule.batch_size}; model "
               f"{sum(p.numel() for p in module.denoiser.parameters()):,} parameters", flush=True)
         results: dict[str, list[dict]] = {"lightning": [], "bare": []}
-        for run in (lightning_run, bare_run):  # untimed warm-up of both code paths
+        for run in (lightning_run, bare_run):  # untimed, short warm-up of both code paths
             module.load_state_dict(initial)
             run(module, datamodule, args.warmup + 2, args.warmup)
-        for repeat in range(args.repeats):
-            order = (("lightning", lightning_run), ("bare", bare_run))
-            for name, run in order if repeat % 2 == 0 else order[::-1]:  # alternate who goes first
-                module.load_state_dict(initial)
-                results[name].append(run(module, datamodule, args.steps, args.warmup))
-                print(f"repeat {repeat + 1} {name}: {results[name][-1]['steps_per_s']:.2f} steps/s", flush=True)
+
+        def timed(name: str, run) -> float:
+            module.load_state_dict(initial)
+            results[name].append(run(module, datamodule, args.steps, args.warmup))
+            print(f"round {len(results[name])} {name}: {results[name][-1]['steps_per_s']:.2f} steps/s", flush=True)
+            return statistics.median(results[name][-1]["step_s"])
+
+        samples = interleaved({"lightning": functools.partial(timed, "lightning", lightning_run),
+                               "bare": functools.partial(timed, "bare", bare_run)},
+                              repeats=args.repeats, warmup=0, measure=lambda median_step, _: median_step)
     finally:
         if temporary is not None:
             temporary.cleanup()
 
-    rows = []
-    for name, runs in results.items():
-        rates = [r["steps_per_s"] for r in runs]
-        median = statistics.median(rates)
-        steps = sorted(t for r in runs for t in r["step_s"])
-        rows.append({"loop": name, "steps_per_s": median, "spread": (max(rates) - min(rates)) / median,
-                     "median_step_ms": 1e3 * statistics.median(steps),
-                     "step_iqr_ms": 1e3 * (steps[3 * len(steps) // 4] - steps[len(steps) // 4]),
-                     "fit_total_s": statistics.median(r["fit_total_s"] for r in runs), "repeats": len(runs)})
-    # The goal uses the median step time pooled over every run: robust to bursts of load on a shared machine.
-    overhead = rows[0]["median_step_ms"] / rows[1]["median_step_ms"] - 1.0
-    run_overhead = rows[1]["steps_per_s"] / rows[0]["steps_per_s"] - 1.0
-    for row in rows:
-        row["ratio_to_bare"] = row["steps_per_s"] / rows[1]["steps_per_s"]
-    goals = {"lightning_overhead": {"value": overhead, "goal": f"<= {GOAL_OVERHEAD}", "met": overhead <= GOAL_OVERHEAD}}
-    print(f"\n## Training throughput, demo config ({args.steps} steps, steady state after {args.warmup}, "
-          f"median of {args.repeats} alternating runs)\n")
-    print(markdown_table(rows, ["loop", "steps_per_s", "spread", "ratio_to_bare", "median_step_ms", "step_iqr_ms",
-                                "fit_total_s", "repeats"]))
-    print(f"\nLightning overhead in the steady state: {100 * overhead:+.1f} % on the median step time pooled over "
-          f"all runs ({100 * run_overhead:+.1f} % on the median of the runs' steps/s). fit_total_s includes "
-          "Lightning's start-up (setup, dataloader, optimiser). Disabled: logger, checkpointing, progress bar, "
-          "model summary, EMA.")
-    print("\n## Goals\n")
-    print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
+    stats = compare(samples, baseline="bare")
+    rows = [{"loop": name, **timing_columns(stats[name]),
+             "steps_per_s": statistics.median(r["steps_per_s"] for r in results[name]),
+             "fit_total_s": statistics.median(r["fit_total_s"] for r in results[name])} for name in samples]
+    overhead = stats["lightning"]["ratio"]["median"] - 1.0
+    record.table(f"Training, demo config: median steady-state step time per run ({args.steps} steps, after "
+                 f"{args.warmup}; {args.repeats} interleaved rounds, ratio to bare per round)", rows,
+                 ["loop", "median_ms", "IQR_ms", "range_ms", "rounds", "ratio", "ratio_IQR", "steps_per_s",
+                  "fit_total_s"])
+    record.note(f"data: {source}, {windows} training windows. Lightning overhead in the steady state: "
+                f"{100 * overhead:+.1f} % (median of the per-round ratios of the median step times). fit_total_s "
+                "includes Lightning's start-up (setup, dataloader, optimiser). Disabled: logger, checkpointing, "
+                "progress bar, model summary, EMA.")
+    record.goals = {"lightning_overhead": goal(overhead, "<=", GOAL_OVERHEAD)}
     config = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
-    path = write_results("training", {"config": config, "data": source, "train_windows": windows, "runs": results,
-                                      "rows": rows, "goals": goals})
-    print(f"\nwrote {path}")
+    record.measurements = {"config": config, "data": source, "train_windows": windows, "runs": results,
+                           "stats": stats}
+    record.write()
 
 
 if __name__ == "__main__":
