@@ -5,7 +5,9 @@ Data: synthetic but plausible sequences (``tests/metrics/_metrics_testing.py``):
 comparison; ``--points-per-hand`` sets them), padded batches. The vectorised suite runs on every sequence in
 batches; the per-frame loop (numpy, one frame at a time, posed object vertices, scipy grid interpolation) runs
 on a subset spread over the set and is extrapolated linearly in frames (its cost is per frame). Both produce
-the same numbers on that subset (checked here).
+the same numbers on that subset (checked here). ``--repeats`` interleaved rounds (random order per round, after a
+warm-up); CPU time of this single-threaded process is the primary measure, wall time is reported too; the speed-up
+is the median over rounds of (extrapolated loop / vectorised) of the same round. Goal: >= 20x.
 
     .venv/bin/python benchmarks/bench_metrics.py            # 1000 sequences x 120 frames
     .venv/bin/python benchmarks/bench_metrics.py --sequences 200 --loop-sequences 5   # quicker
@@ -24,10 +26,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "metrics"))
 
-from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
+from _common import compare, goal, interleaved, peak_rss_mb  # noqa: E402
+from _results import Record  # noqa: E402
 from _metrics_testing import box_library, random_motion_pair, reference_metrics, select  # noqa: E402
 
 from mamihoi.metrics import COLUMNS, HOIMetrics  # noqa: E402
+
+SPEEDUP_GOAL = 20.0  # the vectorised suite against the per-frame loop
 
 
 def main() -> None:
@@ -37,11 +42,11 @@ def main() -> None:
     parser.add_argument("--points-per-hand", type=int, default=8, help="8 = the proxy point count")
     parser.add_argument("--batch-size", type=int, default=100, help="sequences per update() call")
     parser.add_argument("--loop-sequences", type=int, default=10, help="subset run by the per-frame loop")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (1: both implementations on one core, robust on shared machines)")
     args = parser.parse_args()
-
+    record = Record("metrics")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     start = time.perf_counter()
@@ -72,62 +77,57 @@ def main() -> None:
     def loop() -> dict[str, float]:
         return reference_metrics(sub_pred, sub_target, library)
 
-    # interleaved repeats; CPU time of this (single-threaded) process is the primary measure because it does not
-    # depend on what else the machine runs; wall time is reported too
-    vectorised()  # warm-up
-    samples: dict[str, list[tuple[float, float]]] = {"fast": [], "loop": []}
-    for _ in range(args.repeats):
-        for name, fn in (("fast", vectorised), ("loop", loop)):
-            cpu, wall = time.process_time(), time.perf_counter()
-            result = fn()
-            samples[name].append((time.process_time() - cpu, time.perf_counter() - wall))
-            if name == "loop":
-                loop_values = result
-            else:
-                values = result
-    fast_cpu, fast_wall = (statistics.median(x[i] for x in samples["fast"]) for i in (0, 1))
-    loop_cpu, loop_wall = (statistics.median(x[i] for x in samples["loop"]) for i in (0, 1))
+    wall: dict[str, list[float]] = {"fast": [], "loop": []}
+    outputs: dict[str, dict[str, float]] = {}
+
+    def timed(name: str, fn) -> float:
+        cpu, start = time.process_time(), time.perf_counter()
+        outputs[name] = fn()
+        wall[name].append(time.perf_counter() - start)
+        return time.process_time() - cpu
+
+    cpu = interleaved({"fast": lambda: timed("fast", vectorised), "loop": lambda: timed("loop", loop)},
+                      repeats=args.repeats, warmup=1, measure=lambda cpu_s, _: cpu_s)
+    wall = {name: values[-args.repeats:] for name, values in wall.items()}  # without the warm-up's
     scale = float(lengths.sum()) / float(lengths[subset].sum())  # the loop's cost is linear in frames
-    loop_total_cpu, loop_total_wall = loop_cpu * scale, loop_wall * scale
+    stats = {"CPU": compare(cpu, baseline="fast"), "wall": compare(wall, baseline="fast")}
+    speedup = {kind: {k: ([scale * x for x in v] if isinstance(v, list) else scale * v if k == "median" else v)
+                      for k, v in stats[kind]["loop"]["ratio"].items()} for kind in stats}
 
     check = HOIMetrics(library)
     check.update(sub_pred, sub_target)
     fast_subset = {k: float(v) for k, v in check.compute().items()}
+    loop_values, values = outputs["loop"], outputs["fast"]
     max_rel = max(abs(fast_subset[k] - loop_values[k]) / max(abs(loop_values[k]), 1e-6) for k in COLUMNS)
 
-    speedup_cpu, speedup_wall = loop_total_cpu / fast_cpu, loop_total_wall / fast_wall
-    rows = [
-        {"implementation": "HOIMetrics (vectorised)", "sequences": args.sequences, "CPU s": fast_cpu,
-         "wall s": fast_wall, "CPU ms/sequence": 1e3 * fast_cpu / args.sequences, "speed-up (CPU)": speedup_cpu,
-         "speed-up (wall)": speedup_wall},
-        {"implementation": f"per-frame loop ({args.loop_sequences} seq, x{scale:.0f})", "sequences": args.sequences,
-         "CPU s": loop_total_cpu, "wall s": loop_total_wall, "CPU ms/sequence": 1e3 * loop_total_cpu / args.sequences,
-         "speed-up (CPU)": 1.0, "speed-up (wall)": 1.0},
-    ]
-    columns = ["implementation", "sequences", "CPU s", "wall s", "CPU ms/sequence", "speed-up (CPU)", "speed-up (wall)"]
-    print(markdown_table(rows, columns))
-    print(f"\nmedians of {args.repeats} interleaved runs, {args.threads} thread(s); the per-frame loop ran on "
-          f"{args.loop_sequences} sequences spread over the set, scaled by their share of the frames "
-          f"(x{scale:.1f}); largest relative difference of the two on that subset: {max_rel:.2e}; "
-          f"peak RSS {peak_rss_mb():.0f} MiB")
-    print(markdown_table([values], list(COLUMNS)))
-    path = write_results(
-        "metrics",
-        {
-            "command": " ".join(["benchmarks/bench_metrics.py", *sys.argv[1:]]),
-            "config": vars(args) | {"object_vertices": num_vertices, "sdf_grid": 64},
-            "vectorised": {"cpu_s": fast_cpu, "wall_s": fast_wall, "samples": samples["fast"]},
-            "loop": {"subset_sequences": args.loop_sequences, "cpu_s": loop_cpu, "wall_s": loop_wall,
-                     "extrapolated_cpu_s": loop_total_cpu, "extrapolated_wall_s": loop_total_wall,
-                     "samples": samples["loop"]},
-            "speedup_cpu": speedup_cpu,
-            "speedup_wall": speedup_wall,
-            "max_relative_difference_on_subset": max_rel,
-            "values": values,
-            "peak_rss_mb": peak_rss_mb(),
-        },
-    )
-    print(f"wrote {path}")
+    rows = []
+    for name, label, factor in (("fast", "HOIMetrics (vectorised)", 1.0),
+                                ("loop", f"per-frame loop ({args.loop_sequences} seq, x{scale:.1f})", scale)):
+        row = {"implementation": label, "sequences": args.sequences}
+        for kind in ("CPU", "wall"):
+            entry = stats[kind][name]
+            row.update({f"{kind}_s": factor * entry["median"], f"{kind}_IQR_s": [factor * v for v in entry["IQR"]],
+                        f"{kind}_range_s": [factor * v for v in entry["range"]]})
+        row["rounds"] = stats["CPU"][name]["n"]
+        if name == "loop":
+            row.update(speedup_CPU=speedup["CPU"]["median"], speedup_CPU_IQR=speedup["CPU"]["IQR"],
+                       speedup_wall=speedup["wall"]["median"])
+        rows.append(row)
+    record.table(f"HOIMetrics vs the per-frame loop ({args.sequences} x {args.frames} frames, {args.threads} "
+                 f"thread(s), {args.repeats} interleaved rounds; the loop extrapolated from {args.loop_sequences} "
+                 "sequences by frames)", rows,
+                 ["implementation", "sequences", "CPU_s", "CPU_IQR_s", "CPU_range_s", "wall_s", "wall_IQR_s",
+                  "wall_range_s", "rounds", "speedup_CPU", "speedup_CPU_IQR", "speedup_wall"])
+    record.table("Metric values (vectorised, every sequence)", [values], list(COLUMNS))
+    record.note(f"data: {num_vertices} object vertices, {2 * args.points_per_hand} hand points/frame; the loop ran on "
+                f"{args.loop_sequences} sequences spread over the set, scaled by their share of the frames "
+                f"(x{scale:.2f}); largest relative difference of the two on that subset: {max_rel:.2e}; peak RSS "
+                f"{peak_rss_mb():.0f} MiB.")
+    record.goals = {f"speedup_{kind}": goal(speedup[kind]["median"], ">=", SPEEDUP_GOAL) for kind in ("CPU", "wall")}
+    record.measurements = {"config": vars(args) | {"object_vertices": num_vertices, "sdf_grid": 64},
+                           "loop_scale": scale, "CPU_s": stats["CPU"], "wall_s": stats["wall"],
+                           "max_relative_difference_on_subset": max_rel, "values": values}
+    record.write()
 
 
 if __name__ == "__main__":
