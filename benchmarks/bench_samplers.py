@@ -1,19 +1,20 @@
-"""Samplers on the demo-trained model: seconds per 120-frame sequence at batch 32 and the metrics each achieves.
+"""Samplers on a trained demo model: seconds per 120-frame sequence and the metrics each achieves, interleaved.
 
-    make demo        # trains the model this benchmark samples from (outputs/demo/run/checkpoints/last.ckpt)
-    .venv/bin/python benchmarks/bench_samplers.py --ckpt outputs/demo/run/checkpoints/last.ckpt [--repeats 3]
-        [--max-batches N] [--full]
+    .venv/bin/python benchmarks/bench_samplers.py                                  # trains its own model first
+    .venv/bin/python benchmarks/bench_samplers.py --ckpt_path outputs/demo/run/checkpoints/last.ckpt [--repeats 2]
 
-Samplers: ancestral DDPM with 1000 steps (the paper's protocol, the baseline), DDIM with 50 steps, DPM-Solver++
-(2M) with 10 and 20 steps, all through ``HOIDiffusionModule.sample`` (EMA weights from the checkpoint, the
-module's guidance settings, the same seeds for every sampler: batch b always starts from the same noise).
-Data: the demo's whole synthetic test split (one window per test sequence), cycled to ``--samples`` samples (64)
-in batches of 32, so each window is sampled several times (each batch has its own seed). Metrics (Txy, Te, CF1,
-FS, Phand and the rest of ``HOIMetrics``, the module's protocol) over every sample; a second DDPM-1000 run with
-another seed gives the seed-to-seed noise floor of each metric (and a second DDPM timing). Times: median of
-``--repeats`` runs for the few-step solvers, of every DDPM-1000 run for DDPM. Goal: a 10-20 step solver within
-5 % of DDPM-1000 on Txy, Te, CF1, FS and Phand. The checkpoint is always given (no search for the newest file,
-which could be anyone's short run); exit code 3 when that file does not exist.
+Model: the checkpoint given by ``--ckpt_path``, or else (never "the newest last.ckpt" of some folder) a model
+trained here: ``--sequences`` synthetic sequences and the shipped ``demo.yaml`` through the CLI for exactly
+``--train-steps`` optimizer steps, in a temporary folder. The record says which (path, steps, seconds).
+
+Samplers: ancestral DDPM with ``--ddpm-steps`` (1000: the paper's protocol, the baseline), DDIM with 50 steps,
+DPM-Solver++ (2M) with 10 and 20 steps, all through ``HOIDiffusionModule.sample`` (EMA weights, the module's
+guidance settings). Data: the test split (one window per test sequence), cycled to ``--samples`` samples in
+batches of ``--batch-size``. ``--repeats`` interleaved rounds: each round samples every sampler once, in a random
+order, all with the seed ``--seed + round`` (batch b of a round starts from the same noise for every sampler), so
+time and metric ratios to DDPM are paired per round (medians over rounds). Two rounds or more also give the
+seed-to-seed noise floor of DDPM itself (round r vs round r + 1). Goal: a 10-20 step solver within 5 % of DDPM on
+Txy, Te, CF1, FS and Phand.
 """
 
 from __future__ import annotations
@@ -23,23 +24,40 @@ import inspect
 import math
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table, write_results  # noqa: E402
+from _common import compare, goal, interleaved, timing_columns  # noqa: E402
+from _results import REPO, Record  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
 GOAL_METRICS = ("Txy_cm", "Te_cm", "CF1", "FS_cm", "Phand_cm")
 GOAL_TOLERANCE = 0.05
 FAST_SOLVERS = ("dpmpp-10", "dpmpp-20")  # the 10-20 step solvers the goal is about
-NO_CHECKPOINT = 3
 
 
-#: where `make demo` writes its checkpoint (it replaces it on every run)
-DEMO_CHECKPOINT = REPO / "outputs" / "demo" / "run" / "checkpoints" / "last.ckpt"
+def train_model(folder: Path, steps: int, sequences: int, seed: int) -> tuple[Path, dict]:
+    """The demo config trained for exactly `steps` steps on `sequences` synthetic sequences in `folder`."""
+    from mamihoi.data.synthetic import generate_dataset
+    from mamihoi.lightning.cli import cli_main
+    from mamihoi.lightning.demo import find_demo_config
+
+    start = time.perf_counter()
+    config = find_demo_config()
+    generate_dataset(folder / "data", num_sequences=sequences, seed=seed, overwrite=True)
+    cli = cli_main(["--config", str(config), "--data.root", str(folder / "data"), "--seed_everything", str(seed),
+                    "--trainer.default_root_dir", str(folder / "run"), "--trainer.logger.init_args.save_dir",
+                    str(folder / "run"), "--trainer.max_steps", str(steps), "--trainer.enable_progress_bar",
+                    "false"], run=False)
+    cli.trainer.fit(cli.model, cli.datamodule)
+    checkpoint = folder / "run" / "checkpoints" / "last.ckpt"
+    if int(cli.trainer.global_step) != steps or not checkpoint.is_file():
+        raise RuntimeError(f"training stopped at step {cli.trainer.global_step} of {steps} ({checkpoint})")
+    return checkpoint, {"source": "trained here", "config": str(config), "train_steps": steps,
+                        "sequences": sequences, "seed": seed, "train_s": time.perf_counter() - start}
 
 
 def load(checkpoint: Path):
@@ -52,7 +70,7 @@ def load(checkpoint: Path):
     accepted = inspect.signature(HOIDataModule).parameters
     settings = {k: v for k, v in (saved.get("datamodule_hyper_parameters") or {}).items() if k in accepted}
     if not settings:
-        raise RuntimeError(f"{checkpoint} holds no datamodule settings; it was not written by `make demo`")
+        raise RuntimeError(f"{checkpoint} holds no datamodule settings; train it with the mamihoi CLI or demo")
     root = Path(settings["root"])
     settings["root"] = root if root.is_absolute() else REPO / root
     data = HOIDataModule(**settings)
@@ -71,7 +89,7 @@ def batches_of(data, batch_size: int, samples: int, max_batches: int | None) -> 
 
 
 def run_sampler(module, data, batches: list[dict], sampler: str, steps: int, *, seed: int) -> tuple[float, dict]:
-    """Sample every batch once: (seconds, metric values)."""
+    """Sample every batch once: (seconds spent sampling, metric values)."""
     from mamihoi.diffusion import DiffusionSampler
 
     config = DiffusionSampler(sampler=sampler, steps=steps, num_train_timesteps=module.objective.num_train_timesteps)
@@ -94,92 +112,98 @@ def ratio(value: float, base: float) -> float:
     return value / base
 
 
+def deviation_row(name: str, pairs: list[tuple[dict, dict]]) -> dict:
+    """Median over `pairs` of value / baseline value per goal metric, the largest |ratio - 1| (``max_dev``), the
+    metric it comes from and the largest worsening (``worse_by``: CF1 higher is better, the others lower)."""
+    row = {"sampler": name, **{k: statistics.median(ratio(v[k], b[k]) for v, b in pairs) for k in GOAL_METRICS}}
+    row["max_dev"] = max(abs(row[k] - 1.0) for k in GOAL_METRICS)
+    row["worst"] = max(GOAL_METRICS, key=lambda k: abs(row[k] - 1.0)) if row["max_dev"] > 0 else ""
+    row["worse_by"] = max(0.0, *(1.0 - row[k] if k == "CF1" else row[k] - 1.0 for k in GOAL_METRICS))
+    return row
+
+
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ckpt", "--checkpoint", dest="checkpoint", type=Path, required=True,
-                        help=f"checkpoint to sample from (the demo's: {DEMO_CHECKPOINT.relative_to(REPO)})")
+    parser.add_argument("--ckpt_path", "--ckpt", "--checkpoint", dest="checkpoint", type=Path, default=None,
+                        help="checkpoint to sample from (default: train the demo config for --train-steps here)")
+    parser.add_argument("--train-steps", type=int, default=600, help="steps of the model trained without --ckpt_path")
+    parser.add_argument("--sequences", type=int, default=80, help="synthetic sequences of that model's data")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--samples", type=int, default=64,
-                        help="samples drawn (test windows cycled, each batch its own seed); at least the test split")
+                        help="samples per sampler and round (test windows cycled); at least the test split")
     parser.add_argument("--max-batches", type=int, default=None, help="cap the batches (a subset; default: none)")
-    parser.add_argument("--repeats", type=int, default=3, help="timed runs of each few-step solver")
-    parser.add_argument("--ddpm-repeats", type=int, default=1, help="timed runs of DDPM-1000")
-    parser.add_argument("--no-noise-floor", action="store_true", help="skip the second-seed DDPM-1000 run")
+    parser.add_argument("--repeats", type=int, default=2, help="interleaved rounds (>= 2 gives the noise floor)")
+    parser.add_argument("--ddpm-steps", type=int, default=1000, help="steps of the DDPM baseline (paper: 1000)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--full", action="store_true", help="128 samples, 2 DDPM-1000 repeats")
+    parser.add_argument("--full", action="store_true", help="128 samples, 3 rounds")
     args = parser.parse_args()
     if args.full:
-        args.ddpm_repeats, args.samples = max(args.ddpm_repeats, 2), max(args.samples, 128)
+        args.repeats, args.samples = max(args.repeats, 3), max(args.samples, 128)
+    if args.checkpoint is not None and not args.checkpoint.is_file():
+        parser.error(f"--ckpt_path {args.checkpoint}: no such file (omit it to train a model here)")
+    if args.train_steps < 1 or args.repeats < 1:
+        parser.error("--train-steps and --repeats must be >= 1")
     return args
 
 
 def main() -> int:
     args = parse_args()
-    checkpoint = args.checkpoint
-    if not checkpoint.is_file():
-        print(f"bench_samplers: no checkpoint at {checkpoint}. Run `make demo` first: it trains the small model "
-              f"this benchmark samples from ({DEMO_CHECKPOINT.relative_to(REPO)}).")
-        return NO_CHECKPOINT
-    module, data = load(checkpoint)
-    batches = batches_of(data, args.batch_size, args.samples, args.max_batches)
-    samples = sum(int(b["motion"].shape[0]) for b in batches)
-    print(f"checkpoint {checkpoint.relative_to(REPO) if checkpoint.is_relative_to(REPO) else checkpoint}: "
-          f"{sum(p.numel() for p in module.denoiser.parameters()):,} parameters; {len(data.datasets['test'])} "
-          f"test windows -> {len(batches)} batch(es) of {args.batch_size} ({samples} samples)", flush=True)
+    record = Record("samplers")
+    with tempfile.TemporaryDirectory(prefix="mamihoi_bench_samplers_") as work:
+        if args.checkpoint is None:
+            checkpoint, model_info = train_model(Path(work), args.train_steps, args.sequences, args.seed)
+        else:
+            checkpoint, model_info = args.checkpoint.resolve(), {"source": "--ckpt_path"}
+        model_info["checkpoint"] = str(checkpoint)
+        module, data = load(checkpoint)
+        batches = batches_of(data, args.batch_size, args.samples, args.max_batches)
+        samples = sum(int(b["motion"].shape[0]) for b in batches)
+        parameters = sum(p.numel() for p in module.denoiser.parameters())
+        print(f"model ({model_info['source']}): {parameters:,} parameters; {len(data.datasets['test'])} test windows "
+              f"-> {len(batches)} batch(es) of {args.batch_size} ({samples} samples)", flush=True)
 
-    configs = [("ddpm-1000", "ddpm", 1000, args.ddpm_repeats), ("ddim-50", "ddim", 50, args.repeats),
-               ("dpmpp-10", "dpmpp", 10, args.repeats), ("dpmpp-20", "dpmpp", 20, args.repeats)]
-    rows, values, ddpm_times = [], {}, []
-    for name, sampler, steps, repeats in configs:
-        times = []
-        for _ in range(max(1, repeats)):
-            seconds, metrics = run_sampler(module, data, batches, sampler, steps, seed=args.seed)
-            times.append(seconds / samples)
-        values[name] = metrics
-        ddpm_times += times if sampler == "ddpm" else []
-        median = statistics.median(times)
-        rows.append({"sampler": name, "steps": steps, "s_per_seq": median, "repeats": len(times),
-                     "spread": (max(times) - min(times)) / median, **{k: metrics[k] for k in GOAL_METRICS}})
-        print(f"{name}: {median:.3f} s/sequence", flush=True)
-    if not args.no_noise_floor:
-        seconds, values["ddpm-1000 seed+1"] = run_sampler(module, data, batches, "ddpm", 1000, seed=args.seed + 1)
-        rows.append({"sampler": "ddpm-1000 seed+1", "steps": 1000, "s_per_seq": seconds / samples, "repeats": 1,
-                     "spread": 0.0, **{k: values["ddpm-1000 seed+1"][k] for k in GOAL_METRICS}})
-        ddpm_times.append(seconds / samples)  # the same sampler: one more timing of DDPM-1000
-        median = statistics.median(ddpm_times)
-        rows[0].update(s_per_seq=median, repeats=len(ddpm_times), spread=(max(ddpm_times) - min(ddpm_times)) / median)
+        baseline = f"ddpm-{args.ddpm_steps}"
+        configs = {baseline: ("ddpm", args.ddpm_steps), "ddim-50": ("ddim", 50), "dpmpp-10": ("dpmpp", 10),
+                   "dpmpp-20": ("dpmpp", 20)}
+        metrics: dict[str, list[dict]] = {name: [] for name in configs}
 
-    base = rows[0]
-    ratio_rows, deviation = [], {}
-    for row in rows:
-        entry = {"sampler": row["sampler"], "time": row["s_per_seq"] / base["s_per_seq"]}
-        entry.update({k: ratio(row[k], base[k]) for k in GOAL_METRICS})
-        entry["max_dev"] = max(abs(entry[k] - 1.0) for k in GOAL_METRICS)
-        entry["worst"] = max(GOAL_METRICS, key=lambda k: abs(entry[k] - 1.0)) if entry["max_dev"] > 0 else ""
-        # one-sided: how much worse than DDPM-1000 on the worst metric (CF1 higher is better, the rest lower)
-        entry["worse_by"] = max(0.0, *(1.0 - entry[k] if k == "CF1" else entry[k] - 1.0 for k in GOAL_METRICS))
-        deviation[row["sampler"]] = entry["max_dev"]
-        ratio_rows.append(entry)
-    best = min(FAST_SOLVERS, key=lambda name: deviation[name])
-    goals = {"fast_solver_within_5pct_of_ddpm1000": {
-        "value": deviation[best], "goal": f"<= {GOAL_TOLERANCE} (best of {', '.join(FAST_SOLVERS)}: {best})",
-        "met": deviation[best] <= GOAL_TOLERANCE}}
+        def timed(name: str) -> float:
+            sampler, steps = configs[name]
+            seconds, values = run_sampler(module, data, batches, sampler, steps, seed=args.seed + len(metrics[name]))
+            metrics[name].append(values)
+            print(f"round {len(metrics[name])} {name}: {seconds / samples:.3f} s/sequence", flush=True)
+            return seconds / samples
 
-    print(f"\n## Samplers on the demo model ({samples} samples of 120 frames, batch {args.batch_size}, CPU)\n")
-    print(markdown_table(rows, ["sampler", "steps", "s_per_seq", "spread", "repeats", *GOAL_METRICS]))
-    print("\n## Ratios to DDPM-1000 (time and each metric; max_dev = largest |ratio - 1| over the metrics; "
-          "worse_by = largest worsening, CF1 higher is better, the others lower)\n")
-    print(markdown_table(ratio_rows, ["sampler", "time", *GOAL_METRICS, "max_dev", "worst", "worse_by"]))
-    if "ddpm-1000 seed+1" in deviation:
-        print(f"\nnoise floor: DDPM-1000 with another seed differs from itself by up to "
-              f"{100 * deviation['ddpm-1000 seed+1']:.1f} % on these metrics with {samples} samples.")
-    print("\n## Goals\n")
-    print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
-    path = write_results("samplers", {
-        "checkpoint": str(checkpoint), "samples": samples, "test_windows": len(data.datasets["test"]),
-        "config": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-        "rows": rows, "ratios": ratio_rows, "metrics": values, "goals": goals})
-    print(f"\nwrote {path}")
+        run_sampler(module, data, batches[:1], "dpmpp", 2, seed=args.seed)  # warm-up (first-call costs)
+        fns = {name: (lambda name=name: timed(name)) for name in configs}
+        stats = compare(interleaved(fns, repeats=args.repeats, warmup=0, seed=args.seed,
+                                    measure=lambda s_per_seq, _: s_per_seq), baseline=baseline)
+
+    rows = [{"sampler": name, "steps": configs[name][1], **timing_columns(stats[name], "s_per_seq", 1.0),
+             **{k: statistics.median(m[k] for m in metrics[name]) for k in GOAL_METRICS}} for name in configs]
+    deviations = [deviation_row(name, list(zip(metrics[name], metrics[baseline]))) for name in configs]
+    if args.repeats >= 2:  # DDPM against itself with the next round's seed
+        deviations.append(deviation_row(f"{baseline}, seed r+1 vs r", list(zip(metrics[baseline][1:],
+                                                                                metrics[baseline][:-1]))))
+    by_name = {row["sampler"]: row for row in deviations}
+    best = min(FAST_SOLVERS, key=lambda name: by_name[name]["max_dev"])
+    record.table(f"Samplers ({samples} samples of 120 frames per round, batch {args.batch_size}, CPU; "
+                 f"{args.repeats} interleaved rounds; metrics are medians over rounds)", rows,
+                 ["sampler", "steps", "median_s_per_seq", "IQR_s_per_seq", "range_s_per_seq", "rounds", "ratio",
+                  "ratio_IQR", *GOAL_METRICS])
+    record.table(f"Metric ratios to {baseline} (median over rounds of the same-seed ratio; max_dev = largest "
+                 "|ratio - 1|; worse_by = largest worsening, CF1 higher is better, the others lower)", deviations,
+                 ["sampler", *GOAL_METRICS, "max_dev", "worst", "worse_by"])
+    source = ("--ckpt_path " + str(checkpoint) if model_info["source"] == "--ckpt_path" else
+              f"the demo config trained here for {args.train_steps} steps on {args.sequences} synthetic sequences "
+              f"({model_info['train_s']:.0f} s)")
+    record.note(f"Model: {source}; {parameters:,} parameters.")
+    record.goals = {f"fast_solver_within_5pct_of_{baseline}": goal(
+        by_name[best]["max_dev"], "<=", GOAL_TOLERANCE, f"best of {', '.join(FAST_SOLVERS)}: {best}")}
+    record.measurements = {"model": model_info, "samples": samples, "test_windows": len(data.datasets["test"]),
+                           "config": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+                           "times": stats, "metrics_per_round": metrics}
+    record.write()
     return 0
 
 
