@@ -24,7 +24,8 @@ test: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m mamihoi.lightning.demo --output outputs/demo
 
-# Benchmarks (not tests, not run by CI): tables and goals in benchmarks/results/summary.md (under 30 min on 2 cores).
+# Benchmarks (not tests, not run by CI), every one, the sampler benchmark on a model it trains (under 30 min on
+# 2 cores): a new benchmarks/results/<UTC time>-<rev>/ folder per run, rendered into docs/benchmarks.md.
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 

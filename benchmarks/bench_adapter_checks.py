@@ -6,8 +6,9 @@ A sequence-first ``nn.TransformerEncoder`` denoiser with a time token (MDM style
 dim 512, 4 layers, 4 heads, T = 120 frames, batch 1) with a KHA and a dense GAPA (``--tokens`` geometry tokens)
 attached by hooks. One "step" is one denoiser call under ``torch.no_grad()``, as in a sampler. Each check is
 ``bool(torch.isfinite(x).all())``: a host sync per adapter call (two per step here), which is why they are off
-by default; ``with debug_checks():`` turns them on. The two modes are timed interleaved (on, off, on, off, ...)
-in one process; steps/s are medians over ``--repeats`` loops of ``--steps`` steps. Prints a table; writes no file.
+by default; ``with debug_checks():`` turns them on. The two modes are timed interleaved in one process
+(``--repeats`` rounds of one loop of ``--steps`` steps each, random order per round); the cost of the checks is
+the median of the per-round ratios on / off. Writes a run record (``_results.Record``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ import torch
 from torch import Tensor, nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import interleaved_timeit, machine, markdown_table  # noqa: E402
+from _common import compare, interleaved, timing_columns  # noqa: E402
+from _results import Record  # noqa: E402
 
 from mamihoi.adapters import GAPA, KHA, debug_checks  # noqa: E402
 
@@ -50,7 +52,7 @@ class Denoiser(nn.Module):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--dim", type=int, default=512)
     parser.add_argument("--layers", type=int, default=4)
@@ -58,6 +60,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--tokens", type=int, default=64, help="GAPA geometry tokens")
     args = parser.parse_args()
+    record = Record("adapter_checks")
     device = torch.device(args.device)
     torch.manual_seed(0)
     feat, hint_dim, geometry_dim = 12, 24, 256
@@ -84,15 +87,18 @@ def main() -> None:
         with debug_checks():
             sample()
 
-    stats = interleaved_timeit({"checks on": checks_on, "checks off (default)": sample}, repeats=args.repeats)
-    rows = [{"mode": name, "steps/s": args.steps / s["median_s"], "median loop (s)": s["median_s"],
-             "spread": s["spread"]} for name, s in stats.items()]
-    gain = stats["checks on"]["median_s"] / stats["checks off (default)"]["median_s"] - 1.0
-    print(f"machine: {machine()}")
-    print(f"device={device}, dim={args.dim}, layers={args.layers}, T={args.frames}, B={args.batch}, "
-          f"K={args.tokens}, {args.steps} steps x {args.repeats} repeats, torch {torch.__version__}")
-    print(markdown_table(rows, ["mode", "steps/s", "median loop (s)", "spread"]))
-    print(f"steps/s gain of checks off: {100 * gain:+.1f}%")
+    off = "checks off (default)"
+    stats = compare(interleaved({"checks on": checks_on, off: sample}, repeats=args.repeats), baseline=off)
+    rows = [{"mode": name, **timing_columns(s, "s", 1.0), "steps_per_s": args.steps / s["median"]}
+            for name, s in stats.items()]
+    record.table(f"Sampling loop with the adapters' input checks on vs off (device {device}, dim {args.dim}, "
+                 f"{args.layers} layers, T={args.frames}, B={args.batch}, K={args.tokens}; {args.steps} steps per "
+                 f"loop, {args.repeats} interleaved rounds)", rows,
+                 ["mode", "median_s", "IQR_s", "range_s", "rounds", "ratio", "ratio_IQR", "steps_per_s"])
+    record.note(f"cost of the checks: {100 * (stats['checks on']['ratio']['median'] - 1):+.1f} % loop time "
+                "(median of the per-round ratios).")
+    record.measurements = {"config": vars(args), "stats": stats}
+    record.write()
 
 
 if __name__ == "__main__":

@@ -6,8 +6,9 @@ Data: ``--sequences`` synthetic sequences (``mamihoi.data.synthetic``, the real 
 folder. Two ``HOIDataModule``s on it, ``bps_frame="random"`` (the paper settings: each training window's BPS is
 computed when it is served, at the drawn frame) and ``bps_frame="first"`` (the BPS of every window comes from the
 cache); both with vertex targets. Each repeat times one ``__getitems__`` of the same ``--batch-size`` random
-windows on each module, alternating (interleaved), after a warm-up that builds the k-d trees. ``--threads`` sets
-torch's intra-op threads (DataLoader workers run with 1). Prints a table; writes no results file.
+windows on each module, interleaved (random order per round), after a warm-up that builds the k-d trees; the
+ratio is the median of the per-round ratios to the cached batch. ``--threads`` sets torch's intra-op threads
+(DataLoader workers run with 1). Writes a run record (``_results.Record``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import interleaved_timeit, markdown_table  # noqa: E402
+from _common import compare, interleaved, timing_columns  # noqa: E402
+from _results import Record  # noqa: E402
 
 from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
 from mamihoi.data.synthetic import generate_dataset  # noqa: E402
@@ -37,6 +39,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
+    record = Record("batch_bps")
     torch.set_num_threads(args.threads)
     work = Path(tempfile.mkdtemp(prefix="mamihoi_bench_batch_bps_"))
     try:
@@ -50,16 +53,18 @@ def main() -> None:
         rng = np.random.default_rng(args.seed)
         windows = rng.integers(0, size, args.batch_size).tolist()
         draws = rng.integers(0, 2 ** 40, args.batch_size).tolist()
+        random_label, cached_label = "random frame (BPS per batch)", "first frame (cached BPS)"
         calls = {
-            "random frame (BPS per batch)": lambda: datasets["random"].__getitems__(list(zip(windows, draws))),
-            "first frame (cached BPS)": lambda: datasets["first"].__getitems__(windows),
+            random_label: lambda: datasets["random"].__getitems__(list(zip(windows, draws))),
+            cached_label: lambda: datasets["first"].__getitems__(windows),
         }
-        stats = interleaved_timeit(calls, repeats=args.repeats, warmup=2)
-        rows = [{"batch": name, "median_ms": 1e3 * s["median_s"], "min_ms": 1e3 * s["min_s"],
-                 "max_ms": 1e3 * s["max_s"]} for name, s in stats.items()]
-        print(f"{size} training windows, batch {args.batch_size}, {args.threads} torch thread(s), "
-              f"{args.repeats} interleaved repeats\n")
-        print(markdown_table(rows, ["batch", "median_ms", "min_ms", "max_ms"]))
+        stats = compare(interleaved(calls, repeats=args.repeats, warmup=2, seed=args.seed), baseline=cached_label)
+        rows = [{"batch": name, **timing_columns(s)} for name, s in stats.items()]
+        record.table(f"One training batch: {size} training windows, batch {args.batch_size}, {args.threads} torch "
+                     f"thread(s), {args.repeats} interleaved rounds", rows,
+                     ["batch", "median_ms", "IQR_ms", "range_ms", "rounds", "ratio", "ratio_IQR"])
+        record.measurements = {"config": vars(args), "train_windows": size, "stats": stats}
+        record.write()
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -13,7 +13,7 @@ Ours ("the real code path"): ``HOIDataModule(root).prepare_data()`` on a fresh c
 the pickles, load objects, build the windows of each split (FK over all frames at once, canonical transforms,
 BPS from one rest-frame k-d tree per object and one batched query), the min-max statistics and the text
 embeddings (a random CLIP tower: no weights are available offline), all written as keyed cache files.
-Median of ``--repeats`` builds. The phase breakdown comes from the data module's own log lines.
+The phase breakdown comes from the data module's own log lines.
 
 Reference: the BPS as the released pipelines compute it, one window at a time: pose the object's surface sample
 (the same dense sample) at the window's first frame, build a fresh k-d tree, query the 1024 basis points.
@@ -21,8 +21,11 @@ Run on ``--reference-windows`` windows and extrapolated linearly to every traini
 window); its offsets are checked against the cached ones on those windows. Goal: ours about a minute in total
 (median <= 66 s; the strict <= 60 s is reported too).
 
-Settings compared in the same run: a full build with ``--compare-samples`` surface samples (the earlier default,
-10000), and ours BPS-only with scipy's default k-d tree leaf size (16; exact either way). Accuracy of a sample
+Settings compared in the same run, interleaved (``--repeats`` rounds, random order per round): the builds of ours,
+of the paper settings and with ``--compare-samples`` surface samples (the earlier default, 10000); on the reference
+windows, the reference loop, ours BPS-only and ours with scipy's default k-d tree leaf size (16; exact either way);
+per primitive shape, three BPS settings. Speed-ups of the BPS-only rows are medians of per-round ratios; those of
+the builds divide the reference's median extrapolated total by the build's median (different work, not paired). Accuracy of a sample
 size: on the same windows, how much farther the nearest sample point is than the nearest point of a
 ``--truth-samples`` surface sample (a stand-in for the exact surface), in millimetres.
 """
@@ -49,7 +52,8 @@ import torch
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table, peak_rss_mb, write_results  # noqa: E402
+from _common import compare, goal, interleaved, peak_rss_mb, timing_columns  # noqa: E402
+from _results import Record  # noqa: E402
 
 from mamihoi.data.bps import SURFACE_SAMPLES, RestFrameBPS, basis_points  # noqa: E402
 from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
@@ -141,9 +145,10 @@ def build_once(root: Path, cache_dir: Path, workers: int, samples: int = SURFACE
 
 
 def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: int, compare_samples: int,
-                  truth_samples: int) -> dict:
-    """Per-window BPS on ``count`` random training windows: seconds per window, the offset check, the cost of
-    scipy's default leaf size and the accuracy of the default and compared surface sample sizes."""
+                  truth_samples: int, repeats: int) -> dict:
+    """Per-window BPS on ``count`` random training windows, interleaved with ours on the same windows (``stats``
+    per config, seconds for all windows), the offset check, scipy's default leaf size and the accuracy of the
+    default and compared surface sample sizes."""
     data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers, **CACHED_BPS)
     data.setup("fit")
     split = data.datasets["train"].split
@@ -156,31 +161,33 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
     rot, centre = split.obj_rot_ref[rows].double(), split.bps_centre[rows].double()
     surfaces = {int(o): RestFrameBPS(library.meshes[int(o)]).points for o in torch.unique(obj)}  # sampled once
     offsets = np.empty((len(rows), len(basis), 3))
-    start = time.perf_counter()
-    for i in range(len(rows)):  # the reference's loop over windows
-        o, s, r = int(obj[i]), float(scale[i]), rot[i].numpy()
-        mean = library.rest_means[o].double().numpy()
-        posed = s * (surfaces[o] - mean) @ r.T + centre[i].numpy()  # the object at the window's first frame
-        query = basis + centre[i].numpy()
-        _, idx = cKDTree(posed).query(query, workers=workers)
-        offsets[i] = posed[idx] - query
-    seconds = time.perf_counter() - start
 
-    def ours_on_rows(**settings) -> tuple[torch.Tensor, float]:
+    def reference_loop() -> None:
+        for i in range(len(rows)):  # the reference's loop over windows
+            o, s, r = int(obj[i]), float(scale[i]), rot[i].numpy()
+            mean = library.rest_means[o].double().numpy()
+            posed = s * (surfaces[o] - mean) @ r.T + centre[i].numpy()  # the object at the window's first frame
+            query = basis + centre[i].numpy()
+            _, idx = cKDTree(posed).query(query, workers=workers)
+            offsets[i] = posed[idx] - query
+
+    def ours_on_rows(**settings) -> torch.Tensor:
         """Ours on the same windows: one rest-frame tree per object, one batched query."""
-        start = time.perf_counter()
         out = torch.empty(len(rows), len(basis), 3)
         for o in torch.unique(obj).tolist():
             sel = torch.nonzero(obj == o).flatten()
             translation = centre[sel] - scale[sel, None] * (rot[sel] @ library.rest_means[o].double())
             out[sel] = RestFrameBPS(library.meshes[o], workers=workers, **settings).posed(
                 basis, rot[sel], translation, centre[sel], scale[sel])
-        return out, time.perf_counter() - start
+        return out
 
-    ours, ours_seconds = ours_on_rows()
-    scipy_leaf, scipy_leaf_seconds = ours_on_rows(leafsize=16)
-    compared, _ = ours_on_rows(surface_samples=compare_samples)
-    truth, _ = ours_on_rows(surface_samples=truth_samples)
+    results: dict[str, torch.Tensor] = {}
+    fns = {"reference": reference_loop, "ours": lambda: results.__setitem__("ours", ours_on_rows()),
+           "ours, leaf 16": lambda: results.__setitem__("leaf", ours_on_rows(leafsize=16))}
+    stats = compare(interleaved(fns, repeats=repeats, warmup=1, seed=seed), baseline="reference")
+    ours, scipy_leaf = results["ours"], results["leaf"]
+    compared = ours_on_rows(surface_samples=compare_samples)
+    truth = ours_on_rows(surface_samples=truth_samples)
     truth_distance = truth.double().norm(dim=-1)
 
     def excess_mm(offsets: torch.Tensor) -> dict:
@@ -192,25 +199,16 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
     # Ties between equidistant surface points may pick different points: compare the distances.
     distance_error = np.abs(np.linalg.norm(offsets, axis=-1) - np.linalg.norm(cached, axis=-1)).max()
     same_as_cache = float((ours.double().numpy() - cached).__abs__().max())
-    return {"windows": len(rows), "seconds": seconds, "s_per_window": seconds / len(rows),
-            "ours_seconds": ours_seconds, "ours_s_per_window": ours_seconds / len(rows),
-            "scipy_leafsize_s_per_window": scipy_leaf_seconds / len(rows),
+    return {"windows": len(rows), "stats": stats, "s_per_window": stats["reference"]["median"] / len(rows),
             "scipy_leafsize_same_result": bool(torch.equal(scipy_leaf, ours)),
             "accuracy": {SURFACE_SAMPLES: excess_mm(ours), compare_samples: excess_mm(compared)},
             "ours_max_abs_diff_vs_cache_m": same_as_cache,
             "max_distance_error_m": float(distance_error), "train_windows": len(split)}
 
 
-def paper_build(root: Path, cache_dir: Path, workers: int) -> dict:
-    """Paper settings (the defaults: random reference frame, vertex targets): cache build seconds. The training BPS
-    then moves into the batches; ``benchmarks/bench_batch_bps.py`` times that."""
-    seconds, _ = build_once(root, cache_dir, workers, settings={})
-    return {"build_s": seconds}
-
-
 def shape_costs(windows: int, poses: int, workers: int, seed: int) -> list[dict]:
     """Seconds of the BPS of ``windows`` poses of a box, a cylinder and a sphere (``poses`` timed and scaled;
-    median of 3)."""
+    median and IQR of 3 interleaved rounds)."""
     import trimesh
 
     from mamihoi.body.rotations import axis_angle_to_matrix
@@ -224,16 +222,17 @@ def shape_costs(windows: int, poses: int, workers: int, seed: int) -> list[dict]
     rows = []
     for name, mesh in shapes.items():
         centre = rot @ torch.as_tensor(mesh.vertices.mean(0))
+        settings = {"exact": {}, "eps=0.05": {"eps": 0.05}, "10000 samples, leaf 16": {"surface_samples": 10000,
+                                                                                     "leafsize": 16}}
+        fns = {}
+        for label, options in settings.items():
+            bps = RestFrameBPS(mesh, workers=workers, **options)
+            fns[label] = lambda bps=bps: bps.posed(basis, rot, torch.zeros(poses, 3, dtype=torch.float64), centre)
+        stats = compare(interleaved(fns, repeats=3, warmup=1, seed=seed), baseline="exact")
         row = {"shape": name}
-        for label, settings in (("exact", {}), ("eps=0.05", {"eps": 0.05}),
-                                ("10000 samples, leaf 16", {"surface_samples": 10000, "leafsize": 16})):
-            bps = RestFrameBPS(mesh, workers=workers, **settings)
-            samples = []
-            for _ in range(3):
-                start = time.perf_counter()
-                bps.posed(basis, rot, torch.zeros(poses, 3, dtype=torch.float64), centre)
-                samples.append((time.perf_counter() - start) / poses * windows)
-            row[f"{label} s"] = statistics.median(samples)
+        for label in settings:  # seconds for `windows` poses, scaled from `poses`
+            row[f"{label} s"] = stats[label]["median"] / poses * windows
+            row[f"{label} IQR s"] = [v / poses * windows for v in stats[label]["IQR"]]
         rows.append(row)
     return rows
 
@@ -259,7 +258,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--train-windows", type=int, default=FULLBODY_TRAIN_WINDOWS)
     parser.add_argument("--pool", type=int, default=40, help="freshly synthesised sequences to copy from")
     parser.add_argument("--reference-windows", type=int, default=300)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=2, help="interleaved rounds")
     parser.add_argument("--workers", type=int, default=-1, help="k-d tree query threads (both pipelines)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--keep", type=Path, default=None, help="write the dataset here and keep it")
@@ -275,6 +274,7 @@ def parse_args() -> argparse.Namespace:
 
 def main() -> None:
     args = parse_args()
+    record = Record("data")
     work = Path(tempfile.mkdtemp(prefix="mamihoi_bench_data_"))
     root = args.keep or work / "data"
     try:
@@ -297,90 +297,69 @@ def main() -> None:
         print(f"data: {len(train)} train + {len(test)} test sequences ({frames} frames) from a pool of {args.pool} "
               f"synthetic sequences ({pool_s:.0f} s) expanded and written in {write_s:.0f} s", flush=True)
 
-        samples, logs = [], []
-        for repeat in range(args.repeats):
-            seconds, lines = build_once(root, work / "cache", args.workers)
-            samples.append(seconds)
-            logs.append(lines)
-            print(f"build {repeat + 1}/{args.repeats}: {seconds:.1f} s", flush=True)
-        ours = statistics.median(samples)
-        reference = reference_bps(root, work / "cache", args.reference_windows, args.workers, args.seed,
-                                  args.compare_samples or SURFACE_SAMPLES, args.truth_samples)
-        experiment = None
+        logs: dict[str, list[str]] = {}
+
+        def build(label: str, cache: str, **options) -> float:
+            seconds, logs[label] = build_once(root, work / cache, args.workers, **options)
+            print(f"build {label}: {seconds:.1f} s", flush=True)
+            return seconds
+
+        ours_label = "ours: HOIDataModule.prepare_data (all caches)"
+        paper_label = "paper settings (random-frame BPS per batch, vertex targets): prepare_data"
+        builds = {ours_label: lambda: build(ours_label, "cache"),
+                  paper_label: lambda: build(paper_label, "cache_paper", settings={})}
         if args.compare_samples:
-            seconds, _ = build_once(root, work / "cache", args.workers, args.compare_samples)
-            experiment = {"surface_samples": args.compare_samples, "seconds": seconds}
-            print(f"build with {args.compare_samples} surface samples: {seconds:.1f} s", flush=True)
-        windows = reference["train_windows"]
-        paper = paper_build(root, work / "cache_paper", args.workers)
-        print(f"paper settings: build {paper['build_s']:.1f} s (batch cost: benchmarks/bench_batch_bps.py)",
-              flush=True)
+            label = f"ours with {args.compare_samples} surface samples (all caches)"
+            builds[label] = lambda: build(label, "cache_samples", samples=args.compare_samples)
+        # the build's own clock (prepare_data only, not the module's construction)
+        build_stats = compare(interleaved(builds, repeats=args.repeats, warmup=0, seed=args.seed,
+                                          measure=lambda seconds, _: seconds))
+        ours = build_stats[ours_label]["median"]  # its last build's cache in work/cache is read below
+        reference = reference_bps(root, work / "cache", args.reference_windows, args.workers, args.seed,
+                                  args.compare_samples or SURFACE_SAMPLES, args.truth_samples, args.repeats)
+        windows, count = reference["train_windows"], reference["windows"]
         shapes = shape_costs(windows, args.shape_poses, args.workers, args.seed)
         reference_total = reference["s_per_window"] * windows
-        phases = [line for line in logs[-1] if re.search(r"in \d+(\.\d+)? s", line)]
+        phases = [line for line in logs[ours_label] if re.search(r"in \d+(\.\d+)? s", line)]
 
-        rows = [
-            {"pipeline": "paper settings (random-frame BPS per batch, vertex targets): prepare_data",
-             "train_windows": windows, "seconds": paper["build_s"], "spread": "",
-             "ms_per_window": 1e3 * paper["build_s"] / windows, "speed_up": reference_total / paper["build_s"]},
-            {"pipeline": "ours: HOIDataModule.prepare_data (all caches)", "train_windows": windows,
-             "seconds": ours, "spread": (max(samples) - min(samples)) / ours, "ms_per_window": 1e3 * ours / windows,
-             "speed_up": reference_total / ours},
-            {"pipeline": f"ours, BPS only ({reference['windows']} windows, extrapolated)", "train_windows": windows,
-             "seconds": reference["ours_s_per_window"] * windows, "spread": "",
-             "ms_per_window": 1e3 * reference["ours_s_per_window"],
-             "speed_up": reference["s_per_window"] / reference["ours_s_per_window"]},
-            {"pipeline": "ours, BPS only, scipy's leaf size 16 (same windows, same result: "
-                         f"{reference['scipy_leafsize_same_result']})", "train_windows": windows,
-             "seconds": reference["scipy_leafsize_s_per_window"] * windows, "spread": "",
-             "ms_per_window": 1e3 * reference["scipy_leafsize_s_per_window"],
-             "speed_up": reference["s_per_window"] / reference["scipy_leafsize_s_per_window"]},
-            {"pipeline": f"reference BPS, tree per window ({reference['windows']} windows, extrapolated)",
-             "train_windows": windows, "seconds": reference_total, "spread": "",
-             "ms_per_window": 1e3 * reference["s_per_window"], "speed_up": 1.0},
-        ]
-        if experiment is not None:
-            rows.insert(1, {"pipeline": f"ours with {experiment['surface_samples']} surface samples (all caches)",
-                            "train_windows": windows, "seconds": experiment["seconds"], "spread": "",
-                            "ms_per_window": 1e3 * experiment["seconds"] / windows,
-                            "speed_up": reference_total / experiment["seconds"]})
-        goals = {"data_cache_build_s (about a minute)": {"value": ours, "goal": f"<= {GOAL_S * ABOUT:.0f}",
-                                                         "met": ours <= GOAL_S * ABOUT},
-                 "data_cache_build_s (strict)": {"value": ours, "goal": f"<= {GOAL_S:.0f}", "met": ours <= GOAL_S}}
-        profile = profile_build(root, work / "cache", args.profile_fraction, args.workers) \
-            if ours > GOAL_S and args.profile_fraction > 0 else ""
-        print(f"\n## Data: window + BPS cache build, {windows} training windows (median of {args.repeats})\n")
-        print(markdown_table(rows, ["pipeline", "train_windows", "seconds", "spread", "ms_per_window", "speed_up"]))
-        print("\nphases of ours (the data module's log):\n" + "\n".join(f"- {line}" for line in phases))
-        print(f"\nchecks on {reference['windows']} windows: ours recomputed = cached BPS to "
-              f"{reference['ours_max_abs_diff_vs_cache_m']:.1e} m; "
-              f"reference: largest |distance difference| to the cached "
-              f"BPS {reference['max_distance_error_m']:.1e} m; reference total is {reference['s_per_window'] * 1e3:.1f}"
-              f" ms/window x {windows} windows and covers the BPS only (ours covers every cache); peak RSS "
-              f"{peak_rss_mb():.0f} MiB")
+        rows = [{"pipeline": label, "train_windows": windows, **timing_columns(stats, "s", 1.0),
+                 "ms_per_window": 1e3 * stats["median"] / windows, "speed_up": reference_total / stats["median"]}
+                for label, stats in build_stats.items()]
+        names = {"ours": f"ours, BPS only ({count} windows, extrapolated)",
+                 "ours, leaf 16": "ours, BPS only, scipy's leaf size 16 (same windows, same result: "
+                                  f"{reference['scipy_leafsize_same_result']})",
+                 "reference": f"reference BPS, tree per window ({count} windows, extrapolated)"}
+        for key, label in names.items():  # seconds for every training window, from `count` windows
+            stats = reference["stats"][key]
+            cells = timing_columns({k: stats[k] for k in ("median", "IQR", "range", "n")}, "s", windows / count)
+            rows.append({"pipeline": label, "train_windows": windows, **cells,
+                         "ms_per_window": 1e3 * stats["median"] / count, "speed_up": stats["speedup"]["median"]})
+        record.table(f"Window + BPS cache build, {windows} training windows ({args.repeats} interleaved rounds)", rows,
+                     ["pipeline", "train_windows", "median_s", "IQR_s", "range_s", "rounds", "ms_per_window",
+                      "speed_up"])
+        record.note("phases of ours (the data module's log, last build):\n\n" + "\n".join(f"- {x}" for x in phases))
+        record.note(f"checks on {count} windows: ours recomputed = cached BPS to "
+                    f"{reference['ours_max_abs_diff_vs_cache_m']:.1e} m; reference: largest |distance difference| to "
+                    f"the cached BPS {reference['max_distance_error_m']:.1e} m; the reference covers the BPS only "
+                    f"(ours covers every cache); peak RSS {peak_rss_mb():.0f} MiB.")
         accuracy = [{"surface_samples": k, **v} for k, v in reference["accuracy"].items()]
-        print(f"\nBPS accuracy on those windows: nearest-sample distance minus the distance to a "
-              f"{args.truth_samples}-sample surface\n")
-        print(markdown_table(accuracy, ["surface_samples", "mean_mm", "p99_mm", "max_mm"]))
-        print(f"\nBPS of {windows} poses of one primitive ({args.shape_poses} random poses timed and scaled; "
-              f"{SURFACE_SAMPLES} surface samples and leaf size 64 unless said)\n")
-        print(markdown_table(shapes, list(shapes[0])))
-        print("\n## Goals\n")
-        print(markdown_table([{"name": k, **v} for k, v in goals.items()], ["name", "value", "goal", "met"]))
-        if profile:
-            print(f"\n## Profile: build_split on {args.profile_fraction:.0%} of the training sequences (strict goal "
-                  f"missed)"
-                  f"\n\n```text\n{profile}\n```")
-        path = write_results("data", {
+        record.table(f"BPS accuracy on those windows: nearest-sample distance minus the distance to a "
+                     f"{args.truth_samples}-sample surface", accuracy, ["surface_samples", "mean_mm", "p99_mm", "max_mm"])
+        record.table(f"BPS of {windows} poses of one primitive ({args.shape_poses} random poses timed and scaled; "
+                     f"{SURFACE_SAMPLES} surface samples and leaf size 64 unless said)", shapes, list(shapes[0]))
+        record.goals = {"data_cache_build_s (about a minute)": goal(ours, "<=", round(GOAL_S * ABOUT)),
+                        "data_cache_build_s (strict)": goal(ours, "<=", GOAL_S)}
+        if ours > GOAL_S and args.profile_fraction > 0:
+            profile = profile_build(root, work / "cache", args.profile_fraction, args.workers)
+            record.note(f"Profile: build_split on {args.profile_fraction:.0%} of the training sequences (strict goal "
+                        f"missed)\n\n```text\n{profile}\n```")
+        record.measurements = {
             "config": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
             "dataset": {"train_sequences": len(train), "test_sequences": len(test), "frames": frames,
                         "train_windows": windows, "pool_seconds": pool_s, "write_seconds": write_s},
-            "ours": {"samples_s": samples, "median_s": ours, "phases": phases},
-            "reference": {**reference, "extrapolated_s": reference_total}, "rows": rows, "goals": goals,
-            "profile": profile, "compared_samples": experiment, "accuracy": accuracy, "paper_settings": paper,
-            "shape_costs": shapes,
-        })
-        print(f"\nwrote {path}")
+            "builds": build_stats, "phases": phases, "reference": {**reference, "extrapolated_s": reference_total},
+            "accuracy": accuracy, "shape_costs": shapes}
+        record.write()
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
