@@ -100,6 +100,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
     parser.add_argument("--frames", type=int, default=120)
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 32], help="batch sizes of the step latency")
+    parser.add_argument("--train-batch", type=int, default=32, help="batch size of the training step")
+    parser.add_argument("--no-memory", action="store_true", help="skip the per-configuration memory subprocesses")
+    parser.add_argument("--no-profile", action="store_true", help="no profiler tables where a goal is missed")
     parser.add_argument("--measure-memory", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.manual_seed(0)
@@ -111,15 +115,16 @@ def main() -> None:
     models, sizes = {}, []
     for variant, label in VARIANTS.items():
         models[variant] = MaMiHOI.paper(variant).eval()
-        child = subprocess.run([sys.executable, __file__, "--measure-memory", variant, "--frames", str(args.frames)],
-                               capture_output=True, text=True, check=True)
-        sizes.append({"label": label, "params_M": models[variant].parameter_counts()["total"] / 1e6,
-                      "peak_mem_MB": json.loads(child.stdout.strip().splitlines()[-1])["peak_mb"]})
+        sizes.append({"label": label, "params_M": models[variant].parameter_counts()["total"] / 1e6})
+        if not args.no_memory:
+            child = subprocess.run([sys.executable, __file__, "--measure-memory", variant, "--frames",
+                                    str(args.frames)], capture_output=True, text=True, check=True)
+            sizes[-1]["peak_mem_MB"] = json.loads(child.stdout.strip().splitlines()[-1])["peak_mb"]
     record.table(f"Parameters and peak memory of one denoising step at batch 1 ({args.frames} frames)", sizes,
                  ["label", "params_M", "peak_mem_MB"])
 
     goals, profiles = {}, {}
-    for batch in (1, 32):
+    for batch in args.batches:
         fns = {variant: step_fn(model, batch, args.frames) for variant, model in models.items()}
         flops = {variant: flops_of(fn) for variant, fn in fns.items()}
         stats = compare(interleaved(fns, repeats=args.repeats, warmup=1), baseline="baseline")
@@ -130,12 +135,12 @@ def main() -> None:
         record.measurements[f"step_b{batch}"] = {"flops": flops, "stats": stats}
         excess = stats["full"]["ratio"]["median"] / (flops["full"] / flops["baseline"])
         goals[f"latency_vs_flops_b{batch}"] = goal(excess, "within", 1.1, "full/baseline time ratio / FLOP ratio")
-        if not goals[f"latency_vs_flops_b{batch}"]["met"]:
+        if not goals[f"latency_vs_flops_b{batch}"]["met"] and not args.no_profile:
             profiles[f"step_full_b{batch}"] = profile_table(fns["full"])
     del models
 
     matmul, matmul_flops = matmul_fn()
-    train_fns = {variant: train_step_fn(MaMiHOI.paper(variant).train(), 32, args.frames)
+    train_fns = {variant: train_step_fn(MaMiHOI.paper(variant).train(), args.train_batch, args.frames)
                  for variant in ("baseline", "full")}
     train_flops = {variant: flops_of(fn) for variant, fn in train_fns.items()}
     stats = compare(interleaved({"matmul": matmul, **train_fns}, repeats=max(3, args.repeats), warmup=1),
@@ -152,9 +157,9 @@ def main() -> None:
                          "GFLOP_s": train_flops[variant] / stats[variant]["median"] / 1e9,
                          "fraction_of_matmul": fraction["median"], "fraction_IQR": fraction["IQR"]})
         goals[f"train_{variant}_matmul_fraction"] = goal(fraction["median"], ">=", 0.5)
-        if not goals[f"train_{variant}_matmul_fraction"]["met"]:
+        if not goals[f"train_{variant}_matmul_fraction"]["met"] and not args.no_profile:
             profiles[f"train_{variant}"] = profile_table(fn)
-    record.table(f"Training step at batch 32 (forward, backward, Adam) vs a 2048^2 fp32 matmul interleaved with it "
+    record.table(f"Training step at batch {args.train_batch} (forward, backward, Adam) vs a 2048^2 fp32 matmul interleaved with it "
                  f"({matmul_rate:.1f} GFLOP/s median)", training,
                  ["variant", "median_s", "IQR_s", "range_s", "rounds", "GFLOP_per_step", "GFLOP_s",
                   "fraction_of_matmul", "fraction_IQR"])

@@ -36,7 +36,8 @@ HERE = Path(__file__).resolve().parent
 
 #: name -> (script, default args, --quick args, --full args); each writes <run folder>/<name>.json
 BENCHMARKS: dict[str, tuple[str, list[str], list[str], list[str]]] = {
-    "cost": ("bench_cost.py", [], ["--repeats", "2", "--frames", "30"], ["--repeats", "10"]),
+    "cost": ("bench_cost.py", [], ["--repeats", "2", "--frames", "30", "--batches", "1", "2", "--train-batch", "2",
+                                   "--no-memory", "--no-profile"], ["--repeats", "10"]),
     "metrics": ("bench_metrics.py", [], ["--sequences", "40", "--loop-sequences", "2", "--repeats", "2"],
                 ["--loop-sequences", "50", "--repeats", "7"]),
     "gapa": ("bench_gapa.py", ["--compile", "--compile-min-tokens", "256"],
