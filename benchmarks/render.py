@@ -83,15 +83,17 @@ def render_run(folder: Path, *, docs: bool = False) -> str:
             status_rows.append({"benchmark": name, "status": entry.get("status", "no record"),
                                 "command": entry.get("reason") or entry.get("command", "")})
             continue
-        status_rows.append({"benchmark": name, "status": entry.get("status", "ok"),
+        status = entry.get("status", "ok")
+        status_rows.append({"benchmark": name, "status": "ok" if status == "pending" else status,
                             "started_utc": record["started_utc"], "finished_utc": record["finished_utc"],
                             "wall_s": entry.get("wall_s", record.get("wall_s")), "load_start": tuple(record["load_average"]["start"]),
                             "load_end": tuple(record["load_average"]["end"]), "command": f"`{record['command']}`"})
         goals += goal_rows(name, record)
     if run is not None:
+        end = run["load_average"].get("end")
         lines += [f"Whole run: {run['started_utc']} to {run.get('finished_utc', '(unfinished)')} (UTC), load "
                   f"average {tuple(run['load_average']['start'])} at start, "
-                  f"{tuple(run['load_average'].get('end', ()))} at end.", ""]
+                  f"{tuple(end) if end else '(unfinished)'} at end.", ""]
     lines += ["## Runs", "", markdown_table(status_rows, ["benchmark", "status", "started_utc", "finished_utc",
                                                             "wall_s", "load_start", "load_end", "command"]), "",
               "## Goals", "", markdown_table(goals, ["benchmark", "goal", "value", "target", "result"]), ""]
