@@ -41,7 +41,7 @@ FAST_SOLVERS = ("dpmpp-10", "dpmpp-20")  # the 10-20 step solvers the goal is ab
 
 def train_model(folder: Path, steps: int, sequences: int, seed: int) -> tuple[Path, dict]:
     """The demo config trained for exactly `steps` steps on `sequences` synthetic sequences in `folder`."""
-    from mamihoi.data.synthetic import generate_dataset
+    from mamihoi.synthetic import generate_dataset
     from mamihoi.lightning.cli import cli_main
     from mamihoi.lightning.demo import find_demo_config
 
