@@ -42,6 +42,11 @@ from mamihoi.adapters._hooks import (
 from mamihoi.adapters._surgery import renest, unnest
 
 
+#: default head width: the released GAPA's ``d_k = d_v = 256`` (DON738110198/MaMi-HOI
+#: ``manip/model/transformer_control_GAPA_motion_cond_diffusion.py``, where GAPA takes the backbone's d_k, d_v)
+GAPA_DIM_HEAD = 256
+
+
 def _inverse_softplus(value: float) -> float:
     return value + math.log(-math.expm1(-value))
 
@@ -53,7 +58,7 @@ class GAPA(AttachableAdapter):
         dim: motion feature size (the hooked block's output width).
         geometry_dim: geometry token feature size.
         heads: attention heads.
-        dim_head: width of each head (queries, keys, values, psi output).
+        dim_head: width of each head (queries, keys, values, psi output); 256 as the release.
         coord_dim: size of each head's latent coordinate space (phi_m, phi_o outputs); 3 in the paper.
         psi_hidden: hidden width of the relative-position MLP psi (coord_dim -> psi_hidden -> ReLU -> dim_head),
             shared across heads.
@@ -80,7 +85,7 @@ class GAPA(AttachableAdapter):
         geometry_dim: int,
         *,
         heads: int = 4,
-        dim_head: int = 64,
+        dim_head: int = GAPA_DIM_HEAD,
         coord_dim: int = 3,
         psi_hidden: int = 128,
         gamma_init: float = 10.0,

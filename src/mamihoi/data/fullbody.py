@@ -37,6 +37,7 @@ from mamihoi.data.objects import MESH_FOLDER as MESH_DIR
 from mamihoi.data.objects import SHIPPED_SDF_FOLDER as SDF_DIR
 from mamihoi.data.sdf_grid import ReferencePose
 from mamihoi.data.objects import mesh_path
+from mamihoi.format.protocol import SKIPPED_OBJECTS, TEST_SUBJECTS, TRAIN_SUBJECTS
 
 __all__ = [
     "TRAIN_FILE", "TEST_FILE", "MESH_DIR", "TEXT_DIR", "CONTACT_DIR", "SDF_DIR", "SEQ_NAME_PATTERN",
@@ -84,9 +85,9 @@ class ReaderConfig:
             count), which is what the reference code does with the release's unannotated sequences.
     """
 
-    train_subjects: tuple[int, ...] = tuple(range(1, 16))
-    test_subjects: tuple[int, ...] = (16, 17)
-    skip_objects: tuple[str, ...] = ("vacuum", "mop")
+    train_subjects: tuple[int, ...] = TRAIN_SUBJECTS
+    test_subjects: tuple[int, ...] = TEST_SUBJECTS
+    skip_objects: tuple[str, ...] = SKIPPED_OBJECTS
     min_length: int = 30
     scale_tolerance: float = 1e-3
     split_mismatch: Literal["error", "warn"] = "error"

@@ -27,6 +27,7 @@ from mamihoi.format.canonical import (
     to_canonical,
 )
 from mamihoi.format.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, MinMaxStats
+from mamihoi.format.protocol import WAYPOINT_FRAMES, WINDOW_FRAMES, WINDOW_STRIDE_FRAMES
 
 __all__ = [
     "WindowConfig", "FrameStore", "WindowIndex", "compute_frames", "window_starts", "make_window_index",
@@ -53,11 +54,11 @@ class WindowConfig:
         heading: canonical heading rule, ``"root_x"`` (the release's) or ``"left_hip"`` (see the module docstring).
     """
 
-    window: int = 120
-    stride: int = 30
+    window: int = WINDOW_FRAMES
+    stride: int = WINDOW_STRIDE_FRAMES
     min_length: int = 30
     tail_windows: bool = True
-    waypoint_frames: tuple[int, ...] = (29, 59, 89)
+    waypoint_frames: tuple[int, ...] = WAYPOINT_FRAMES
     full_test_windows: bool = True
     heading: Literal["root_x", "left_hip"] = "root_x"
 
@@ -246,7 +247,7 @@ def padding_mask(lengths: torch.Tensor, window: int) -> torch.Tensor:
     return torch.arange(window)[None, :] < lengths[:, None]
 
 
-def waypoint_mask(lengths: torch.Tensor, window: int, waypoint_frames: Sequence[int] = (29, 59, 89)) -> torch.Tensor:
+def waypoint_mask(lengths: torch.Tensor, window: int, waypoint_frames: Sequence[int] = WAYPOINT_FRAMES) -> torch.Tensor:
     """Where the waypoint condition is given: ``[N, W, 220]`` bool.
 
     Frame 0: all object (12) and human (204) channels. Each waypoint frame before the last valid frame: object

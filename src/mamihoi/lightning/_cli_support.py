@@ -19,15 +19,17 @@ from typing import Any, NoReturn
 from lightning.pytorch.cli import LightningArgumentParser
 
 __all__ = [
-    "ARCHITECTURE_KEYS", "CheckpointError", "MaMiHOIArgumentParser", "architecture_differences", "read_checkpoint",
+    "ARCHITECTURE_KEYS", "CheckpointError", "MaMiHOIArgumentParser", "architecture_differences", "as_plain",
+    "read_checkpoint",
     "remove_stray_folder", "short_error", "suggest",
 ]
 
 #: the model arguments a checkpoint decides (its weights only fit them); every other model argument (samplers,
 #: guidance, metric protocol, seeds, loss weights...) comes from the config and the command line
 ARCHITECTURE_KEYS: tuple[str, ...] = ("denoiser", "num_train_timesteps")
-#: denoiser arguments set by the data (``data.window`` -> ``max_frames``), not by the checkpoint
-LINKED_DENOISER_KEYS: tuple[str, ...] = ("max_frames",)
+#: denoiser arguments (dotted: group.option) set by the data (``data.window`` -> ``backbone.max_frames``), not by
+#: the checkpoint
+LINKED_DENOISER_KEYS: tuple[str, ...] = ("backbone.max_frames",)
 #: ``ckpt_path`` values Lightning resolves itself (not files)
 SPECIAL_CKPT_PATHS: tuple[str, ...] = ("best", "last", "hpc", "registry")
 #: what a config-only run folder holds (a run that failed before writing anything of its own)
@@ -152,14 +154,14 @@ def _is_text(head: bytes) -> bool:
     return all(b >= 32 or b in b"\t\n\r" for b in head)
 
 
-def _plain(value: Any) -> Any:
+def as_plain(value: Any) -> Any:
     """A jsonargparse Namespace (or anything holding them) as plain dicts and lists."""
     if hasattr(value, "as_dict"):
         value = value.as_dict()
     if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): as_plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [as_plain(v) for v in value]
     return value
 
 
@@ -172,7 +174,7 @@ def architecture_differences(stored: Mapping[str, Any], configured: Mapping[str,
     for key in ARCHITECTURE_KEYS:
         if key not in stored or stored[key] is None:
             continue
-        ours, theirs = _plain(configured.get(key)), _plain(stored[key])
+        ours, theirs = as_plain(configured.get(key)), as_plain(stored[key])
         if key != "denoiser" or not isinstance(ours, Mapping) or not isinstance(theirs, Mapping):
             if ours is not None and ours != theirs:
                 out.append(f"{key}={theirs!r} (config: {ours!r})")
@@ -180,10 +182,25 @@ def architecture_differences(stored: Mapping[str, Any], configured: Mapping[str,
         if ours.get("class_path") != theirs.get("class_path"):
             out.append(f"denoiser={theirs.get('class_path')} (config: {ours.get('class_path')})")
             continue
-        mine, stored_args = ours.get("init_args") or {}, theirs.get("init_args") or {}
+        raw_mine, raw_stored = ours.get("init_args") or {}, theirs.get("init_args") or {}
+        for name in sorted(set(raw_mine) & set(raw_stored)):  # an adapter group present in one only
+            if (raw_mine[name] is None) != (raw_stored[name] is None):
+                out.append(f"denoiser.{name}={raw_stored[name]!r} (config: {raw_mine[name]!r})")
+        mine, stored_args = _dotted(raw_mine), _dotted(raw_stored)
         for name in sorted(set(mine) & set(stored_args)):
             if name not in LINKED_DENOISER_KEYS and mine[name] != stored_args[name]:
                 out.append(f"denoiser.{name}={stored_args[name]!r} (config: {mine[name]!r})")
+    return out
+
+
+def _dotted(args: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested option groups as dotted keys: ``{"backbone": {"dim": 8}} -> {"backbone.dim": 8}``."""
+    out: dict[str, Any] = {}
+    for key, value in args.items():
+        if isinstance(value, Mapping) and "class_path" not in value:
+            out.update(_dotted(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
     return out
 
 

@@ -16,11 +16,12 @@ import torch
 from torch import Tensor, nn
 
 from mamihoi.format.representation import MinMaxStats
+from mamihoi.models.options import is_flat, upgrade_init_args
 
 __all__ = [
     "GUIDANCE_NAMES", "GuidanceName", "step_seed", "seeded", "build_guidance", "read_baseline_checkpoint",
     "datamodule_objects", "datamodule_representation", "to_plain_config", "check_batch", "same_stats",
-    "as_sampler",
+    "as_sampler", "stored_denoiser_hparams", "upgrade_denoiser_config",
 ]
 
 GuidanceName = Literal["hand_contact", "feet_on_floor", "object_above_floor"]
@@ -149,3 +150,21 @@ def as_sampler(value: Any, name: str):
     if isinstance(value, Mapping) and str(value.get("class_path", "")).rsplit(".", 1)[-1] == "DiffusionSampler":
         return DiffusionSampler(**dict(value.get("init_args", {})))
     raise TypeError(f"{name}: expected a mamihoi.diffusion.DiffusionSampler, got {type(value).__name__}")
+
+
+def stored_denoiser_hparams(path: str) -> dict[str, Any] | None:
+    """The denoiser's constructor arguments stored in a HOIDiffusionModule checkpoint (None for a bare state dict)."""
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    config = payload.get("hyper_parameters", {}).get("denoiser") if isinstance(payload, dict) else None
+    init_args = config.get("init_args") if isinstance(config, dict) else None
+    return upgrade_init_args(init_args) if isinstance(init_args, dict) else None
+
+
+def upgrade_denoiser_config(config: Any) -> Any:
+    """A stored ``denoiser`` hyperparameter ``{"class_path", "init_args"}`` with flat ``MaMiHOI`` keywords of
+    earlier releases translated to the option groups (anything else is returned as it is)."""
+    if not isinstance(config, dict) or not isinstance(config.get("init_args"), dict):
+        return config
+    if not str(config.get("class_path", "")).endswith(".MaMiHOI") or not is_flat(config["init_args"]):
+        return config
+    return {**config, "init_args": upgrade_init_args(config["init_args"])}

@@ -2,7 +2,7 @@
 HOIDataModule.
 
 Arguments that the data determine are linked, so a config states them once: ``data.waypoint_frames`` sets the
-model's Txy frames and ``data.window`` the denoiser's position table (``max_frames``). Every run saves its full
+model's Txy frames and ``data.window`` the denoiser's position table (``backbone.max_frames``). Every run saves its full
 config beside its logs (``config.yaml``, overwritten on a rerun in the same folder); ``--print_config`` shows it.
 
 What a command takes from where:
@@ -22,6 +22,7 @@ What a command takes from where:
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -33,8 +34,9 @@ from lightning.pytorch.utilities import rank_zero_warn
 from mamihoi.data.datamodule import HOIDataModule
 from mamihoi.lightning._cli_support import (
     ARCHITECTURE_KEYS, LINKED_DENOISER_KEYS, SPECIAL_CKPT_PATHS, CheckpointError, MaMiHOIArgumentParser,
-    architecture_differences, read_checkpoint, remove_stray_folder,
+    as_plain, architecture_differences, read_checkpoint, remove_stray_folder,
 )
+from mamihoi.lightning._support import upgrade_denoiser_config
 from mamihoi.lightning.module import HOIDiffusionModule
 
 __all__ = ["MaMiHOICLI", "cli_main", "EVALUATION_SUBCOMMANDS"]
@@ -48,7 +50,7 @@ class MaMiHOICLI(LightningCLI):
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         parser.link_arguments("data.waypoint_frames", "model.waypoint_frames")
-        parser.link_arguments("data.window", "model.denoiser.init_args.max_frames")
+        parser.link_arguments("data.window", "model.denoiser.init_args.backbone.max_frames")
 
     def _prepare_subcommand_parser(self, klass: type, subcommand: str, **kwargs: Any) -> LightningArgumentParser:
         parser = super()._prepare_subcommand_parser(klass, subcommand, **kwargs)
@@ -74,6 +76,7 @@ class MaMiHOICLI(LightningCLI):
         except CheckpointError as error:
             self._subcommand_error(str(error))
         model = self.config[subcommand].get("model")
+        stored = {**stored, "denoiser": upgrade_denoiser_config(stored.get("denoiser"))}  # earlier releases' keys
         architecture = {k: stored[k] for k in ARCHITECTURE_KEYS if stored.get(k) is not None}
         if not architecture or model is None:
             return  # not a HOIDiffusionModule saved with a rebuildable denoiser: the config's architecture
@@ -83,12 +86,13 @@ class MaMiHOICLI(LightningCLI):
                            + "; the checkpoint's architecture is used")
         denoiser = architecture.get("denoiser")
         if isinstance(denoiser, dict) and isinstance(denoiser.get("init_args"), dict):
-            init_args = dict(denoiser["init_args"])
-            current = model.get("denoiser")
-            for key in LINKED_DENOISER_KEYS:  # set from the data by the links
-                linked = current.get("init_args", {}).get(key) if current is not None else None
-                if linked is not None:
-                    init_args[key] = linked
+            init_args = copy.deepcopy(denoiser["init_args"])
+            current = as_plain(model.get("denoiser")) or {}
+            for key in LINKED_DENOISER_KEYS:  # set from the data by the links ("backbone.max_frames")
+                group, _, name = key.rpartition(".")
+                linked = (current.get("init_args") or {}).get(group) or {}
+                if linked.get(name) is not None and isinstance(init_args.get(group), dict):
+                    init_args[group][name] = linked[name]
             architecture["denoiser"] = {**denoiser, "init_args": init_args}
         self.config = self.parser.parse_object({subcommand: {"model": architecture}}, self.config)
 

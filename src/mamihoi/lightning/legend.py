@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from mamihoi.format.protocol import WAYPOINT_FRAMES
+
 __all__ = ["ColumnInfo", "column_info", "metrics_legend", "DESCRIPTIONS", "GROUND_TRUTH_NOTES"]
 
 #: where the metric definitions are documented
@@ -20,7 +22,7 @@ METRICS_DOCS = "README, section \"Metrics\" (paper Appendix B)"
 DESCRIPTIONS: dict[str, str] = {
     "Ts_cm": "object centre-of-mass error at the first frame, against the given start position",
     "Te_cm": "object centre-of-mass error at the last valid frame, against the given end position",
-    "Txy_cm": "object centre-of-mass xy error at the waypoint frames (29, 59, 89)",
+    "Txy_cm": f"object centre-of-mass xy error at the waypoint frames {WAYPOINT_FRAMES}",
     "Hfeet_cm": "foot height: mean toe height above the ground plane (paper protocol) or the floor height "
                 "estimated from the static toes (reference protocol)",
     "FS_cm": "foot sliding: height-weighted horizontal sliding of ankles and toes near the floor, per frame",

@@ -1,7 +1,8 @@
 """``HOIDiffusionModule``: train, validate, test and sample any MaMi-HOI denoiser with Lightning.
 
 One module for every paper configuration (CHOIS baseline, +GAPA, +KHA, MaMi-HOI, dense GAPA): the denoiser is
-injected (a ``MaMiHOI`` or any ``nn.Module`` with the same call, ``model(x_t, t, conditions) -> x0_hat``).
+injected (a ``MaMiHOI`` or another :class:`~mamihoi.models.HOIDenoiser` subclass with the same call,
+``model(x_t, t, conditions) -> x0_hat``; in Python any ``nn.Module`` with that call works too).
 
 - fit: the diffusion objective (x0 L1 + contact / FK / object-point L1, :class:`~mamihoi.diffusion.DiffusionObjective`)
   with step-seeded randomness, so a resumed run repeats the uninterrupted one exactly.
@@ -19,6 +20,7 @@ checkpoint (``checkpoint["mamihoi"]``), so ``load_from_checkpoint`` + predict ne
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 from typing import Any, Literal
 
 import lightning as L
@@ -28,15 +30,18 @@ from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
 from torch import Tensor, nn
 
 from mamihoi.format.batch import HOIMotion
+from mamihoi.format.protocol import WAYPOINT_FRAMES
 from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.diffusion import (
     DiffusionObjective, DiffusionSampler, ReleaseReconstructionGuidance, conditions_from_batch,
 )
 from mamihoi.lightning._support import (
     CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
-    as_sampler, check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, to_plain_config,
+    as_sampler, check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, stored_denoiser_hparams,
+    to_plain_config, upgrade_denoiser_config,
 )
 from mamihoi.metrics import HOIMetrics
+from mamihoi.models.base import HOIDenoiser
 
 __all__ = ["HOIDiffusionModule"]
 
@@ -86,7 +91,7 @@ class HOIDiffusionModule(L.LightningModule):
 
     def __init__(
         self,
-        denoiser: nn.Module | None = None,
+        denoiser: HOIDenoiser | None = None,
         *,
         contact_weight: float = 1.0,
         fk_weight: float = 0.5,
@@ -108,7 +113,7 @@ class HOIDiffusionModule(L.LightningModule):
         sample_seed: int = 0,
         sampling_progress: bool = True,
         metric_protocol: Literal["paper", "reference"] = "paper",
-        waypoint_frames: tuple[int, ...] = (29, 59, 89),
+        waypoint_frames: tuple[int, ...] = WAYPOINT_FRAMES,
         init_from_baseline: str | None = None,
         train_only_adapters: bool = False,
         optimizer: OptimizerCallable | None = None,
@@ -226,7 +231,7 @@ class HOIDiffusionModule(L.LightningModule):
         if not isinstance(self.denoiser, MaMiHOI):
             raise TypeError(f"init_from_baseline needs a MaMiHOI denoiser, got {type(self.denoiser).__name__}")
         state, stats = read_baseline_checkpoint(path)
-        built = MaMiHOI.from_baseline(state, baseline_hparams=_stored_denoiser_hparams(path),
+        built = MaMiHOI.from_baseline(state, baseline_hparams=stored_denoiser_hparams(path),
                                       **self.denoiser.hparams)
         self.denoiser.load_state_dict(built.state_dict(), strict=True)
         if stats is not None:
@@ -413,6 +418,18 @@ class HOIDiffusionModule(L.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
 
     # ----------------------------------------------------------------------------------------- checkpoints
+    @classmethod
+    def load_from_checkpoint(cls, checkpoint_path: Any, *args: Any, **kwargs: Any) -> HOIDiffusionModule:
+        """Lightning's ``load_from_checkpoint``; a checkpoint of an earlier release, whose denoiser was stored
+        with flat ``MaMiHOI`` keywords, is rebuilt from them translated to the option groups."""
+        if "denoiser" not in kwargs and isinstance(checkpoint_path, (str, Path)):
+            payload = torch.load(checkpoint_path, map_location="cpu", weights_only=kwargs.get("weights_only") is not False)
+            stored = (payload.get("hyper_parameters") or {}).get("denoiser") if isinstance(payload, dict) else None
+            upgraded = upgrade_denoiser_config(stored)
+            if upgraded is not stored:
+                kwargs["denoiser"] = upgraded
+        return super().load_from_checkpoint(checkpoint_path, *args, **kwargs)
+
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if self._stats is not None:
             checkpoint[CHECKPOINT_KEY] = {"normalisation": self._stats.to_dict()}
@@ -422,10 +439,3 @@ class HOIDiffusionModule(L.LightningModule):
         if "normalisation" in extra:
             self.set_normalisation(MinMaxStats.from_dict(extra["normalisation"]))
 
-
-def _stored_denoiser_hparams(path: str) -> dict[str, Any] | None:
-    """The denoiser's constructor arguments stored in a HOIDiffusionModule checkpoint (None for a bare state dict)."""
-    payload = torch.load(path, map_location="cpu", weights_only=True)
-    config = payload.get("hyper_parameters", {}).get("denoiser") if isinstance(payload, dict) else None
-    init_args = config.get("init_args") if isinstance(config, dict) else None
-    return dict(init_args) if isinstance(init_args, dict) else None

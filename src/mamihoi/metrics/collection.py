@@ -8,6 +8,7 @@ from torch import Tensor
 from torchmetrics import MetricCollection
 
 from mamihoi.format.batch import HOIMotion
+from mamihoi.format.protocol import WAYPOINT_FRAMES
 from mamihoi.metrics._inputs import ContactDefinition, ObjectGeometry
 from mamihoi.metrics.condition import ConditionMatching
 from mamihoi.metrics.contact import ContactAveraging, HandDistanceDefinition, HandObjectInteraction
@@ -69,7 +70,7 @@ class HOIMetrics(MetricCollection):
         floor_quantile: float | None = None,
         foot_height_definition: FootHeightDefinition = "paper",
         dhand_definition: HandDistanceDefinition = "hand",
-        waypoint_frames: tuple[int, ...] = (29, 59, 89),
+        waypoint_frames: tuple[int, ...] = WAYPOINT_FRAMES,
         prefix: str | None = None,
         postfix: str | None = None,
         **metric_kwargs: Any,

@@ -1,13 +1,14 @@
 """MaMiHOI: the CHOIS-style denoiser with the KHA and GAPA adapters composed in (paper Sec. 3, Fig. 3).
 
-Per frame the backbone reads ``[x_t (220) | BPS code (256) | masked condition (220) | condition mask (220)?]``;
+Per frame the backbone reads ``[x_t (220) | BPS code (256) | masked waypoints (220) | waypoint mask (220)?]``;
 one prefix token ``time_encoder(t) + text_proj(clip)`` precedes the frames. KHA (a trainable copy of the blocks,
-fed the per-frame hint = masked condition [| mask]) gives one zero-initialised residual per block, added inside
-the block after attention (``kha_injection="attention"``, the release) or after the block (``"block"``). As in
-the release, KHA's copy has its own input projection (``kha_input_proj``) and its time token carries the waypoint
-embedding (``waypoint_time_fusion``, paper Sec. 3.3). GAPA refines the frame tokens after the last block, before
-the output head, from one geometry token (``gapa_tokens="global"``: the BPS code projected to
-``gapa_geometry_dim``, the paper's mode) or one token per basis point (``"dense"``). The network predicts x0.
+fed the per-frame hint; in MaMi-HOI the hint is the waypoints, masked [| mask]) gives one zero-initialised
+residual per block, added inside the block after attention (``KHAOptions.injection="attention"``, the release) or
+after the block (``"block"``). As in the release, KHA's copy has its own input projection (``input_proj``) and its
+time token carries the waypoint embedding (``waypoint_time_fusion``, paper Sec. 3.3). GAPA refines the frame
+tokens after the last block, before the output head, from one geometry token (``GAPAOptions.tokens="global"``:
+the BPS code projected to ``geometry_dim``, the paper's mode) or one token per basis point (``"dense"``). The
+network predicts x0. Options: :mod:`mamihoi.models.options` (``backbone=``, ``kha=``, ``gapa=``).
 
 The adapters are composed through their public hooks, exactly as a user attaches them to a foreign DiT:
 ``kha.attach(backbone.blocks, prefix_tokens=1, inject_into="attn_norm" | None)`` and
@@ -23,8 +24,9 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import warnings
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -32,183 +34,126 @@ from torch import Tensor, nn
 from mamihoi.adapters import GAPA, KHA, freeze_base
 from mamihoi.format.bps_basis import basis_points
 from mamihoi.models.conditioning import BPSEncoder, DenseGeometryEncoder, TimestepEncoder
-from mamihoi.models.denoiser import Activation, TransformerBackbone
+from mamihoi.models.base import HOIDenoiser
+from mamihoi.models.denoiser import TransformerBackbone
+from mamihoi.models.options import (
+    FLAT_NAMES, BackboneOptions, GAPAOptions, KHAOptions, as_group, group_dicts, groups_from_flat, upgrade_init_args,
+)
 
-__all__ = ["PAPER_VARIANTS", "MaMiHOI"]
+__all__ = ["PAPER_VARIANTS", "MaMiHOI", "BackboneOptions", "KHAOptions", "GAPAOptions"]
 
-GapaTokens = Literal["global", "dense"]
-KhaInjection = Literal["attention", "block"]
-TimeFusion = Literal["none", "first", "mean"]
-
-#: Switches of the paper's configurations (Table 3 ablations, Table 7 costs) plus the dense-geometry mode.
+#: Adapter groups of the paper's configurations (Table 3 ablations, Table 7 costs) plus the dense-geometry mode;
+#: ``MaMiHOI.paper(name)`` builds one. (The switches ``use_kha`` / ``use_gapa`` of earlier releases: ``kha`` /
+#: ``gapa`` None or not.)
 PAPER_VARIANTS: dict[str, dict[str, Any]] = {
-    "baseline": {"use_kha": False, "use_gapa": False},  # CHOIS
-    "no_kha": {"use_kha": False, "use_gapa": True},  # "+ GAPA"
-    "no_gapa": {"use_kha": True, "use_gapa": False},  # "+ KHA"
-    "full": {"use_kha": True, "use_gapa": True},  # MaMi-HOI
-    "dense": {"use_kha": True, "use_gapa": True, "gapa_tokens": "dense"},
+    "baseline": {"kha": None, "gapa": None},  # CHOIS
+    "no_kha": {"kha": None, "gapa": GAPAOptions()},  # "+ GAPA"
+    "no_gapa": {"kha": KHAOptions(), "gapa": None},  # "+ KHA"
+    "full": {"kha": KHAOptions(), "gapa": GAPAOptions()},  # MaMi-HOI
+    "dense": {"kha": KHAOptions(), "gapa": GAPAOptions(tokens="dense")},
 }
 
 _ADAPTER_PREFIXES = ("kha.", "kha_input_proj.", "gapa.", "bps_to_geometry.", "dense_geometry.")
-#: hyperparameters that leave every weight shape unchanged, so a state dict cannot reveal them
+#: backbone options that leave every weight shape unchanged, so a state dict cannot reveal them
 SHAPELESS_HPARAMS = ("activation", "heads", "dim_head", "dropout", "position_offset")
 
 
-class MaMiHOI(nn.Module):
+class MaMiHOI(HOIDenoiser):
     """Text-, geometry- and waypoint-conditioned x0 denoiser (defaults: the paper's full model and sizes).
 
     Args:
-        feature_dim: per-frame motion features (220).
-        text_dim: CLIP text feature size (512).
-        bps_points: number of BPS basis points (1024).
-        bps_hidden: hidden width of the BPS encoder (512).
-        bps_code_dim: size of the global BPS code concatenated to every frame (256).
-        dim: transformer width (512).
-        depth: transformer blocks (4).
-        heads: attention heads (4).
-        dim_head: width of one attention head (256).
-        ff_dim: feed-forward hidden width (512).
-        dropout: backbone dropout (0.1).
-        activation: feed-forward activation ("relu" as both releases; "gelu" as the paper's Table 5).
-        attention_bias: biases on the attention projections (as the release).
-        position_offset: token k reads sinusoid row k + offset (1 as the release).
-        time_sinusoid_dim: width of the sinusoidal timestep code (64).
-        time_hidden_dim: hidden width of the timestep MLP (256).
-        max_frames: longest window the position table covers.
-        cond_mask_input: also feed the condition mask (220 more inputs per frame, and in KHA's hint).
-        use_kha: compose the Kinematic Harmony Adapter.
-        kha_hint_hidden: hidden width of KHA's hint MLP (None: ``dim``).
-        kha_scale: KHA conditioning scale.
-        kha_injection: where KHA's residual l enters main block l: "attention" (after the attention sub-block,
-            before the feed-forward, as the release: ``kha.attach(..., inject_into="attn_norm")``) or "block"
-            (after the block, ``kha.attach``'s default).
-        kha_input_proj: KHA's copy gets its own input projection (a copy of the backbone's, as the release's
-            deep-copied decoder); False feeds the copy the backbone's projected tokens.
-        waypoint_time_fusion: add the hint embedding to the time token of KHA's copy (paper Sec. 3.3): "first"
-            (frame 0's embedding, as the release), "mean" (mean over valid frames) or "none".
-        use_gapa: compose the Geometry-Aware Proximity Adapter.
-        gapa_tokens: "global" (one token: the BPS code projected, the paper's mode) or "dense" (one token per
-            basis point, needs ``bps_centre`` and ``bps_basis``).
-        gapa_geometry_dim: width of GAPA's geometry tokens (512).
-        gapa_heads: GAPA heads (4).
-        gapa_dim_head: GAPA head width (256).
-        gapa_coord_dim: GAPA latent coordinate size per head (3).
-        gapa_psi_hidden: hidden width of GAPA's psi MLP (128).
-        gapa_gamma_init: initial distance sensitivity gamma (10).
-        gapa_dropout: dropout on GAPA's attention weights.
-        gapa_chunk_size: frames per chunk of GAPA's dense psi term (None: automatic).
-        dense_hidden_dim: hidden width of the dense geometry token MLP.
-        bps_basis: [bps_points, 3] basis points (metres, relative to the object centre) for the dense mode;
+        backbone: the transformer and its condition encoders (:class:`~mamihoi.models.options.BackboneOptions`).
+        kha: the Kinematic Harmony Adapter's options; None leaves KHA out.
+        gapa: the Geometry-Aware Proximity Adapter's options; None leaves GAPA out.
+        bps_basis: [bps_points, 3] basis points (metres, relative to the object centre) for dense GAPA tokens;
             stored in the state dict. None in dense mode uses ``mamihoi.format.bps_basis``' fixed basis.
+        flat: the flat keywords of earlier releases (``use_kha``, ``gapa_heads``, ``dim``...), translated onto
+            the groups with a ``DeprecationWarning`` (:data:`~mamihoi.models.options.FLAT_NAMES`).
     """
 
-    kha: KHA | None  # registered by kha.attach(..., host=self, name="kha") when use_kha
-    gapa: GAPA | None  # registered by gapa.attach(..., host=self, name="gapa") when use_gapa
+    kha: KHA | None  # registered by kha.attach(..., host=self, name="kha") with kha options
+    gapa: GAPA | None  # registered by gapa.attach(..., host=self, name="gapa") with gapa options
 
     def __init__(
         self,
         *,
-        feature_dim: int = 220,
-        text_dim: int = 512,
-        bps_points: int = 1024,
-        bps_hidden: int = 512,
-        bps_code_dim: int = 256,
-        dim: int = 512,
-        depth: int = 4,
-        heads: int = 4,
-        dim_head: int = 256,
-        ff_dim: int = 512,
-        dropout: float = 0.1,
-        activation: Activation = "relu",
-        attention_bias: bool = True,
-        position_offset: int = 1,
-        time_sinusoid_dim: int = 64,
-        time_hidden_dim: int = 256,
-        max_frames: int = 511,
-        cond_mask_input: bool = False,
-        use_kha: bool = True,
-        kha_hint_hidden: int | None = None,
-        kha_scale: float = 1.0,
-        kha_injection: KhaInjection = "attention",
-        kha_input_proj: bool = True,
-        waypoint_time_fusion: TimeFusion = "first",
-        use_gapa: bool = True,
-        gapa_tokens: GapaTokens = "global",
-        gapa_geometry_dim: int = 512,
-        gapa_heads: int = 4,
-        gapa_dim_head: int = 256,
-        gapa_coord_dim: int = 3,
-        gapa_psi_hidden: int = 128,
-        gapa_gamma_init: float = 10.0,
-        gapa_dropout: float = 0.0,
-        gapa_chunk_size: int | None = None,
-        dense_hidden_dim: int = 256,
+        backbone: BackboneOptions = BackboneOptions(),
+        kha: KHAOptions | None = KHAOptions(),
+        gapa: GAPAOptions | None = GAPAOptions(),
         bps_basis: Tensor | None = None,
+        **flat: Any,
     ) -> None:
         super().__init__()
-        if gapa_tokens not in ("global", "dense"):
-            raise ValueError(f"gapa_tokens must be 'global' or 'dense', got {gapa_tokens!r}")
-        if kha_injection not in ("attention", "block"):
-            raise ValueError(f"kha_injection must be 'attention' or 'block', got {kha_injection!r}")
-        if waypoint_time_fusion not in ("none", "first", "mean"):
-            raise ValueError(f"waypoint_time_fusion must be 'none', 'first' or 'mean', got {waypoint_time_fusion!r}")
-        self._hparams = {key: value for key, value in locals().items()
-                         if key not in {"self", "__class__", "bps_basis"}}
-        self.feature_dim, self.text_dim, self.bps_points = feature_dim, text_dim, bps_points
-        self.cond_mask_input = cond_mask_input
-        self.use_kha, self.use_gapa, self.gapa_tokens = use_kha, use_gapa, gapa_tokens
-        self.kha_injection, self.waypoint_time_fusion = kha_injection, waypoint_time_fusion
-        self.hint_dim = feature_dim * (2 if cond_mask_input else 1)
+        groups = {"backbone": as_group("backbone", backbone), "kha": as_group("kha", kha),
+                  "gapa": as_group("gapa", gapa)}
+        if flat:
+            moved = ", ".join(f"{k} -> {g}" + (f".{f}" if f else "") for k, (g, f) in
+                              ((k, FLAT_NAMES.get(k, ("?", None))) for k in sorted(flat)))
+            warnings.warn(f"MaMiHOI: flat keywords are deprecated, options are grouped now ({moved})",
+                          DeprecationWarning, stacklevel=2)
+            groups = groups_from_flat(flat, groups)
+        b, kha_options, gapa_options = groups["backbone"], groups["kha"], groups["gapa"]
+        self.options: dict[str, Any] = groups
+        self.feature_dim, self.text_dim, self.bps_points = b.feature_dim, b.text_dim, b.bps_points
+        self.waypoint_mask_input = b.waypoint_mask_input
+        self.use_kha, self.use_gapa = kha_options is not None, gapa_options is not None
+        self.gapa_tokens = gapa_options.tokens if gapa_options is not None else "global"
+        self.kha_injection = kha_options.injection if kha_options is not None else "attention"
+        self.waypoint_time_fusion = kha_options.waypoint_time_fusion if kha_options is not None else "first"
+        self.hint_dim = b.feature_dim * (2 if b.waypoint_mask_input else 1)
 
-        self.time_encoder = TimestepEncoder(dim, sinusoid_dim=time_sinusoid_dim, hidden_dim=time_hidden_dim)
-        self.text_proj = nn.Linear(text_dim, dim)
-        self.bps_encoder = BPSEncoder(bps_points, hidden_dim=bps_hidden, out_dim=bps_code_dim)
+        self.time_encoder = TimestepEncoder(b.dim, sinusoid_dim=b.time_sinusoid_dim, hidden_dim=b.time_hidden_dim)
+        self.text_proj = nn.Linear(b.text_dim, b.dim)
+        self.bps_encoder = BPSEncoder(b.bps_points, hidden_dim=b.bps_hidden, out_dim=b.bps_code_dim)
         self.backbone = TransformerBackbone(
-            feature_dim + bps_code_dim + self.hint_dim, feature_dim, dim=dim, depth=depth, heads=heads,
-            dim_head=dim_head, ff_dim=ff_dim, dropout=dropout, activation=activation,
-            attention_bias=attention_bias, prefix_tokens=1, max_tokens=max_frames + 1,
-            position_offset=position_offset,
+            b.feature_dim + b.bps_code_dim + self.hint_dim, b.feature_dim, dim=b.dim, depth=b.depth, heads=b.heads,
+            dim_head=b.dim_head, ff_dim=b.ff_dim, dropout=b.dropout, activation=b.activation,
+            attention_bias=b.attention_bias, prefix_tokens=1, max_tokens=b.max_frames + 1,
+            position_offset=b.position_offset,
         )
         # The adapters hook into the backbone's blocks and register as self.kha / self.gapa (same state-dict keys
         # as plain attributes), so the model's forward runs the path a user's attached model runs.
         self.kha_input_proj: nn.Linear | None = None
-        if use_kha:
-            kha = KHA.from_blocks(self.backbone.blocks, hint_dim=self.hint_dim, hint_hidden=kha_hint_hidden,
-                                  dim=dim, scale=kha_scale)
-            kha.attach(self.backbone.blocks, prefix_tokens=1, host=self, name="kha",
-                       inject_into="attn_norm" if kha_injection == "attention" else None)
-            if kha_input_proj:
+        if kha_options is not None:
+            adapter = KHA.from_blocks(self.backbone.blocks, hint_dim=self.hint_dim,
+                                      hint_hidden=kha_options.hint_hidden, dim=b.dim, scale=kha_options.scale)
+            adapter.attach(self.backbone.blocks, prefix_tokens=1, host=self, name="kha",
+                           inject_into="attn_norm" if kha_options.injection == "attention" else None)
+            if kha_options.input_proj:
                 self.kha_input_proj = copy.deepcopy(self.backbone.input_proj)
         else:
             self.kha = None
         self.bps_to_geometry: nn.Linear | None = None
         self.dense_geometry: DenseGeometryEncoder | None = None
-        if use_gapa:
-            gapa = GAPA(dim, gapa_geometry_dim, heads=gapa_heads, dim_head=gapa_dim_head, coord_dim=gapa_coord_dim,
-                        psi_hidden=gapa_psi_hidden, gamma_init=gapa_gamma_init, dropout=gapa_dropout,
-                        chunk_size=gapa_chunk_size)
-            gapa.attach(self.backbone.blocks, prefix_tokens=1, host=self, name="gapa")
-            if gapa_tokens == "global":
-                self.bps_to_geometry = nn.Linear(bps_code_dim, gapa_geometry_dim)
+        if gapa_options is not None:
+            g = gapa_options
+            adapter = GAPA(b.dim, g.geometry_dim, heads=g.heads, dim_head=g.dim_head, coord_dim=g.coord_dim,
+                           psi_hidden=g.psi_hidden, gamma_init=g.gamma_init, dropout=g.dropout,
+                           chunk_size=g.chunk_size)
+            adapter.attach(self.backbone.blocks, prefix_tokens=1, host=self, name="gapa")
+            if g.tokens == "global":
+                self.bps_to_geometry = nn.Linear(b.bps_code_dim, g.geometry_dim)
             else:
-                basis = basis_points(bps_points) if bps_basis is None else bps_basis
-                if basis.shape != (bps_points, 3):
-                    raise ValueError(f"bps_basis must have shape [{bps_points}, 3], got {tuple(basis.shape)}")
-                self.dense_geometry = DenseGeometryEncoder(basis, out_dim=gapa_geometry_dim,
-                                                           hidden_dim=dense_hidden_dim)
+                basis = basis_points(b.bps_points) if bps_basis is None else bps_basis
+                if basis.shape != (b.bps_points, 3):
+                    raise ValueError(f"bps_basis must have shape [{b.bps_points}, 3], got {tuple(basis.shape)}")
+                self.dense_geometry = DenseGeometryEncoder(basis, out_dim=g.geometry_dim,
+                                                           hidden_dim=g.dense_hidden_dim)
         else:
             self.gapa = None
 
     # -- construction helpers --------------------------------------------------------------------------------
     @property
     def hparams(self) -> dict[str, Any]:
-        """The constructor's keyword arguments (``bps_basis`` excepted: it travels in the state dict)."""
-        return dict(self._hparams)
+        """The option groups as plain dicts (``{"backbone": {...}, "kha": {...} | None, "gapa": ...}``): the
+        constructor's keyword arguments, ``bps_basis`` excepted (it travels in the state dict)."""
+        return group_dicts(self.options)
 
     @classmethod
     def paper(cls, variant: str = "full", **overrides: Any) -> MaMiHOI:
         """A paper configuration: ``"baseline"`` (CHOIS), ``"no_kha"`` (+GAPA), ``"no_gapa"`` (+KHA), ``"full"``,
-        ``"dense"`` (full with one GAPA token per basis point); ``overrides`` change any constructor argument."""
+        ``"dense"`` (full with one GAPA token per basis point); ``overrides`` replace any constructor argument
+        (``backbone=BackboneOptions(dim=128)``; flat keywords of earlier releases apply onto the variant)."""
         if variant not in PAPER_VARIANTS:
             raise ValueError(f"variant must be one of {sorted(PAPER_VARIANTS)}, got {variant!r}")
         return cls(**{**PAPER_VARIANTS[variant], **overrides})
@@ -228,32 +173,39 @@ class MaMiHOI(nn.Module):
         blocks, and the adapters' output layers are zero, so the new model's output equals the baseline's.
 
         Args:
-            baseline: a ``MaMiHOI`` without adapters, or its ``state_dict`` (then ``overrides`` must give the sizes
-                it was built with when they differ from the defaults, or ``baseline_hparams`` holds them).
+            baseline: a ``MaMiHOI`` without adapters, or its ``state_dict`` (then ``backbone=`` must give the
+                sizes it was built with when they differ from the defaults, or ``baseline_hparams`` holds them).
             freeze_backbone: freeze every parameter outside the adapters (KHA, GAPA and GAPA's geometry tokens).
-            baseline_hparams: the baseline's constructor arguments (its ``hparams``, as a checkpoint stores them),
-                for a state-dict baseline: they are the defaults of the new model's settings and are checked.
-            overrides: constructor arguments; default ``use_kha=True, use_gapa=True``, sizes from the baseline.
+            baseline_hparams: the baseline's ``hparams`` (as a checkpoint stores them; the flat ones of earlier
+                releases too), for a state-dict baseline: its backbone is the new model's default and is checked.
+            overrides: constructor arguments (``backbone``, ``kha``, ``gapa``, ``bps_basis``, or flat keywords);
+                default: both adapters, the baseline's backbone.
 
         Raises:
-            ValueError: when a hyperparameter that keeps every weight shape (:data:`SHAPELESS_HPARAMS`:
+            ValueError: when a backbone option that keeps every weight shape (:data:`SHAPELESS_HPARAMS`:
                 activation, heads and head width, dropout, position offset) differs from the baseline's.
                 Without ``baseline_hparams`` a state dict cannot be checked for these.
         """
         if isinstance(baseline, MaMiHOI):
             if baseline.use_kha or baseline.use_gapa:
-                raise ValueError("from_baseline expects a model without adapters (use_kha=False, use_gapa=False), "
+                raise ValueError("from_baseline expects a model without adapters (kha=None, gapa=None), "
                                  f"got use_kha={baseline.use_kha}, use_gapa={baseline.use_gapa}")
             stored: dict[str, Any] | None = baseline.hparams
             state = baseline.state_dict()
         elif isinstance(baseline, Mapping):
-            stored = None if baseline_hparams is None else dict(baseline_hparams)
+            stored = None if baseline_hparams is None else upgrade_init_args(baseline_hparams)
             state = dict(baseline)
         else:
             raise TypeError(f"baseline must be a MaMiHOI or a state dict, got {type(baseline).__name__}")
-        settings = {**(stored or {}), "use_kha": True, "use_gapa": True, **overrides}
+        named = {key: overrides.pop(key) for key in ("backbone", "kha", "gapa", "bps_basis") if key in overrides}
+        settings = {"backbone": (stored or {}).get("backbone") or BackboneOptions(), "kha": KHAOptions(),
+                    "gapa": GAPAOptions(), **named}
+        if overrides:
+            warnings.warn(f"MaMiHOI.from_baseline: flat keywords {sorted(overrides)} are deprecated; pass "
+                          "backbone=/kha=/gapa= option groups", DeprecationWarning, stacklevel=2)
+            settings = {**settings, **groups_from_flat(overrides, settings)}
         if stored is not None:
-            _check_shapeless(stored, settings)
+            _check_shapeless(as_group("backbone", stored["backbone"]), as_group("backbone", settings["backbone"]))
         stray = sorted(key for key in state if key.startswith(_ADAPTER_PREFIXES))
         if stray:
             raise ValueError(f"from_baseline: the baseline state dict holds adapter weights {stray[:4]}...")
@@ -281,10 +233,10 @@ class MaMiHOI(nn.Module):
 
     # -- forward ---------------------------------------------------------------------------------------------
     def hint(self, conditions: Mapping[str, Tensor]) -> Tensor:
-        """Per-frame waypoint input [B, T, hint_dim]: masked condition (| mask as 0/1 when cond_mask_input)."""
+        """Per-frame KHA hint [B, T, hint_dim]: the masked waypoints (| their mask as 0/1 with waypoint_mask_input)."""
         cond, cond_mask = conditions["cond"], conditions["cond_mask"]
         masked = torch.where(cond_mask, cond, torch.zeros((), dtype=cond.dtype, device=cond.device))
-        if self.cond_mask_input:
+        if self.waypoint_mask_input:
             return torch.cat([masked, cond_mask.to(cond.dtype)], dim=-1)
         return masked
 
@@ -419,14 +371,11 @@ class MaMiHOI(nn.Module):
         return counts
 
 
-def _check_shapeless(stored: Mapping[str, Any], settings: Mapping[str, Any]) -> None:
-    """Refuse settings that differ from the baseline's in a hyperparameter no weight shape reveals."""
-    import inspect
-
-    defaults = {name: p.default for name, p in inspect.signature(MaMiHOI.__init__).parameters.items()}
+def _check_shapeless(stored: BackboneOptions, settings: BackboneOptions) -> None:
+    """Refuse a backbone that differs from the baseline's in an option no weight shape reveals."""
     for key in SHAPELESS_HPARAMS:
-        old, new = stored.get(key, defaults[key]), settings.get(key, defaults[key])
+        old, new = getattr(stored, key), getattr(settings, key)
         if old != new:
-            raise ValueError(f"from_baseline: {key}={new!r} but the baseline was trained with {key}={old!r}; weight "
-                             f"shapes cannot show this, so the loaded backbone would compute something else: pass "
-                             f"{key}={old!r}")
+            raise ValueError(f"from_baseline: backbone.{key}={new!r} but the baseline was trained with {key}={old!r}; "
+                             f"weight shapes cannot show this, so the loaded backbone would compute something else: "
+                             f"pass backbone=BackboneOptions({key}={old!r}, ...)")

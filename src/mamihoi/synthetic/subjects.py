@@ -12,11 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from mamihoi.body import DEFAULT_REST_OFFSETS
+from mamihoi.format.protocol import TEST_SUBJECTS, TRAIN_SUBJECTS
 
 __all__ = ["Subject", "make_subject", "TRAIN_SUBJECTS", "TEST_SUBJECTS", "BONE_GROUPS"]
 
-TRAIN_SUBJECTS: tuple[int, ...] = tuple(range(1, 16))
-TEST_SUBJECTS: tuple[int, ...] = (16, 17)
 BONE_GROUPS: dict[str, tuple[int, ...]] = {
     "hips": (1, 2), "legs": (4, 5, 7, 8), "feet": (10, 11), "spine": (3, 6, 9), "neck": (12, 15),
     "shoulders": (13, 14, 16, 17), "arms": (18, 19, 20, 21), "hands": (22, 23),

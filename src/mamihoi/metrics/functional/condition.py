@@ -10,10 +10,10 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from mamihoi.format.protocol import WAYPOINT_FRAMES
 from mamihoi.metrics.functional._checks import check_finite, check_float, check_mask, check_same_shape
 from mamihoi.metrics.functional._results import MaskedValue, StartEnd
 
-WAYPOINT_FRAMES: tuple[int, ...] = (29, 59, 89)
 
 
 def _checked(pred_com: Tensor, target_com: Tensor, mask: Tensor, validate_args: bool) -> Tensor:
