@@ -1,15 +1,18 @@
 # The offline demo (`make demo`, `mamihoi demo`): a small MaMi-HOI (KHA + GAPA) trained for a few minutes on the
 # CPU on synthetic data in the real FullBodyManipulation format (generated into outputs/demo/data first).
-# Shipped with the package: `mamihoi config copy demo.yaml .` writes a copy to edit.
+# Overlay on base.yaml: CPU, small sizes, short training, and the library defaults where base.yaml has the
+# paper's (gradient accumulation, tail windows, workers). Shipped with the package:
+# `mamihoi config copy base.yaml .` and `mamihoi config copy demo.yaml .` write copies to edit.
 # Also runnable by hand once the data exist:
-#   mamihoi fit  --config configs/demo.yaml
-#   mamihoi test --config configs/demo.yaml --ckpt_path outputs/demo/run/checkpoints/last.ckpt
+#   mamihoi fit  --config configs/base.yaml --config configs/demo.yaml
+#   mamihoi test --config configs/base.yaml --config configs/demo.yaml --ckpt_path outputs/demo/run/checkpoints/last.ckpt
 # (checkpoints in outputs/demo/run/checkpoints/, each command's logs and config.yaml in outputs/demo/run/logs/version_N/)
-seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
   max_steps: 1200               # about 4 minutes on a quiet 2-core CPU; the step count, not the clock, bounds training
+  accumulate_grad_batches: 1
+  check_val_every_n_epoch: 1
   limit_val_batches: 0          # no validation during the demo's short training
   log_every_n_steps: 20
   default_root_dir: outputs/demo/run
@@ -18,7 +21,7 @@ trainer:
     init_args:
       save_dir: outputs/demo/run
       name: logs
-  callbacks:
+  callbacks:                    # replaces base.yaml's list
     - class_path: lightning.pytorch.callbacks.EMAWeightAveraging
       init_args:
         decay: 0.99
@@ -29,27 +32,27 @@ trainer:
         save_top_k: 0
 model:
   denoiser:
-    class_path: mamihoi.models.MaMiHOI
     init_args:
-      use_kha: true
-      use_gapa: true
-      dim: 128
-      depth: 2
-      heads: 4
-      dim_head: 32
-      ff_dim: 256
-      dropout: 0.0               # a few minutes of training: no regularisation needed, and dropout is slow on CPU
-      bps_hidden: 256
-      bps_code_dim: 64
-      time_hidden_dim: 128
-      gapa_geometry_dim: 64
-      gapa_heads: 2
-      gapa_dim_head: 32
-      gapa_psi_hidden: 32
+      backbone:
+        dim: 128
+        depth: 2
+        heads: 4
+        dim_head: 32
+        ff_dim: 256
+        dropout: 0.0             # a few minutes of training: no regularisation needed, and dropout is slow on CPU
+        bps_hidden: 256
+        bps_code_dim: 64
+        time_hidden_dim: 128
+      gapa:
+        geometry_dim: 64
+        heads: 2
+        dim_head: 32
+        psi_hidden: 32
   optimizer:
     class_path: torch.optim.Adam
     init_args:
       lr: 0.001
+  val_sampler: null             # the module's default (DPM-Solver++, 20 steps)
   test_sampler:
     class_path: mamihoi.diffusion.DiffusionSampler
     init_args:
@@ -59,8 +62,9 @@ model:
   metric_protocol: reference    # contact = middle-finger joints within 5 cm (the paper's 4 mm needs SMPL-X hands)
 data:
   root: outputs/demo/data
-  window: 120
+  min_window_length: 30
   batch_size: 16
   eval_batch_size: 16
+  num_workers: 0
   val_split: none
   bps_workers: 2

@@ -3,18 +3,27 @@
 They are package data, so a ``pip install`` has them as well as a source checkout; the repository's top-level
 ``configs/`` holds identical copies for the commands of the README (a test keeps the two in step).
 ``mamihoi config list|print NAME|copy NAME DEST`` (see :func:`main`) gives a user one to edit.
+
+``base.yaml`` holds the paper's settings and full model; every other config is an *overlay* on it that states
+only its difference, composed by LightningCLI from two ``--config`` options
+(``mamihoi fit --config configs/base.yaml --config configs/chois.yaml``). An overlay names its base in its header
+comment (``# Overlay on base.yaml ...``, read by :func:`overlay_base`), so the command line can refuse an
+overlay given without its base.
 Importing this module needs neither torch nor Lightning.
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["config_names", "config_path", "config_text", "copy_config", "main"]
+__all__ = ["config_names", "config_path", "config_text", "copy_config", "main", "overlay_base", "check_overlays"]
+
+_OVERLAY = re.compile(r"^#.*\b[Oo]verlay on (\S+\.yaml)")
 
 
 def _folder():
@@ -71,6 +80,37 @@ def copy_config(name: str, dest: str | Path, *, overwrite: bool = False) -> Path
     with resources.as_file(entry) as source:
         shutil.copyfile(source, target)
     return target
+
+
+def overlay_base(path: str | Path) -> str | None:
+    """The base config file name an overlay declares in its header comment (``"base.yaml"``), or None."""
+    try:
+        lines = Path(path).expanduser().read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None  # jsonargparse reports an unreadable --config itself
+    for line in lines:
+        if not line.startswith("#"):
+            return None
+        if match := _OVERLAY.match(line):
+            return match.group(1)
+    return None
+
+
+def check_overlays(args: Sequence[str]) -> str | None:
+    """One line when a ``--config`` overlay comes without its base before it on the command line, else None."""
+    given: list[str] = []
+    for i, arg in enumerate(args):
+        value = arg.split("=", 1)[1] if arg.startswith("--config=") else (
+            args[i + 1] if arg == "--config" and i + 1 < len(args) else None)
+        if value is None:
+            continue
+        base = overlay_base(value)
+        if base is not None and base not in [Path(g).name for g in given]:
+            folder = Path(value).parent
+            return (f"--config {value} is an overlay on {base}: give the base first, "
+                    f"--config {folder / base} --config {value}")
+        given.append(value)
+    return None
 
 
 USAGE = """usage: mamihoi config {list,print,path,copy} ...

@@ -16,6 +16,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, NoReturn
 
+from jsonargparse import DefaultHelpFormatter
 from lightning.pytorch.cli import LightningArgumentParser
 
 __all__ = [
@@ -40,14 +41,53 @@ class CheckpointError(ValueError):
     """A ``--ckpt_path`` that is missing or is not a HOIDiffusionModule checkpoint (message: one line)."""
 
 
+#: longest option description in ``--help`` (the docstrings and docs have the rest)
+_HELP_CHARS = 100
+
+
+class ShortHelpFormatter(DefaultHelpFormatter):
+    """``--help`` that fits a screen or two: a one-line usage, each option's first sentence with its type and
+    default, 120 columns, and no "known subclasses" lists (``--<option>.help CLASS`` shows a class's options)."""
+
+    def __init__(self, prog: str, **kwargs: Any) -> None:
+        kwargs.setdefault("width", 120)
+        kwargs.setdefault("max_help_position", 44)
+        super().__init__(prog, **kwargs)
+
+    def _format_usage(self, usage: Any, actions: Any, groups: Any, prefix: str | None) -> str:
+        prog = str(self._prog).replace(" [options]", "")
+        if prefix == "":  # argparse asks for the prefix of a subcommand's prog ("mamihoi fit")
+            return prog
+        return f"{prefix or 'usage: '}{prog} [-h] [-c CONFIG] [--print_config] [--GROUP.OPTION VALUE ...]\n\n"
+
+    def _get_help_string(self, action: Any) -> str:
+        full = action.help
+        if isinstance(full, str) and full:
+            first = " ".join(full.split())
+            cut = re.search(r"(?<![.=(e]\.g)(?<!i\.e)\.\s", first)  # the first sentence
+            first = first[: cut.start() + 1] if cut else first
+            action.help = first if len(first) <= _HELP_CHARS else first[: first.rfind(" ", 0, _HELP_CHARS)] + " ..."
+        try:
+            text = super()._get_help_string(action)
+        finally:
+            action.help = full
+        return re.sub(r", known subclasses: [^)]*", "", text)
+
+    def _get_type_str(self, action: Any) -> str | None:
+        type_str = super()._get_type_str(action)
+        return type_str if type_str is None or len(type_str) <= 48 else None  # long unions: see the docs
+
+
 class MaMiHOIArgumentParser(LightningArgumentParser):
-    """LightningArgumentParser with no option abbreviations and errors of two lines (no usage dump).
+    """LightningArgumentParser with no option abbreviations, errors of two lines (no usage dump) and a short
+    ``--help`` (:class:`ShortHelpFormatter`).
 
     ``--trainer.max_step 5`` is an error (with "did you mean --trainer.max_steps?"), not ``max_steps``.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("allow_abbrev", False)
+        kwargs.setdefault("formatter_class", ShortHelpFormatter)
         super().__init__(*args, **kwargs)
 
     def error(self, message: str, ex: Exception | None = None) -> NoReturn:

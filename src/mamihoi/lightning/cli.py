@@ -23,6 +23,7 @@ What a command takes from where:
 from __future__ import annotations
 
 import copy
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from lightning.pytorch.utilities import rank_zero_warn
 
+from mamihoi.config_files import check_overlays
 from mamihoi.data.datamodule import HOIDataModule
 from mamihoi.lightning._cli_support import (
     ARCHITECTURE_KEYS, LINKED_DENOISER_KEYS, SPECIAL_CKPT_PATHS, CheckpointError, MaMiHOIArgumentParser,
@@ -41,6 +43,9 @@ from mamihoi.lightning.module import HOIDiffusionModule
 
 __all__ = ["MaMiHOICLI", "cli_main", "EVALUATION_SUBCOMMANDS"]
 
+#: stands for ``trainer.default_root_dir`` in a callback's ``output_dir`` (configs/base.yaml), so an overlay
+#: moves every output of a run by setting the root alone
+ROOT_PLACEHOLDER = "{default_root_dir}"
 #: subcommands that need a trained model (``--ckpt_path``) unless ``--allow_untrained true``
 EVALUATION_SUBCOMMANDS: tuple[str, ...] = ("validate", "test", "predict")
 
@@ -118,9 +123,14 @@ class MaMiHOICLI(LightningCLI):
                 f"--root {root} --sequences 64`.")
 
     def after_instantiate_classes(self) -> None:
-        """Checkpoints without a ``dirpath`` go to ``<default_root_dir>/checkpoints`` (not the logger's version)."""
+        """Checkpoints without a ``dirpath`` go to ``<default_root_dir>/checkpoints`` (not the logger's version);
+        ``{default_root_dir}`` in a callback's ``output_dir`` is replaced by ``trainer.default_root_dir``."""
         folder = Path(self.trainer.default_root_dir).expanduser().resolve() / "checkpoints"
         for callback in self.trainer.callbacks:
+            output_dir = getattr(callback, "output_dir", None)
+            if output_dir is not None and ROOT_PLACEHOLDER in str(output_dir):
+                root = str(self.trainer.default_root_dir)
+                callback.output_dir = Path(str(output_dir).replace(ROOT_PLACEHOLDER, root))
             if isinstance(callback, ModelCheckpoint) and callback.dirpath is None:
                 callback.dirpath = str(folder)
         if self.subcommand == "fit" and not self.config["fit"].get("ckpt_path"):
@@ -145,7 +155,16 @@ class MaMiHOICLI(LightningCLI):
 
 
 def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOICLI:
-    """Build (and with ``run``, execute) the CLI on ``args`` (default: ``sys.argv[1:]``)."""
+    """Build (and with ``run``, execute) the CLI on ``args`` (default: ``sys.argv[1:]``).
+
+    An overlay config given without its base (``--config configs/chois.yaml`` alone) is refused with one line.
+    """
+    overlay_error = check_overlays(sys.argv[1:] if args is None else list(args))
+    if overlay_error is not None:
+        if not run:
+            raise ValueError(overlay_error)
+        sys.stderr.write(f"mamihoi: error: {overlay_error}\n")
+        raise SystemExit(2)
     return MaMiHOICLI(
         HOIDiffusionModule,
         HOIDataModule,

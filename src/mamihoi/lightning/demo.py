@@ -128,7 +128,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
     Training runs exactly ``steps`` optimizer steps (``trainer.max_steps``), unless the optional wall-time cap
     ``max_minutes`` stops it first (the report then says so). ``data_root`` reuses an existing dataset instead
     of generating one in ``output/data`` (rewritten on every run, so it always matches this version and ``sequences``); ``overrides`` are extra command-line arguments of the config
-    (``["--model.denoiser.init_args.dim", "64"]``). ``train_minutes`` is the old name of ``max_minutes``.
+    (``["--model.denoiser.init_args.backbone.dim", "64"]``). ``train_minutes`` is the old name of ``max_minutes``.
     """
     if train_minutes is not None and max_minutes is None:
         max_minutes = train_minutes
@@ -156,10 +156,12 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
         print(f"[demo] wrote {summary.num_train} training and {summary.num_test} test sequences to {data_root}")
     t = lap("data", t)
 
+    from mamihoi.config_files import overlay_base
     from mamihoi.lightning.callbacks import HOIPredictionWriter
     from mamihoi.lightning.cli import cli_main
 
-    args = ["--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
+    base = overlay_base(config)  # the shipped demo.yaml is an overlay on base.yaml beside it
+    args = [*(["--config", str(Path(config).parent / base)] if base else []), "--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
             "--trainer.default_root_dir", str(output / "run"), "--trainer.logger.init_args.save_dir",
             str(output / "run"), "--trainer.max_steps", str(steps),
             "--trainer.enable_progress_bar", "false"]  # the [demo] progress lines replace Lightning's epoch bars

@@ -1,0 +1,84 @@
+# Fine-tune the adapters on a trained baseline: the full MaMi-HOI model is built from a CHOIS checkpoint
+# (MaMiHOI.from_baseline: backbone weights loaded, KHA's trainable copy initialised from the loaded blocks, every
+# adapter output zero so the model starts exactly as the baseline) and only the adapters are trained.
+#   mamihoi fit --config configs/chois.yaml                      # or bring your own baseline checkpoint
+#   mamihoi fit --config configs/finetune_adapters.yaml --model.init_from_baseline PATH/TO/baseline.ckpt
+# The denoiser sizes below must be the baseline's (defaults: the paper's). 100k steps is our choice, not the paper's.
+seed_everything: 0
+trainer:
+  accelerator: auto
+  devices: auto
+  precision: 32-true
+  max_steps: 100000
+  accumulate_grad_batches: 2
+  check_val_every_n_epoch: 10
+  log_every_n_steps: 50
+  default_root_dir: outputs/finetune_adapters
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.EMAWeightAveraging
+      init_args:
+        decay: 0.995
+        update_every_n_steps: 10     # the reference updates its EMA every 10 optimiser steps
+        use_buffers: false           # only parameters: the model's buffers are fixed tables
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        filename: "{step}"
+        every_n_train_steps: 10000
+        save_top_k: -1
+        save_last: true
+    - class_path: mamihoi.lightning.callbacks.HOIPredictionWriter
+      init_args:
+        output_dir: outputs/finetune_adapters/predict
+        preview: true
+        max_previews: 16
+    - class_path: mamihoi.lightning.callbacks.MetricsWriter
+      init_args:
+        output_dir: outputs/finetune_adapters
+model:
+  denoiser:
+    class_path: mamihoi.models.MaMiHOI
+    init_args:
+      use_kha: true
+      use_gapa: true
+      gapa_tokens: global
+      # the released layers (paper Table 5 says GELU; both releases use ReLU)
+      activation: relu
+      attention_bias: true
+      kha_injection: attention     # KHA residual inside each layer, after attention (the release)
+      kha_input_proj: true         # KHA's copy has its own input projection (the release's deep copy)
+      waypoint_time_fusion: first  # frame 0's waypoint embedding on the copy's time token (paper Sec. 3.3)
+  init_from_baseline: outputs/chois/checkpoints/last.ckpt
+  train_only_adapters: true
+  contact_weight: 1.0
+  fk_weight: 0.5
+  object_points_weight: 1.0
+  optimizer:
+    class_path: torch.optim.Adam
+    init_args:
+      lr: 0.0002
+  val_sampler:
+    class_path: mamihoi.diffusion.DiffusionSampler
+    init_args:
+      sampler: dpmpp
+      steps: 20
+  test_sampler:
+    class_path: mamihoi.diffusion.DiffusionSampler
+    init_args:
+      sampler: ddpm
+      steps: 1000
+  sample_every_n_epochs: 5
+  val_sample_batches: 1
+  release_guidance: false       # true: the released reconstruction guidance at test/predict (paper sampling)
+data:
+  root: data/FullBodyManipulation
+  window: 120
+  min_window_length: 1         # the release keeps training tail windows down to one frame
+  full_test_windows: true      # test on sequences with a full window only, as the release
+  canonical_heading: root_x    # the release's canonical frame (rotate_at_frame_w_obj)
+  bps_frame: random            # --use_random_frame_bps: BPS and rotation channels at a random frame
+  bps_target: vertices         # BPS offsets to the nearest mesh vertex, as the release
+  batch_size: 32
+  eval_batch_size: 32
+  num_workers: 4
+  text_model_name: ViT-B-32
+  text_pretrained: null        # path to CLIP ViT-B/32 weights (open_clip_pytorch_model.bin); null = random tower
