@@ -49,12 +49,10 @@ model:
         dim_head: 32
         psi_hidden: 32
   optimizer:
-    class_path: torch.optim.Adam
     init_args:
       lr: 0.001
   val_sampler: null             # the module's default (DPM-Solver++, 20 steps)
   test_sampler:
-    class_path: mamihoi.diffusion.DiffusionSampler
     init_args:
       sampler: dpmpp
       steps: 20

@@ -75,6 +75,7 @@ def tiny_config(path: Path, root: Path, *, variant: str = "full", trainer: dict 
                 model: dict | None = None, data: dict | None = None) -> Path:
     """Write a CLI config of the tiny model on the tiny dataset (CPU, no logger, EMA on)."""
     from mamihoi.models import PAPER_VARIANTS
+    from mamihoi.models.options import group_dicts, groups_from_flat
 
     config = {
         "seed_everything": 0,
@@ -87,7 +88,7 @@ def tiny_config(path: Path, root: Path, *, variant: str = "full", trainer: dict 
         },
         "model": {
             "denoiser": {"class_path": "mamihoi.models.MaMiHOI",
-                         "init_args": {**LT_DENOISER, **PAPER_VARIANTS[variant]}},
+                         "init_args": group_dicts(groups_from_flat(LT_DENOISER, PAPER_VARIANTS[variant]))},
             "val_sampler": FAST_SAMPLER, "test_sampler": FAST_SAMPLER, "sample_every_n_epochs": 1,
             **(model or {}),
         },

@@ -75,13 +75,14 @@ def test_command_line_sampler_is_used_over_the_checkpoints(trained) -> None:
 
 def test_architecture_comes_from_the_checkpoint(trained) -> None:
     config, checkpoint = trained
-    with pytest.warns(UserWarning, match=r"trained with denoiser\.dim=32 \(config: 64\)"):
+    with pytest.warns(UserWarning, match=r"trained with denoiser\.backbone\.dim=32 \(config: 64\)"):
         code = main(["validate", "--config", str(config), "--ckpt_path", str(checkpoint),
-                     "--model.denoiser.init_args.dim", "64", "--trainer.limit_val_batches", "1",
+                     "--model.denoiser.init_args.backbone.dim", "64", "--trainer.limit_val_batches", "1",
                      "--model.sample_every_n_epochs", "0"])
     assert code == 0  # the weights loaded into the checkpoint's 32-wide denoiser
     newest = max((checkpoint.parents[1] / "logs").iterdir(), key=lambda p: int(p.name.split("_")[1]))
-    assert yaml.safe_load((newest / "config.yaml").read_text())["model"]["denoiser"]["init_args"]["dim"] == 32
+    saved = yaml.safe_load((newest / "config.yaml").read_text())["model"]["denoiser"]["init_args"]
+    assert saved["backbone"]["dim"] == 32
 
 
 @pytest.mark.parametrize("subcommand", ["validate", "test", "predict"])

@@ -22,7 +22,7 @@ def test_print_config_and_linked_arguments(lt_root, tmp_path, capsys) -> None:
 
     cli = cli_main(["--config", str(config)], run=False)
     assert tuple(cli.model.hparams.waypoint_frames) == (8, 16, 24)
-    assert cli.model.denoiser.hparams["max_frames"] == 32 == cli.datamodule.window_config.window
+    assert cli.model.denoiser.hparams["backbone"]["max_frames"] == 32 == cli.datamodule.window_config.window
 
 
 def test_unknown_key_wrong_type_and_missing_root_are_reported(lt_root, tmp_path, capsys) -> None:
@@ -47,7 +47,7 @@ def test_fit_test_predict_from_the_command_line(lt_root, tmp_path) -> None:
         "limit_val_batches": 1, "callbacks": [ema, writer, metrics]}))
     assert main(["fit", "--config", config]) == 0
     saved = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
-    assert saved["model"]["denoiser"]["init_args"]["dim"] == 32
+    assert saved["model"]["denoiser"]["init_args"]["backbone"]["dim"] == 32
     checkpoint = next((tmp_path / "run" / "checkpoints").glob("*.ckpt"))
     assert main(["fit", "--config", config]) == 2  # a fresh fit refuses a folder holding another run's checkpoints
     assert main(["fit", "--config", config, "--ckpt_path", str(checkpoint), "--trainer.max_steps", "3"]) == 0
@@ -67,4 +67,4 @@ def test_fit_test_predict_from_the_command_line(lt_root, tmp_path) -> None:
     from mamihoi.lightning import HOIDiffusionModule
 
     module = HOIDiffusionModule.load_from_checkpoint(checkpoint)  # rebuilt from the CLI's saved config
-    assert module.denoiser.hparams["dim"] == 32 and module.normalisation is not None
+    assert module.denoiser.hparams["backbone"]["dim"] == 32 and module.normalisation is not None

@@ -50,11 +50,11 @@ def test_paper_parameter_counts_equal_the_release_but_the_position_tables(varian
     assert counts["backbone.input_proj"] == layers["start_conv"]
     assert (counts["output_proj"], counts["time_encoder"], counts["text_proj"], counts["bps_encoder"]) == tuple(
         RELEASE[k] for k in ("output", "time_mlp", "text_proj", "bps_encoder"))
-    if PAPER_VARIANTS[variant]["use_kha"]:
+    if PAPER_VARIANTS[variant]["kha"] is not None:
         assert counts["kha.blocks"] + counts["kha_input_proj"] == RELEASE["kha_copy"] - POSITION_TABLE
         assert (counts["kha.hint_encoder"], counts["kha.zero_linears"]) == (RELEASE["hint_mlp"],
                                                                             RELEASE["zero_linears"])
-    if PAPER_VARIANTS[variant]["use_gapa"]:
+    if PAPER_VARIANTS[variant]["gapa"] is not None:
         assert (counts["gapa"], counts["bps_to_geometry"]) == (RELEASE["gapa"], RELEASE["bps_proj"])
 
 
@@ -206,7 +206,7 @@ def test_bad_inputs_name_what_is_wrong() -> None:
         model(x_t, t, dict(conditions, bps=torch.zeros(3, 15, 3)))
     with pytest.raises(TypeError, match="cond_mask.*bool"):
         model(x_t, t, dict(conditions, cond_mask=conditions["cond_mask"].float()))
-    with pytest.raises(ValueError, match="gapa_tokens"):
+    with pytest.raises(ValueError, match="GAPAOptions.tokens"):
         MaMiHOI(**TINY, gapa_tokens="points")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="variant"):
         MaMiHOI.paper("large")
@@ -240,6 +240,9 @@ def test_constructor_signature_builds_from_a_config() -> None:
     jsonargparse = pytest.importorskip("jsonargparse")
     parser = jsonargparse.ArgumentParser()
     parser.add_class_arguments(MaMiHOI, "model")
-    args = [f"--model.{key}={value}" for key, value in TINY.items()] + ["--model.use_kha=false"]
+    groups = MaMiHOI(**TINY).hparams  # the tiny sizes as option groups
+    args = [f"--model.{group}.{key}={value}" for group in ("backbone", "gapa")
+            for key, value in groups[group].items() if value is not None] + ["--model.kha=null"]
     model = parser.instantiate(parser.parse_args(args)).model
-    assert isinstance(model, MaMiHOI) and model.kha is None and model.hparams["dim"] == TINY["dim"]
+    assert isinstance(model, MaMiHOI) and model.kha is None
+    assert model.hparams == {**groups, "kha": None}

@@ -78,7 +78,7 @@ def test_injection_point_and_fusion_matter() -> None:
                  or not k.startswith("kha_input_proj.")}
         other.load_state_dict(state, strict=True)
         assert not torch.allclose(other(x_t, t, conditions), out, atol=1e-4), change
-    with pytest.raises(ValueError, match="kha_injection"):
+    with pytest.raises(ValueError, match="KHAOptions.injection"):
         MaMiHOI(**TINY, kha_injection="ffn")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="waypoint_time_fusion"):
         MaMiHOI(**TINY, waypoint_time_fusion="last")  # type: ignore[arg-type]
@@ -111,4 +111,4 @@ def test_from_baseline_refuses_shape_invisible_mismatches(change: dict) -> None:
 def test_from_baseline_takes_sizes_from_the_stored_hparams() -> None:
     baseline = MaMiHOI.paper("baseline", **TINY, activation="gelu")
     model = MaMiHOI.from_baseline(baseline.state_dict(), baseline_hparams=baseline.hparams)
-    assert model.hparams["activation"] == "gelu" and model.hparams["dim"] == TINY["dim"]
+    assert model.hparams["backbone"]["activation"] == "gelu" and model.hparams["backbone"]["dim"] == TINY["dim"]
