@@ -314,3 +314,10 @@ def test_release_basis_file_and_eval_frame_seed(fb_prepared, fb_tiny_clip, tmp_p
     assert not torch.equal(other_frames.datasets["test"].split.ref_frame, fb_prepared.datasets["test"].split.ref_frame)
     with pytest.raises(FileNotFoundError, match="bps.pt"):
         _make(fb_prepared.root, fb_tiny_clip, bps_basis=str(tmp_path / "missing" / "bps.pt"))
+
+
+def test_earlier_text_normalize_keyword_maps_onto_text_normalise(tmp_path) -> None:
+    with pytest.warns(DeprecationWarning, match="text_normalize is deprecated, use text_normalise"):
+        old = HOIDataModule(tmp_path, text_normalize=True)
+    new = HOIDataModule(tmp_path, text_normalise=True)
+    assert old.text_settings == new.text_settings == {**HOIDataModule(tmp_path).text_settings, "normalize": True}

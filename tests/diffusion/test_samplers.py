@@ -172,7 +172,7 @@ def test_inpainted_entries_equal_their_values_exactly(setup, sampler: str) -> No
     known = torch.randn(SHAPE, generator=gen(5))
     known_mask = torch.rand(SHAPE, generator=gen(6)) > 0.7
     known_mask[:, :2] = True  # whole frames too, as in window overlaps
-    out = sample(model, conditions, SHAPE, sampler=sampler, steps=5, known=known, known_mask=known_mask,
+    out = sample(model, conditions, SHAPE, sampler=sampler, steps=5, waypoints=known, waypoint_mask=known_mask,
                  generator=gen(0))
     assert torch.equal(out[known_mask], known[known_mask])
     assert not torch.equal(out[~known_mask], known[~known_mask])
@@ -183,8 +183,9 @@ def test_inpainting_feeds_the_model_noised_known_values(setup) -> None:
     recorder = RecordingModel(model)
     known = torch.randn((8, 6, 220), generator=gen(5))
     conditions8 = {k: v.repeat(4, *([1] * (v.ndim - 1))) for k, v in conditions.items()}
-    sample(recorder, conditions8, (8, 6, 220), sampler="ddim", steps=4, known=known,
-           known_mask=torch.ones_like(known, dtype=torch.bool), generator=gen(0))
+    with pytest.warns(DeprecationWarning, match="known= is deprecated, use waypoints="):  # the earlier names
+        sample(recorder, conditions8, (8, 6, 220), sampler="ddim", steps=4, known=known,
+               known_mask=torch.ones_like(known, dtype=torch.bool), generator=gen(0))
     for x_t, t, _ in recorder.calls:
         ab = ALPHAS_CUMPROD[int(t[0])].float()
         eps = (x_t - ab.sqrt() * known) / (1 - ab).sqrt()
@@ -228,10 +229,14 @@ def test_bad_sampling_input_is_named(setup) -> None:
         sample(model, conditions, SHAPE, sampler="ddim", steps=30)
     with pytest.raises(ValueError, match="batch-first tensor with B=3"):
         sample(model, conditions, (3, 6, 220))
-    with pytest.raises(ValueError, match="known and known_mask must be given together"):
-        sample(model, conditions, SHAPE, known=torch.zeros(SHAPE))
-    with pytest.raises(TypeError, match="known_mask must be a bool"):
-        sample(model, conditions, SHAPE, known=torch.zeros(SHAPE), known_mask=torch.zeros(SHAPE))
+    with pytest.raises(ValueError, match="waypoints and waypoint_mask must be given together"):
+        sample(model, conditions, SHAPE, waypoints=torch.zeros(SHAPE))
+    with pytest.raises(TypeError, match="waypoint_mask must be a bool"):
+        sample(model, conditions, SHAPE, waypoints=torch.zeros(SHAPE), waypoint_mask=torch.zeros(SHAPE))
+    with pytest.raises(TypeError, match="pass waypoints= only"):
+        sample(model, conditions, SHAPE, waypoints=torch.zeros(SHAPE), known=torch.zeros(SHAPE))
+    with pytest.raises(TypeError, match="unexpected keyword argument 'knwon'"):
+        sample(model, conditions, SHAPE, knwon=torch.zeros(SHAPE))
     with pytest.raises(ValueError, match="unknown condition group"):
         sample(model, conditions, SHAPE, guidance_scale=2.0, cfg_groups=["style"])
     with pytest.raises(ValueError, match="needs at least one condition group"):

@@ -62,19 +62,21 @@ def test_pack_unpack_round_trip():
         pack_features(**{**parts, "joints": parts["joints"][..., :23, :]})
 
 
-def test_normalize_maps_min_max_to_unit_interval_and_inverts():
+def test_normalise_maps_min_max_to_unit_interval_and_inverts():
     stats = _random_stats()
     rep = Representation(stats)
     x = torch.randn(3, 4, 220, generator=G)
     channels = list(NORMALISED_CHANNELS)
     x[0, 0, channels] = stats.min
     x[0, 1, channels] = stats.max
-    n = rep.normalize(x)
+    n = rep.normalise(x)
+    assert torch.equal(rep.normalize(x), n)  # the earlier (US) names stay for this release
     torch.testing.assert_close(n[0, 0, channels], -torch.ones(75))
     torch.testing.assert_close(n[0, 1, channels], torch.ones(75))
     other = [c for c in range(220) if c not in channels]
     assert torch.equal(n[..., other], x[..., other])  # rotations and contacts untouched
-    torch.testing.assert_close(rep.denormalize(n), x)
+    torch.testing.assert_close(rep.denormalise(n), x)
+    assert torch.equal(rep.denormalize(n), rep.denormalise(n))
     # the min-max formula, written out
     torch.testing.assert_close(n[..., channels], 2 * (x[..., channels] - stats.min) / (stats.max - stats.min) - 1)
 

@@ -152,3 +152,30 @@ def test_unknown_key_in_a_config_file_is_named_with_a_suggestion(lt_root, tmp_pa
     assert main(["fit", "--config", str(config)]) == 2
     err = _errors(capsys)
     assert "'model.fk_wieght'" in err[0] and "did you mean model.fk_weight?" in err[0] and len(err) <= 2
+
+
+def _as_earlier_release(checkpoint: Path, folder: Path) -> Path:
+    """The checkpoint as an earlier release wrote it: the denoiser's hyperparameters as flat keywords."""
+    from _lt_fixtures import LT_DATA, LT_DENOISER
+
+    payload = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    payload["hyper_parameters"]["denoiser"]["init_args"] = {
+        **LT_DENOISER, "max_frames": LT_DATA["window"], "use_kha": True, "use_gapa": True, "cond_mask_input": False}
+    path = folder / "earlier.ckpt"
+    torch.save(payload, path)
+    return path
+
+
+def test_a_checkpoint_of_the_earlier_flat_release_loads(trained, tmp_path) -> None:
+    from mamihoi.lightning import HOIDiffusionModule
+
+    config, checkpoint = trained
+    earlier = _as_earlier_release(checkpoint, tmp_path)
+    today, loaded = (HOIDiffusionModule.load_from_checkpoint(p, map_location="cpu") for p in (checkpoint, earlier))
+    assert loaded.denoiser.hparams == today.denoiser.hparams
+    assert loaded.denoiser.hparams["backbone"]["dim"] == 32 and loaded.denoiser.hparams["gapa"]["heads"] == 2
+    for key, value in today.state_dict().items():
+        assert torch.equal(loaded.state_dict()[key], value), key
+    # and on the command line: the architecture comes from the upgraded stored config
+    assert main(["validate", "--config", str(config), "--ckpt_path", str(earlier), "--trainer.limit_val_batches",
+                 "1", "--model.sample_every_n_epochs", "0", "--trainer.default_root_dir", str(tmp_path / "v")]) == 0

@@ -46,15 +46,19 @@ def test_long_messages_become_one_bounded_line() -> None:
 
 
 def test_architecture_differences_name_the_keys_and_skip_the_linked_ones() -> None:
-    stored = {"denoiser": {"class_path": "a.B", "init_args": {"dim": 32, "depth": 1, "max_frames": 32}},
-              "num_train_timesteps": 1000, "test_sampler": {"steps": 3}}
-    same = {"denoiser": {"class_path": "a.B", "init_args": {"dim": 32, "depth": 1, "max_frames": 120}},
-            "num_train_timesteps": 1000, "test_sampler": {"steps": 50}}
-    assert architecture_differences(stored, same) == []  # samplers are not architecture; max_frames is linked
-    other = {**same, "denoiser": {"class_path": "a.B", "init_args": {"dim": 64, "depth": 1}},
-             "num_train_timesteps": 500}
-    assert architecture_differences(stored, other) == ["denoiser.dim=32 (config: 64)",
+    def denoiser(dim: int, max_frames: int | None = None, gapa: dict | None = None) -> dict:
+        backbone = {"dim": dim, "depth": 1, **({} if max_frames is None else {"max_frames": max_frames})}
+        return {"class_path": "a.B", "init_args": {"backbone": backbone, "gapa": gapa}}
+
+    stored = {"denoiser": denoiser(32, 32, {"heads": 2}), "num_train_timesteps": 1000, "test_sampler": {"steps": 3}}
+    same = {"denoiser": denoiser(32, 120, {"heads": 2}), "num_train_timesteps": 1000, "test_sampler": {"steps": 50}}
+    # samplers are not architecture; backbone.max_frames is linked to the data
+    assert architecture_differences(stored, same) == []
+    other = {**same, "denoiser": denoiser(64, gapa={"heads": 2}), "num_train_timesteps": 500}
+    assert architecture_differences(stored, other) == ["denoiser.backbone.dim=32 (config: 64)",
                                                        "num_train_timesteps=1000 (config: 500)"]
+    assert architecture_differences(stored, {**same, "denoiser": denoiser(32, 32)}) == [
+        "denoiser.gapa={'heads': 2} (config: None)"]  # an adapter the config leaves out
     assert architecture_differences(stored, {**same, "denoiser": {"class_path": "c.D"}}) == [
         "denoiser=a.B (config: c.D)"]
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
+import warnings
 from pathlib import Path
 from typing import Literal
 
@@ -89,7 +90,7 @@ class HOIDataModule(L.LightningDataModule):
             (``datamodule.body_model_folder``): the data themselves never need a body model.
         text_model_name: open_clip architecture of the frozen text encoder.
         text_pretrained: CLIP weights (local file or open_clip tag); None = random tower (not semantic).
-        text_normalize: L2-normalise text embeddings.
+        text_normalise: L2-normalise text embeddings (``text_normalize``: its earlier name, deprecated).
         text_device: where the text tower runs while caches are built.
         cache_dir: cache folder (default ``root/.mamihoi_cache``).
         val_split: ``"test"`` (validate on the test windows, as the reference does), ``"holdout"`` (hold out
@@ -136,7 +137,7 @@ class HOIDataModule(L.LightningDataModule):
         body_model_folder: str | Path | None = None,
         text_model_name: str = "ViT-B-32",
         text_pretrained: str | None = None,
-        text_normalize: bool = False,
+        text_normalise: bool = False,
         text_device: str = "cpu",
         cache_dir: str | Path | None = None,
         val_split: Literal["test", "holdout", "none"] = "test",
@@ -157,8 +158,13 @@ class HOIDataModule(L.LightningDataModule):
         shuffle: bool = True,
         drop_last: bool = False,
         seed: int = 0,
+        text_normalize: bool | None = None,
     ) -> None:
         super().__init__()
+        if text_normalize is not None:
+            warnings.warn("HOIDataModule: text_normalize is deprecated, use text_normalise", DeprecationWarning,
+                          stacklevel=2)
+            text_normalise = text_normalize
         if val_split not in ("test", "holdout", "none"):
             raise ValueError(f"val_split must be 'test', 'holdout' or 'none', got {val_split!r}")
         if val_split == "holdout" and not 0 < val_fraction < 1:
@@ -192,7 +198,7 @@ class HOIDataModule(L.LightningDataModule):
         self.num_workers, self.pin_memory, self.shuffle, self.drop_last = num_workers, pin_memory, shuffle, drop_last
         self.val_split, self.val_fraction, self.seed = val_split, val_fraction, seed
         self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
-                              "normalize": text_normalize}
+                              "normalize": text_normalise}  # the cache key's name, unchanged
         self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
         self.use_shipped_sdf = use_shipped_sdf
         self.bps_target, self.bps_surface_samples, self.bps_frame = bps_target, bps_surface_samples, bps_frame
@@ -310,7 +316,7 @@ class HOIDataModule(L.LightningDataModule):
         from mamihoi.data.text_encoder import CLIPTextEncoder
 
         return CLIPTextEncoder(self.text_settings["model_name"], pretrained=self.text_settings["pretrained"],
-                               cache_dir=self.cache_dir / "text", normalize=self.text_settings["normalize"],
+                               cache_dir=self.cache_dir / "text", normalise=self.text_settings["normalize"],
                                device=self.text_device)
 
     def _load(self, entry: str):

@@ -248,7 +248,7 @@ class HOIWindowDataset(Dataset):
         out = gather_windows(s.frames, win, rows, window=W, ref_frame=ref_frame)
         mask = out["mask"]
         with torch.no_grad():
-            motion = self.representation.normalize(out["features"]) * mask[..., None]
+            motion = self.representation.normalise(out["features"]) * mask[..., None]
         lengths = win.length[rows]
         cond_mask = waypoint_mask(lengths, W, self.config.waypoint_frames)
         seq = win.seq_index[rows]

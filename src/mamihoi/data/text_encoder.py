@@ -23,6 +23,7 @@ import json
 import logging
 import os
 import socket
+import warnings
 import tempfile
 import threading
 import warnings
@@ -112,8 +113,8 @@ class CLIPTextEncoder:
         pretrained: local weights file, open_clip tag, or None for a random tower (see the module docstring).
         cache_dir: folder of the embedding cache; None = :func:`default_text_cache_dir`.
         use_cache: read and write the disk cache (the in-memory cache is always used).
-        normalize: L2-normalise the embeddings (CLIP's contrastive space). The reference code feeds the raw
-            projected feature, so the default is False.
+        normalise: L2-normalise the embeddings (CLIP's contrastive space). The reference code feeds the raw
+            projected feature, so the default is False. (``normalize=``: its earlier name, deprecated.)
         device: where the tower runs; embeddings are always returned on the CPU.
         batch_size: sentences per forward pass on a cache miss.
         random_init_seed: seed of the random tower when ``pretrained`` is None.
@@ -126,12 +127,18 @@ class CLIPTextEncoder:
         pretrained: str | Path | None = None,
         cache_dir: str | Path | None = None,
         use_cache: bool = True,
-        normalize: bool = False,
+        normalise: bool = False,
         device: str | torch.device = "cpu",
         batch_size: int = 256,
         random_init_seed: int = 0,
+        normalize: bool | None = None,
     ) -> None:
         import open_clip
+
+        if normalize is not None:
+            warnings.warn("CLIPTextEncoder: normalize= is deprecated, use normalise=", DeprecationWarning,
+                          stacklevel=2)
+            normalise = normalize
 
         model_cfg = open_clip.get_model_config(model_name)
         if model_cfg is None:
@@ -144,7 +151,7 @@ class CLIPTextEncoder:
         self.model_cfg = model_cfg
         self.context_length: int = int(model_cfg["text_cfg"].get("context_length", 77))
         self.embedding_dim: int = int(model_cfg["embed_dim"])
-        self.normalize = normalize
+        self.normalise = normalise
         self.device = torch.device(device)
         self.batch_size = batch_size
         self.random_init_seed = random_init_seed
@@ -156,7 +163,7 @@ class CLIPTextEncoder:
         self._tokenizer = None
         self._memory: dict[str, Tensor] = {}
         key_source = json.dumps(
-            {"model": model_name, "cfg": model_cfg, "weights": self.weights_id, "normalize": normalize,
+            {"model": model_name, "cfg": model_cfg, "weights": self.weights_id, "normalize": normalise,
              "quick_gelu": self._quick_gelu},
             sort_keys=True,
         )
@@ -254,7 +261,7 @@ class CLIPTextEncoder:
         with torch.inference_mode():
             for start in range(0, len(texts), self.batch_size):
                 tokens = self._tokenizer(texts[start:start + self.batch_size]).to(self.device)
-                features = self._model.encode_text(tokens, normalize=self.normalize)
+                features = self._model.encode_text(tokens, normalize=self.normalise)
                 chunks.append(features.float().cpu())
         return torch.cat(chunks)
 
@@ -281,7 +288,7 @@ class CLIPTextEncoder:
         meta = self.cache_folder / "meta.json"
         if not meta.is_file():
             self.cache_folder.mkdir(parents=True, exist_ok=True)
-            info = {"model_name": self.model_name, "weights": self.weights_id, "normalize": self.normalize,
+            info = {"model_name": self.model_name, "weights": self.weights_id, "normalize": self.normalise,
                     "embedding_dim": self.embedding_dim}
             descriptor, temporary = tempfile.mkstemp(dir=self.cache_folder, prefix=".tmp-", suffix=".json")
             with os.fdopen(descriptor, "w") as handle:

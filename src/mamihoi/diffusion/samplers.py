@@ -3,8 +3,8 @@
 One entry point, :func:`sample` (and :class:`DiffusionSampler`, the same with its options stored, for configs).
 At every step, with x_t the current sample at timestep t:
 
-1. inpainting: known entries of x_t are replaced by ``sqrt(alpha_bar_t) known + sqrt(1 - alpha_bar_t) eps``
-   (fresh eps each step);
+1. inpainting: the ``waypoint_mask`` entries of x_t are replaced by
+   ``sqrt(alpha_bar_t) waypoints + sqrt(1 - alpha_bar_t) eps`` (fresh eps each step);
 2. x0 = model(x_t, t, c); with classifier-free guidance (scale w != 1)
    ``x0 = x0(x_t, t, null(c)) + w (x0(x_t, t, c) - x0(x_t, t, null(c)))``, null(c) = c with the chosen
    condition groups zeroed (one batched forward of size 2B); w = 1 is plain conditional sampling (one forward);
@@ -12,15 +12,17 @@ At every step, with x_t the current sample at timestep t:
 4. in the last ``guidance_last_k`` steps, each reconstruction-guidance callable maps x0 -> x0
    (see :mod:`mamihoi.diffusion.guidance`), or (x0, t) -> x0 when its ``timestep_aware`` is True (the
    release's guidance, :mod:`mamihoi.diffusion.release_guidance`);
-5. known entries of x0 are set to their values; the scheduler steps x_t -> x_{t-1} from x0.
+5. the ``waypoint_mask`` entries of x0 are set to the waypoints; the scheduler steps x_t -> x_{t-1} from x0.
 
-The result is the last step's x0 (which each scheduler's last update returns, up to rounding), so its known
-entries equal ``known`` exactly. Call ``model.eval()`` first (dropout).
+The result is the last step's x0 (which each scheduler's last update returns, up to rounding), so its masked
+entries equal ``waypoints`` exactly. (``waypoints`` / ``waypoint_mask`` were called ``known`` / ``known_mask``.) Call ``model.eval()`` first (dropout).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -85,6 +87,23 @@ def guided_x0(
     return x0_uncond + guidance_scale * (x0_cond - x0_uncond)
 
 
+#: keyword names of earlier releases -> today's (accepted with a DeprecationWarning)
+RENAMED_KEYWORDS: dict[str, str] = {"known": "waypoints", "known_mask": "waypoint_mask"}
+
+
+def _renamed(given: Mapping[str, Any], current: dict[str, Any]) -> dict[str, Any]:
+    """Map the earlier keyword names in ``given`` onto ``current`` (a DeprecationWarning; TypeError otherwise)."""
+    for old, value in given.items():
+        if old not in RENAMED_KEYWORDS:
+            raise TypeError(f"sample() got an unexpected keyword argument {old!r}")
+        new = RENAMED_KEYWORDS[old]
+        if current[new] is not None:
+            raise TypeError(f"sample(): pass {new}= only ({old}= is its earlier name)")
+        warnings.warn(f"sample(): {old}= is deprecated, use {new}=", DeprecationWarning, stacklevel=3)
+        current[new] = value
+    return current
+
+
 def _check_inputs(
     conditions: Mapping[str, Tensor], shape: Sequence[int], known: Tensor | None, known_mask: Tensor | None
 ) -> tuple[int, int, int]:
@@ -96,15 +115,15 @@ def _check_inputs(
             got = list(value.shape) if isinstance(value, Tensor) else type(value).__name__
             raise ValueError(f"conditions[{key!r}] must be a batch-first tensor with B={bsz}, got {got}")
     if (known is None) != (known_mask is None):
-        raise ValueError("known and known_mask must be given together")
+        raise ValueError("waypoints and waypoint_mask must be given together")
     if known is not None and known_mask is not None:
         if tuple(known.shape) != (bsz, frames, dim) or tuple(known_mask.shape) != (bsz, frames, dim):
             raise ValueError(
-                f"known and known_mask must have shape {[bsz, frames, dim]}, "
+                f"waypoints and waypoint_mask must have shape {[bsz, frames, dim]}, "
                 f"got {list(known.shape)} and {list(known_mask.shape)}"
             )
         if known_mask.dtype != torch.bool:
-            raise TypeError(f"known_mask must be a bool tensor, got {known_mask.dtype}")
+            raise TypeError(f"waypoint_mask must be a bool tensor, got {known_mask.dtype}")
     return bsz, frames, dim
 
 
@@ -120,8 +139,8 @@ def sample(
     cfg_groups: Iterable[str] | None = None,
     guidance: Sequence[GuidanceFn] | None = None,
     guidance_last_k: int = 10,
-    known: Tensor | None = None,
-    known_mask: Tensor | None = None,
+    waypoints: Tensor | None = None,
+    waypoint_mask: Tensor | None = None,
     generator: torch.Generator | None = None,
     clamp: bool = True,
     clamp_channels: ChannelSpec = NORMALISED_CHANNELS,
@@ -130,6 +149,7 @@ def sample(
     dtype: torch.dtype = torch.float32,
     progress: bool = False,
     callback: StepCallback | None = None,
+    **renamed: Any,
 ) -> Tensor:
     """Draw samples x0 ``[B, T, D]`` (normalised representation) from the denoiser.
 
@@ -148,14 +168,19 @@ def sample(
             groups trained with dropout.
         guidance: reconstruction-guidance callables ``x0 -> x0`` (``(x0, t) -> x0`` when ``fn.timestep_aware``)
             applied in the last ``guidance_last_k`` steps.
-        known, known_mask: ``[B,T,D]`` values and bool mask of entries to inpaint (both or neither).
+        waypoints, waypoint_mask: ``[B,T,D]`` values (normalised units) and bool mask of the entries imposed by
+            inpainting (both or neither); in MaMi-HOI the batch's waypoint condition.
         generator: random source (initial noise, ancestral noise, inpainting noise): same seed, same sample.
         clamp: clamp x0 to [-1, 1] on ``clamp_channels`` (None = all channels, as the reference code) each step.
         num_train_timesteps: T of the training schedule.
         device, dtype: of the sample; device defaults to that of the first condition tensor.
         progress: show a tqdm bar. callback: ``callback(step_index, timestep, x0)`` after each step.
+        renamed: ``known`` / ``known_mask``, the earlier names of ``waypoints`` / ``waypoint_mask``.
     """
-    bsz, frames, dim = _check_inputs(conditions, shape, known, known_mask)
+    if renamed:
+        given = _renamed(renamed, {"waypoints": waypoints, "waypoint_mask": waypoint_mask})
+        waypoints, waypoint_mask = given["waypoints"], given["waypoint_mask"]
+    bsz, frames, dim = _check_inputs(conditions, shape, waypoints, waypoint_mask)
     if sampler not in SAMPLERS:
         raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
     if eta != 0.0 and sampler != "ddim":
@@ -173,8 +198,8 @@ def sample(
                          "(a model trained without condition dropout has no unconditional branch)")
     null = null_conditions(conditions, groups) if guidance_scale != 1.0 else None
     clamp_mask = channel_mask(clamp_channels, dim).to(device) if clamp else None
-    if known is not None and known_mask is not None:
-        known, known_mask = known.to(device=device, dtype=dtype), known_mask.to(device)
+    if waypoints is not None and waypoint_mask is not None:
+        waypoints, waypoint_mask = waypoints.to(device=device, dtype=dtype), waypoint_mask.to(device)
 
     gen_device = generator.device if generator is not None else device
 
@@ -194,8 +219,8 @@ def sample(
     for i, t_tensor in iterator:
         t = int(t_tensor)  # plain ints index the schedulers' CPU tables on any device
         t_batch = torch.full((bsz,), t, dtype=torch.long, device=device)
-        if known is not None:
-            x = torch.where(known_mask, add_noise(noiser, known, randn(), t_batch), x)
+        if waypoints is not None:
+            x = torch.where(waypoint_mask, add_noise(noiser, waypoints, randn(), t_batch), x)
         with torch.no_grad():
             x_in = scheduler.scale_model_input(x, t)
             x0 = guided_x0(model, x_in, t_batch, conditions, guidance_scale=guidance_scale, null=null)
@@ -206,13 +231,13 @@ def sample(
         if guidance and i >= len(timesteps) - guidance_last_k:
             for fn in guidance:
                 x0 = (fn(x0, t) if getattr(fn, "timestep_aware", False) else fn(x0)).detach()
-        if known is not None:
-            x0 = torch.where(known_mask, known, x0)
+        if waypoints is not None:
+            x0 = torch.where(waypoint_mask, waypoints, x0)
         x = scheduler.step(x0, t, x, **step_kwargs).prev_sample
         if callback is not None:
             callback(i, t, x0)
     # The last update of each scheduler returns x0 (up to rounding); return x0 itself so that clamping,
-    # guidance and the known entries hold exactly.
+    # guidance and the imposed waypoint entries hold exactly.
     return x0
 
 

@@ -189,17 +189,25 @@ class Representation(nn.Module):
         scale[self.channels] = ((self.stat_max - self.stat_min) / 2).clamp_min(self.eps).to(x.dtype)
         return shift, scale
 
-    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+    def normalise(self, x: torch.Tensor) -> torch.Tensor:
         """Raw ``[..., 220]`` -> normalised (COM and joint channels to [-1, 1]; other channels unchanged)."""
         _check_features(x)
         shift, scale = self._shift_scale(x)
         return (x - shift) / scale
 
-    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
-        """Inverse of :meth:`normalize`."""
+    def denormalise(self, x: torch.Tensor) -> torch.Tensor:
+        """Inverse of :meth:`normalise`."""
         _check_features(x)
         shift, scale = self._shift_scale(x)
         return x * scale + shift
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """The earlier (US) name of :meth:`normalise`, kept for this release."""
+        return self.normalise(x)
+
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        """The earlier (US) name of :meth:`denormalise`, kept for this release."""
+        return self.denormalise(x)
 
     # slicing helpers on (raw or normalised) frames
     @staticmethod

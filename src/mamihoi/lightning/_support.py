@@ -134,11 +134,11 @@ def check_batch(denoiser: nn.Module, batch: Mapping[str, Any]) -> None:
     text_dim = getattr(denoiser, "text_dim", None)
     if text_dim is not None and batch["text_embedding"].shape[-1] != text_dim:
         raise ValueError(f"the data's text embeddings have {batch['text_embedding'].shape[-1]} dims but the "
-                         f"denoiser expects text_dim={text_dim}: set model.denoiser.init_args.text_dim")
+                         f"denoiser expects text_dim={text_dim}: set model.denoiser.init_args.backbone.text_dim")
     bps_points = getattr(denoiser, "bps_points", None)
     if bps_points is not None and batch["bps"].shape[1] != bps_points:
         raise ValueError(f"the data's BPS has {batch['bps'].shape[1]} points but the denoiser expects "
-                         f"bps_points={bps_points}: set model.denoiser.init_args.bps_points")
+                         f"bps_points={bps_points}: set model.denoiser.init_args.backbone.bps_points")
 
 
 def as_sampler(value: Any, name: str):

@@ -287,7 +287,7 @@ class HOIDiffusionModule(L.LightningModule):
 
     def _loss(self, batch: dict, stage: str, batch_idx: int) -> Tensor:
         with seeded(self._seed(stage, batch_idx), self.device):
-            loss = self.objective(self.denoiser, batch, denormalize=self.representation.denormalize)
+            loss = self.objective(self.denoiser, batch, denormalize=self.representation.denormalise)
         size = int(batch["motion"].shape[0])
         on_step = stage == "train"
         self.log(f"{stage}/loss", loss.total, prog_bar=True, on_step=on_step, on_epoch=True, sync_dist=True,
@@ -332,7 +332,7 @@ class HOIDiffusionModule(L.LightningModule):
         keep = ("seq_name", "text", "object_name", "canon_rot", "canon_trans", "window_start", "lengths",
                 "rest_offsets", "cond", "cond_mask", "object_index", "object_scale")
         meta = {k: (v.detach().cpu() if isinstance(v, Tensor) else v) for k, v in batch.items() if k in keep}
-        meta["cond"] = self.representation.denormalize(batch["cond"]).cpu() * batch["cond_mask"].cpu()
+        meta["cond"] = self.representation.denormalise(batch["cond"]).cpu() * batch["cond_mask"].cpu()
         return {"prediction": prediction, "target": target, "sample": x0.cpu(), "batch": meta,
                 "sampler": {k: v for k, v in self.sampling_settings("predict").items()
                             if k not in ("metric_protocol", "sample_seed")},
@@ -360,14 +360,14 @@ class HOIDiffusionModule(L.LightningModule):
             if sampler.options["cfg_groups"] is None:
                 options["cfg_groups"] = self.objective.cfg_groups
         if guided and self.guidance:
-            options["guidance"] = build_guidance(self.guidance, batch, self.representation.denormalize,
+            options["guidance"] = build_guidance(self.guidance, batch, self.representation.denormalise,
                                                  step_size=self.hparams.guidance_step_size,
                                                  iterations=self.hparams.guidance_iterations)
         if guided and self.hparams.get("release_guidance", False):
             options["guidance"] = options.get("guidance", []) + [ReleaseReconstructionGuidance.from_batch(
-                batch, self.representation.denormalize, num_train_timesteps=self.objective.num_train_timesteps)]
+                batch, self.representation.denormalise, num_train_timesteps=self.objective.num_train_timesteps)]
         if self.hparams.inpaint_conditions:
-            options["known"], options["known_mask"] = batch["cond"], batch["cond_mask"]
+            options["waypoints"], options["waypoint_mask"] = batch["cond"], batch["cond_mask"]
         generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
         was_training = self.denoiser.training
         self.denoiser.eval()
