@@ -20,13 +20,14 @@ HELP = f"""usage: mamihoi [-h] [--version] {{fit,validate,test,predict,demo,conf
 MaMi-HOI {__version__}: text-, geometry- and waypoint-conditioned human-object interaction synthesis by diffusion.
 
 subcommands:
-  fit        train a model:            mamihoi fit --config configs/mamihoi.yaml
-  validate   validation losses/metrics: mamihoi validate --config configs/mamihoi.yaml --ckpt_path last.ckpt
-  test       the paper's metric table: mamihoi test --config configs/mamihoi.yaml --ckpt_path best.ckpt
-  predict    write samples (npz/GIF):  mamihoi predict --config configs/mamihoi.yaml --ckpt_path best.ckpt
+  fit        train a model:            mamihoi fit --config configs/base.yaml [--config configs/chois.yaml]
+  validate   validation losses/metrics: mamihoi validate --config configs/base.yaml --ckpt_path last.ckpt
+  test       the paper's metric table: mamihoi test --config configs/base.yaml --ckpt_path best.ckpt
+  predict    write samples (npz/GIF):  mamihoi predict --config configs/base.yaml --ckpt_path best.ckpt
   demo       offline demo on synthetic data (CPU, a few minutes): mamihoi demo --output outputs/demo
   config     the shipped configs:      mamihoi config list | print NAME | copy NAME DEST
 
+configs/base.yaml is the paper's full model; every other config is an overlay on it (give both, base first).
 `mamihoi <subcommand> --help` lists every option; `--print_config` prints the full resolved config.
 
 options:

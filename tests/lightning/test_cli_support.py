@@ -83,7 +83,8 @@ def test_documented_checkpoint_paths_are_where_the_config_writes(name) -> None:
     CLI gives a ModelCheckpoint without a dirpath, and the config saves `last`."""
     text = (CONFIGS / name).read_text()
     header = "\n".join(line for line in text.splitlines() if line.startswith("#"))
-    config = yaml.safe_load(text)
+    base, overlay = yaml.safe_load((CONFIGS / "base.yaml").read_text()), yaml.safe_load(text)
+    config = {"trainer": {**base["trainer"], **overlay.get("trainer", {})}}  # an overlay's keys replace base's
     documented = set(re.findall(r"--ckpt_path (\S+)", header))
     if not documented:
         pytest.skip(f"{name} documents no checkpoint path")

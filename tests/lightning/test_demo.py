@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ import yaml
 
 from _lt_fixtures import FAST_SAMPLER, LT_DATA, LT_DENOISER
 from mamihoi.lightning.demo import find_demo_config, run_demo
+from mamihoi.models.options import group_dicts, groups_from_flat
 
 
 def _tiny_demo_config(path: Path) -> Path:
@@ -18,10 +20,12 @@ def _tiny_demo_config(path: Path) -> Path:
     config = yaml.safe_load(find_demo_config().read_text())
     config["trainer"]["enable_progress_bar"] = False
     config["trainer"]["enable_model_summary"] = False
-    config["model"]["denoiser"]["init_args"] = {**LT_DENOISER, "use_kha": True, "use_gapa": True}
+    config["model"]["denoiser"]["init_args"] = group_dicts(groups_from_flat(LT_DENOISER))
     config["model"]["test_sampler"] = FAST_SAMPLER
     config["data"] = {**config["data"], **LT_DATA, "batch_size": 2, "eval_batch_size": 2, "bps_workers": 1}
-    path.write_text(yaml.safe_dump(config, sort_keys=False))
+    # still an overlay on the shipped base.yaml, which lies beside it as beside the shipped demo.yaml
+    shutil.copyfile(find_demo_config().parent / "base.yaml", path.parent / "base.yaml")
+    path.write_text("# Overlay on base.yaml: the demo with tiny sizes\n" + yaml.safe_dump(config, sort_keys=False))
     return path
 
 

@@ -1,9 +1,8 @@
 # The paper's settings and full model (CHOIS backbone + KHA + GAPA) on FullBodyManipulation: every other config
 # is an overlay on this file that states only its difference, composed by giving both:
-#   mamihoi fit     --config configs/base.yaml --config configs/mamihoi_no_kha.yaml
-#   mamihoi test    --config configs/base.yaml --config configs/mamihoi_no_kha.yaml --ckpt_path outputs/mamihoi_no_kha/checkpoints/last.ckpt
-#   mamihoi predict --config configs/base.yaml --config configs/mamihoi_no_kha.yaml --ckpt_path outputs/mamihoi_no_kha/checkpoints/last.ckpt
-# (this file alone runs the full model into outputs/base). Checkpoints go to <default_root_dir>/checkpoints/ (a
+#   mamihoi fit  --config configs/base.yaml --config configs/mamihoi_no_kha.yaml    (an ablation: see its header)
+#   mamihoi fit  --config configs/base.yaml                                         (the full model, in outputs/base)
+#   mamihoi test --config configs/base.yaml --ckpt_path outputs/base/checkpoints/last.ckpt Checkpoints go to <default_root_dir>/checkpoints/ (a
 # fresh fit refuses that folder once it holds some: resume with --ckpt_path, or set --trainer.default_root_dir);
 # each command's logs and full resolved config.yaml to <default_root_dir>/lightning_logs/. "{default_root_dir}" in
 # an output_dir below is replaced by trainer.default_root_dir, so an overlay moves every output by setting that.

@@ -246,7 +246,7 @@ class HOIDiffusionModule(L.LightningModule):
         frozen = freeze_base(self.denoiser, keep=keep)
         trainable = sum(p.numel() for p in self.denoiser.parameters() if p.requires_grad)
         if trainable == 0:
-            raise ValueError("train_only_adapters=True but the denoiser has no adapter (use_kha/use_gapa are off)")
+            raise ValueError("train_only_adapters=True but the denoiser has no adapter (kha and gapa are None)")
         rank_zero_info(f"HOIDiffusionModule: training adapters only ({trainable:,} trainable, {frozen:,} frozen)")
 
     def _start_stage(self) -> None:

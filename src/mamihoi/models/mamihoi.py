@@ -376,6 +376,6 @@ def _check_shapeless(stored: BackboneOptions, settings: BackboneOptions) -> None
     for key in SHAPELESS_HPARAMS:
         old, new = getattr(stored, key), getattr(settings, key)
         if old != new:
-            raise ValueError(f"from_baseline: {key}={new!r} (backbone) but the baseline was trained with {key}={old!r}; "
-                             f"weight shapes cannot show this, so the loaded backbone would compute something else: "
-                             f"pass backbone=BackboneOptions({key}={old!r}, ...)")
+            raise ValueError(f"from_baseline: {key}={new!r} but the baseline was trained with {key}={old!r}; weight "
+                             f"shapes cannot show this, so the loaded backbone would compute something else: pass "
+                             f"backbone=BackboneOptions({key}={old!r}, ...)")
