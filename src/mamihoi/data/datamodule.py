@@ -27,6 +27,9 @@ from mamihoi.data.dataset import BPS_FRAMES, BPSFrame, HOIWindowDataset, SplitAr
     collate_hoi
 from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
 from mamihoi.data.objects import ObjectLibrary
+from mamihoi.format.protocol import (
+    SKIPPED_OBJECTS, TEST_SUBJECTS, TRAIN_SUBJECTS, WAYPOINT_FRAMES, WINDOW_FRAMES, WINDOW_STRIDE_FRAMES,
+)
 from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.data.sdf_grid import ReferencePose
 from mamihoi.data.windows import WindowConfig, window_stats
@@ -123,13 +126,13 @@ class HOIDataModule(L.LightningDataModule):
         self,
         root: str | Path,
         *,
-        window: int = 120,
-        stride: int = 30,
+        window: int = WINDOW_FRAMES,
+        stride: int = WINDOW_STRIDE_FRAMES,
         min_window_length: int = 30,
         tail_windows: bool = True,
         full_test_windows: bool = True,
         canonical_heading: Literal["root_x", "left_hip"] = "root_x",
-        waypoint_frames: tuple[int, ...] = (29, 59, 89),
+        waypoint_frames: tuple[int, ...] = WAYPOINT_FRAMES,
         batch_size: int = 32,
         eval_batch_size: int | None = None,
         num_workers: int = 0,
@@ -142,9 +145,9 @@ class HOIDataModule(L.LightningDataModule):
         cache_dir: str | Path | None = None,
         val_split: Literal["test", "holdout", "none"] = "test",
         val_fraction: float = 0.1,
-        train_subjects: tuple[int, ...] = tuple(range(1, 16)),
-        test_subjects: tuple[int, ...] = (16, 17),
-        skip_objects: tuple[str, ...] = ("vacuum", "mop"),
+        train_subjects: tuple[int, ...] = TRAIN_SUBJECTS,
+        test_subjects: tuple[int, ...] = TEST_SUBJECTS,
+        skip_objects: tuple[str, ...] = SKIPPED_OBJECTS,
         scale_tolerance: float = 1e-3,
         missing_text: Literal["error", "skip"] = "error",
         sdf_grid_dim: int = 64,

@@ -61,7 +61,7 @@ def waypoint_xy_error(
     Args:
         pred_com, target_com: ``[B, T, 3]`` metres.
         mask: ``[B, T]`` bool prefix mask.
-        frames: the waypoint frame indices (the paper's 29, 59, 89).
+        frames: the waypoint frame indices (default :data:`mamihoi.format.protocol.WAYPOINT_FRAMES`).
         validate_args: check the inputs (see :func:`object_start_end_error`).
 
     Returns:
