@@ -68,3 +68,15 @@ def test_fit_test_predict_from_the_command_line(lt_root, tmp_path) -> None:
 
     module = HOIDiffusionModule.load_from_checkpoint(checkpoint)  # rebuilt from the CLI's saved config
     assert module.denoiser.hparams["backbone"]["dim"] == 32 and module.normalisation is not None
+
+
+def test_fit_help_is_short_and_types_the_denoiser_against_our_base_class(capsys) -> None:
+    """`mamihoi fit --help` was 1,530 lines (the denoiser typed nn.Module listed every torch module class)."""
+    from mamihoi.cli import main
+
+    assert main(["fit", "--help"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) < 300 and lines[0].startswith("usage: mamihoi fit [-h]")
+    denoiser = next(i for i, line in enumerate(lines) if line.lstrip().startswith("--model.denoiser DENOISER"))
+    assert "HOIDenoiser" in " ".join(lines[denoiser:denoiser + 3])
+    assert not any("torch.nn.modules" in line or "known subclasses" in line for line in lines)

@@ -42,7 +42,7 @@ class CheckpointError(ValueError):
 
 
 #: longest option description in ``--help`` (the docstrings and docs have the rest)
-_HELP_CHARS = 100
+_HELP_CHARS = 80
 
 
 class ShortHelpFormatter(DefaultHelpFormatter):
