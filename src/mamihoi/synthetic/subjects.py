@@ -13,11 +13,10 @@ import numpy as np
 
 from mamihoi.body import DEFAULT_REST_OFFSETS
 from mamihoi.body import skeleton as S
+from mamihoi.format.protocol import TEST_SUBJECTS, TRAIN_SUBJECTS
 
 __all__ = ["Subject", "make_subject", "TRAIN_SUBJECTS", "TEST_SUBJECTS", "BONE_GROUPS"]
 
-TRAIN_SUBJECTS: tuple[int, ...] = tuple(range(1, 16))
-TEST_SUBJECTS: tuple[int, ...] = (16, 17)
 BONE_GROUPS: dict[str, tuple[int, ...]] = {
     "hips": (S.LEFT_HIP, S.RIGHT_HIP), "legs": (S.LEFT_KNEE, S.RIGHT_KNEE, S.LEFT_ANKLE, S.RIGHT_ANKLE),
     "feet": (S.LEFT_FOOT, S.RIGHT_FOOT), "spine": (S.SPINE1, S.SPINE2, S.SPINE3), "neck": (S.NECK, S.HEAD),
