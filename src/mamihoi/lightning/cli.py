@@ -37,7 +37,7 @@ from mamihoi.lightning._cli_support import (
 )
 from mamihoi.lightning.module import HOIDiffusionModule
 
-__all__ = ["MaMiHOICLI", "cli_main", "EVALUATION_SUBCOMMANDS"]
+__all__ = ["MaMiHOICLI", "ModelChoiceCLI", "cli_main", "config_model_class", "EVALUATION_SUBCOMMANDS"]
 
 #: subcommands that need a trained model (``--ckpt_path``) unless ``--allow_untrained true``
 EVALUATION_SUBCOMMANDS: tuple[str, ...] = ("validate", "test", "predict")
@@ -140,11 +140,50 @@ class MaMiHOICLI(LightningCLI):
             raise
 
 
+class ModelChoiceCLI(MaMiHOICLI):
+    """The CLI for a config whose ``model`` names another LightningModule by ``class_path`` (e.g. the evaluator,
+    ``configs/evaluator.yaml``): subclass mode, without the diffusion model's data -> model links."""
+
+    def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+        pass
+
+
+def config_model_class(args: Sequence[str]) -> type | None:
+    """The LightningModule that the last ``--config`` of ``args`` names as ``model.class_path``, when it is not a
+    ``HOIDiffusionModule``; None otherwise (the default CLI)."""
+    import importlib
+
+    import yaml
+
+    paths = [a.split("=", 1)[1] for a in args if a.startswith("--config=")]
+    paths += [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--config"]
+    class_path = None
+    for path in paths:
+        try:
+            model = (yaml.safe_load(Path(path).expanduser().read_text(encoding="utf-8")) or {}).get("model")
+        except (OSError, yaml.YAMLError, AttributeError):
+            continue  # the CLI itself reports an unreadable config
+        if isinstance(model, dict) and isinstance(model.get("class_path"), str):
+            class_path = model["class_path"]
+    if class_path is None:
+        return None
+    module_name, _, name = class_path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError, ValueError):
+        return None  # let jsonargparse report the bad class_path
+    return None if isinstance(cls, type) and issubclass(cls, HOIDiffusionModule) else cls
+
+
 def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOICLI:
-    """Build (and with ``run``, execute) the CLI on ``args`` (default: ``sys.argv[1:]``)."""
-    return MaMiHOICLI(
-        HOIDiffusionModule,
-        HOIDataModule,
+    """Build (and with ``run``, execute) the CLI on ``args`` (default: ``sys.argv[1:]``).
+
+    A config whose ``model`` has a ``class_path`` of another LightningModule (``configs/evaluator.yaml``) runs
+    that module through :class:`ModelChoiceCLI`; every other config the ``HOIDiffusionModule``.
+    """
+    import sys
+
+    kwargs: dict[str, Any] = dict(
         args=None if args is None else list(args),  # None: LightningCLI reads sys.argv itself
         run=run,
         seed_everything_default=0,
@@ -152,7 +191,10 @@ def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOIC
         parser_class=MaMiHOIArgumentParser,
         parser_kwargs={"prog": "mamihoi"} if run else {"prog": "mamihoi", "exit_on_error": False},
     )
-
+    chosen = config_model_class(list(sys.argv[1:] if args is None else args))
+    if chosen is not None:
+        return ModelChoiceCLI(chosen, HOIDataModule, subclass_mode_model=True, **kwargs)
+    return MaMiHOICLI(HOIDiffusionModule, HOIDataModule, **kwargs)
 
 if __name__ == "__main__":
     cli_main()

@@ -291,8 +291,9 @@ class HOIDiffusionModule(L.LightningModule):
             self.log(f"{stage}/loss_{name}", value, on_step=False, on_epoch=True, sync_dist=True, batch_size=size)
         return loss.total
 
-    def _common_step(self, batch: dict, stage: str, batch_idx: int = 0) -> Tensor | None:
-        """Loss for train/val; plus samples scored by the metrics for val (when due) and test."""
+    def _common_step(self, batch: dict, stage: str, batch_idx: int = 0) -> Any:
+        """Loss for train/val; plus samples scored by the metrics for val (when due) and test (test returns
+        the decoded ``{"prediction", "target"}``)."""
         check_batch(self.denoiser, batch)
         loss = self._loss(batch, stage, batch_idx) if stage in ("train", "val") else None
         if stage == "val" and self._sampling_due() and batch_idx < self.hparams.val_sample_batches:
@@ -303,6 +304,7 @@ class HOIDiffusionModule(L.LightningModule):
             prediction, target = self.sample_motion(batch, self.test_sampler, batch_idx=batch_idx, stage="test",
                                                     guided=True)
             self.test_metrics.update(prediction, target, objects=self._objects)
+            return {"prediction": prediction, "target": target}  # for test callbacks (PerceptualMetrics)
         return loss
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
@@ -311,8 +313,8 @@ class HOIDiffusionModule(L.LightningModule):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         self._common_step(batch, "val", batch_idx)
 
-    def test_step(self, batch: dict, batch_idx: int) -> None:
-        self._common_step(batch, "test", batch_idx)
+    def test_step(self, batch: dict, batch_idx: int) -> dict[str, HOIMotion]:
+        return self._common_step(batch, "test", batch_idx)
 
     def predict_step(self, batch: dict, batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
         """Samples of ``batch`` for the prediction writer: ``prediction`` and ``target`` (HOIMotion, canonical

@@ -224,7 +224,12 @@ class TextMotionMetrics(Metric):
     def compute(self) -> dict[str, Tensor]:
         out: dict[str, Tensor] = {}
         for prefix, metric in (("", self.r_precision), ("GT_", self.gt_r_precision)):
-            for k, value in enumerate(metric.compute(), start=1):
+            try:
+                precision = metric.compute()
+            except ValueError as error:  # fewer items than one pool
+                rank_zero_warn(f"TextMotionMetrics: {prefix}R_prec left out: {error}")
+                continue
+            for k, value in enumerate(precision, start=1):
                 out[f"{prefix}R_prec_top{k}"] = value
         out["FID"] = self.fid.compute()
         out["MM_Dist"] = self.matching.compute()
