@@ -5,6 +5,7 @@
 
 from mamihoi.lightning.callbacks import HOIPredictionWriter, MetricsWriter, metrics_markdown
 from mamihoi.lightning.module import HOIDiffusionModule
+from mamihoi.lightning.perceptual import PerceptualMetrics
 
 
 def cli_main(*args, **kwargs):
@@ -14,4 +15,5 @@ def cli_main(*args, **kwargs):
     return run(*args, **kwargs)
 
 
-__all__ = ["HOIDiffusionModule", "HOIPredictionWriter", "MetricsWriter", "cli_main", "metrics_markdown"]
+__all__ = ["HOIDiffusionModule", "HOIPredictionWriter", "MetricsWriter", "PerceptualMetrics", "cli_main",
+           "metrics_markdown"]

@@ -74,20 +74,20 @@ class EvaluatorModule(L.LightningModule):
         motion = decoder.decode(batch["motion"], batch)
         return self.evaluator(motion, batch["text_embedding"])
 
-    def _loss(self, text: Tensor, motion: Tensor, stage: str, batch_idx: int) -> Tensor:
+    def _loss(self, text: Tensor, motion: Tensor, stage: str, batch_idx: int) -> Tensor | None:
         size = text.shape[0]
         step = self.global_step if stage == "train" else batch_idx
         generator = torch.Generator().manual_seed(step_seed(self.hparams.seed, len(stage), step, self.global_rank))
         shift = int(torch.randint(1, size, (1,), generator=generator)) if size > 1 else 0
         if shift == 0:
-            return text.new_zeros(())  # a single window has no mismatched partner
+            return None  # a single window has no mismatched partner: Lightning skips the step
         losses = contrastive_loss(text, motion, margin=self.hparams.margin, shift=shift)
         for name, value in losses.items():
             self.log(f"{stage}/{name}", value, prog_bar=name == "loss", on_step=stage == "train", on_epoch=True,
                      sync_dist=stage != "train", batch_size=size)
         return losses["loss"]
 
-    def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor | None:
         text, motion = self._embed(batch)
         return self._loss(text, motion, "train", batch_idx)
 

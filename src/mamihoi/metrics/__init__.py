@@ -11,6 +11,9 @@ from mamihoi.metrics.condition import ConditionMatching
 from mamihoi.metrics.contact import HandObjectInteraction
 from mamihoi.metrics.feet import FootQuality
 from mamihoi.metrics.penetration import HandPenetration, hand_signed_distance
+from mamihoi.metrics.perceptual import (
+    Diversity, FrechetDistance, MatchingDistance, MultiModality, RPrecision, TextMotionMetrics,
+)
 from mamihoi.metrics.reconstruction import GroundTruthDifference
 
 __all__ = [
@@ -24,4 +27,10 @@ __all__ = [
     "HandPenetration",
     "GroundTruthDifference",
     "hand_signed_distance",
+    "FrechetDistance",
+    "RPrecision",
+    "MatchingDistance",
+    "Diversity",
+    "MultiModality",
+    "TextMotionMetrics",
 ]
