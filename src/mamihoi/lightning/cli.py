@@ -147,6 +147,23 @@ class ModelChoiceCLI(MaMiHOICLI):
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         pass
 
+    def _parse_ckpt_path(self) -> None:
+        """Take the module's ``ARCHITECTURE_KEYS`` (the sizes its weights fit) from ``--ckpt_path``'s hparams."""
+        subcommand = self.config.get("subcommand")
+        ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
+        model = self.config[subcommand].get("model") if subcommand else None
+        if not ckpt_path or str(ckpt_path) in SPECIAL_CKPT_PATHS or model is None:
+            return
+        try:
+            stored = read_checkpoint(ckpt_path, weights_only=True).get("hyper_parameters") or {}
+        except CheckpointError as error:
+            self._subcommand_error(str(error))
+        keys = getattr(self.model_class, "ARCHITECTURE_KEYS", ())
+        sizes = {k: stored[k] for k in keys if k in stored}
+        if sizes:
+            update = {"class_path": model["class_path"], "init_args": sizes}
+            self.config = self.parser.parse_object({subcommand: {"model": update}}, self.config)
+
 
 def config_model_class(args: Sequence[str]) -> type | None:
     """The LightningModule that the last ``--config`` of ``args`` names as ``model.class_path``, when it is not a

@@ -41,6 +41,10 @@ class EvaluatorModule(L.LightningModule):
         seed: seeds the negative shifts and the metrics' pools and pairs.
     """
 
+    #: hyperparameters the weights fit: ``mamihoi test/predict --ckpt_path`` takes them from the checkpoint
+    ARCHITECTURE_KEYS: tuple[str, ...] = ("text_dim", "movement_hidden", "movement_latent", "motion_hidden",
+                                          "text_hidden", "coemb_dim")
+
     def __init__(self, *, text_dim: int = 512, movement_hidden: int = 512, movement_latent: int = 512,
                  motion_hidden: int = 1024, text_hidden: int = 512, coemb_dim: int = 512, dropout: float = 0.2,
                  lr: float = 1e-4, margin: float = 10.0, pool_size: int = R_PRECISION_POOL_SIZE, top_k: int = 3,
