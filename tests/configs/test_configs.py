@@ -33,7 +33,19 @@ def _overrides(root: Path, tmp_path: Path) -> list[str]:
 
 
 def test_every_config_is_covered() -> None:
-    assert sorted(p.name for p in CONFIGS.glob("*.yaml")) == sorted(EXPECTED)
+    assert sorted(p.name for p in CONFIGS.glob("*.yaml")) == sorted([*EXPECTED, "evaluator.yaml"])
+
+
+def test_evaluator_config_runs_a_training_step(cfg_root, tmp_path, monkeypatch) -> None:
+    from mamihoi.lightning.evaluator import EvaluatorModule
+
+    monkeypatch.chdir(tmp_path)
+    cli = cli_main(["--config", str(CONFIGS / "evaluator.yaml"), *_overrides(cfg_root, tmp_path)], run=False)
+    assert isinstance(cli.model, EvaluatorModule) and cli.model.hparams["motion_hidden"] == 1024
+    before = {k: v.clone() for k, v in cli.model.state_dict().items()}
+    cli.trainer.fit(cli.model, cli.datamodule)
+    assert cli.trainer.global_step == 1
+    assert any(not torch.equal(v, before[k]) for k, v in cli.model.state_dict().items())
 
 
 @pytest.mark.parametrize("name", [n for n in EXPECTED if n != "finetune_adapters.yaml"])
