@@ -37,6 +37,15 @@ DESCRIPTIONS: dict[str, str] = {
     "Troot_cm": "root joint position error against the ground truth",
     "Tobj_cm": "object centre-of-mass error against the ground truth, all frames",
     "Oobj": "object rotation error ||R_pred R_gt^T - I||_F against the ground truth",
+    # perceptual columns (PerceptualMetrics callback; docs/metrics-perceptual.md)
+    "FID": "Frechet distance between generated and ground-truth motion features of the text-motion evaluator",
+    **{f"R_prec_top{k}": f"share of texts whose generated motion is among the {k} nearest of a pool of 32 "
+                         f"(chance {k}/32)" for k in (1, 2, 3)},
+    **{f"GT_R_prec_top{k}": f"R_prec_top{k} of the ground-truth motions: the ceiling under this evaluator"
+       for k in (1, 2, 3)},
+    "MM_Dist": "mean evaluator-feature distance between each text and its generated motion",
+    "Diversity": "mean feature distance of 300 random pairs of generated motions (compare with GT_Diversity)",
+    "GT_Diversity": "Diversity of the ground-truth motions",
 }
 
 _GT_CONTACT = ("the share of sequences with at least one contact frame: 1 on each such sequence, 0 on a "
@@ -102,6 +111,10 @@ def column_info() -> dict[str, ColumnInfo]:
                 raise ValueError(f"{cls.__name__}.{name}: no unit label for the factor {factor}; add one to "
                                  "mamihoi.lightning.legend.column_info")
             info.setdefault(name, ColumnInfo(name, unit, cls.higher_is_better_by_key.get(name), cls.__name__))
+    from mamihoi.metrics.perceptual import TextMotionMetrics
+
+    for name, better in TextMotionMetrics.higher_is_better_by_key.items():
+        info.setdefault(name, ColumnInfo(name, "dimensionless", better, "TextMotionMetrics"))
     return info
 
 

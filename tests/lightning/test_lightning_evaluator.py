@@ -72,6 +72,10 @@ def test_perceptual_metrics_join_the_diffusion_test_table(trained, lt_root, tmp_
     for k in (1, 2, 3):
         assert float(metrics[f"test/GT_R_prec_top{k}"]) == pytest.approx(float(evaluator_metrics[f"test/R_prec_top{k}"]))
     assert float(metrics["test/GT_Diversity"]) == pytest.approx(float(evaluator_metrics["test/Diversity"]), rel=1e-5)
+    from mamihoi.lightning.legend import metrics_legend
+
+    legend = metrics_legend(sorted(metrics))
+    assert "not a mamihoi.metrics output" not in legend and "`test/FID` ↓ (dimensionless" in legend
 
 
 def test_a_missing_or_wrong_checkpoint_is_named(tmp_path) -> None:
