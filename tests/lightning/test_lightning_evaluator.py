@@ -36,8 +36,10 @@ def trained(lt_root, tmp_path_factory) -> tuple[Path, dict[str, torch.Tensor]]:
     path.write_text(yaml.safe_dump(config))
     assert main(["fit", "--config", str(path)]) == 0
     checkpoint = folder / "run" / "checkpoints" / "last.ckpt"
-    cli = cli_main(["test", "--config", str(path), "--ckpt_path", str(checkpoint)])
-    assert isinstance(cli.model, EvaluatorModule)
+    # the sizes come from the checkpoint (a larger GRU on the command line is overridden), the rest from the config
+    cli = cli_main(["test", "--config", str(path), "--ckpt_path", str(checkpoint),
+                    "--model.init_args.motion_hidden", "1024"])
+    assert isinstance(cli.model, EvaluatorModule) and cli.model.hparams["motion_hidden"] == 16
     return checkpoint, dict(cli.trainer.callback_metrics)
 
 

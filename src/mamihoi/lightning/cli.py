@@ -161,7 +161,9 @@ class ModelChoiceCLI(MaMiHOICLI):
         keys = getattr(self.model_class, "ARCHITECTURE_KEYS", ())
         sizes = {k: stored[k] for k in keys if k in stored}
         if sizes:
-            update = {"class_path": model["class_path"], "init_args": sizes}
+            current = model.get("init_args")
+            current = dict(vars(current)) if current is not None and not isinstance(current, dict) else current
+            update = {"class_path": model["class_path"], "init_args": {**(current or {}), **sizes}}
             self.config = self.parser.parse_object({subcommand: {"model": update}}, self.config)
 
 
