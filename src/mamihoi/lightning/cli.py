@@ -41,7 +41,7 @@ from mamihoi.lightning._cli_support import (
 from mamihoi.lightning._support import upgrade_denoiser_config
 from mamihoi.lightning.module import HOIDiffusionModule
 
-__all__ = ["MaMiHOICLI", "cli_main", "EVALUATION_SUBCOMMANDS"]
+__all__ = ["MaMiHOICLI", "ModelChoiceCLI", "cli_main", "config_model_class", "EVALUATION_SUBCOMMANDS"]
 
 #: stands for ``trainer.default_root_dir`` in a callback's ``output_dir`` (configs/base.yaml), so an overlay
 #: moves every output of a run by setting the root alone
@@ -154,10 +154,66 @@ class MaMiHOICLI(LightningCLI):
             raise
 
 
+class ModelChoiceCLI(MaMiHOICLI):
+    """The CLI for a config whose ``model`` names another LightningModule by ``class_path`` (e.g. the evaluator,
+    ``configs/evaluator.yaml``): subclass mode, without the diffusion model's data -> model links."""
+
+    def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+        pass
+
+    def _parse_ckpt_path(self) -> None:
+        """Take the module's ``ARCHITECTURE_KEYS`` (the sizes its weights fit) from ``--ckpt_path``'s hparams."""
+        subcommand = self.config.get("subcommand")
+        ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
+        model = self.config[subcommand].get("model") if subcommand else None
+        if not ckpt_path or str(ckpt_path) in SPECIAL_CKPT_PATHS or model is None:
+            return
+        try:
+            stored = read_checkpoint(ckpt_path, weights_only=True).get("hyper_parameters") or {}
+        except CheckpointError as error:
+            self._subcommand_error(str(error))
+        keys = getattr(self.model_class, "ARCHITECTURE_KEYS", ())
+        sizes = {k: stored[k] for k in keys if k in stored}
+        if sizes:
+            current = model.get("init_args")
+            current = dict(vars(current)) if current is not None and not isinstance(current, dict) else current
+            update = {"class_path": model["class_path"], "init_args": {**(current or {}), **sizes}}
+            self.config = self.parser.parse_object({subcommand: {"model": update}}, self.config)
+
+
+def config_model_class(args: Sequence[str]) -> type | None:
+    """The LightningModule that the last ``--config`` of ``args`` names as ``model.class_path``, when it is not a
+    ``HOIDiffusionModule``; None otherwise (the default CLI)."""
+    import importlib
+
+    import yaml
+
+    paths = [a.split("=", 1)[1] for a in args if a.startswith("--config=")]
+    paths += [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--config"]
+    class_path = None
+    for path in paths:
+        try:
+            model = (yaml.safe_load(Path(path).expanduser().read_text(encoding="utf-8")) or {}).get("model")
+        except (OSError, yaml.YAMLError, AttributeError):
+            continue  # the CLI itself reports an unreadable config
+        if isinstance(model, dict) and isinstance(model.get("class_path"), str):
+            class_path = model["class_path"]
+    if class_path is None:
+        return None
+    module_name, _, name = class_path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError, ValueError):
+        return None  # let jsonargparse report the bad class_path
+    return None if isinstance(cls, type) and issubclass(cls, HOIDiffusionModule) else cls
+
+
 def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOICLI:
     """Build (and with ``run``, execute) the CLI on ``args`` (default: ``sys.argv[1:]``).
 
     An overlay config given without its base (``--config configs/chois.yaml`` alone) is refused with one line.
+    A config whose ``model`` has a ``class_path`` of another LightningModule (``configs/evaluator.yaml``) runs
+    that module through :class:`ModelChoiceCLI`; every other config the ``HOIDiffusionModule``.
     """
     overlay_error = check_overlays(sys.argv[1:] if args is None else list(args))
     if overlay_error is not None:
@@ -165,9 +221,7 @@ def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOIC
             raise ValueError(overlay_error)
         sys.stderr.write(f"mamihoi: error: {overlay_error}\n")
         raise SystemExit(2)
-    return MaMiHOICLI(
-        HOIDiffusionModule,
-        HOIDataModule,
+    kwargs: dict[str, Any] = dict(
         args=None if args is None else list(args),  # None: LightningCLI reads sys.argv itself
         run=run,
         seed_everything_default=0,
@@ -175,6 +229,10 @@ def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOIC
         parser_class=MaMiHOIArgumentParser,
         parser_kwargs={"prog": "mamihoi"} if run else {"prog": "mamihoi", "exit_on_error": False},
     )
+    chosen = config_model_class(list(sys.argv[1:] if args is None else args))
+    if chosen is not None:
+        return ModelChoiceCLI(chosen, HOIDataModule, subclass_mode_model=True, **kwargs)
+    return MaMiHOICLI(HOIDiffusionModule, HOIDataModule, **kwargs)
 
 
 if __name__ == "__main__":
