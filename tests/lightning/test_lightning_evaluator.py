@@ -9,7 +9,7 @@ import pytest
 import torch
 import yaml
 
-from _lt_fixtures import LT_DATA, datamodule, tiny_denoiser
+from tests.lightning._lt_fixtures import LT_DATA, datamodule, tiny_denoiser
 from mamihoi.cli import main
 from mamihoi.diffusion import DiffusionSampler
 from mamihoi.lightning import HOIDiffusionModule, PerceptualMetrics
