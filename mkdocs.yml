@@ -94,3 +94,4 @@ nav:
       - metrics: reference/metrics.md
       - viz: reference/viz.md
       - lightning: reference/lightning.md
+      - pipeline: reference/pipeline.md
