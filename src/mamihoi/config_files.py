@@ -1,7 +1,7 @@
 """The YAML configs shipped inside the package (``mamihoi/configs/*.yaml``), found with :mod:`importlib.resources`.
 
 They are package data, so a ``pip install`` has them as well as a source checkout; the repository's top-level
-``configs/`` holds identical copies for the commands of the README (a test keeps the two in step).
+``configs/`` holds identical copies for the commands of the docs (a test keeps the two in step).
 ``mamihoi config list|print NAME|copy NAME DEST`` (see :func:`main`) gives a user one to edit.
 
 ``base.yaml`` holds the paper's settings and full model; every other config is an *overlay* on it that states
@@ -115,7 +115,7 @@ def check_overlays(args: Sequence[str]) -> str | None:
 
 USAGE = """usage: mamihoi config {list,print,path,copy} ...
 
-The configs shipped with mamihoi (the README's configs/*.yaml):
+The configs shipped with mamihoi (the repository's configs/*.yaml):
   mamihoi config list                       names and first comment line of each
   mamihoi config print NAME                 the YAML text (NAME: demo or demo.yaml)
   mamihoi config path NAME                  its path inside the installed package, for --config

@@ -344,7 +344,7 @@ class MaMiHOI(HOIDenoiser):
 
     # -- introspection ---------------------------------------------------------------------------------------
     def parameter_counts(self) -> dict[str, int]:
-        """Parameters per component (names as in the README's table) plus ``"total"``."""
+        """Parameters per component (names as in docs/concepts/denoiser.md, "Parameter counts") plus ``"total"``."""
         def count(module: nn.Module | None) -> int:
             return 0 if module is None else sum(p.numel() for p in module.parameters())
 
