@@ -3,7 +3,10 @@
 - ``mkdocs build --strict`` succeeds and renders the API reference from the docstrings;
 - every ```python block of every page runs, the blocks of one page in order in one namespace, in a temp cwd;
 - every fence is tagged ``python`` (run here), ``text`` or ``bash`` (shown only), so nothing escapes silently;
-- relative links of the pages and of the README point at files that exist and at headings that exist there.
+- relative links of the pages and of the README point at files that exist and at headings that exist there;
+- an example that calls a deprecated mamihoi name (a flat ``MaMiHOI`` keyword, ``known=``) fails: the docs show
+  today's API;
+- every ``mamihoi`` command line of a fence gives an overlay config only after its base (``config_files``).
 """
 
 from __future__ import annotations
@@ -11,9 +14,12 @@ from __future__ import annotations
 import importlib.util
 import os
 import re
+import shlex
 import subprocess
 import sys
 import unicodedata
+import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -80,6 +86,66 @@ def test_mkdocs_build_strict(tmp_path) -> None:
     assert 'id="mamihoi.adapters.gapa.GAPA"' in adapters and ":::" not in adapters
 
 
+#: mamihoi's deprecation messages all say "deprecated" (``MaMiHOI: flat keywords are deprecated``, ``sample():
+#: known= is deprecated``); third-party DeprecationWarnings (numpy, torch) are left alone
+_OUR_DEPRECATION = r".*\bdeprecated\b"
+
+
+#: pages whose examples may still call deprecated names: generate-and-view.md is being rewritten on another branch
+#: (it builds its model with flat keywords); take it out of this set when that branch lands
+DEPRECATIONS_ALLOWED = {"tutorials/generate-and-view.md"}
+
+
+@contextmanager
+def deprecations_as_errors(enabled: bool = True):
+    """Turn mamihoi's DeprecationWarnings into errors inside the block (unless ``enabled`` is False)."""
+    with warnings.catch_warnings():
+        if enabled:
+            warnings.filterwarnings("error", message=_OUR_DEPRECATION, category=DeprecationWarning)
+        yield
+
+
+def test_deprecated_names_fail_an_example() -> None:
+    """The filter above is not vacuous: a flat keyword and ``known=`` both raise inside it."""
+    import torch
+
+    from mamihoi.diffusion import sample
+    from mamihoi.models import MaMiHOI
+
+    with deprecations_as_errors(), pytest.raises(DeprecationWarning, match="flat keywords"):
+        with torch.device("meta"):
+            MaMiHOI.paper("baseline", depth=1)
+    zeros = torch.zeros(1, 2, 220)
+    with deprecations_as_errors(), pytest.raises(DeprecationWarning, match="known="):
+        sample(lambda x, t, c: x, {}, (1, 2, 220), steps=1, known=zeros, known_mask=zeros.bool())
+
+
+def _command_lines(text: str) -> list[str]:
+    """The ``mamihoi ...`` lines of the bash/text fences of a page, backslash continuations joined."""
+    lines = []
+    for fence in re.findall(r"^```(?:bash|text)\n(.*?)^```", text, re.S | re.M):
+        for line in fence.replace("\\\n", " ").splitlines():
+            if line.startswith("mamihoi ") and "--config" in line:
+                lines.append(line.split("#", 1)[0])
+    return lines
+
+
+def test_commands_give_overlays_after_their_base(monkeypatch) -> None:
+    from mamihoi.config_files import check_overlays
+
+    monkeypatch.chdir(ROOT)  # the commands name configs/*.yaml of the checkout
+    assert check_overlays(shlex.split("mamihoi fit --config configs/chois.yaml")[2:]), "the check is vacuous"
+    found, problems = 0, []
+    for page in [*PAGES, ROOT / "README.md"]:
+        for line in _command_lines(page.read_text(encoding="utf-8")):
+            found += 1
+            message = check_overlays(shlex.split(line)[2:])
+            if message:
+                problems.append(f"{page.relative_to(ROOT)}: {line.strip()}: {message}")
+    assert found >= 10, f"only {found} mamihoi command lines found in the docs: is the parser broken?"
+    assert not problems, "\n".join(problems)
+
+
 def test_docs_have_examples() -> None:
     runnable = [page for page in PAGES if _PYTHON_BLOCK.search(page.read_text(encoding="utf-8"))]
     assert len(runnable) >= 8, f"the docs lost their runnable examples: {runnable}"
@@ -90,8 +156,9 @@ def test_docs_have_examples() -> None:
 def test_page_python_blocks_run(page: Path, tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     namespace = {"__name__": f"docs_{page.stem}"}
-    for index, code in enumerate(_PYTHON_BLOCK.findall(page.read_text(encoding="utf-8"))):
-        exec(compile(code, f"{page.relative_to(ROOT)}[python block {index}]", "exec"), namespace)
+    with deprecations_as_errors(str(page.relative_to(DOCS)) not in DEPRECATIONS_ALLOWED):
+        for index, code in enumerate(_PYTHON_BLOCK.findall(page.read_text(encoding="utf-8"))):
+            exec(compile(code, f"{page.relative_to(ROOT)}[python block {index}]", "exec"), namespace)
 
 
 @pytest.mark.parametrize("page", [*PAGES, ROOT / "README.md"], ids=lambda p: str(p.relative_to(ROOT)))
