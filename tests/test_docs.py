@@ -86,9 +86,9 @@ def test_mkdocs_build_strict(tmp_path) -> None:
     assert 'id="mamihoi.adapters.gapa.GAPA"' in adapters and ":::" not in adapters
 
 
-#: mamihoi's deprecation messages all say "deprecated" (``MaMiHOI: flat keywords are deprecated``, ``sample():
-#: known= is deprecated``); third-party DeprecationWarnings (numpy, torch) are left alone
-_OUR_DEPRECATION = r".*\bdeprecated\b"
+#: mamihoi's deprecation messages start with the deprecated API's owner and say "deprecated" (``MaMiHOI: flat
+#: keywords are deprecated``, ``sample(): known= is deprecated``); third-party ones (numpy, Lightning) are left alone
+_OUR_DEPRECATION = r"(MaMiHOI|sample\(\)|CLIPTextEncoder|HOIDataModule)[.: ].*\bdeprecated\b"
 
 
 #: pages whose examples may still call deprecated names: generate-and-view.md is being rewritten on another branch
