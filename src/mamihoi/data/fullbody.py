@@ -372,7 +372,7 @@ def read_fullbody(
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(
-            f"FullBodyManipulation root {root} does not exist; download the release (docs/tutorials/train-fullbody.md) or create "
+            f"FullBodyManipulation root {root} does not exist; download the release (see README) or create "
             f"synthetic data with `python -m mamihoi.synthetic --root {root}`"
         )
     unknown = [s for s in splits if s not in SPLIT_FILES]
