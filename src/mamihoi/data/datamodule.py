@@ -218,7 +218,7 @@ class HOIDataModule(L.LightningDataModule):
         if not self.root.is_dir() or not any(self.root.iterdir()):
             raise FileNotFoundError(
                 f"HOIDataModule: dataset root {self.root} is missing or empty. Download FullBodyManipulation "
-                f"(see the README), create synthetic data with `python -m mamihoi.synthetic --root "
+                f"(docs/tutorials/train-fullbody.md), create synthetic data with `python -m mamihoi.synthetic --root "
                 f"{self.root} --sequences 64` (or mamihoi.synthetic.generate_dataset)."
             )
 

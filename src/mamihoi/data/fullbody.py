@@ -372,8 +372,9 @@ def read_fullbody(
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(
-            f"FullBodyManipulation root {root} does not exist; download the release (see README) or create "
-            f"synthetic data with `python -m mamihoi.synthetic --root {root}`"
+            f"FullBodyManipulation root {root} does not exist; download the release "
+            f"(docs/tutorials/train-fullbody.md) or create synthetic data with "
+            f"`python -m mamihoi.synthetic --root {root}`"
         )
     unknown = [s for s in splits if s not in SPLIT_FILES]
     if unknown:

@@ -99,7 +99,8 @@ class HOIPipeline:
         self.basis = load_basis(basis_file) if basis_file else basis_points()
         self.text_encoder = CLIPTextEncoder(self.settings.get("text_model_name", "ViT-B-32"),
                                             pretrained=self.settings.get("text_pretrained"),
-                                            normalise=bool(self.settings.get("text_normalise", self.settings.get("text_normalize", False))),
+                                            normalise=bool(self.settings.get("text_normalise",
+                                                                             self.settings.get("text_normalize", False))),
                                             cache_dir=text_cache_dir)
         denoiser = self.module.denoiser
         where = checkpoint or "the module"
