@@ -2,7 +2,7 @@
 
     make demo     # trains the checkpoint measured here (outputs/demo/run/checkpoints/last.ckpt)
     .venv/bin/python benchmarks/bench_long_sequence.py --ckpt_path outputs/demo/run/checkpoints/last.ckpt
-        [--data_root DIR] [--overlap 10] [--max_sequences 16] [--cost_frames 600] [--repeats 3]
+        [--data_root DIR] [--overlap 10] [--max_sequences 16] [--cost_frames 600] [--repeats 3] [--seam impose]
     .venv/bin/python benchmarks/bench_long_sequence.py --train_steps 200   # no checkpoint: a short demo run first
 
 Each test sequence (4-12 s) is generated whole by ``sample_long_sequence`` from its frame-0 state and its object
@@ -12,7 +12,9 @@ sampler and seeds. Quality, world frame, against the captured sequence: Te (obje
 sequence of two windows or more, the largest joint speed across a seam over the 99th percentile of the other joint
 speeds (``seam_speed_ratio``; goal below 1.5), the same statistic of the captured motion at the same frames, and
 at the first window's frame pair (0, 1), where a single window passes from its given frame 0 to generated frames
-(what the model does at a given -> generated boundary without any stitching).
+(what the model does at a given -> generated boundary without any stitching), and over the whole overlap region
+(every pair from the frame before a window's first known frame to its seam). ``--seam crossfade`` (default) or
+``impose``: the two seam treatments of ``sample_long_sequence`` (its ``crossfade`` argument).
 Cost: a ``--cost_frames`` path (the longest test sequence's path stretched in time) timed against the sum of
 sampling its windows one by one with exactly the batches the long run built, interleaved (long, windows, long,
 ...), medians of ``--repeats``; goal: ratio below 1.1. ``main(argv)`` returns the measurements as a dict.
@@ -72,7 +74,7 @@ def stretched(inputs, frames: int, window: int, overlap: int, waypoint_frames):
     return replace(inputs, waypoints=path.contiguous(), waypoint_mask=mask.clone())
 
 
-def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
+def quality(module, data, *, overlap: int, max_sequences: int, crossfade: bool = True) -> dict:
     from mamihoi.diffusion.long_sequence import (
         inputs_from_dataset, module_window_sampler, sample_long_sequence, seam_speed_ratio,
     )
@@ -80,14 +82,14 @@ def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
     dataset = data.datasets["test"]
     geometry = dataset.geometry
     window = dataset.config.window
-    sampler = module_window_sampler(module, module.test_sampler, stage="test")
+    sampler = module_window_sampler(module, module.test_sampler, stage="test", impose_known_last_step=not crossfade)
     metrics = module.make_metrics()
-    txy, seams, seams_truth, starts, frames, windows = [], [], [], [], [], []
+    txy, seams, seams_truth, starts, frames, windows, regions = [], [], [], [], [], [], []
     for row in range(min(len(dataset), max_sequences)):
         inputs, truth = inputs_from_dataset(dataset, [row], overlap=overlap)
         with torch.no_grad():
             out = sample_long_sequence(sampler, inputs, geometry, window=window, overlap=overlap,
-                                       representation=module.representation)
+                                       representation=module.representation, crossfade=crossfade)
         metrics.update(out.motion, truth, objects=data.object_library)
         given = inputs.waypoint_mask[0, 1:-1, 0]
         error = (out.motion.object_com[0, 1:-1, :2] - truth.object_com[0, 1:-1, :2]).norm(dim=-1)
@@ -97,6 +99,8 @@ def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
         if out.seams:
             seams.append(float(seam_speed_ratio(out.motion.joints, out.seams).ratio[0]))
             seams_truth.append(float(seam_speed_ratio(truth.joints, out.seams).ratio[0]))
+            region = sorted({f for s, n in zip(out.starts[1:], out.known[1:]) for f in range(s - 1, s + n)})
+            regions.append(float(seam_speed_ratio(out.motion.joints, region).ratio[0]))
     values = {k: float(v) for k, v in metrics.compute().items()}
     return {
         "sequences": len(frames), "frames": frames, "windows": windows,
@@ -105,12 +109,14 @@ def quality(module, data, *, overlap: int, max_sequences: int) -> dict:
         "seam_ratio_median": statistics.median(seams) if seams else float("nan"),
         "seam_ratio_truth_max": max(seams_truth, default=float("nan")), "seam_ratios": seams,
         "start_ratio_max": max(starts), "start_ratio_median": statistics.median(starts),
+        "region_ratio_max": max(regions, default=float("nan")),
+        "region_ratio_median": statistics.median(regions) if regions else float("nan"),
         "metric_protocol": str(module.hparams.metric_protocol),
     }
     print(f"[bench_long_sequence] quality: {len(frames)} sequences done", flush=True)
 
 
-def cost(module, data, *, overlap: int, frames: int, repeats: int) -> dict:
+def cost(module, data, *, overlap: int, frames: int, repeats: int, crossfade: bool = True) -> dict:
     from mamihoi.diffusion.long_sequence import inputs_from_dataset, module_window_sampler, sample_long_sequence
 
     dataset = data.datasets["test"]
@@ -120,7 +126,7 @@ def cost(module, data, *, overlap: int, frames: int, repeats: int) -> dict:
         torch.argmax(dataset.split.frames.seq_length[dataset.split.windows.seq_index]))
     inputs, _ = inputs_from_dataset(dataset, [longest], overlap=overlap)
     inputs = stretched(inputs, frames, config.window, overlap, config.waypoint_frames)
-    sampler = module_window_sampler(module, module.test_sampler, stage="test")
+    sampler = module_window_sampler(module, module.test_sampler, stage="test", impose_known_last_step=not crossfade)
     recorded: list[tuple] = []
 
     def recording(batch, known, known_mask, index):
@@ -129,11 +135,11 @@ def cost(module, data, *, overlap: int, frames: int, repeats: int) -> dict:
 
     with torch.no_grad():
         sample_long_sequence(recording, inputs, geometry, window=config.window, overlap=overlap,
-                             representation=module.representation)
+                             representation=module.representation, crossfade=crossfade)
 
         def long_run():
             sample_long_sequence(sampler, inputs, geometry, window=config.window, overlap=overlap,
-                                 representation=module.representation)
+                                 representation=module.representation, crossfade=crossfade)
 
         def windows_run():
             for args in recorded:
@@ -155,6 +161,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--max_sequences", type=int, default=16)
     parser.add_argument("--cost_frames", type=int, default=600)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seam", choices=("crossfade", "impose"), default="crossfade",
+                        help="seam treatment (sample_long_sequence's crossfade argument)")
     args = parser.parse_args(argv)
     torch.set_grad_enabled(False)
     with tempfile.TemporaryDirectory(prefix="bench_long_") as scratch:
@@ -168,9 +176,12 @@ def main(argv: list[str] | None = None) -> dict:
         elif not ckpt.is_file():
             raise SystemExit(f"no checkpoint at {ckpt}")
         module, data = load(ckpt, args.data_root, Path(scratch))
+        fade = args.seam == "crossfade"
         result = {"checkpoint": str(ckpt), "overlap": args.overlap, "window": data.datasets["test"].config.window,
-                  "quality": quality(module, data, overlap=args.overlap, max_sequences=args.max_sequences),
-                  "cost": cost(module, data, overlap=args.overlap, frames=args.cost_frames, repeats=args.repeats)}
+                  "seam": args.seam, "quality": quality(module, data, overlap=args.overlap,
+                                                        max_sequences=args.max_sequences, crossfade=fade),
+                  "cost": cost(module, data, overlap=args.overlap, frames=args.cost_frames, repeats=args.repeats,
+                               crossfade=fade)}
     q, c = result["quality"], result["cost"]
     print(f"long sequences: {q['sequences']} test sequences of {min(q['frames'])}-{max(q['frames'])} frames "
           f"({min(q['windows'])}-{max(q['windows'])} windows of {result['window']}, overlap {args.overlap}), "
@@ -181,6 +192,8 @@ def main(argv: list[str] | None = None) -> dict:
           f"(captured motion at the same frames: max {q['seam_ratio_truth_max']:.3f}; goal < 1.5)")
     print(f"  the same statistic at frame pair (0, 1) of the first window (given frame 0 -> generated, no seam): "
           f"max {q['start_ratio_max']:.3f}, median {q['start_ratio_median']:.3f}")
+    print(f"  over the whole overlap region ({args.seam}): max {q['region_ratio_max']:.3f}, "
+          f"median {q['region_ratio_median']:.3f}")
     print(f"cost: {c['frames']} frames = {c['windows']} windows, {c['long_s']:.2f} s vs {c['windows_s']:.2f} s for "
           f"the windows alone: ratio {c['ratio']:.3f} (goal < 1.1; {c['sampler']}, median of {c['repeats']})")
     return result

@@ -11,12 +11,14 @@ full window and no frame is dropped. Window k+1:
    canonical frame, inpainted at every denoising step by the sampler (:func:`mamihoi.diffusion.samplers.sample`).
 
 Seams. CHOIS (lijiaman/chois_release ``manip/model/transformer_object_motion_cond_diffusion.py``,
-``p_sample_loop_sliding_window_w_canonical``) overwrites the overlap frames of x_t with the clean previous frames
-at every step but the last, then crossfades (``interpolate_transition``: linear for positions, slerp for
-rotations) from the previous frames into the last step's output over the overlap. Our sampler sets the known
-entries of x0 at every step *including* the last, so the overlap frames of window k+1 equal window k's exactly
-and that crossfade would be the identity: we take the inpainted values, and keep window k's world frames there.
-The continuity past the overlap is the model's (it sees the known frames at every step).
+``p_sample_loop_sliding_window_w_canonical``) overwrites the overlap frames of x_t with the previous frames at
+every step but the last, then crossfades (``interpolate_transition``) from the previous frames into the last
+step's output over the overlap. With ``crossfade=True`` (the default) we do the same: the window sampler inpaints
+the known frames at every step but leaves the last step's x0 to the model (``impose_known_last_step=False`` of
+:func:`mamihoi.diffusion.samplers.sample`), and :func:`~mamihoi.diffusion.seams.crossfade_world` blends the known
+frames from window k's world frames (first known frame) to window k+1's own (last known frame), so the frames
+after the overlap continue the frames before them. ``crossfade=False`` keeps window k's frames on the overlap
+(the known entries of x0 imposed at every step, including the last).
 
 ``sample_window(batch, known, known_mask, window_index) -> x0`` samples one window batch (a
 :class:`~mamihoi.format.batch.HOIBatch`-like dict whose ``motion`` is a zero placeholder giving the shape);
@@ -27,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple, Protocol
+from typing import Any, Literal, Protocol
 
 import torch
 from torch import Tensor
@@ -36,11 +38,12 @@ from mamihoi.body.rotations import matrix_to_rot6d, rot6d_to_matrix
 from mamihoi.format.batch import HOIMotion
 from mamihoi.format.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, Representation, project_to_rotation
 from mamihoi.data.windows import canonical_transform, from_canonical, to_canonical
+from mamihoi.diffusion.seams import SeamSpeed, crossfade_world, seam_speed_ratio
 
 __all__ = [
     "WindowSampler", "LongSequenceInputs", "LongSequence", "SeamSpeed", "plan_windows", "default_waypoint_mask",
     "world_to_window", "window_to_world", "module_window_sampler", "sample_long_sequence", "inputs_from_dataset",
-    "seam_speed_ratio",
+    "seam_speed_ratio", "crossfade_world",
 ]
 
 WindowSampler = Callable[[dict, Tensor, Tensor, int], Tensor]
@@ -206,8 +209,8 @@ def window_to_world(raw: Tensor, canon_rot: Tensor, canon_trans: Tensor, obj_rot
 class _WithKnown:
     """A ``DiffusionSampler`` stand-in that adds known entries to whatever the caller passes (its own options)."""
 
-    def __init__(self, base: Any, known: Tensor, known_mask: Tensor) -> None:
-        self.base, self.known, self.known_mask = base, known, known_mask
+    def __init__(self, base: Any, known: Tensor, known_mask: Tensor, impose_last: bool = True) -> None:
+        self.base, self.known, self.known_mask, self.impose_last = base, known, known_mask, impose_last
         self.options = base.options
 
     def __call__(self, model: Any, conditions: Any, shape: Sequence[int], **kwargs: Any) -> Tensor:
@@ -218,17 +221,26 @@ class _WithKnown:
                 known = torch.where(mask, known, kwargs["known"])
                 mask = mask | kwargs["known_mask"]
             kwargs["known"], kwargs["known_mask"] = known, mask
+            if not self.impose_last:
+                kwargs["impose_known_last_step"] = False
         return self.base(model, conditions, shape, **kwargs)
 
 
-def module_window_sampler(module: Any, sampler: Any = None, *, stage: str = "predict",
-                          guided: bool = True) -> WindowSampler:
+def module_window_sampler(module: Any, sampler: Any = None, *, stage: str = "predict", guided: bool = True,
+                          impose_known_last_step: bool = False,
+                          generator: torch.Generator | Sequence[torch.Generator] | None = None) -> WindowSampler:
     """A window sampler from a ``HOIDiffusionModule``: ``module.sample`` with ``sampler`` (default the module's
-    ``predict_sampler``), its guidance when ``guided``, the seed of ``(stage, batch index = window index)``."""
+    ``predict_sampler``) and its guidance when ``guided``.
+
+    ``impose_known_last_step``: also set the known frames on the last step's x0 (False, the default, leaves them
+    to the model for :func:`sample_long_sequence`'s crossfade; True for ``crossfade=False``). ``generator``: one
+    (or one per sample) drawn from window after window; default a fresh one seeded by ``(stage, window index)``.
+    """
     base = module.predict_sampler if sampler is None else sampler
 
     def sample_window(batch: dict, known: Tensor, known_mask: Tensor, index: int) -> Tensor:
-        return module.sample(batch, _WithKnown(base, known, known_mask), batch_idx=index, stage=stage, guided=guided)
+        return module.sample(batch, _WithKnown(base, known, known_mask, impose_known_last_step), batch_idx=index,
+                             stage=stage, guided=guided, generator=generator)
 
     return sample_window
 
@@ -247,6 +259,7 @@ def sample_long_sequence(
     representation: Representation | None = None,
     heading: Literal["root_x", "left_hip"] = "root_x",
     device: torch.device | str | None = None,
+    crossfade: bool = True,
 ) -> LongSequence:
     """Generate ``N = inputs.waypoints.shape[1]`` frames window after window (see the module docstring).
 
@@ -261,6 +274,9 @@ def sample_long_sequence(
         representation: the model's normalisation (default: the module's).
         heading: canonical heading rule of the training windows.
         device: where the windows are built (default: the module's, else the inputs').
+        crossfade: blend each window's known frames from the previous window's values into its own (see the
+            module docstring; a module is then sampled with ``impose_known_last_step=False``); False keeps the
+            previous window's frames there.
 
     Returns:
         :class:`LongSequence` with the ``[B, N]`` world-frame motion.
@@ -268,7 +284,7 @@ def sample_long_sequence(
     if _is_module(sample_window):
         representation = sample_window.representation if representation is None else representation
         device = sample_window.device if device is None else device
-        sample_window = module_window_sampler(sample_window)
+        sample_window = module_window_sampler(sample_window, impose_known_last_step=not crossfade)
     if representation is None:
         raise ValueError("representation is required when sample_window is a plain callable (the model's "
                          "normalisation statistics)")
@@ -324,9 +340,14 @@ def sample_long_sequence(
         x0 = sample_window(batch, torch.where(known_mask, normalised, 0.0), known_mask.clone(), k)
         if tuple(x0.shape) != (B, window, FEATURE_DIM):
             raise ValueError(f"sample_window must return [{B}, {window}, {FEATURE_DIM}], got {list(x0.shape)}")
-        new = window_to_world(representation.denormalize(x0[:, n_known:length].to(**f32)), rot, trans, ref)
-        for key, value in new.items():  # the known frames keep window k's values: no round trip drift
-            world[key][:, s + n_known:s + length] = value
+        first = 0 if crossfade else n_known  # without the crossfade the known frames keep window k's values
+        new = window_to_world(representation.denormalize(x0[:, first:length].to(**f32)), rot, trans, ref)
+        if crossfade and n_known:
+            head = crossfade_world({key: v[:, s:s + n_known] for key, v in world.items()},
+                                   {key: v[:, :n_known] for key, v in new.items()})
+            new = {key: torch.cat([head[key], value[:, n_known:]], dim=1) for key, value in new.items()}
+        for key, value in new.items():
+            world[key][:, s + first:s + length] = value
         rots.append(rot), transes.append(trans), samples.append(x0)
     motion = HOIMotion(joints=world["joints"], joint_rot=rot6d_to_matrix(world["rot6d"]), object_com=world["com"],
                        object_rot=world["obj_rot"], contacts=world["contacts"],
@@ -373,38 +394,3 @@ def inputs_from_dataset(dataset: Any, rows: Sequence[int], num_frames: int | Non
         rest_offsets=split.rest_offsets[seq], trans2joint=trans2joint, object_index=obj, object_scale=scale,
         object_points=dataset.library.object_points(obj, scale))
     return inputs, truth
-
-
-class SeamSpeed(NamedTuple):
-    """Per sequence ``[B]``: ``ratio = seam_max / within``; joint speeds in m/s."""
-
-    ratio: Tensor
-    seam_max: Tensor
-    within: Tensor
-
-
-def seam_speed_ratio(joints: Tensor, seams: Sequence[int], *, fps: float = 30.0,
-                     quantile: float = 0.99) -> SeamSpeed:
-    """Largest joint speed across the seams over the ``quantile`` of joint speeds elsewhere.
-
-    Speed of joint j between frames t and t + 1: ``|x_{t+1} - x_t| * fps``. Seam pairs: ``(f, f + 1)`` for f in
-    ``seams`` (:attr:`LongSequence.seams`); every other pair, all joints pooled, gives the quantile.
-
-    Args:
-        joints: ``[B, N, J, 3]`` metres. seams: frame numbers in ``[0, N - 1)``. fps: frames per second.
-    """
-    if joints.dim() != 4 or joints.shape[-1] != 3:
-        raise ValueError(f"joints: expected [B, N, J, 3], got {list(joints.shape)}")
-    pairs = joints.shape[1] - 1
-    if not seams or any(not 0 <= f < pairs for f in seams):
-        raise ValueError(f"seams: expected frame numbers in [0, {pairs}) (at least one), got {list(seams)}")
-    if not 0.0 < quantile <= 1.0:
-        raise ValueError(f"quantile must be in (0, 1], got {quantile}")
-    speed = torch.linalg.vector_norm(joints[:, 1:] - joints[:, :-1], dim=-1) * fps  # [B, N-1, J]
-    at_seam = torch.zeros(pairs, dtype=torch.bool, device=joints.device)
-    at_seam[list(seams)] = True
-    if bool(at_seam.all()):
-        raise ValueError("seams: every frame pair is a seam, nothing is left to compare with")
-    seam_max = speed[:, at_seam].flatten(1).amax(dim=1)
-    within = torch.quantile(speed[:, ~at_seam].flatten(1).double(), quantile, dim=1).to(speed.dtype)
-    return SeamSpeed(seam_max / within, seam_max, within)

@@ -12,10 +12,13 @@ At every step, with x_t the current sample at timestep t:
 4. in the last ``guidance_last_k`` steps, each reconstruction-guidance callable maps x0 -> x0
    (see :mod:`mamihoi.diffusion.guidance`), or (x0, t) -> x0 when its ``timestep_aware`` is True (the
    release's guidance, :mod:`mamihoi.diffusion.release_guidance`);
-5. known entries of x0 are set to their values; the scheduler steps x_t -> x_{t-1} from x0.
+5. known entries of x0 are set to their values (at the last step only with ``impose_known_last_step``); the
+   scheduler steps x_t -> x_{t-1} from x0.
 
 The result is the last step's x0 (which each scheduler's last update returns, up to rounding), so its known
-entries equal ``known`` exactly. Call ``model.eval()`` first (dropout).
+entries equal ``known`` exactly, unless ``impose_known_last_step=False``: then they are the model's own last
+prediction (x_t was inpainted), as CHOIS leaves the overlap frames of a sliding window before its crossfade.
+Call ``model.eval()`` first (dropout).
 """
 
 from __future__ import annotations
@@ -130,6 +133,7 @@ def sample(
     dtype: torch.dtype = torch.float32,
     progress: bool = False,
     callback: StepCallback | None = None,
+    impose_known_last_step: bool = True,
 ) -> Tensor:
     """Draw samples x0 ``[B, T, D]`` (normalised representation) from the denoiser.
 
@@ -155,6 +159,8 @@ def sample(
         num_train_timesteps: T of the training schedule.
         device, dtype: of the sample; device defaults to that of the first condition tensor.
         progress: show a tqdm bar. callback: ``callback(step_index, timestep, x0)`` after each step.
+        impose_known_last_step: set the known entries of the last step's x0 too (False: x_t is still inpainted
+            at every step, the returned x0 is the model's there).
     """
     bsz, frames, dim = _check_inputs(conditions, shape, known, known_mask)
     if sampler not in SAMPLERS:
@@ -215,7 +221,7 @@ def sample(
         if guidance and i >= len(timesteps) - guidance_last_k:
             for fn in guidance:
                 x0 = (fn(x0, t) if getattr(fn, "timestep_aware", False) else fn(x0)).detach()
-        if known is not None:
+        if known is not None and (impose_known_last_step or i < len(timesteps) - 1):
             x0 = torch.where(known_mask, known, x0)
         x = scheduler.step(x0, t, x, **step_kwargs).prev_sample
         if callback is not None:

@@ -14,7 +14,6 @@ sample does not depend on what else is in the batch.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -27,6 +26,7 @@ import torch
 from mamihoi.data.objects import ObjectLibrary
 from mamihoi.format.representation import Representation
 from mamihoi.pipeline.inputs import Pose, check_text, check_waypoints, parse_pose, read_waypoints
+from mamihoi.pipeline.long import DEFAULT_OVERLAP, PosedBPS, long_inputs, long_output
 from mamihoi.pipeline.objects import GenerationObject, load_object, object_assets
 from mamihoi.pipeline.result import HOIResult, result_arrays
 from mamihoi.pipeline.window import WindowRequest, standing_pose, window_batch
@@ -53,16 +53,6 @@ def _check_checkpoint(payload: Mapping[str, Any], path: str) -> dict[str, Any]:
         raise CheckpointError(f"{path}: holds no normalisation statistics (checkpoint['mamihoi']); it was not written "
                               "by a HOIDiffusionModule fit")
     return dict(data)
-
-
-def _long_sequence_module(num_frames: int, window: int):
-    """``mamihoi.diffusion.long_sequence`` (sampling past one window), or a one-line error when it is missing."""
-    if importlib.util.find_spec("mamihoi.diffusion.long_sequence") is None:
-        raise ValueError(f"num_frames={num_frames} is longer than the model's window of {window} frames; longer "
-                         "sequences need mamihoi.diffusion.long_sequence, which this installation lacks")
-    from mamihoi.diffusion import long_sequence
-
-    return long_sequence
 
 
 def _rot_z(degrees: float) -> np.ndarray:
@@ -168,6 +158,7 @@ class HOIPipeline:
         object_pose: Any = None,
         waypoints: Any = None,
         num_frames: int | None = None,
+        overlap: int = DEFAULT_OVERLAP,
         start: Any = None,
         sampler: str = DEFAULT_SAMPLER,
         steps: int | None = None,
@@ -186,8 +177,9 @@ class HOIPipeline:
                 footprint centre on the floor (default the origin); with a previous result, where it left it.
             waypoints: ``[(frame, x, y), ...]`` or a ``.json`` / ``.csv`` file: the object centre's x, y at those
                 frames (see :mod:`mamihoi.pipeline.inputs`); the object ends at the last one, set down.
-            num_frames: valid frames (30 fps); default the model's window. Longer needs
-                ``mamihoi.diffusion.long_sequence``.
+            num_frames: valid frames (30 fps); default the model's window. Longer: windows that overlap by
+                ``overlap`` frames (:mod:`mamihoi.pipeline.long`), each conditioned on the waypoints inside it.
+            overlap: frames shared by consecutive windows of a long sequence (paper: 10 of 120).
             start: the body's frame-0 ``(x, y[, heading_degrees])`` (facing the object by default) or a previous
                 :class:`HOIResult` to continue from its last frame (one sample, or one per sample of this call).
             sampler: ``"dpmpp"``, ``"ddim"`` or ``"ddpm"``. steps: denoising steps (None: the sampler's default).
@@ -206,7 +198,9 @@ class HOIPipeline:
         num_frames = self.window if num_frames is None else num_frames
         if not isinstance(num_frames, (int, np.integer)) or num_frames < 2:
             raise ValueError(f"num_frames must be a whole number >= 2, got {num_frames!r}")
-        long_sequence = _long_sequence_module(int(num_frames), self.window) if num_frames > self.window else None
+        if num_frames > self.window and not (isinstance(overlap, (int, np.integer)) and 1 <= overlap < self.window):
+            raise ValueError(f"overlap must be a whole number in 1..{self.window - 1} (the model's window is "
+                             f"{self.window} frames), got {overlap!r}")
         previous = start if isinstance(start, HOIResult) else None
         if object is None and previous is None:
             raise ValueError("object is missing: give a mesh file (.obj, .ply, .glb) or a library object name")
@@ -224,9 +218,9 @@ class HOIPipeline:
         rows = [p for p in range(len(prompts)) for _ in seeds]
         all_seeds = [s for _ in prompts for s in seeds]
         names = [f"sub0_{obj.name}_{i:03d}" for i in range(len(requests))]
-        if long_sequence is not None:  # the one place where sampling past one window is wired
-            output = long_sequence.generate(self.sample_window, requests, library, [assets.bps_points],
-                                            embedding[rows], all_seeds, diffusion, window=self.window, names=names)
+        if num_frames > self.window:
+            output = self.sample_long(requests, library, [assets.bps_points], embedding[rows], all_seeds, diffusion,
+                                      names=names, overlap=int(overlap))
         else:
             output = self.sample_window(requests, library, [assets.bps_points], embedding[rows], all_seeds,
                                         diffusion, names=names)
@@ -234,7 +228,8 @@ class HOIPipeline:
         inputs = [{"text": r.text, "seed": s, "object": obj.describe(), "num_frames": int(num_frames),
                    "object_pose": object_pose and parse_pose(object_pose).to_dict(), "start": start_used,
                    "waypoints": [[int(f), float(x), float(y)] for f, (x, y) in zip(r.waypoint_frames, r.waypoint_xy)],
-                   "end": r.end_com.tolist(), **settings, "checkpoint": self.checkpoint}
+                   "end": r.end_com.tolist(), **settings, "checkpoint": self.checkpoint,
+                   **({"overlap": int(overlap)} if num_frames > self.window else {})}
                   for r, s in zip(requests, all_seeds)]
         return HOIResult(motion=output["prediction"], arrays=result_arrays(output), inputs=inputs,
                          objects=[obj] * len(requests), sample=output["sample"])
@@ -297,6 +292,30 @@ class HOIPipeline:
         meta["cond"] = self.representation.denormalize(batch["cond"]) * batch["cond_mask"]
         return {"prediction": prediction.detach(), "sample": x0.cpu(), "batch": meta,
                 "sampler": {**sampler.options, "guidance": list(module.guidance)}, "seed": list(seeds)}
+
+    def window_sampler(self, sampler, seeds: Sequence[int]):
+        """The window sampler of a long sequence (:func:`~mamihoi.diffusion.long_sequence.module_window_sampler`):
+        the module's sampling with guidance, each sample drawing every window's noise from one generator seeded by
+        its seed (so a sample does not depend on its batch)."""
+        from mamihoi.diffusion.long_sequence import module_window_sampler
+
+        generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
+        return module_window_sampler(self.module, sampler, stage="predict", guided=True, generator=generators)
+
+    def sample_long(self, requests: Sequence[WindowRequest], library: ObjectLibrary,
+                    bps_points: Sequence[np.ndarray], text_embedding: torch.Tensor, seeds: Sequence[int], sampler,
+                    *, names: Sequence[str], overlap: int = DEFAULT_OVERLAP) -> dict[str, Any]:
+        """Sample requests longer than the window with :func:`~mamihoi.diffusion.long_sequence.sample_long_sequence`
+        (crossfaded seams): the output of :meth:`sample_window`, world frame (``sample`` None)."""
+        from mamihoi.diffusion.long_sequence import sample_long_sequence
+
+        inputs = long_inputs(requests, library, text_embedding)
+        sequence = sample_long_sequence(self.window_sampler(sampler, seeds), inputs,
+                                        PosedBPS(library, bps_points, self.basis), window=self.window,
+                                        overlap=overlap, representation=self.module.representation,
+                                        heading=self.settings.get("canonical_heading", "root_x"), device=self.device)
+        options = {**sampler.options, "guidance": list(self.module.guidance), "overlap": overlap, "crossfade": True}
+        return long_output(sequence, inputs, requests, library, names, options, seeds)
 
 
 def _default_rest_offsets() -> np.ndarray:
