@@ -2,8 +2,9 @@
 
 ``mamihoi fit|validate|test|predict ...`` runs the LightningCLI of :mod:`mamihoi.lightning.cli`; ``mamihoi demo``
 runs the offline demo (:mod:`mamihoi.lightning.demo`); ``mamihoi generate`` generates a user's interaction from a
-checkpoint (:mod:`mamihoi.pipeline.cli`); ``mamihoi config list|print|path|copy`` gives the shipped
-configs (:mod:`mamihoi.config_files`). ``--version`` and the top-level help answer at once:
+checkpoint (:mod:`mamihoi.pipeline.cli`); ``mamihoi view`` shows a result in the browser or exports its page
+(:mod:`mamihoi.viz.viewer`); ``mamihoi config list|print|path|copy`` gives the shipped configs
+(:mod:`mamihoi.config_files`). ``--version`` and the top-level help answer at once:
 Lightning (a few seconds to import) is only imported for the subcommands that need it.
 """
 
@@ -15,8 +16,10 @@ from collections.abc import Sequence
 from mamihoi import __version__
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
+#: every subcommand, in the order of the help text
+ALL_SUBCOMMANDS = (*SUBCOMMANDS, "generate", "view", "demo", "config")
 
-HELP = f"""usage: mamihoi [-h] [--version] {{fit,validate,test,predict,generate,demo,config}} ...
+HELP = f"""usage: mamihoi [-h] [--version] {{{",".join(ALL_SUBCOMMANDS)}}} ...
 
 MaMi-HOI {__version__}: text-, geometry- and waypoint-conditioned human-object interaction synthesis by diffusion.
 
@@ -26,6 +29,7 @@ subcommands:
   test       the paper's metric table: mamihoi test --config configs/mamihoi.yaml --ckpt_path best.ckpt
   predict    write samples (npz/GIF):  mamihoi predict --config configs/mamihoi.yaml --ckpt_path best.ckpt
   generate   your own interaction:  mamihoi generate --ckpt_path best.ckpt --text "..." --object chair.obj --out DIR
+  view       a result in the browser: mamihoi view DIR [--export page.html]  (pip install 'mamihoi[viewer]')
   demo       offline demo on synthetic data (CPU, a few minutes): mamihoi demo --output outputs/demo
   config     the shipped configs:      mamihoi config list | print NAME | copy NAME DEST
 
@@ -64,7 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return view_main(args[1:])
     if args[0] not in SUBCOMMANDS:
         sys.stderr.write(f"mamihoi: unknown subcommand {args[0]!r}; choose from "
-                         f"{', '.join((*SUBCOMMANDS, 'generate', 'demo', 'config'))} (see `mamihoi --help`)\n")
+                         f"{', '.join(ALL_SUBCOMMANDS)} (see `mamihoi --help`)\n")
         return 2
     from mamihoi.lightning.cli import cli_main
 

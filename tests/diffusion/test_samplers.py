@@ -8,11 +8,12 @@ import torch
 from tests.diffusion._diffusion_toys import RecordingModel, TinyDenoiser, condition_keys, make_batch
 from mamihoi.format.representation import NORMALISED_CHANNELS
 from mamihoi.diffusion.conditions import null_conditions
-from mamihoi.diffusion.samplers import DiffusionSampler, guided_x0, sample
+from mamihoi.diffusion.samplers import DiffusionSampler, channel_mask, guided_x0, sample
 from mamihoi.diffusion.schedule import make_sampling_scheduler, make_train_scheduler
 
 ALPHAS_CUMPROD = make_train_scheduler().alphas_cumprod.double()
 SHAPE = (2, 6, 220)
+NORMALISED_CHANNELS_MASK = channel_mask(NORMALISED_CHANNELS)
 
 
 def gaussian_oracle(mean: float, std: float):
@@ -253,3 +254,33 @@ def test_per_sample_generators_make_a_sample_independent_of_its_batch(sampler: s
     assert not torch.allclose(both[0], both[1])
     with pytest.raises(ValueError, match="got 1 generators for a batch of 2"):
         sample(nonlinear_model, conditions, (2, 6, 220), sampler=sampler, steps=steps, generator=[gen(1)])
+
+
+@pytest.mark.parametrize("sampler", ["ddim", "dpmpp"])
+def test_known_entries_left_to_the_model_at_the_last_step_only(setup, sampler: str) -> None:
+    """``impose_known_last_step=False`` (CHOIS's sliding window, lijiaman/chois_release
+    p_sample_loop_sliding_window_w_canonical: the previous frames overwrite x_t after every step but the last):
+    every step is bit-identical to the default run but the last, whose x0 keeps the model's own (clamped)
+    prediction on the known entries; the default still returns the known values exactly."""
+    model, conditions = setup
+    known = torch.randn(SHAPE, generator=gen(5))
+    known_mask = torch.zeros(SHAPE, dtype=torch.bool)
+    known_mask[:, :2] = True
+    runs = {}
+    for impose in (True, False):
+        steps, recorder = [], RecordingModel(model)
+        out = sample(recorder, conditions, SHAPE, sampler=sampler, steps=4, known=known, known_mask=known_mask,
+                     generator=gen(0), callback=lambda i, t, x0: steps.append(x0.clone()),
+                     impose_known_last_step=impose)
+        runs[impose] = (out, steps, recorder.calls)
+    (fixed, fixed_steps, fixed_calls), (free, free_steps, free_calls) = runs[True], runs[False]
+    assert torch.equal(fixed[known_mask], known[known_mask])
+    for a, b in zip(fixed_steps[:-1], free_steps[:-1]):
+        assert torch.equal(a, b)
+    for (xa, ta, _), (xb, tb, _) in zip(fixed_calls, free_calls):  # the model saw the same x_t every step
+        assert torch.equal(xa, xb) and torch.equal(ta, tb)
+    assert torch.equal(free[~known_mask], fixed[~known_mask])
+    x_t, t, _ = free_calls[-1]
+    own = model(x_t, t, conditions)
+    own = torch.where(NORMALISED_CHANNELS_MASK, own.clamp(-1.0, 1.0), own)
+    assert torch.equal(free[known_mask], own[known_mask]) and not torch.equal(free[known_mask], known[known_mask])

@@ -87,20 +87,18 @@ def test_save_round_trip(result, tmp_path):
     with Image.open(out / "sub0_mychair_000.gif") as gif:
         assert gif.n_frames == math.ceil(24 / 3)
     assert json.loads((out / "inputs.json").read_text())[0]["text"] == "a person pushes the chair"
-    assert {p.name for p in paths} == {"sub0_mychair_000.npz", "sub0_mychair_000_ply", "sub0_mychair_000.gif",
-                                       "inputs.json"}
+    assert {p.name for p in paths} == {"sub0_mychair_000.npz", "sub0_mychair_000_object.ply", "sub0_mychair_000_ply",
+                                       "sub0_mychair_000.gif", "inputs.json"}
     with pytest.raises(FileExistsError, match="exists; choose another or pass overwrite=True"):
         result.save(out)
     result.save(out, overwrite=True, gif=False, ply=False)
-    assert sorted(p.name for p in out.iterdir()) == ["inputs.json", "sub0_mychair_000.npz"]
+    assert sorted(p.name for p in out.iterdir()) == ["inputs.json", "sub0_mychair_000.npz",
+                                                     "sub0_mychair_000_object.ply"]
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no staging folder left behind
 
 
 def test_bad_calls_are_one_line_errors(pipe):
     cases = [({"text": "  ", "object": "smallbox"}, "text is empty"),
-             ({"text": "lift", "object": "smallbox", "num_frames": 600},
-              "num_frames=600 is longer than the model's window of 32 frames; longer sequences need "
-              "mamihoi.diffusion.long_sequence"),
              ({"text": "lift", "object": "smallbox", "waypoints": [(40, 1, 1)], "num_frames": 32},
               r"waypoint frame\(s\) \[40\] outside the sequence"),
              ({"text": "lift", "object": None}, "object is missing"),

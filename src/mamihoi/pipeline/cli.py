@@ -3,6 +3,9 @@
     mamihoi generate --ckpt_path last.ckpt --text "a person pushes the chair" --object chair.obj \\
         --waypoints path.json --frames 120 --out outputs/chair
 
+``--frames`` longer than the model's window generates overlapping windows along the waypoint path; ``--viewer``
+also writes each sample's interactive viewer page ``{name}.html`` (off by default: a few MB per sample, and it
+needs ``pip install 'mamihoi[viewer]'``); ``mamihoi view OUT`` opens the folder in the browser either way.
 Waypoints are a JSON or CSV file of ``frame, x, y`` rows (examples ship in ``mamihoi/pipeline/examples/``:
 ``mamihoi generate --print_example json``). Errors are one line on stderr (exit code 2); warnings (a mesh in
 millimetres, a path too fast to walk) one line each. Nothing is written unless the whole generation succeeds.
@@ -39,7 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     add("--start", default=None, metavar="X,Y[,HEADING]", help="body's frame-0 position (m) and heading "
         "(degrees from +x); default in front of the object, facing it")
     add("--waypoints", default=None, help="JSON or CSV file of frame,x,y rows (see --print_example)")
-    add("--frames", type=int, default=None, help="frames to generate at 30 fps (default: the model's window)")
+    add("--frames", type=int, default=None, help="frames to generate at 30 fps (default: the model's window; "
+        "longer: overlapping windows)")
+    add("--overlap", type=int, default=10, help="frames shared by consecutive windows when --frames is longer "
+        "than the model's window (default 10)")
     add("--out", help="output folder (refused if it exists, unless --overwrite)")
     add("--overwrite", action="store_true", help="replace an existing output folder")
     add("--seed", type=int, default=0, help="seed of the first sample (default 0)")
@@ -51,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--cache_dir", default=None, help="cache of object BPS/SDF (default ~/.cache/mamihoi/objects)")
     add("--no_gif", action="store_true", help="skip the GIF previews")
     add("--no_ply", action="store_true", help="skip the per-frame PLY meshes")
+    add("--viewer", action="store_true", help="also write each sample's viewer page NAME.html (needs the viewer "
+        "extra: pip install 'mamihoi[viewer]')")
     add("--print_example", choices=("json", "csv"), help="print the example waypoints file and exit")
     return parser
 
@@ -81,12 +89,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             pipe = HOIPipeline.from_checkpoint(args.ckpt_path, device=args.device, cache_dir=args.cache_dir)
             result = pipe(args.text, args.object, object_pose=args.object_pose, waypoints=args.waypoints,
-                          num_frames=args.frames, start=args.start, sampler=args.sampler, steps=args.steps,
+                          num_frames=args.frames, overlap=args.overlap, start=args.start, sampler=args.sampler, steps=args.steps,
                           guidance=args.guidance, seed=args.seed, num_samples=args.num_samples,
                           object_scale=args.object_scale)
-            paths = result.save(out, overwrite=args.overwrite, gif=not args.no_gif, ply=not args.no_ply)
+            paths = result.save(out, overwrite=args.overwrite, gif=not args.no_gif, ply=not args.no_ply,
+                                viewer=args.viewer)
         except (CheckpointError, TextEncoderWeightsError, ValueError, TypeError, FileNotFoundError,
-                FileExistsError) as error:
+                FileExistsError, ImportError) as error:
             _report(caught)
             return _fail(str(error).splitlines()[0] if str(error) else type(error).__name__)
     _report(caught)

@@ -2,15 +2,17 @@
 
 ``save(folder)`` writes, per sample ``{seq_name}``: ``{seq_name}.npz`` (the keys of :mod:`mamihoi.viz.export`
 without the ``gt_*`` ones: ``seq_name`` and ``global_jpos`` are what the CHOIS text-motion evaluator reads),
-``{seq_name}_ply/object_XXXX.ply`` (the posed object of every ``ply_every``-th frame), ``{seq_name}.gif``
-(a preview) and, for the whole call, ``inputs.json``. The folder appears complete or not at all: everything is
+``{seq_name}_object.ply`` (the object's rest mesh, which ``obj_com``/``obj_rot`` pose; what ``mamihoi view``
+draws), ``{seq_name}_ply/object_XXXX.ply`` (the posed object of every ``ply_every``-th frame), ``{seq_name}.gif``
+(a preview), with ``viewer=True`` ``{seq_name}.html`` (the interactive viewer page,
+:meth:`mamihoi.viz.viewer.HOIViewer.export_html`: one file that opens offline) and, for the whole call,
+``inputs.json``. The folder appears complete or not at all: everything is
 written into a temporary sibling that is renamed at the end; an existing folder is refused unless
 ``overwrite=True``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 from dataclasses import dataclass, field
@@ -44,13 +46,15 @@ class HOIResult:
 
     Attributes:
         motion: :class:`HOIMotion` ``[B, T, ...]`` in each window's canonical frame (``canon_rot``/``canon_trans``
-            of ``arrays`` map it to the world).
+            of ``arrays`` map it to the world); a sequence longer than the window is in the world frame (its
+            ``canon_rot`` is the identity).
         arrays: per sample, the world-frame arrays of its npz (``global_jpos [T, 24, 3]``, ``joint_rot``,
             ``obj_com [T, 3]``, ``obj_rot [T, 3, 3]``, ``contacts [T, 4]``, ``waypoints``...), T its valid frames.
         inputs: per sample, the inputs it was generated from (JSON-ready: text, object, poses, waypoints, seed,
             sampler settings, checkpoint).
         objects: per sample, its :class:`GenerationObject` (the rest mesh the arrays pose).
-        sample: ``[B, T, 220]`` the raw normalised samples.
+        sample: ``[B, T, 220]`` the raw normalised samples (None for sequences longer than the window: each of
+            their windows has its own).
     """
 
     motion: HOIMotion
@@ -97,7 +101,9 @@ class HOIResult:
              viewer: bool = False, ply_every: int = 1, gif_stride: int = 2) -> list[Path]:
         """Write every sample's files to ``folder`` (see the module docstring); returns the paths written.
 
-        Raises FileExistsError when ``folder`` exists and ``overwrite`` is False (before writing anything).
+        ``viewer``: also write each sample's viewer page (needs viser: ``pip install 'mamihoi[viewer]'``).
+        Raises FileExistsError when ``folder`` exists and ``overwrite`` is False, ImportError when ``viewer`` is
+        asked for without viser (both before writing anything).
         """
         folder = Path(folder).expanduser()
         if folder.exists() and not overwrite:
@@ -105,27 +111,33 @@ class HOIResult:
                                   "(--overwrite) to replace it")
         if ply_every < 1 or gif_stride < 1:
             raise ValueError(f"ply_every and gif_stride must be >= 1, got {ply_every}, {gif_stride}")
-        if viewer and importlib.util.find_spec("mamihoi.viz.viewer") is None:
-            raise ValueError("viewer=True needs mamihoi.viz.viewer, which this installation lacks; save without it")
+        if viewer:
+            from mamihoi.viz.viewer import require_viser
+
+            require_viser()
         from mamihoi.viz.export import write_folder
 
         def fill(staging: Path) -> list[str]:
             names = self._write_all(staging, ply=ply, gif=gif, ply_every=ply_every, gif_stride=gif_stride)
             if viewer:
-                names += _write_viewer_page(staging, [n for n in names if n.endswith(".npz")])
+                names += _write_viewer_page(staging, self)
             return names
 
         self.files = [folder / n for n in write_folder(folder, fill)]
         return self.files
 
     def _write_all(self, staging: Path, *, ply: bool, gif: bool, ply_every: int, gif_stride: int) -> list[str]:
+        import trimesh
+
         from mamihoi.viz.export import write_npz, write_ply_sequence
 
         names = []
         for i, (arrays, obj) in enumerate(zip(self.arrays, self.objects)):
             stem = str(arrays["seq_name"])
             write_npz(staging / f"{stem}.npz", arrays)
-            names.append(f"{stem}.npz")
+            trimesh.Trimesh(vertices=obj.vertices, faces=obj.faces, process=False).export(
+                staging / f"{stem}_object.ply", file_type="ply")  # staging: the folder appears whole or not at all
+            names += [f"{stem}.npz", f"{stem}_object.ply"]
             verts = self.object_vertices(i) if (ply or gif) else None
             if ply:
                 write_ply_sequence(staging / f"{stem}_ply", verts, obj.faces, every=ply_every, prefix="object")
@@ -147,12 +159,16 @@ def _write_gif(path: Path, arrays: dict[str, np.ndarray], verts: np.ndarray, obj
                    stride=stride)
 
 
-def _write_viewer_page(folder: Path, npz_names: list[str]) -> list[str]:
-    """The interactive viewer page of the samples (the one call site of :mod:`mamihoi.viz.viewer`)."""
-    from mamihoi.viz import viewer  # checked importable by save()
+def _write_viewer_page(folder: Path, result: HOIResult) -> list[str]:
+    """``{seq_name}.html``, the interactive viewer page of every sample, with its real object mesh."""
+    from mamihoi.viz.viewer import HOIViewer, result_from_arrays
 
-    page = viewer.write_viewer_page(folder / "viewer.html", [folder / n for n in npz_names])
-    return [Path(page).name]
+    names = []
+    for arrays, obj in zip(result.arrays, result.objects):
+        stem = str(arrays["seq_name"])
+        HOIViewer(result_from_arrays(arrays, mesh=(obj.vertices, obj.faces))).export_html(folder / f"{stem}.html")
+        names.append(f"{stem}.html")
+    return names
 
 
 def _plain(value: Any) -> Any:

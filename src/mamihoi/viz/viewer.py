@@ -182,8 +182,8 @@ class HOIViewer:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mamihoi view", description="View a result (an .npz written by "
-                                     "`mamihoi predict`, or a folder of them) in the browser, or export it as "
-                                     "one offline HTML page.")
+                                     "`mamihoi predict`, or a folder of them, e.g. a `mamihoi generate --out` "
+                                     "folder) in the browser, or export it as one offline HTML page.")
     parser.add_argument("path", type=Path, help="an .npz result or a results folder")
     parser.add_argument("--sequence", help="which result of a folder (file stem; default: the first)")
     parser.add_argument("--list", action="store_true", help="list the results of a folder and exit")

@@ -3,9 +3,10 @@ waypoints and the object mesh), loaded from our ``.npz`` export (:mod:`mamihoi.v
 an :class:`~mamihoi.format.batch.HOIMotion`. World frame, metres, z up.
 
 The object mesh comes from, in this order: the ``mesh`` argument (a mesh file or ``(vertices, faces)`` in the
-object's rest frame, as in the dataset), the ``{stem}_ply/`` folder the prediction writer puts beside the
-``.npz`` (its first posed frame mapped back to the rest frame), or ``{data_root}/captured_objects/`` by the
-object's name. Without one the object is drawn as an axes frame at its centre.
+object's rest frame, as in the dataset), the ``{stem}_object.ply`` rest mesh that ``HOIResult.save`` (``mamihoi
+generate``) writes beside the ``.npz``, the ``{stem}_ply/`` folder the prediction writer puts there (its first
+posed frame mapped back to the rest frame), or ``{data_root}/captured_objects/`` by the object's name. Without
+one the object is drawn as an axes frame at its centre.
 """
 
 from __future__ import annotations
@@ -144,9 +145,10 @@ def _mesh_from_ply_folder(folder: Path, obj_com: np.ndarray, obj_rot: np.ndarray
 
 def result_from_arrays(
     arrays: Mapping[str, Any], *, mesh: Any = None, data_root: str | os.PathLike | None = None,
-    ply_folder: str | os.PathLike | None = None,
+    ply_folder: str | os.PathLike | None = None, rest_mesh: str | os.PathLike | None = None,
 ) -> ViewerResult:
-    """A :class:`ViewerResult` from the arrays of one exported ``.npz`` (keys of :mod:`mamihoi.viz.export`)."""
+    """A :class:`ViewerResult` from the arrays of one exported ``.npz`` (keys of :mod:`mamihoi.viz.export`);
+    ``rest_mesh`` (used when it exists) and ``ply_folder``: the files beside it (see the module docstring)."""
     missing = [k for k in ("global_jpos", "obj_com", "obj_rot") if k not in arrays]
     if missing:
         raise KeyError(f"result_from_arrays: missing key(s) {missing}; expected the arrays written by "
@@ -161,6 +163,10 @@ def result_from_arrays(
     vertices = faces = None
     if mesh is not None:
         vertices, faces = _mesh_arrays(mesh)
+    elif rest_mesh is not None and Path(rest_mesh).is_file():
+        import trimesh
+
+        vertices, faces = _mesh_arrays(trimesh.load_mesh(Path(rest_mesh), process=False))
     elif ply_folder is not None and Path(ply_folder).is_dir():
         found = _mesh_from_ply_folder(Path(ply_folder), sample.obj_com, sample.obj_rot, scale)
         vertices, faces = found if found is not None else (None, None)
@@ -204,7 +210,8 @@ def load_result(
         raise FileNotFoundError(f"{path} does not exist; give an .npz result or a folder of them")
     with np.load(path, allow_pickle=False) as data:
         arrays = {key: data[key] for key in data.files}
-    return result_from_arrays(arrays, mesh=mesh, data_root=data_root, ply_folder=path.with_name(f"{path.stem}_ply"))
+    return result_from_arrays(arrays, mesh=mesh, data_root=data_root, ply_folder=path.with_name(f"{path.stem}_ply"),
+                              rest_mesh=path.with_name(f"{path.stem}_object.ply"))
 
 
 def result_from_motion(
