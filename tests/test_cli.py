@@ -28,3 +28,16 @@ def test_help_and_version_do_not_import_lightning() -> None:
 def test_unknown_subcommand_is_an_error(capsys) -> None:
     assert main(["train"]) == 2
     assert "unknown subcommand 'train'" in capsys.readouterr().err
+
+
+def test_help_lists_every_subcommand_once_with_one_line(capsys) -> None:
+    from mamihoi.cli import ALL_SUBCOMMANDS
+
+    assert main(["--help"]) == 0
+    text = capsys.readouterr().out
+    block = text.split("subcommands:\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    assert [line.split()[0] for line in block] == list(ALL_SUBCOMMANDS)
+    assert {"generate", "view"} <= set(ALL_SUBCOMMANDS)
+    assert "{" + ",".join(ALL_SUBCOMMANDS) + "}" in text.splitlines()[0]
+    assert main(["train"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"choose from {', '.join(ALL_SUBCOMMANDS)} (see `mamihoi --help`)")

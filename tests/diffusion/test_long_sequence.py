@@ -321,14 +321,25 @@ def test_long_sequence_of_the_trained_model_and_its_seam_statistic(trained):
     module, dataset, geometry = trained
     W, overlap = dataset.config.window, 5
     inputs, truth = inputs_from_dataset(dataset, [0, 1], 100, overlap=overlap)
+    imposed = sample_long_sequence(module, inputs, geometry, window=W, overlap=overlap, crossfade=False)
     out = sample_long_sequence(module, inputs, geometry, window=W, overlap=overlap)
     assert out.motion.joints.shape == truth.joints.shape and bool(torch.isfinite(out.motion.joints).all())
     assert len(out.seams) == len(plan_windows(100, W, overlap)[0]) - 1
-    for k in range(1, len(out.starts)):  # the known frames of every later window are exactly imposed
+
+    def own_joints(seq, k, n):
+        raw = module.representation.denormalize(seq.window_samples[k][:, :n])
+        return from_canonical(raw[..., 12:84].reshape(2, n, 24, 3), seq.canon_rot[:, k], seq.canon_trans[:, k])
+
+    for k in range(1, len(out.starts)):
         s, n = out.starts[k], out.known[k]
-        raw = module.representation.denormalize(out.window_samples[k][:, :n])
-        world = from_canonical(raw[..., 12:84].reshape(2, n, 24, 3), out.canon_rot[:, k], out.canon_trans[:, k])
-        torch.testing.assert_close(world, out.motion.joints[:, s:s + n], atol=1e-4, rtol=0)
+        # crossfade=False: the known frames of every later window are exactly imposed
+        torch.testing.assert_close(own_joints(imposed, k, n), imposed.motion.joints[:, s:s + n], atol=1e-4, rtol=0)
+        # crossfade: the last known frame is the window's own, and the frames before it keep the earlier windows'
+        # values (weight 0 at the first known frame)
+        torch.testing.assert_close(own_joints(out, k, n)[:, -1], out.motion.joints[:, s + n - 1], atol=1e-4, rtol=0)
+    torch.testing.assert_close(out.motion.joints[:, :out.starts[1] + 1], imposed.motion.joints[:, :out.starts[1] + 1],
+                               atol=1e-5, rtol=0)
+    assert float((out.window_samples[1][:, :out.known[1]] - imposed.window_samples[1][:, :out.known[1]]).abs().max()) > 0
     got = seam_speed_ratio(out.motion.joints, out.seams)
     expected = _seam_ratio_by_hand(out.motion.joints.double().numpy(), set(out.seams), 30.0, 0.99)
     torch.testing.assert_close(got.ratio.double(), torch.tensor(expected, dtype=torch.float64), rtol=1e-4, atol=0)
