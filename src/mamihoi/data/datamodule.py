@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
+import warnings
 from pathlib import Path
 from typing import Literal
 
@@ -26,6 +27,9 @@ from mamihoi.data.dataset import BPS_FRAMES, BPSFrame, HOIWindowDataset, SplitAr
     collate_hoi
 from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
 from mamihoi.data.objects import ObjectLibrary
+from mamihoi.format.protocol import (
+    SKIPPED_OBJECTS, TEST_SUBJECTS, TRAIN_SUBJECTS, WAYPOINT_FRAMES, WINDOW_FRAMES, WINDOW_STRIDE_FRAMES,
+)
 from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.data.sdf_grid import ReferencePose
 from mamihoi.data.windows import WindowConfig, window_stats
@@ -89,7 +93,7 @@ class HOIDataModule(L.LightningDataModule):
             (``datamodule.body_model_folder``): the data themselves never need a body model.
         text_model_name: open_clip architecture of the frozen text encoder.
         text_pretrained: CLIP weights (local file or open_clip tag); None = random tower (not semantic).
-        text_normalize: L2-normalise text embeddings.
+        text_normalise: L2-normalise text embeddings (``text_normalize``: its earlier name, deprecated).
         text_device: where the text tower runs while caches are built.
         cache_dir: cache folder (default ``root/.mamihoi_cache``).
         val_split: ``"test"`` (validate on the test windows, as the reference does), ``"holdout"`` (hold out
@@ -122,13 +126,13 @@ class HOIDataModule(L.LightningDataModule):
         self,
         root: str | Path,
         *,
-        window: int = 120,
-        stride: int = 30,
+        window: int = WINDOW_FRAMES,
+        stride: int = WINDOW_STRIDE_FRAMES,
         min_window_length: int = 30,
         tail_windows: bool = True,
         full_test_windows: bool = True,
         canonical_heading: Literal["root_x", "left_hip"] = "root_x",
-        waypoint_frames: tuple[int, ...] = (29, 59, 89),
+        waypoint_frames: tuple[int, ...] = WAYPOINT_FRAMES,
         batch_size: int = 32,
         eval_batch_size: int | None = None,
         num_workers: int = 0,
@@ -136,14 +140,14 @@ class HOIDataModule(L.LightningDataModule):
         body_model_folder: str | Path | None = None,
         text_model_name: str = "ViT-B-32",
         text_pretrained: str | None = None,
-        text_normalize: bool = False,
+        text_normalise: bool = False,
         text_device: str = "cpu",
         cache_dir: str | Path | None = None,
         val_split: Literal["test", "holdout", "none"] = "test",
         val_fraction: float = 0.1,
-        train_subjects: tuple[int, ...] = tuple(range(1, 16)),
-        test_subjects: tuple[int, ...] = (16, 17),
-        skip_objects: tuple[str, ...] = ("vacuum", "mop"),
+        train_subjects: tuple[int, ...] = TRAIN_SUBJECTS,
+        test_subjects: tuple[int, ...] = TEST_SUBJECTS,
+        skip_objects: tuple[str, ...] = SKIPPED_OBJECTS,
         scale_tolerance: float = 1e-3,
         missing_text: Literal["error", "skip"] = "error",
         sdf_grid_dim: int = 64,
@@ -157,8 +161,13 @@ class HOIDataModule(L.LightningDataModule):
         shuffle: bool = True,
         drop_last: bool = False,
         seed: int = 0,
+        text_normalize: bool | None = None,
     ) -> None:
         super().__init__()
+        if text_normalize is not None:
+            warnings.warn("HOIDataModule: text_normalize is deprecated, use text_normalise", DeprecationWarning,
+                          stacklevel=2)
+            text_normalise = text_normalize
         if val_split not in ("test", "holdout", "none"):
             raise ValueError(f"val_split must be 'test', 'holdout' or 'none', got {val_split!r}")
         if val_split == "holdout" and not 0 < val_fraction < 1:
@@ -192,7 +201,7 @@ class HOIDataModule(L.LightningDataModule):
         self.num_workers, self.pin_memory, self.shuffle, self.drop_last = num_workers, pin_memory, shuffle, drop_last
         self.val_split, self.val_fraction, self.seed = val_split, val_fraction, seed
         self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
-                              "normalize": text_normalize}
+                              "normalize": text_normalise}  # the cache key's name, unchanged
         self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
         self.use_shipped_sdf = use_shipped_sdf
         self.bps_target, self.bps_surface_samples, self.bps_frame = bps_target, bps_surface_samples, bps_frame
@@ -310,7 +319,7 @@ class HOIDataModule(L.LightningDataModule):
         from mamihoi.data.text_encoder import CLIPTextEncoder
 
         return CLIPTextEncoder(self.text_settings["model_name"], pretrained=self.text_settings["pretrained"],
-                               cache_dir=self.cache_dir / "text", normalize=self.text_settings["normalize"],
+                               cache_dir=self.cache_dir / "text", normalise=self.text_settings["normalize"],
                                device=self.text_device)
 
     def _load(self, entry: str):

@@ -217,10 +217,10 @@ class _WithKnown:
         if bool(self.known_mask.any()):
             mask = self.known_mask.to(conditions["mask"].device)
             known = self.known.to(mask.device)
-            if kwargs.get("known") is not None:  # the module's own inpainted waypoints (inpaint_conditions)
-                known = torch.where(mask, known, kwargs["known"])
-                mask = mask | kwargs["known_mask"]
-            kwargs["known"], kwargs["known_mask"] = known, mask
+            if kwargs.get("waypoints") is not None:  # the module's own inpainted waypoints (inpaint_conditions)
+                known = torch.where(mask, known, kwargs["waypoints"])
+                mask = mask | kwargs["waypoint_mask"]
+            kwargs["waypoints"], kwargs["waypoint_mask"] = known, mask
             if not self.impose_last:
                 kwargs["impose_known_last_step"] = False
         return self.base(model, conditions, shape, **kwargs)

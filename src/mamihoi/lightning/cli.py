@@ -2,7 +2,7 @@
 HOIDataModule.
 
 Arguments that the data determine are linked, so a config states them once: ``data.waypoint_frames`` sets the
-model's Txy frames and ``data.window`` the denoiser's position table (``max_frames``). Every run saves its full
+model's Txy frames and ``data.window`` the denoiser's position table (``backbone.max_frames``). Every run saves its full
 config beside its logs (``config.yaml``, overwritten on a rerun in the same folder); ``--print_config`` shows it.
 
 What a command takes from where:
@@ -22,6 +22,8 @@ What a command takes from where:
 
 from __future__ import annotations
 
+import copy
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,15 +32,20 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from lightning.pytorch.utilities import rank_zero_warn
 
+from mamihoi.config_files import check_overlays
 from mamihoi.data.datamodule import HOIDataModule
 from mamihoi.lightning._cli_support import (
     ARCHITECTURE_KEYS, LINKED_DENOISER_KEYS, SPECIAL_CKPT_PATHS, CheckpointError, MaMiHOIArgumentParser,
-    architecture_differences, read_checkpoint, remove_stray_folder,
+    as_plain, architecture_differences, read_checkpoint, remove_stray_folder,
 )
+from mamihoi.lightning._support import upgrade_denoiser_config
 from mamihoi.lightning.module import HOIDiffusionModule
 
 __all__ = ["MaMiHOICLI", "cli_main", "EVALUATION_SUBCOMMANDS"]
 
+#: stands for ``trainer.default_root_dir`` in a callback's ``output_dir`` (configs/base.yaml), so an overlay
+#: moves every output of a run by setting the root alone
+ROOT_PLACEHOLDER = "{default_root_dir}"
 #: subcommands that need a trained model (``--ckpt_path``) unless ``--allow_untrained true``
 EVALUATION_SUBCOMMANDS: tuple[str, ...] = ("validate", "test", "predict")
 
@@ -48,7 +55,7 @@ class MaMiHOICLI(LightningCLI):
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         parser.link_arguments("data.waypoint_frames", "model.waypoint_frames")
-        parser.link_arguments("data.window", "model.denoiser.init_args.max_frames")
+        parser.link_arguments("data.window", "model.denoiser.init_args.backbone.max_frames")
 
     def _prepare_subcommand_parser(self, klass: type, subcommand: str, **kwargs: Any) -> LightningArgumentParser:
         parser = super()._prepare_subcommand_parser(klass, subcommand, **kwargs)
@@ -74,6 +81,7 @@ class MaMiHOICLI(LightningCLI):
         except CheckpointError as error:
             self._subcommand_error(str(error))
         model = self.config[subcommand].get("model")
+        stored = {**stored, "denoiser": upgrade_denoiser_config(stored.get("denoiser"))}  # earlier releases' keys
         architecture = {k: stored[k] for k in ARCHITECTURE_KEYS if stored.get(k) is not None}
         if not architecture or model is None:
             return  # not a HOIDiffusionModule saved with a rebuildable denoiser: the config's architecture
@@ -83,12 +91,13 @@ class MaMiHOICLI(LightningCLI):
                            + "; the checkpoint's architecture is used")
         denoiser = architecture.get("denoiser")
         if isinstance(denoiser, dict) and isinstance(denoiser.get("init_args"), dict):
-            init_args = dict(denoiser["init_args"])
-            current = model.get("denoiser")
-            for key in LINKED_DENOISER_KEYS:  # set from the data by the links
-                linked = current.get("init_args", {}).get(key) if current is not None else None
-                if linked is not None:
-                    init_args[key] = linked
+            init_args = copy.deepcopy(denoiser["init_args"])
+            current = as_plain(model.get("denoiser")) or {}
+            for key in LINKED_DENOISER_KEYS:  # set from the data by the links ("backbone.max_frames")
+                group, _, name = key.rpartition(".")
+                linked = (current.get("init_args") or {}).get(group) or {}
+                if linked.get(name) is not None and isinstance(init_args.get(group), dict):
+                    init_args[group][name] = linked[name]
             architecture["denoiser"] = {**denoiser, "init_args": init_args}
         self.config = self.parser.parse_object({subcommand: {"model": architecture}}, self.config)
 
@@ -114,9 +123,14 @@ class MaMiHOICLI(LightningCLI):
                 f"--root {root} --sequences 64`.")
 
     def after_instantiate_classes(self) -> None:
-        """Checkpoints without a ``dirpath`` go to ``<default_root_dir>/checkpoints`` (not the logger's version)."""
+        """Checkpoints without a ``dirpath`` go to ``<default_root_dir>/checkpoints`` (not the logger's version);
+        ``{default_root_dir}`` in a callback's ``output_dir`` is replaced by ``trainer.default_root_dir``."""
         folder = Path(self.trainer.default_root_dir).expanduser().resolve() / "checkpoints"
         for callback in self.trainer.callbacks:
+            output_dir = getattr(callback, "output_dir", None)
+            if output_dir is not None and ROOT_PLACEHOLDER in str(output_dir):
+                root = str(self.trainer.default_root_dir)
+                callback.output_dir = Path(str(output_dir).replace(ROOT_PLACEHOLDER, root))
             if isinstance(callback, ModelCheckpoint) and callback.dirpath is None:
                 callback.dirpath = str(folder)
         if self.subcommand == "fit" and not self.config["fit"].get("ckpt_path"):
@@ -141,7 +155,16 @@ class MaMiHOICLI(LightningCLI):
 
 
 def cli_main(args: Sequence[str] | None = None, *, run: bool = True) -> MaMiHOICLI:
-    """Build (and with ``run``, execute) the CLI on ``args`` (default: ``sys.argv[1:]``)."""
+    """Build (and with ``run``, execute) the CLI on ``args`` (default: ``sys.argv[1:]``).
+
+    An overlay config given without its base (``--config configs/chois.yaml`` alone) is refused with one line.
+    """
+    overlay_error = check_overlays(sys.argv[1:] if args is None else list(args))
+    if overlay_error is not None:
+        if not run:
+            raise ValueError(overlay_error)
+        sys.stderr.write(f"mamihoi: error: {overlay_error}\n")
+        raise SystemExit(2)
     return MaMiHOICLI(
         HOIDiffusionModule,
         HOIDataModule,

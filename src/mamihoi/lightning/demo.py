@@ -24,6 +24,8 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from mamihoi._io import atomic_write
+
 __all__ = ["main", "run_demo", "find_demo_config", "DEFAULT_STEPS"]
 
 #: training steps of the demo: about 4 minutes on a quiet 2-core CPU with the shipped demo.yaml
@@ -93,7 +95,7 @@ def _write_report(output: Path, report: dict) -> None:
     from mamihoi.lightning.callbacks import metrics_markdown
     from mamihoi.metrics import COLUMNS
 
-    (output / "metrics.json").write_text(json.dumps(report, indent=2))
+    atomic_write(output / "metrics.json", json.dumps(report, indent=2))
     rows = report["rows"]
     times = report["seconds"]
     lines = [
@@ -111,7 +113,7 @@ def _write_report(output: Path, report: dict) -> None:
         "Trained vs untrained: " + ", ".join(
             f"{k} {rows['trained'][k]:.3f} vs {rows['untrained'][k]:.3f}" for k in IMPROVEMENT) + ".",
     ]
-    (output / "metrics.md").write_text("\n".join(lines) + "\n")
+    atomic_write(output / "metrics.md", "\n".join(lines) + "\n")
 
 
 def _stop_note(report: dict) -> str:
@@ -128,7 +130,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
     Training runs exactly ``steps`` optimizer steps (``trainer.max_steps``), unless the optional wall-time cap
     ``max_minutes`` stops it first (the report then says so). ``data_root`` reuses an existing dataset instead
     of generating one in ``output/data`` (rewritten on every run, so it always matches this version and ``sequences``); ``overrides`` are extra command-line arguments of the config
-    (``["--model.denoiser.init_args.dim", "64"]``). ``train_minutes`` is the old name of ``max_minutes``.
+    (``["--model.denoiser.init_args.backbone.dim", "64"]``). ``train_minutes`` is the old name of ``max_minutes``.
     """
     if train_minutes is not None and max_minutes is None:
         max_minutes = train_minutes
@@ -156,10 +158,12 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
         print(f"[demo] wrote {summary.num_train} training and {summary.num_test} test sequences to {data_root}")
     t = lap("data", t)
 
+    from mamihoi.config_files import overlay_base
     from mamihoi.lightning.callbacks import HOIPredictionWriter
     from mamihoi.lightning.cli import cli_main
 
-    args = ["--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
+    base = overlay_base(config)  # the shipped demo.yaml is an overlay on base.yaml beside it
+    args = [*(["--config", str(Path(config).parent / base)] if base else []), "--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
             "--trainer.default_root_dir", str(output / "run"), "--trainer.logger.init_args.save_dir",
             str(output / "run"), "--trainer.max_steps", str(steps),
             "--trainer.enable_progress_bar", "false"]  # the [demo] progress lines replace Lightning's epoch bars

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from mamihoi.data.bps import RestFrameBPS
+from mamihoi.data.dataset import WindowGeometry
 from mamihoi.data.objects import ObjectLibrary
 from mamihoi.diffusion.long_sequence import LongSequence, LongSequenceInputs
 from mamihoi.format.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, pack_features
@@ -27,23 +28,13 @@ __all__ = ["DEFAULT_OVERLAP", "PosedBPS", "long_inputs", "long_output"]
 DEFAULT_OVERLAP = 10  # frames shared by consecutive windows (the paper's 10 of 120)
 
 
-class PosedBPS:
-    """``bps(object_index, scale, rot, centre)`` of the call's objects (the geometry ``sample_long_sequence`` needs):
-    offsets ``[n, nb, 3]`` from ``basis [nb, 3]`` about ``centre [n, 3]`` to each object's BPS target points
-    (``bps_points``, rest frame) posed by ``rot [n, 3, 3]`` with their vertex mean at ``centre``, metres."""
+class PosedBPS(WindowGeometry):
+    """The geometry ``sample_long_sequence`` needs for the call's objects: :meth:`WindowGeometry.bps` with one
+    k-d tree per object built from its cached BPS target points (``bps_points``, rest frame)."""
 
     def __init__(self, library: ObjectLibrary, bps_points: Sequence[np.ndarray], basis: Tensor) -> None:
-        self.library, self.basis = library, basis
-        self.trees = [RestFrameBPS(points, workers=1) for points in bps_points]
-
-    def bps(self, object_index: Tensor, scale: Tensor, rot: Tensor, centre: Tensor) -> Tensor:
-        out = torch.empty(len(object_index), self.basis.shape[0], 3)
-        for obj in torch.unique(object_index).tolist():  # one k-d tree per distinct object
-            rows = torch.nonzero(object_index == obj).flatten()
-            r, c, s = rot[rows].double(), centre[rows].double(), scale[rows].double()
-            translation = c - s[:, None] * (r @ self.library.rest_means[obj].double())
-            out[rows] = self.trees[obj].posed(self.basis, r, translation, c, s)
-        return out
+        super().__init__(library, basis=basis, workers=1)
+        self._trees = {i: RestFrameBPS(points, workers=1) for i, points in enumerate(bps_points)}
 
 
 def _stack(values: Sequence[np.ndarray]) -> Tensor:

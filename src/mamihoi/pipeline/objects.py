@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from mamihoi._io import atomic_write
 from mamihoi.data.bps import SURFACE_SAMPLES, BPSTarget, bps_target_points
 from mamihoi.data.objects import cached_sdf_grid, mesh_hash, mesh_path
 from mamihoi.data.sdf_grid import SDFGrid
@@ -237,16 +238,7 @@ def load_object(
 
 
 def _atomic_save(path: Path, array: np.ndarray) -> None:
-    from mamihoi.viz.export import atomic_path
-
-    temporary = atomic_path(path)
-    try:
-        with open(temporary, "wb") as handle:
-            np.save(handle, array)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda handle: np.save(handle, array))
 
 
 def object_assets(

@@ -89,7 +89,7 @@ class HOIPipeline:
         self.basis = load_basis(basis_file) if basis_file else basis_points()
         self.text_encoder = CLIPTextEncoder(self.settings.get("text_model_name", "ViT-B-32"),
                                             pretrained=self.settings.get("text_pretrained"),
-                                            normalize=bool(self.settings.get("text_normalize", False)),
+                                            normalise=bool(self.settings.get("text_normalise", self.settings.get("text_normalize", False))),
                                             cache_dir=text_cache_dir)
         denoiser = self.module.denoiser
         where = checkpoint or "the module"
@@ -98,7 +98,7 @@ class HOIPipeline:
             if want is not None and have != want:
                 raise CheckpointError(f"{where}: the denoiser takes {name}={want} but its data settings give {have}; "
                                       "the checkpoint mixes two configurations")
-        max_frames = getattr(denoiser, "hparams", {}).get("max_frames")
+        max_frames = getattr(denoiser, "hparams", {}).get("backbone", {}).get("max_frames")
         if max_frames is not None and max_frames < self.window:
             raise CheckpointError(f"{where}: window {self.window} exceeds the denoiser's max_frames={max_frames}")
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mamihoi._io import atomic_folder
 from mamihoi.format.batch import HOIMotion
 from mamihoi.pipeline.objects import GenerationObject
 
@@ -115,15 +116,11 @@ class HOIResult:
             from mamihoi.viz.viewer import require_viser
 
             require_viser()
-        from mamihoi.viz.export import write_folder
-
-        def fill(staging: Path) -> list[str]:
+        with atomic_folder(folder) as staging:
             names = self._write_all(staging, ply=ply, gif=gif, ply_every=ply_every, gif_stride=gif_stride)
             if viewer:
                 names += _write_viewer_page(staging, self)
-            return names
-
-        self.files = [folder / n for n in write_folder(folder, fill)]
+        self.files = [folder / n for n in names]
         return self.files
 
     def _write_all(self, staging: Path, *, ply: bool, gif: bool, ply_every: int, gif_stride: int) -> list[str]:
