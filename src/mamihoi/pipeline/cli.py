@@ -4,7 +4,7 @@
         --waypoints path.json --frames 120 --out outputs/chair
 
 ``--frames`` longer than the model's window generates overlapping windows along the waypoint path; ``--viewer``
-also writes each sample's interactive viewer page ``{name}.html`` (off by default: a few MB per sample, and it
+also writes each sample's interactive viewer page ``{name}.html`` (off by default: about 1 MB per sample, and it
 needs ``pip install 'mamihoi[viewer]'``); ``mamihoi view OUT`` opens the folder in the browser either way.
 Waypoints are a JSON or CSV file of ``frame, x, y`` rows (examples ship in ``mamihoi/pipeline/examples/``:
 ``mamihoi generate --print_example json``). Errors are one line on stderr (exit code 2); warnings (a mesh in
