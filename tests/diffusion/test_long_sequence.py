@@ -339,7 +339,8 @@ def test_long_sequence_of_the_trained_model_and_its_seam_statistic(trained):
         torch.testing.assert_close(own_joints(out, k, n)[:, -1], out.motion.joints[:, s + n - 1], atol=1e-4, rtol=0)
     torch.testing.assert_close(out.motion.joints[:, :out.starts[1] + 1], imposed.motion.joints[:, :out.starts[1] + 1],
                                atol=1e-5, rtol=0)
-    assert float((out.window_samples[1][:, :out.known[1]] - imposed.window_samples[1][:, :out.known[1]]).abs().max()) > 0
+    n = out.known[1]  # the last step's x0 is the model's on the known frames, not the imposed values
+    assert float((out.window_samples[1][:, :n] - imposed.window_samples[1][:, :n]).abs().max()) > 0
     got = seam_speed_ratio(out.motion.joints, out.seams)
     expected = _seam_ratio_by_hand(out.motion.joints.double().numpy(), set(out.seams), 30.0, 0.99)
     torch.testing.assert_close(got.ratio.double(), torch.tensor(expected, dtype=torch.float64), rtol=1e-4, atol=0)

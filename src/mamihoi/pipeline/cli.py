@@ -89,8 +89,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             pipe = HOIPipeline.from_checkpoint(args.ckpt_path, device=args.device, cache_dir=args.cache_dir)
             result = pipe(args.text, args.object, object_pose=args.object_pose, waypoints=args.waypoints,
-                          num_frames=args.frames, overlap=args.overlap, start=args.start, sampler=args.sampler, steps=args.steps,
-                          guidance=args.guidance, seed=args.seed, num_samples=args.num_samples,
+                          num_frames=args.frames, overlap=args.overlap, start=args.start, sampler=args.sampler,
+                          steps=args.steps, guidance=args.guidance, seed=args.seed, num_samples=args.num_samples,
                           object_scale=args.object_scale)
             paths = result.save(out, overwrite=args.overwrite, gif=not args.no_gif, ply=not args.no_ply,
                                 viewer=args.viewer)
