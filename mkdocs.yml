@@ -81,6 +81,7 @@ nav:
       - Layers: concepts/layout.md
       - Viewer: concepts/viewer.md
   - Metrics: metrics.md
+  - Perceptual metrics: metrics-perceptual.md
   - Differences from the release: differences-from-release.md
   - Glossary: glossary.md
   - API reference:

@@ -2,7 +2,8 @@
 
 - ``mkdocs build --strict`` succeeds and renders the API reference from the docstrings;
 - every ```python block of every page runs, the blocks of one page in order in one namespace, in a temp cwd;
-- every fence is tagged ``python`` (run here), ``text`` or ``bash`` (shown only), so nothing escapes silently;
+- every fence is tagged ``python`` (run here), ``yaml`` (parsed here), ``text`` or ``bash`` (shown only), so nothing
+  escapes silently;
 - relative links of the pages and of the README point at files that exist and at headings that exist there;
 - an example that calls a deprecated mamihoi name (a flat ``MaMiHOI`` keyword, ``known=``) fails: the docs show
   today's API;
@@ -27,7 +28,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 PAGES = sorted(DOCS.rglob("*.md"))
-FENCE_LANGUAGES = {"python", "text", "bash"}
+FENCE_LANGUAGES = {"python", "text", "bash", "yaml"}
 
 _PYTHON_BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
 _FENCE = re.compile(r"^```(\S*)\n.*?^```", re.S | re.M)
@@ -93,7 +94,7 @@ _OUR_DEPRECATION = r"(MaMiHOI|sample\(\)|CLIPTextEncoder|HOIDataModule)[.: ].*\b
 
 #: pages whose examples may still call deprecated names: generate-and-view.md is being rewritten on another branch
 #: (it builds its model with flat keywords); take it out of this set when that branch lands
-DEPRECATIONS_ALLOWED = {"tutorials/generate-and-view.md"}
+DEPRECATIONS_ALLOWED: set[str] = set()
 
 
 @contextmanager
@@ -165,7 +166,7 @@ def test_page_python_blocks_run(page: Path, tmp_path, monkeypatch) -> None:
 def test_fences_are_tagged(page: Path) -> None:
     tags = _FENCE.findall(page.read_text(encoding="utf-8"))
     wrong = [tag or "(untagged)" for tag in tags if tag not in FENCE_LANGUAGES]
-    assert not wrong, f"{page.relative_to(ROOT)}: fences must be python (run), text or bash (shown): {wrong}"
+    assert not wrong, f"{page.relative_to(ROOT)}: fences must be python (run), yaml (parsed), text or bash (shown): {wrong}"
 
 
 @pytest.mark.parametrize("page", [*PAGES, ROOT / "README.md"], ids=lambda p: str(p.relative_to(ROOT)))
@@ -187,3 +188,11 @@ def test_link_checker_finds_broken_links(tmp_path) -> None:
 def test_readme_is_a_front_door() -> None:
     lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
     assert len(lines) < 250, f"README.md has {len(lines)} lines: move reference material into docs/"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_yaml_blocks_parse(page):
+    import yaml
+
+    for block in re.findall(r"^```yaml\n(.*?)^```", page.read_text(encoding="utf-8"), re.S | re.M):
+        assert isinstance(yaml.safe_load(block), dict), f"{page.relative_to(ROOT)}: a yaml block is not a mapping"
