@@ -33,7 +33,8 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import interleaved_timeit  # noqa: E402
+from _common import compare, goal, interleaved  # noqa: E402
+from _results import Record  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -145,10 +146,11 @@ def cost(module, data, *, overlap: int, frames: int, repeats: int, crossfade: bo
             for args in recorded:
                 sampler(*args)
 
-        times = interleaved_timeit({"long": long_run, "windows": windows_run}, repeats=repeats, warmup=0)
-    return {"frames": frames, "windows": len(recorded), "long_s": times["long"]["median_s"],
-            "windows_s": times["windows"]["median_s"],
-            "ratio": times["long"]["median_s"] / times["windows"]["median_s"], "repeats": repeats,
+        times = compare(interleaved({"long": long_run, "windows": windows_run}, repeats=repeats, warmup=0),
+                        baseline="windows")
+    return {"frames": frames, "windows": len(recorded), "long_s": times["long"]["median"],
+            "windows_s": times["windows"]["median"], "ratio": times["long"]["ratio"]["median"],
+            "ratio_IQR": times["long"]["ratio"]["IQR"], "repeats": repeats,
             "sampler": f"{module.test_sampler.options['sampler']} ({module.test_sampler.options['steps']} steps)"}
 
 
@@ -196,6 +198,20 @@ def main(argv: list[str] | None = None) -> dict:
           f"median {q['region_ratio_median']:.3f}")
     print(f"cost: {c['frames']} frames = {c['windows']} windows, {c['long_s']:.2f} s vs {c['windows_s']:.2f} s for "
           f"the windows alone: ratio {c['ratio']:.3f} (goal < 1.1; {c['sampler']}, median of {c['repeats']})")
+    record = Record("long_sequence", argv)
+    record.table(f"Long sequences ({q['sequences']} test sequences, windows of {result['window']}, overlap "
+                 f"{args.overlap}, seams: {args.seam})",
+                 [{"Te_cm": q["Te_cm"], "Txy_cm": q["Txy_cm"], "Cpct": q["Cpct"], "FS_cm": q["FS_cm"],
+                   "seam_ratio_max": q["seam_ratio_max"], "seam_ratio_median": q["seam_ratio_median"],
+                   "seam_ratio_truth_max": q["seam_ratio_truth_max"]}],
+                 ["Te_cm", "Txy_cm", "Cpct", "FS_cm", "seam_ratio_max", "seam_ratio_median", "seam_ratio_truth_max"])
+    record.table(f"Cost of {c['frames']} frames ({c['windows']} windows, {c['sampler']}, interleaved, median of "
+                 f"{c['repeats']})", [{"long_s": c["long_s"], "windows_s": c["windows_s"], "ratio": c["ratio"]}],
+                 ["long_s", "windows_s", "ratio"])
+    record.goals = {"seam_speed_ratio_max": goal(q["seam_ratio_max"], "<=", 1.5, "seam joint speed / in-window p99"),
+                    "cost_ratio": goal(c["ratio"], "<=", 1.1, f"{c['frames']} frames / its windows sampled alone")}
+    record.measurements = {"config": {k: str(v) for k, v in vars(args).items()}, "result": result}
+    record.write()
     return result
 
 

@@ -54,6 +54,8 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str], list[str]]] = {
     "samplers": ("bench_samplers.py", [], ["--train-steps", "10", "--sequences", "12", "--batch-size", "2",
                                            "--max-batches", "1", "--repeats", "2", "--ddpm-steps", "20"],
                  ["--full"]),
+    "long_sequence": ("bench_long_sequence.py", [], ["--train_steps", "10", "--max_sequences", "2",
+                                                     "--cost_frames", "240", "--repeats", "2"], ["--repeats", "5"]),
     "training": ("bench_training.py", [], ["--steps", "6", "--warmup", "2", "--repeats", "2", "--sequences", "8"],
                  ["--steps", "100", "--repeats", "7"]),
 }
