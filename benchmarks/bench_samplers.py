@@ -48,7 +48,8 @@ def train_model(folder: Path, steps: int, sequences: int, seed: int) -> tuple[Pa
     start = time.perf_counter()
     config = find_demo_config()
     generate_dataset(folder / "data", num_sequences=sequences, seed=seed, overwrite=True)
-    cli = cli_main(["--config", str(config), "--data.root", str(folder / "data"), "--seed_everything", str(seed),
+    cli = cli_main(["--config", str(config.parent / "base.yaml"), "--config", str(config),
+                    "--data.root", str(folder / "data"), "--seed_everything", str(seed),
                     "--trainer.default_root_dir", str(folder / "run"), "--trainer.logger.init_args.save_dir",
                     str(folder / "run"), "--trainer.max_steps", str(steps), "--trainer.enable_progress_bar",
                     "false"], run=False)

@@ -56,7 +56,8 @@ def build(data_root: Path):
     """Module and datamodule of the demo config (the trainer the CLI builds is not used)."""
     from mamihoi.lightning.cli import cli_main
 
-    cli = cli_main(["--config", str(REPO / "configs" / "demo.yaml"), "--data.root", str(data_root),
+    cli = cli_main(["--config", str(REPO / "configs" / "base.yaml"), "--config", str(REPO / "configs" / "demo.yaml"),
+                    "--data.root", str(data_root),
                     "--trainer.default_root_dir", str(data_root / "bench_training_run"),
                     "--trainer.logger", "false"], run=False)
     cli.datamodule.prepare_data()

@@ -163,7 +163,8 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
     from mamihoi.lightning.cli import cli_main
 
     base = overlay_base(config)  # the shipped demo.yaml is an overlay on base.yaml beside it
-    args = [*(["--config", str(Path(config).parent / base)] if base else []), "--config", str(config), "--data.root", str(data_root), "--seed_everything", str(seed),
+    args = [*(["--config", str(Path(config).parent / base)] if base else []), "--config", str(config),
+            "--data.root", str(data_root), "--seed_everything", str(seed),
             "--trainer.default_root_dir", str(output / "run"), "--trainer.logger.init_args.save_dir",
             str(output / "run"), "--trainer.max_steps", str(steps),
             "--trainer.enable_progress_bar", "false"]  # the [demo] progress lines replace Lightning's epoch bars
