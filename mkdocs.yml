@@ -80,6 +80,7 @@ nav:
       - Contracts between packages: internals.md
       - Layers: concepts/layout.md
       - Viewer: concepts/viewer.md
+  - Benchmarks: benchmarks.md
   - Metrics: metrics.md
   - Perceptual metrics: metrics-perceptual.md
   - Differences from the release: differences-from-release.md
