@@ -371,11 +371,8 @@ def read_fullbody(
     config = config or ReaderConfig()
     root = Path(root)
     if not root.is_dir():
-        raise FileNotFoundError(
-            f"FullBodyManipulation root {root} does not exist; download the release "
-            f"(docs/tutorials/train-fullbody.md) or create synthetic data with "
-            f"`python -m mamihoi.synthetic --root {root}`"
-        )
+        raise FileNotFoundError(f"FullBodyManipulation root {root} does not exist; download the release (see "
+                                f"docs/tutorials/train-fullbody.md) or run `python -m mamihoi.synthetic --root {root}`")
     unknown = [s for s in splits if s not in SPLIT_FILES]
     if unknown:
         raise ValueError(f"splits: unknown split(s) {unknown}; expected a subset of {tuple(SPLIT_FILES)}")
