@@ -80,7 +80,9 @@ nav:
       - Contracts between packages: internals.md
       - Layers: concepts/layout.md
       - Viewer: concepts/viewer.md
-  - Benchmarks: benchmarks.md
+  - Benchmarks:
+      - Cost, GAPA, data, metrics: benchmarks.md
+      - Samplers, training, long sequences: benchmarks-sampling.md
   - Metrics: metrics.md
   - Perceptual metrics: metrics-perceptual.md
   - Differences from the release: differences-from-release.md

@@ -166,6 +166,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seam", choices=("crossfade", "impose"), default="crossfade",
                         help="seam treatment (sample_long_sequence's crossfade argument)")
     args = parser.parse_args(argv)
+    record = Record("long_sequence", argv)  # created first: it notes the start time and load
     torch.set_grad_enabled(False)
     with tempfile.TemporaryDirectory(prefix="bench_long_") as scratch:
         ckpt = args.ckpt_path
@@ -198,7 +199,6 @@ def main(argv: list[str] | None = None) -> dict:
           f"median {q['region_ratio_median']:.3f}")
     print(f"cost: {c['frames']} frames = {c['windows']} windows, {c['long_s']:.2f} s vs {c['windows_s']:.2f} s for "
           f"the windows alone: ratio {c['ratio']:.3f} (goal < 1.1; {c['sampler']}, median of {c['repeats']})")
-    record = Record("long_sequence", argv)
     record.table(f"Long sequences ({q['sequences']} test sequences, windows of {result['window']}, overlap "
                  f"{args.overlap}, seams: {args.seam})",
                  [{"Te_cm": q["Te_cm"], "Txy_cm": q["Txy_cm"], "Cpct": q["Cpct"], "FS_cm": q["FS_cm"],
