@@ -1,0 +1,208 @@
+"""Aggregate the run records of ``study_ablation.py``: mean +- std, bootstrap intervals, paired differences, a plot.
+
+    .venv/bin/python benchmarks/study_report.py benchmarks/results/study-ablation
+
+Reads every ``<variant>-seed<k>.json`` of the folder, writes ``study.json`` (a :class:`_results.Record` holding the
+aggregated tables), ``study.md`` (the tables in Markdown) and ``study.png``. Intervals are percentile bootstrap
+intervals (95 %) of the mean over seeds; with n seeds there are only n^n resamples, so at n = 3 they are coarse
+(they cannot be wider than the range of the seeds): read them together with the std and the per-seed values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from _results import Record, write_atomic
+
+RUN_NAME = re.compile(r"^(?P<variant>.+)-seed(?P<seed>\d+)$")
+CONFIDENCE = 0.95
+NAN = float("nan")
+
+
+def bootstrap_interval(values: np.ndarray, resamples: int, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval (``CONFIDENCE``) of the mean of ``values`` [n]; (nan, nan) when n < 2."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2:
+        return NAN, NAN
+    draws = np.random.default_rng(seed).integers(0, values.size, size=(resamples, values.size))
+    means = values[draws].mean(axis=1)
+    tail = (1.0 - CONFIDENCE) / 2.0 * 100.0
+    low, high = np.percentile(means, [tail, 100.0 - tail])
+    return float(low), float(high)
+
+
+def load_runs(folder: Path) -> dict[str, dict[int, dict[str, float]]]:
+    """``{variant: {seed: {column: value}}}`` from the run records of ``folder``."""
+    runs: dict[str, dict[int, dict[str, float]]] = {}
+    for path in sorted(folder.glob("*-seed*.json")):
+        match = RUN_NAME.match(path.stem)
+        if match is None:
+            continue
+        record = json.loads(path.read_text())
+        runs.setdefault(match["variant"], {})[int(match["seed"])] = record["measurements"]["metrics"]
+    return runs
+
+
+def columns_of(runs: dict[str, dict[int, dict[str, float]]]) -> list[str]:
+    """The metric columns in the paper's order, then the perceptual ones, then anything else all runs have."""
+    from mamihoi.metrics import COLUMNS
+
+    common = set.intersection(*(set(m) for seeds in runs.values() for m in seeds.values()))
+    perceptual = ["FID", "R_prec_top1", "R_prec_top2", "R_prec_top3", "MM_Dist", "Diversity"]
+    ordered = [c for c in (*COLUMNS, *perceptual) if c in common]
+    return ordered + sorted(c for c in common - set(ordered) if not c.startswith("GT_"))
+
+
+def directions(columns: list[str]) -> dict[str, bool | None]:
+    """True = higher is better, False = lower is better, None = neither (from the metric classes)."""
+    from mamihoi.lightning.legend import column_info
+
+    info = column_info()
+    return {c: info[c].higher_is_better if c in info else None for c in columns}
+
+
+def aggregate(runs: dict[str, dict[int, dict[str, float]]], baseline: str, resamples: int
+              ) -> tuple[list[dict], list[dict], list[str]]:
+    """(per-variant rows, paired-difference rows, columns). Differences use the seeds both variants have."""
+    columns = columns_of(runs)
+    summary, paired = [], []
+    for variant, seeds in runs.items():
+        order = sorted(seeds)
+        for column in columns:
+            values = np.array([seeds[s][column] for s in order])
+            low, high = bootstrap_interval(values, resamples)
+            summary.append({"variant": variant, "column": column, "seeds": len(order), "mean": values.mean(),
+                            "std": values.std(ddof=1) if len(order) > 1 else NAN, "ci_low": low,
+                            "ci_high": high, "values": [float(v) for v in values]})
+        if variant == baseline or baseline not in runs:
+            continue
+        shared = sorted(set(seeds) & set(runs[baseline]))
+        for column in columns:
+            diffs = np.array([seeds[s][column] - runs[baseline][s][column] for s in shared])
+            if diffs.size == 0:
+                continue
+            low, high = bootstrap_interval(diffs, resamples)
+            paired.append({"variant": variant, "column": column, "pairs": len(shared), "mean_diff": diffs.mean(),
+                           "std_diff": diffs.std(ddof=1) if diffs.size > 1 else NAN, "ci_low": low,
+                           "ci_high": high, "excludes_0": bool(low > 0 or high < 0)})
+    return summary, paired, columns
+
+
+def _cell(mean: float, std: float) -> str:
+    return f"{mean:.4g}" if np.isnan(std) else f"{mean:.4g} ± {std:.2g}"
+
+
+def markdown(summary: list[dict], paired: list[dict], columns: list[str], better: dict[str, bool | None],
+             names: dict[str, str], baseline: str) -> str:
+    """The study as Markdown: a mean ± std table (variants x columns), intervals, and the paired differences."""
+    arrow = {True: " ↑", False: " ↓", None: ""}
+    variants = list(dict.fromkeys(row["variant"] for row in summary))
+    by_key = {(r["variant"], r["column"]): r for r in summary}
+    head = "| variant | seeds | " + " | ".join(f"{c}{arrow[better[c]]}" for c in columns) + " |"
+    lines = ["## Mean ± std over seeds", "", head, "|" + "---|" * (len(columns) + 2)]
+    for v in variants:
+        cells = [_cell(by_key[v, c]["mean"], by_key[v, c]["std"]) for c in columns]
+        lines.append(f"| {names.get(v, v)} | {by_key[v, columns[0]]['seeds']} | " + " | ".join(cells) + " |")
+    lines += ["", f"## {CONFIDENCE:.0%} bootstrap intervals of the mean", "",
+              "| variant | " + " | ".join(columns) + " |", "|" + "---|" * (len(columns) + 1)]
+    for v in variants:
+        cells = [f"{by_key[v, c]['ci_low']:.4g} – {by_key[v, c]['ci_high']:.4g}" for c in columns]
+        lines.append(f"| {names.get(v, v)} | " + " | ".join(cells) + " |")
+    lines += ["", f"## Paired differences against {names.get(baseline, baseline)} (same seed; variant − baseline)",
+              "", "Mean difference ± std over seeds, with its bootstrap interval; **bold** where the interval "
+              "excludes 0; (+) marks a difference in the better direction, (−) in the worse.", "",
+              "| variant | " + " | ".join(columns) + " |", "|" + "---|" * (len(columns) + 1)]
+    by_diff = {(r["variant"], r["column"]): r for r in paired}
+    for v in variants:
+        if v == baseline:
+            continue
+        cells = []
+        for c in columns:
+            r = by_diff.get((v, c))
+            if r is None:
+                cells.append("")
+                continue
+            sign = "" if better[c] is None or r["mean_diff"] == 0 else (
+                " (+)" if (r["mean_diff"] > 0) == bool(better[c]) else " (−)")
+            text = f"{_cell(r['mean_diff'], r['std_diff'])} [{r['ci_low']:.3g}, {r['ci_high']:.3g}]{sign}"
+            cells.append(f"**{text}**" if r["excludes_0"] else text)
+        lines.append(f"| {names.get(v, v)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(runs: dict[str, dict[int, dict[str, float]]], summary: list[dict], columns: list[str],
+         better: dict[str, bool | None], path: Path) -> None:
+    """One panel per column: every seed's value (dots) and the mean with its bootstrap interval (bar)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    variants = list(runs)
+    cols = 4
+    rows = -(-len(columns) // cols)
+    figure, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.8 * rows), squeeze=False)
+    by_key = {(r["variant"], r["column"]): r for r in summary}
+    x = np.arange(len(variants))
+    for ax, column in zip(axes.flat, columns):
+        for i, v in enumerate(variants):
+            values = [runs[v][s][column] for s in sorted(runs[v])]
+            ax.scatter(np.full(len(values), i) + np.linspace(-0.12, 0.12, len(values)), values, s=12,
+                       color="0.55", zorder=2)
+            r = by_key[v, column]
+            low, high = r["ci_low"], r["ci_high"]
+            if not np.isnan(low):
+                ax.errorbar(i, r["mean"], yerr=[[r["mean"] - low], [high - r["mean"]]], fmt="o", color="C0",
+                            capsize=3, zorder=3)
+        arrow = {True: " (higher better)", False: " (lower better)", None: ""}[better[column]]
+        ax.set_title(column + arrow, fontsize=9)
+        ax.set_xticks(x, [v.replace("mamihoi_", "").replace("mamihoi", "full") for v in variants], fontsize=7)
+        ax.tick_params(axis="y", labelsize=7)
+    for ax in list(axes.flat)[len(columns):]:
+        ax.axis("off")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    figure.savefig(tmp, dpi=110)
+    plt.close(figure)
+    tmp.replace(path)
+
+
+def write_report(folder: Path, *, baseline: str, names: dict[str, str], resamples: int = 10_000) -> Path | None:
+    """Aggregate the runs of ``folder`` into ``study.json`` / ``study.md`` / ``study.png``; None if no runs."""
+    runs = load_runs(folder)
+    if not runs:
+        print(f"[study] no run records in {folder} yet")
+        return None
+    runs = {v: runs[v] for v in [*names, *sorted(set(runs) - set(names))] if v in runs}
+    summary, paired, columns = aggregate(runs, baseline, resamples)
+    better = directions(columns)
+    text = markdown(summary, paired, columns, better, names, baseline)
+    write_atomic(folder / "study.md", "# Ablation study (synthetic benchmark)\n\n" + text)
+    plot(runs, summary, columns, better, folder / "study.png")
+    record = Record("study", folder=folder)
+    record.table("Per variant and column: mean, std over seeds, bootstrap interval, per-seed values", summary,
+                 ["variant", "column", "seeds", "mean", "std", "ci_low", "ci_high"])
+    record.table(f"Paired differences against {baseline}", paired,
+                 ["variant", "column", "pairs", "mean_diff", "std_diff", "ci_low", "ci_high", "excludes_0"])
+    record.measurements = {"runs": runs, "baseline": baseline, "resamples": resamples, "confidence": CONFIDENCE}
+    return record.write()
+
+
+def main() -> int:
+    from study_ablation import BASELINE, BOOTSTRAP_RESAMPLES, VARIANTS
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="the study's results folder")
+    args = parser.parse_args()
+    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
