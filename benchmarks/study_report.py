@@ -1,6 +1,6 @@
 """Aggregate the run records of ``study_ablation.py``: mean +- std, bootstrap intervals, paired differences, a plot.
 
-    .venv/bin/python benchmarks/study_report.py benchmarks/results/study-ablation
+    .venv/bin/python benchmarks/study_report.py benchmarks/results/study-ablation [--docs docs/benchmarks-ablation.md]
 
 Reads every ``<variant>-seed<k>.json`` of the folder, writes ``study.json`` (a :class:`_results.Record` holding the
 aggregated tables), ``study.md`` (the tables in Markdown) and ``study.png``. Intervals are percentile bootstrap
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _results import Record, write_atomic
+from _results import REPO, Record, write_atomic
 
 RUN_NAME = re.compile(r"^(?P<variant>.+)-seed(?P<seed>\d+)$")
 CONFIDENCE = 0.95
@@ -99,39 +99,36 @@ def _cell(mean: float, std: float) -> str:
 
 def markdown(summary: list[dict], paired: list[dict], columns: list[str], better: dict[str, bool | None],
              names: dict[str, str], baseline: str) -> str:
-    """The study as Markdown: a mean ± std table (variants x columns), intervals, and the paired differences."""
-    arrow = {True: " ↑", False: " ↓", None: ""}
+    """The study as Markdown tables, one row per metric column and one column per variant: mean ± std, the
+    bootstrap interval of the mean, and the paired differences against the baseline."""
+    arrow = {True: "↑", False: "↓", None: ""}
     variants = list(dict.fromkeys(row["variant"] for row in summary))
+    others = [v for v in variants if v != baseline]
     by_key = {(r["variant"], r["column"]): r for r in summary}
-    head = "| variant | seeds | " + " | ".join(f"{c}{arrow[better[c]]}" for c in columns) + " |"
-    lines = ["## Mean ± std over seeds", "", head, "|" + "---|" * (len(columns) + 2)]
-    for v in variants:
-        cells = [_cell(by_key[v, c]["mean"], by_key[v, c]["std"]) for c in columns]
-        lines.append(f"| {names.get(v, v)} | {by_key[v, columns[0]]['seeds']} | " + " | ".join(cells) + " |")
-    lines += ["", f"## {CONFIDENCE:.0%} bootstrap intervals of the mean", "",
-              "| variant | " + " | ".join(columns) + " |", "|" + "---|" * (len(columns) + 1)]
-    for v in variants:
-        cells = [f"{by_key[v, c]['ci_low']:.4g} – {by_key[v, c]['ci_high']:.4g}" for c in columns]
-        lines.append(f"| {names.get(v, v)} | " + " | ".join(cells) + " |")
-    lines += ["", f"## Paired differences against {names.get(baseline, baseline)} (same seed; variant − baseline)",
-              "", "Mean difference ± std over seeds, with its bootstrap interval; **bold** where the interval "
-              "excludes 0; (+) marks a difference in the better direction, (−) in the worse.", "",
-              "| variant | " + " | ".join(columns) + " |", "|" + "---|" * (len(columns) + 1)]
     by_diff = {(r["variant"], r["column"]): r for r in paired}
-    for v in variants:
-        if v == baseline:
-            continue
-        cells = []
-        for c in columns:
-            r = by_diff.get((v, c))
-            if r is None:
-                cells.append("")
-                continue
-            sign = "" if better[c] is None or r["mean_diff"] == 0 else (
-                " (+)" if (r["mean_diff"] > 0) == bool(better[c]) else " (−)")
-            text = f"{_cell(r['mean_diff'], r['std_diff'])} [{r['ci_low']:.3g}, {r['ci_high']:.3g}]{sign}"
-            cells.append(f"**{text}**" if r["excludes_0"] else text)
-        lines.append(f"| {names.get(v, v)} | " + " | ".join(cells) + " |")
+
+    def table(heads: list[str], cell) -> list[str]:
+        return (["| column | | " + " | ".join(names.get(h, h) for h in heads) + " |", "|" + "---|" * (len(heads) + 2)]
+                + [f"| {c} | {arrow[better[c]]} | " + " | ".join(cell(h, c) for h in heads) + " |" for c in columns])
+
+    def diff_cell(v: str, c: str) -> str:
+        r = by_diff.get((v, c))
+        if r is None:
+            return ""
+        sign = "" if better[c] is None or r["mean_diff"] == 0 else (
+            " (+)" if (r["mean_diff"] > 0) == bool(better[c]) else " (−)")
+        text = f"{_cell(r['mean_diff'], r['std_diff'])} [{r['ci_low']:.3g}, {r['ci_high']:.3g}]{sign}"
+        return f"**{text}**" if r["excludes_0"] else text
+
+    seeds = ", ".join(f"{names.get(v, v)} {by_key[v, columns[0]]['seeds']}" for v in variants)
+    lines = ["## Mean ± std over seeds", "", f"Seeds: {seeds}. ↑ higher is better, ↓ lower is better.", "",
+             *table(variants, lambda v, c: _cell(by_key[v, c]["mean"], by_key[v, c]["std"])), "",
+             f"## {CONFIDENCE:.0%} bootstrap intervals of the mean", "",
+             *table(variants, lambda v, c: f"{by_key[v, c]['ci_low']:.4g} – {by_key[v, c]['ci_high']:.4g}"), ""]
+    if others and paired:
+        lines += [f"## Paired differences against {names.get(baseline, baseline)} (same seed; variant − baseline)",
+                  "", "Mean difference ± std over seeds [bootstrap interval]; **bold** where the interval excludes "
+                  "0; (+) a difference in the better direction, (−) in the worse.", "", *table(others, diff_cell)]
     return "\n".join(lines) + "\n"
 
 
@@ -173,8 +170,59 @@ def plot(runs: dict[str, dict[int, dict[str, float]]], summary: list[dict], colu
     tmp.replace(path)
 
 
-def write_report(folder: Path, *, baseline: str, names: dict[str, str], resamples: int = 10_000) -> Path | None:
-    """Aggregate the runs of ``folder`` into ``study.json`` / ``study.md`` / ``study.png``; None if no runs."""
+def setup_text(folder: Path, runs: dict[str, dict[int, dict[str, float]]], names: dict[str, str]) -> str:
+    """What was run: steps, sizes, data and times per variant, and the evaluator's own scores."""
+    lines = ["## Setup", ""]
+    details = {}
+    for path in sorted(folder.glob("*-seed*.json")):
+        match = RUN_NAME.match(path.stem)
+        if match is not None:
+            record = json.loads(path.read_text())
+            details.setdefault(match["variant"], []).append((record["measurements"], record))
+    rows = []
+    for variant in runs:
+        measured = [m for m, _ in details[variant]]
+        first, record = details[variant][0]
+        rows.append(f"| {names.get(variant, variant)} | {first['parameters']:,} | {first['steps']} | "
+                    f"{len(measured)} ({', '.join(str(m['seed']) for m in measured)}) | "
+                    f"{np.mean([m['train_s'] for m in measured]):.0f} | {record['git']['short']} |")
+    first = details[next(iter(runs))][0][0]
+    lines += [f"Synthetic benchmark: {first['sequences']} sequences (data seed 0), {first['train_windows']} "
+              f"training windows, {first['test_windows']} test windows of 120 frames. Each run: "
+              f"`--seed_everything <seed>`, exactly the steps below, configs/base.yaml + configs/demo.yaml + the "
+              f"variant's overlay; scored with DPM-Solver++ (20 steps, EMA weights), the mean over sampling seeds "
+              f"{first['sample_seeds']}; contact metrics with the reference protocol.", "",
+              "| variant | parameters | steps | seeds | mean train s | revision |", "|---|---|---|---|---|---|",
+              *rows, ""]
+    evaluator = folder / "evaluator.json"
+    if evaluator.is_file():
+        record = json.loads(evaluator.read_text())
+        scores, m = record["measurements"]["scores"], record["measurements"]
+        shown = ", ".join(f"{k} {scores[k]:.3f}" for k in sorted(scores) if k.startswith(("R_prec", "MM_", "Div")))
+        lines += [f"Evaluator (FID, R-precision, MM-Dist, Diversity): trained {m['steps']} steps at width "
+                  f"{m['width']} on the training windows ({m['train_s']:.0f} s); on the ground-truth test windows: "
+                  f"{shown}.", ""]
+    return "\n".join(lines)
+
+
+def reading_text(paired: list[dict], better: dict[str, bool | None], names: dict[str, str], baseline: str) -> str:
+    """Per variant, the columns whose paired interval excludes 0, split into better and worse than the baseline."""
+    lines = ["## Reading", "", f"Columns whose paired interval against {names.get(baseline, baseline)} excludes 0 "
+             "(with 3 seeds or fewer the percentile interval is the range of the seeds' differences, so this says: "
+             "every seed moved the same way):", ""]
+    for variant in dict.fromkeys(r["variant"] for r in paired):
+        rows = [r for r in paired if r["variant"] == variant and r["excludes_0"] and better[r["column"]] is not None]
+        good = [r["column"] for r in rows if (r["mean_diff"] > 0) == bool(better[r["column"]])]
+        bad = [r["column"] for r in rows if (r["mean_diff"] > 0) != bool(better[r["column"]])]
+        lines.append(f"- {names.get(variant, variant)}: better on {', '.join(good) or 'none'}; "
+                     f"worse on {', '.join(bad) or 'none'}.")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(folder: Path, *, baseline: str, names: dict[str, str], resamples: int = 10_000,
+                 docs: Path | None = None) -> Path | None:
+    """Aggregate the runs of ``folder`` into ``study.json`` / ``study.md`` / ``study.png`` (and the page ``docs``
+    with the plot beside it in ``docs/assets/``); None if there are no runs yet."""
     runs = load_runs(folder)
     if not runs:
         print(f"[study] no run records in {folder} yet")
@@ -182,9 +230,21 @@ def write_report(folder: Path, *, baseline: str, names: dict[str, str], resample
     runs = {v: runs[v] for v in [*names, *sorted(set(runs) - set(names))] if v in runs}
     summary, paired, columns = aggregate(runs, baseline, resamples)
     better = directions(columns)
-    text = markdown(summary, paired, columns, better, names, baseline)
-    write_atomic(folder / "study.md", "# Ablation study (synthetic benchmark)\n\n" + text)
+    body = "\n".join([setup_text(folder, runs, names), markdown(summary, paired, columns, better, names, baseline),
+                      reading_text(paired, better, names, baseline)])
+    title = "# Ablation study (synthetic benchmark)\n\n"
+    write_atomic(folder / "study.md", title + body)
     plot(runs, summary, columns, better, folder / "study.png")
+    if docs is not None:
+        figure = docs.parent / "assets" / "study-ablation.png"
+        figure.parent.mkdir(parents=True, exist_ok=True)
+        figure.write_bytes((folder / "study.png").read_bytes())
+        source = folder.resolve().relative_to(REPO) if folder.resolve().is_relative_to(REPO) else folder
+        write_atomic(docs, title + f"Generated by `python benchmarks/study_report.py {source} --docs "
+                     f"{docs.resolve().relative_to(REPO) if docs.resolve().is_relative_to(REPO) else docs}` from "
+                     f"the run records of `python benchmarks/study_ablation.py`; do not edit.\n\n" + body +
+                     "\n![Every seed (grey) and the mean with its bootstrap interval (blue), per column]"
+                     "(assets/study-ablation.png)\n")
     record = Record("study", folder=folder)
     record.table("Per variant and column: mean, std over seeds, bootstrap interval, per-seed values", summary,
                  ["variant", "column", "seeds", "mean", "std", "ci_low", "ci_high"])
@@ -199,8 +259,9 @@ def main() -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="the study's results folder")
+    parser.add_argument("--docs", type=Path, default=None, help="also write this docs page (and its plot)")
     args = parser.parse_args()
-    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES)
+    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES, docs=args.docs)
     return 0
 
 
