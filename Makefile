@@ -29,6 +29,12 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 
+# The ablation study (5 variants x 3 seeds, about 75 min on 2 cores; resumable: a rerun skips finished runs) into
+# benchmarks/results/study-ablation/, rendered into docs/benchmarks-ablation.md.
+.PHONY: study
+study: $(STAMP)
+	$(PY) benchmarks/study_ablation.py --docs docs/benchmarks-ablation.md
+
 # Documentation site (mkdocs-material + mkdocstrings) into site/; the same build runs in tests/test_docs.py.
 .PHONY: docs
 docs: $(STAMP)

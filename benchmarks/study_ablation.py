@@ -1,6 +1,6 @@
 """The ablation study of the paper's Tables 3 and 8 on the synthetic benchmark, with seeds and intervals.
 
-    .venv/bin/python benchmarks/study_ablation.py                       # everything (about 75 min on 2 cores)
+    make study         # = .venv/bin/python benchmarks/study_ablation.py --docs docs/benchmarks-ablation.md
     .venv/bin/python benchmarks/study_ablation.py --seeds 0 1 --steps 300 --folder /tmp/study   # a smaller one
     .venv/bin/python benchmarks/study_ablation.py --report-only          # re-aggregate what is there
 
@@ -160,6 +160,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--evaluator-steps", type=int, default=600)
     parser.add_argument("--evaluator-width", type=int, default=128)
     parser.add_argument("--report-only", action="store_true", help="only aggregate the runs in --folder")
+    parser.add_argument("--docs", type=Path, default=None,
+                        help="also write this docs page from the records (make study: docs/benchmarks-ablation.md)")
     args = parser.parse_args(argv)
     if BASELINE not in args.variants:
         parser.error(f"--variants must include the baseline {BASELINE!r} (differences are taken against it)")
@@ -185,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             done = index + 1
             left = (time.perf_counter() - start) / done * (len(todo) - done)
             print(f"[study] {done}/{len(todo)} runs done, about {math.ceil(left / 60)} min left", flush=True)
-    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES)
+    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES, docs=args.docs)
     return 0
 
 
