@@ -46,7 +46,7 @@ def main() -> None:
         generate_dataset(work / "data", num_sequences=args.sequences, seed=args.seed)
         datasets = {}
         for frame in ("random", "first"):
-            module = HOIDataModule(work / "data", bps_frame=frame, bps_workers=1, cache_dir=work / f"cache_{frame}")
+            module = HOIDataModule(work / "data", bps={"frame": frame, "workers": 1}, cache_dir=work / f"cache_{frame}")
             module.setup("fit")
             datasets[frame] = module.datasets["train"]
         size = len(datasets["first"])

@@ -123,7 +123,7 @@ class PhaseLog(logging.Handler):
 # The cache build studied here computes every training window's BPS (frame 0, surface target). The paper settings
 # (random reference frame, vertex target: the data module's defaults) leave the training BPS to the batches
 # (timed by benchmarks/bench_batch_bps.py); their build is the "paper settings" row.
-CACHED_BPS = {"bps_frame": "first", "bps_target": "surface"}
+CACHED_BPS = {"frame": "first", "target": "surface"}  # BPSOptions fields
 
 
 def build_once(root: Path, cache_dir: Path, workers: int, samples: int = SURFACE_SAMPLES,
@@ -135,8 +135,8 @@ def build_once(root: Path, cache_dir: Path, workers: int, samples: int = SURFACE
     log.addHandler(handler)
     log.setLevel(logging.INFO)
     try:
-        data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers, bps_surface_samples=samples,
-                             **(CACHED_BPS if settings is None else settings))
+        data = HOIDataModule(root, cache_dir=cache_dir, bps={"workers": workers, "surface_samples": samples,
+                                                             **(CACHED_BPS if settings is None else settings)})
         start = time.perf_counter()
         data.prepare_data()
         return time.perf_counter() - start, handler.lines
@@ -149,7 +149,7 @@ def reference_bps(root: Path, cache_dir: Path, count: int, workers: int, seed: i
     """Per-window BPS on ``count`` random training windows, interleaved with ours on the same windows (``stats``
     per config, seconds for all windows), the offset check, scipy's default leaf size and the accuracy of the
     default and compared surface sample sizes."""
-    data = HOIDataModule(root, cache_dir=cache_dir, bps_workers=workers, **CACHED_BPS)
+    data = HOIDataModule(root, cache_dir=cache_dir, bps={"workers": workers, **CACHED_BPS})
     data.setup("fit")
     split = data.datasets["train"].split
     library = data.object_library

@@ -23,7 +23,6 @@ sampling its windows one by one with exactly the batches the long run built, int
 from __future__ import annotations
 
 import argparse
-import inspect
 import shutil
 import statistics
 import sys
@@ -42,13 +41,13 @@ REPO = Path(__file__).resolve().parents[1]
 def load(checkpoint: Path, data_root: Path | None, scratch: Path):
     """The module (EMA weights) and its datamodule, on a copy of the data (caches are rebuilt in the copy only)."""
     from mamihoi.data.datamodule import HOIDataModule
+    from mamihoi.data.options import upgrade_settings
     from mamihoi.lightning import HOIDiffusionModule
 
     module = HOIDiffusionModule.load_from_checkpoint(checkpoint, map_location="cpu").eval()
     saved = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    accepted = inspect.signature(HOIDataModule).parameters
-    settings = {k: v for k, v in (saved.get("datamodule_hyper_parameters") or {}).items() if k in accepted}
-    if not settings and data_root is None:
+    settings = upgrade_settings(saved.get("datamodule_hyper_parameters") or {})  # flat (earlier) or grouped
+    if "root" not in settings and data_root is None:
         raise SystemExit(f"{checkpoint} holds no datamodule settings: pass --data_root")
     root = Path(data_root or settings["root"])
     root = root if root.is_absolute() else REPO / root

@@ -20,7 +20,6 @@ Txy, Te, CF1, FS and Phand.
 from __future__ import annotations
 
 import argparse
-import inspect
 import math
 import statistics
 import sys
@@ -64,13 +63,13 @@ def train_model(folder: Path, steps: int, sequences: int, seed: int) -> tuple[Pa
 def load(checkpoint: Path):
     """The trained module (EMA weights: the averaging callback saves them as the state dict) and its data."""
     from mamihoi.data.datamodule import HOIDataModule
+    from mamihoi.data.options import upgrade_settings
     from mamihoi.lightning import HOIDiffusionModule
 
     module = HOIDiffusionModule.load_from_checkpoint(checkpoint, map_location="cpu").eval()
     saved = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    accepted = inspect.signature(HOIDataModule).parameters
-    settings = {k: v for k, v in (saved.get("datamodule_hyper_parameters") or {}).items() if k in accepted}
-    if not settings:
+    settings = upgrade_settings(saved.get("datamodule_hyper_parameters") or {})  # flat (earlier) or grouped
+    if "root" not in settings:
         raise RuntimeError(f"{checkpoint} holds no datamodule settings; train it with the mamihoi CLI or demo")
     root = Path(settings["root"])
     settings["root"] = root if root.is_absolute() else REPO / root

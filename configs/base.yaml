@@ -75,14 +75,17 @@ model:
   release_guidance: false       # true: the released reconstruction guidance at test/predict (paper sampling)
 data:
   root: data/FullBodyManipulation
-  window: 120
-  min_window_length: 1         # the release keeps training tail windows down to one frame
-  full_test_windows: true      # test on sequences with a full window only, as the release
-  canonical_heading: root_x    # the release's canonical frame (rotate_at_frame_w_obj)
-  bps_frame: random            # --use_random_frame_bps: BPS and rotation channels at a random frame
-  bps_target: vertices         # BPS offsets to the nearest mesh vertex, as the release
+  windows:
+    length: 120
+    min_length: 1                # the release keeps training tail windows down to one frame
+    full_test_windows: true      # test on sequences with a full window only, as the release
+    canonical_heading: root_x    # the release's canonical frame (rotate_at_frame_w_obj)
+  bps:
+    frame: random                # --use_random_frame_bps: BPS and rotation channels at a random frame
+    target: vertices             # BPS offsets to the nearest mesh vertex, as the release
+  text:
+    model_name: ViT-B-32
+    pretrained: null             # path to CLIP ViT-B/32 weights (open_clip_pytorch_model.bin); null = random tower
   batch_size: 32
   eval_batch_size: 32
   num_workers: 4
-  text_model_name: ViT-B-32
-  text_pretrained: null        # path to CLIP ViT-B/32 weights (open_clip_pytorch_model.bin); null = random tower

@@ -29,10 +29,12 @@ model:
     pool_size: 32               # R-precision: 1 matched + 31 mismatched
 data:
   root: data/FullBodyManipulation
-  window: 120
-  full_test_windows: true
+  windows:
+    length: 120
+    full_test_windows: true
+  text:
+    model_name: ViT-B-32
+    pretrained: null             # path to CLIP ViT-B/32 weights (open_clip_pytorch_model.bin); null = random tower
   batch_size: 32
   eval_batch_size: 32
   num_workers: 4
-  text_model_name: ViT-B-32
-  text_pretrained: null         # path to CLIP ViT-B/32 weights (open_clip_pytorch_model.bin); null = random tower

@@ -60,9 +60,11 @@ model:
   metric_protocol: reference    # contact = middle-finger joints within 5 cm (the paper's 4 mm needs SMPL-X hands)
 data:
   root: outputs/demo/data
-  min_window_length: 30
+  windows:
+    min_length: 30
+  bps:
+    workers: 2
   batch_size: 16
   eval_batch_size: 16
   num_workers: 0
   val_split: none
-  bps_workers: 2

@@ -1,6 +1,6 @@
 """Data: the FullBodyManipulation reader, windows, BPS and SDF geometry, caches, text embeddings and the DataModule.
 
-``from mamihoi.data import HOIDataModule, read_fullbody, ObjectLibrary``. Names are imported on first use, so
+``from mamihoi.data import HOIDataModule, WindowOptions, read_fullbody, ObjectLibrary``. Names are imported on first use, so
 ``import mamihoi.data.bps`` does not pull in Lightning. The batch types live in :mod:`mamihoi.format`.
 """
 
@@ -12,6 +12,8 @@ _EXPORTS = {
     "ReaderConfig": "mamihoi.data.fullbody", "SequenceRecord": "mamihoi.data.fullbody",
     "DatasetFormatError": "mamihoi.data.fullbody",
     "WindowConfig": "mamihoi.data.windows",
+    **{name: "mamihoi.data.options" for name in ("ReaderOptions", "WindowOptions", "TextOptions", "BPSOptions",
+                                                 "SDFOptions")},
     "HOIWindowDataset": "mamihoi.data.dataset", "collate_hoi": "mamihoi.data.dataset",
     "ObjectLibrary": "mamihoi.data.objects", "load_object_mesh": "mamihoi.data.objects",
     "SDFGrid": "mamihoi.data.sdf_grid", "compute_sdf_grid": "mamihoi.data.sdf_grid",

@@ -14,21 +14,21 @@ import logging
 import time
 import warnings
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import lightning as L
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget, basis_points, load_basis
+from mamihoi.data.bps import basis_points, load_basis
 from mamihoi.data.cache import KeyedCache, cache_key, fingerprint_files
-from mamihoi.data.dataset import BPS_FRAMES, BPSFrame, HOIWindowDataset, SplitArrays, WindowGeometry, build_split, \
-    collate_hoi
+from mamihoi.data.dataset import HOIWindowDataset, SplitArrays, WindowGeometry, build_split, collate_hoi
 from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_fullbody
 from mamihoi.data.objects import ObjectLibrary
-from mamihoi.format.protocol import (
-    SKIPPED_OBJECTS, TEST_SUBJECTS, TRAIN_SUBJECTS, WAYPOINT_FRAMES, WINDOW_FRAMES, WINDOW_STRIDE_FRAMES,
+from mamihoi.data.options import (
+    FLAT_NAMES, GROUPS, BPSOptions, ReaderOptions, SDFOptions, TextOptions, WindowOptions, as_group, flat_message,
+    group_dicts, groups_from_flat,
 )
 from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.data.sdf_grid import ReferencePose
@@ -76,121 +76,85 @@ class HOIDataModule(L.LightningDataModule):
 
     Args:
         root: dataset folder (the layout of ``mamihoi.data.fullbody``).
-        window: frames per window.
-        stride: frames between training window starts.
-        min_window_length: fewest valid frames of a (padded) window; shorter sequences are an error.
-        tail_windows: keep padded training windows that run past a sequence's end.
-        full_test_windows: test windows only from sequences of at least ``window`` frames, as the release
-            evaluates; False adds the shorter ones as padded windows.
-        canonical_heading: ``"root_x"`` (the release's canonical frame) or ``"left_hip"``
-            (see :mod:`mamihoi.data.windows`).
-        waypoint_frames: frames whose object COM x, y is given in the waypoint condition.
+        reader: which sequences are read (:class:`~mamihoi.data.options.ReaderOptions`: splits, skipped objects).
+        windows: how sequences are cut (:class:`~mamihoi.data.options.WindowOptions`: length, stride, waypoints).
+        text: the frozen text encoder (:class:`~mamihoi.data.options.TextOptions`: model, weights).
+        bps: the basis point set (:class:`~mamihoi.data.options.BPSOptions`: target, reference frame, basis).
+        sdf: the SDF grids (:class:`~mamihoi.data.options.SDFOptions`: grid size, shipped grids).
         batch_size: training batch size.
-        eval_batch_size: validation / test / predict batch size (default ``batch_size``).
+        eval_batch_size: batch size of validation, test, predict. Default ``batch_size``.
         num_workers: dataloader worker processes.
-        pin_memory: pin batches in page-locked memory (for GPU training).
+        pin_memory: pin batches in page-locked memory. For GPU training.
         body_model_folder: folder holding ``smplx/SMPLX_*.npz`` (optional); only passed through to consumers
             (``datamodule.body_model_folder``): the data themselves never need a body model.
-        text_model_name: open_clip architecture of the frozen text encoder.
-        text_pretrained: CLIP weights (local file or open_clip tag); None = random tower (not semantic).
-        text_normalise: L2-normalise text embeddings (``text_normalize``: its earlier name, deprecated).
-        text_device: where the text tower runs while caches are built.
-        cache_dir: cache folder (default ``root/.mamihoi_cache``).
+        cache_dir: cache folder. Default ``root/.mamihoi_cache``.
         val_split: ``"test"`` (validate on the test windows, as the reference does), ``"holdout"`` (hold out
             ``val_fraction`` of the training sequences, chosen with ``seed``) or ``"none"``.
-        val_fraction: fraction of training sequences held out when ``val_split="holdout"``.
-        train_subjects: subject numbers of the training split.
-        test_subjects: subject numbers of the test split.
-        skip_objects: objects whose sequences are skipped.
-        scale_tolerance: largest relative spread of a record's per-frame ``obj_scale`` (it must be constant).
-        missing_text: ``"error"`` or ``"skip"`` (drop sequences without a text annotation, as the reference does).
-        sdf_grid_dim: resolution of SDF grids computed when the dataset ships none (or ``use_shipped_sdf=False``).
-        use_shipped_sdf: read ``rest_object_sdf_256_npy_files`` when present (in the release's frame and unit,
-            checked against the meshes); False ignores that folder and computes grids here.
-        bps_workers: threads for BPS k-d tree queries (-1: all cores).
-        bps_target: what BPS offsets point to: ``"vertices"`` (the mesh vertices, as the release) or ``"surface"``
-            (vertices plus ``bps_surface_samples`` area-uniform surface samples); see :mod:`mamihoi.data.bps`.
-        bps_surface_samples: area-uniform surface samples for ``bps_target="surface"``.
-        bps_frame: the frame BPS and object-rotation channels refer to: ``"random"`` (the release's
-            ``--use_random_frame_bps``: drawn per training sample, fixed per evaluation window) or ``"first"``.
-        bps_basis: a BPS basis file (the release's ``bps.pt``, see :func:`mamihoi.data.bps.load_basis`); None = the
-            library's seeded basis (:func:`mamihoi.data.bps.basis_points`). Part of the caches' key.
-        eval_frame_seed: seed of the evaluation windows' reference frames (``bps_frame="random"``), apart from
-            ``seed`` so that runs trained with other seeds are evaluated on the same inputs.
-        shuffle: shuffle the training windows (with a generator seeded by ``seed``).
+        val_fraction: held-out fraction of training sequences. With ``val_split="holdout"``.
+        shuffle: shuffle the training windows. With a generator seeded by ``seed``.
         drop_last: drop the last incomplete training batch.
-        seed: seed of the holdout choice and of the training shuffle.
+        seed: seed of holdout and shuffle. It picks the held-out sequences and the training order.
+        flat: the flat keywords of earlier releases (``window``, ``text_pretrained``, ``bps_frame``...),
+            translated onto the groups with a ``DeprecationWarning``
+            (:data:`~mamihoi.data.options.FLAT_NAMES`); giving one with its group is an error.
     """
 
     def __init__(
         self,
         root: str | Path,
         *,
-        window: int = WINDOW_FRAMES,
-        stride: int = WINDOW_STRIDE_FRAMES,
-        min_window_length: int = 30,
-        tail_windows: bool = True,
-        full_test_windows: bool = True,
-        canonical_heading: Literal["root_x", "left_hip"] = "root_x",
-        waypoint_frames: tuple[int, ...] = WAYPOINT_FRAMES,
+        reader: ReaderOptions = ReaderOptions(),
+        windows: WindowOptions = WindowOptions(),
+        text: TextOptions = TextOptions(),
+        bps: BPSOptions = BPSOptions(),
+        sdf: SDFOptions = SDFOptions(),
         batch_size: int = 32,
         eval_batch_size: int | None = None,
         num_workers: int = 0,
         pin_memory: bool = False,
         body_model_folder: str | Path | None = None,
-        text_model_name: str = "ViT-B-32",
-        text_pretrained: str | None = None,
-        text_normalise: bool = False,
-        text_device: str = "cpu",
         cache_dir: str | Path | None = None,
         val_split: Literal["test", "holdout", "none"] = "test",
         val_fraction: float = 0.1,
-        train_subjects: tuple[int, ...] = TRAIN_SUBJECTS,
-        test_subjects: tuple[int, ...] = TEST_SUBJECTS,
-        skip_objects: tuple[str, ...] = SKIPPED_OBJECTS,
-        scale_tolerance: float = 1e-3,
-        missing_text: Literal["error", "skip"] = "error",
-        sdf_grid_dim: int = 64,
-        use_shipped_sdf: bool = True,
-        bps_workers: int = -1,
-        bps_target: BPSTarget = "vertices",
-        bps_surface_samples: int = SURFACE_SAMPLES,
-        bps_frame: BPSFrame = "random",
-        bps_basis: str | Path | None = None,
-        eval_frame_seed: int = 0,
         shuffle: bool = True,
         drop_last: bool = False,
         seed: int = 0,
-        text_normalize: bool | None = None,
+        **flat: Any,
     ) -> None:
         super().__init__()
-        if text_normalize is not None:
-            warnings.warn("HOIDataModule: text_normalize is deprecated, use text_normalise", DeprecationWarning,
-                          stacklevel=2)
-            text_normalise = text_normalize
+        given = {"reader": reader, "windows": windows, "text": text, "bps": bps, "sdf": sdf}
+        groups = {name: as_group(name, value) for name, value in given.items()}
+        if flat:
+            defaults = HOIDataModule.__init__.__kwdefaults__  # a group given is not its default object
+            mixed = sorted(k for k in flat if k in FLAT_NAMES and given[FLAT_NAMES[k][0]] is not defaults[
+                FLAT_NAMES[k][0]])
+            if mixed:
+                group = FLAT_NAMES[mixed[0]][0]
+                raise ValueError(f"HOIDataModule: {mixed[0]}= and {group}= both given; set "
+                                 f"{group}={GROUPS[group].__name__}({FLAT_NAMES[mixed[0]][1]}=...) alone")
+            groups = groups_from_flat(flat, groups)
+            warnings.warn(flat_message(flat), DeprecationWarning, stacklevel=2)
         if val_split not in ("test", "holdout", "none"):
             raise ValueError(f"val_split must be 'test', 'holdout' or 'none', got {val_split!r}")
         if val_split == "holdout" and not 0 < val_fraction < 1:
             raise ValueError(f"val_fraction must be in (0, 1) with val_split='holdout', got {val_fraction}")
         if batch_size < 1 or (eval_batch_size is not None and eval_batch_size < 1):
             raise ValueError(f"batch sizes must be >= 1, got {batch_size}, {eval_batch_size}")
-        if bps_surface_samples < 0:
-            raise ValueError(f"bps_surface_samples must be >= 0, got {bps_surface_samples}")
-        if bps_target not in BPS_TARGETS:
-            raise ValueError(f"bps_target must be one of {BPS_TARGETS}, got {bps_target!r}")
-        if bps_frame not in BPS_FRAMES:
-            raise ValueError(f"bps_frame must be one of {BPS_FRAMES}, got {bps_frame!r}")
-        self.save_hyperparameters()
-        for key in ("root", "cache_dir", "body_model_folder", "bps_basis"):  # plain strings, so checkpoints load with weights_only
-            if self.hparams[key] is not None:
-                self.hparams[key] = str(self.hparams[key])
+        self.options: dict[str, Any] = groups
+        paths = {"root": root, "cache_dir": cache_dir, "body_model_folder": body_model_folder}
+        self.save_hyperparameters({  # plain values, so checkpoints load with weights_only
+            **{k: None if v is None else str(v) for k, v in paths.items()}, "batch_size": batch_size,
+            "eval_batch_size": eval_batch_size, "num_workers": num_workers, "pin_memory": pin_memory,
+            "val_split": val_split, "val_fraction": val_fraction, "shuffle": shuffle, "drop_last": drop_last,
+            "seed": seed, **group_dicts(groups)})
+        r, w, t, b, g = (groups[name] for name in GROUPS)
         self.root = Path(root).expanduser()
-        self.window_config = WindowConfig(window=window, stride=stride, min_length=min_window_length,
-                                          tail_windows=tail_windows, waypoint_frames=tuple(waypoint_frames),
-                                          full_test_windows=full_test_windows, heading=canonical_heading)
-        self.reader_config = ReaderConfig(train_subjects=tuple(train_subjects), test_subjects=tuple(test_subjects),
-                                          skip_objects=tuple(skip_objects), min_length=min_window_length,
-                                          scale_tolerance=scale_tolerance, missing_text=missing_text)
+        self.window_config = WindowConfig(window=w.length, stride=w.stride, min_length=w.min_length,
+                                          tail_windows=w.tail_windows, waypoint_frames=tuple(w.waypoint_frames),
+                                          full_test_windows=w.full_test_windows, heading=w.canonical_heading)
+        self.reader_config = ReaderConfig(train_subjects=tuple(r.train_subjects), test_subjects=tuple(r.test_subjects),
+                                          skip_objects=tuple(r.skip_objects), min_length=w.min_length,
+                                          scale_tolerance=r.scale_tolerance, missing_text=r.missing_text)
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir is not None else self.root / ".mamihoi_cache"
         self.cache = KeyedCache(self.cache_dir)
         self.body_model_folder = Path(body_model_folder).expanduser() if body_model_folder is not None else None
@@ -200,13 +164,13 @@ class HOIDataModule(L.LightningDataModule):
         self.batch_size, self.eval_batch_size = batch_size, eval_batch_size or batch_size
         self.num_workers, self.pin_memory, self.shuffle, self.drop_last = num_workers, pin_memory, shuffle, drop_last
         self.val_split, self.val_fraction, self.seed = val_split, val_fraction, seed
-        self.text_settings = {"model_name": text_model_name, "pretrained": text_pretrained,
-                              "normalize": text_normalise}  # the cache key's name, unchanged
-        self.text_device, self.sdf_grid_dim, self.bps_workers = text_device, sdf_grid_dim, bps_workers
-        self.use_shipped_sdf = use_shipped_sdf
-        self.bps_target, self.bps_surface_samples, self.bps_frame = bps_target, bps_surface_samples, bps_frame
-        self.bps_basis = load_basis(bps_basis) if bps_basis is not None else basis_points()
-        self.eval_frame_seed = eval_frame_seed
+        self.text_settings = {"model_name": t.model_name, "pretrained": t.pretrained,
+                              "normalize": t.normalise}  # the cache key's name, unchanged
+        self.text_device, self.sdf_grid_dim, self.bps_workers = t.device, g.grid_dim, b.workers
+        self.use_shipped_sdf = g.use_shipped
+        self.bps_target, self.bps_surface_samples, self.bps_frame = b.target, b.surface_samples, b.frame
+        self.bps_basis = load_basis(b.basis) if b.basis is not None else basis_points()
+        self.eval_frame_seed = b.eval_frame_seed
         self._geometry: WindowGeometry | None = None
         self.representation: Representation | None = None
         self.object_library: ObjectLibrary | None = None

@@ -36,10 +36,13 @@ from mamihoi.data.sdf_grid import (
 __all__ = [
     "ObjectLibrary", "SDFGrid", "SDFLayoutError", "compute_sdf_grid", "save_sdf_grid", "load_sdf_grid",
     "check_sdf_grid", "load_object_mesh", "mesh_path", "MESH_FOLDER", "SHIPPED_SDF_FOLDER", "mesh_hash",
+    "SDF_GRID_DIM",
 ]
 
 MESH_FOLDER = "captured_objects"
 SHIPPED_SDF_FOLDER = "rest_object_sdf_256_npy_files"
+#: samples per axis of the SDF grids computed here (the release ships 256)
+SDF_GRID_DIM = 64
 #: the code that computes and writes a cached SDF grid (its source fingerprint is part of the cache key)
 _SDF_BUILDERS = ("mamihoi.data.sdf_grid",)
 
@@ -157,7 +160,7 @@ class ObjectLibrary:
         root: str | os.PathLike,
         names: Sequence[str],
         *,
-        sdf_grid_dim: int = 64,
+        sdf_grid_dim: int = SDF_GRID_DIM,
         sdf_padding: float = 0.1,
         cache_dir: str | os.PathLike | None = None,
         use_shipped_sdf: bool = True,

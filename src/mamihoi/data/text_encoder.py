@@ -34,9 +34,13 @@ from torch import Tensor
 
 from mamihoi._io import atomic_write
 
-__all__ = ["CLIPTextEncoder", "TextEncoderWeightsError", "default_text_cache_dir", "hub_reachable"]
+__all__ = [
+    "CLIPTextEncoder", "TextEncoderWeightsError", "default_text_cache_dir", "hub_reachable", "TEXT_MODEL",
+]
 
 log = logging.getLogger(__name__)
+#: the default open_clip architecture (CLIP ViT-B/32, the release's text encoder)
+TEXT_MODEL = "ViT-B-32"
 
 _WEIGHTS_HELP = (
     "Get CLIP weights on a machine with network access and pass the file: for ViT-B-32 download "
@@ -110,7 +114,7 @@ class CLIPTextEncoder:
 
     def __init__(
         self,
-        model_name: str = "ViT-B-32",
+        model_name: str = TEXT_MODEL,
         *,
         pretrained: str | Path | None = None,
         cache_dir: str | Path | None = None,

@@ -28,8 +28,8 @@ __all__ = [
 #: the model arguments a checkpoint decides (its weights only fit them); every other model argument (samplers,
 #: guidance, metric protocol, seeds, loss weights...) comes from the config and the command line
 ARCHITECTURE_KEYS: tuple[str, ...] = ("denoiser", "num_train_timesteps")
-#: denoiser arguments (dotted: group.option) set by the data (``data.window`` -> ``backbone.max_frames``), not by
-#: the checkpoint
+#: denoiser arguments (dotted: group.option) set by the data (``data.windows.length`` -> ``backbone.max_frames``),
+#: not by the checkpoint
 LINKED_DENOISER_KEYS: tuple[str, ...] = ("backbone.max_frames",)
 #: ``ckpt_path`` values Lightning resolves itself (not files)
 SPECIAL_CKPT_PATHS: tuple[str, ...] = ("best", "last", "hpc", "registry")

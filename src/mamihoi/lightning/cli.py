@@ -1,8 +1,8 @@
 """``mamihoi fit|validate|test|predict --config configs/<name>.yaml``: LightningCLI on HOIDiffusionModule and
 HOIDataModule.
 
-Arguments that the data determine are linked, so a config states them once: ``data.waypoint_frames`` sets the
-model's Txy frames and ``data.window`` the denoiser's position table (``backbone.max_frames``). Every run saves its full
+Arguments that the data determine are linked, so a config states them once: ``data.windows.waypoint_frames`` sets
+the model's Txy frames and ``data.windows.length`` the denoiser's position table (``backbone.max_frames``). Every run saves its full
 config beside its logs (``config.yaml``, overwritten on a rerun in the same folder); ``--print_config`` shows it.
 
 What a command takes from where:
@@ -54,8 +54,8 @@ class MaMiHOICLI(LightningCLI):
     """LightningCLI with the data -> model links, checkpoint-aware options and early, readable checks."""
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
-        parser.link_arguments("data.waypoint_frames", "model.waypoint_frames")
-        parser.link_arguments("data.window", "model.denoiser.init_args.backbone.max_frames")
+        parser.link_arguments("data.windows.waypoint_frames", "model.waypoint_frames")
+        parser.link_arguments("data.windows.length", "model.denoiser.init_args.backbone.max_frames")
 
     def _prepare_subcommand_parser(self, klass: type, subcommand: str, **kwargs: Any) -> LightningArgumentParser:
         parser = super()._prepare_subcommand_parser(klass, subcommand, **kwargs)

@@ -78,7 +78,7 @@ class HOIDiffusionModule(L.LightningModule):
         sampling_progress: show a per-step progress bar while sampling in predict.
         metric_protocol: ``"paper"`` (hand points within 4 mm, summed penetration) or ``"reference"`` (the
             released code's joint-based contact and mean penetration), see ``HOIMetrics``.
-        waypoint_frames: frames of the xy waypoints (Txy); linked to ``data.waypoint_frames`` by the CLI.
+        waypoint_frames: frames of the xy waypoints (Txy); linked to ``data.windows.waypoint_frames`` by the CLI.
         init_from_baseline: checkpoint of a trained baseline (no adapters) to start from: its weights load into
             every non-adapter module, the adapters start at their identity initialisation
             (``MaMiHOI.from_baseline``, which refuses a baseline whose stored hyperparameters differ in one that no

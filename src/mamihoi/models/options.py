@@ -52,7 +52,7 @@ class BackboneOptions:
         position_offset: token k reads sinusoid row k + offset (1 as the release).
         time_sinusoid_dim: width of the sinusoidal timestep code (64).
         time_hidden_dim: hidden width of the timestep MLP (256).
-        max_frames: longest window the position table covers (frames; the CLI links it to ``data.window``).
+        max_frames: longest window the position table covers (frames; the CLI links it to ``data.windows.length``).
         waypoint_mask_input: also feed the waypoint mask (``feature_dim`` more inputs per frame, and in KHA's
             hint). Earlier name: ``cond_mask_input``.
     """

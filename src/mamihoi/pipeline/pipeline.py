@@ -46,7 +46,7 @@ def _check_checkpoint(payload: Mapping[str, Any], path: str) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not a HOIDiffusionModule checkpoint with a stored denoiser config (from "
                               "another configuration or library?); train with `mamihoi fit`")
     data = payload.get("datamodule_hyper_parameters")
-    if not isinstance(data, Mapping) or "window" not in data:
+    if not isinstance(data, Mapping) or not {"window", "windows"} & set(data):  # flat (earlier) or grouped
         raise CheckpointError(f"{path}: holds no HOIDataModule settings (window, text encoder, BPS); generation "
                               "needs a checkpoint of a fit with mamihoi.data.datamodule.HOIDataModule")
     if "normalisation" not in payload.get("mamihoi", {}):
@@ -65,8 +65,8 @@ class HOIPipeline:
 
     Args:
         module: the trained module (with its normalisation statistics).
-        data_settings: the datamodule's hyperparameters (``window``, ``canonical_heading``, ``text_*``, ``bps_*``,
-            ``sdf_grid_dim``, ``root``).
+        data_settings: the datamodule's hyperparameters (its ``windows``, ``text``, ``bps``, ``sdf`` groups and
+            ``root``; the flat keys of earlier checkpoints are read too, :func:`mamihoi.data.options.upgrade_settings`).
         device: where the denoiser runs.
         cache_dir: cache of user objects' BPS targets and SDF grids (default ``~/.cache/mamihoi/objects``).
         text_cache_dir: cache of text embeddings (default ``~/.cache/mamihoi/text_embeddings``).
@@ -77,20 +77,20 @@ class HOIPipeline:
                  cache_dir: str | os.PathLike | None = None, text_cache_dir: str | os.PathLike | None = None,
                  checkpoint: str | None = None) -> None:
         from mamihoi.data.bps import basis_points, load_basis
+        from mamihoi.data.options import GROUPS, as_group, upgrade_settings
         from mamihoi.lightning._cli_support import CheckpointError
         from mamihoi.data.text_encoder import CLIPTextEncoder
 
         self.module = module.to(torch.device(device)).eval()
-        self.settings = dict(data_settings)
+        self.settings = upgrade_settings(data_settings)
+        #: the datamodule's option groups (``windows``, ``text``, ``bps``, ``sdf``, ``reader``)
+        self.data_options = {name: as_group(name, self.settings[name]) for name in GROUPS}
+        windows, text, bps = (self.data_options[name] for name in ("windows", "text", "bps"))
         self.device, self.cache_dir, self.checkpoint = torch.device(device), cache_dir, checkpoint
-        self.window = int(self.settings["window"])
+        self.window, self.heading = windows.length, windows.canonical_heading
         self.representation = Representation(module.normalisation)  # CPU copy: batches are built on the CPU
-        basis_file = self.settings.get("bps_basis")
-        self.basis = load_basis(basis_file) if basis_file else basis_points()
-        self.text_encoder = CLIPTextEncoder(self.settings.get("text_model_name", "ViT-B-32"),
-                                            pretrained=self.settings.get("text_pretrained"),
-                                            normalise=bool(self.settings.get("text_normalise",
-                                                                             self.settings.get("text_normalize", False))),
+        self.basis = load_basis(bps.basis) if bps.basis else basis_points()
+        self.text_encoder = CLIPTextEncoder(text.model_name, pretrained=text.pretrained, normalise=text.normalise,
                                             cache_dir=text_cache_dir)
         denoiser = self.module.denoiser
         where = checkpoint or "the module"
@@ -211,9 +211,9 @@ class HOIPipeline:
         settings = {"sampler": sampler, "steps": steps, "guidance": guidance}
         diffusion = DiffusionSampler(sampler=sampler, steps=steps, guidance_scale=guidance,
                                      num_train_timesteps=self.module.objective.num_train_timesteps)
-        assets = object_assets(obj, self.cache_dir, bps_target=self.settings.get("bps_target", "vertices"),
-                               surface_samples=int(self.settings.get("bps_surface_samples", 4000)),
-                               sdf_grid_dim=int(self.settings.get("sdf_grid_dim", 64)))
+        bps, sdf = self.data_options["bps"], self.data_options["sdf"]
+        assets = object_assets(obj, self.cache_dir, bps_target=bps.target, surface_samples=bps.surface_samples,
+                               sdf_grid_dim=sdf.grid_dim)
         library = ObjectLibrary([obj.name], [obj.mesh], [assets.sdf])
         embedding = self.text_encoder.encode(prompts)
         rows = [p for p in range(len(prompts)) for _ in seeds]
@@ -284,7 +284,7 @@ class HOIPipeline:
         module = self.module
         batch = window_batch(requests, library, bps_points, self.representation, text_embedding,
                              window=self.window, basis=self.basis,
-                             heading=self.settings.get("canonical_heading", "root_x"), names=names)
+                             heading=self.heading, names=names)
         device_batch = batch_to(batch, self.device)
         generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
         x0 = module.sample(device_batch, sampler, stage="predict", guided=True, generator=generators).detach()
@@ -314,7 +314,7 @@ class HOIPipeline:
         sequence = sample_long_sequence(self.window_sampler(sampler, seeds), inputs,
                                         PosedBPS(library, bps_points, self.basis), window=self.window,
                                         overlap=overlap, representation=self.module.representation,
-                                        heading=self.settings.get("canonical_heading", "root_x"), device=self.device)
+                                        heading=self.heading, device=self.device)
         options = {**sampler.options, "guidance": list(self.module.guidance), "overlap": overlap, "crossfade": True}
         return long_output(sequence, inputs, requests, library, names, options, seeds)
 
