@@ -11,8 +11,9 @@ import pytest
 import torch
 import yaml
 
-from tests.lightning._lt_fixtures import LT_DATA
+from tests.lightning._lt_fixtures import LT_DATA, LT_WINDOW
 from mamihoi.data.datamodule import HOIDataModule
+from mamihoi.data.options import FLAT_NAMES
 from mamihoi.lightning._cli_support import MaMiHOIArgumentParser
 from mamihoi.lightning.cli import ROOT_PLACEHOLDER, MaMiHOICLI, cli_main
 from mamihoi.lightning.module import HOIDiffusionModule
@@ -65,10 +66,16 @@ def _parsed(*configs: Path) -> dict[str, Any]:
 
 
 def _legacy(name: str, tmp_path: Path) -> Path:
-    """The earlier flat config with its flat denoiser keywords translated (the only change to the file)."""
+    """The earlier flat config with its flat denoiser and data keywords translated (the only changes to the file):
+    the data keys onto the option groups they moved to, stated only where the earlier file stated them."""
     config = yaml.safe_load((LEGACY / name).read_text())
     denoiser = config["model"]["denoiser"]
     denoiser["init_args"] = upgrade_init_args(denoiser["init_args"])
+    data = config.get("data") or {}
+    config["data"] = {k: v for k, v in data.items() if k not in FLAT_NAMES}
+    for key in [k for k in data if k in FLAT_NAMES]:
+        group, field = FLAT_NAMES[key]
+        config["data"].setdefault(group, {})[field] = data[key]
     path = tmp_path / f"legacy_{name}"
     path.write_text(yaml.safe_dump(config))
     return path
@@ -76,8 +83,10 @@ def _legacy(name: str, tmp_path: Path) -> Path:
 
 def _overrides(root: Path, tmp_path: Path) -> list[str]:
     data = {**LT_DATA, "batch_size": 2, "eval_batch_size": 2, "num_workers": 0}
+    leaves = {f"{k}.{f}" if isinstance(v, dict) else k: v[f] if isinstance(v, dict) else v
+              for k, v in data.items() for f in (v if isinstance(v, dict) else [None])}
     args = ["--data.root", str(root)]
-    for key, value in data.items():
+    for key, value in leaves.items():
         args += [f"--data.{key}", str(value) if not isinstance(value, list) else f"[{','.join(map(str, value))}]"]
     return args + ["--trainer.fast_dev_run", "1", "--trainer.accelerator", "cpu", "--trainer.devices", "1",
                    "--trainer.precision", "32-true", "--trainer.default_root_dir", str(tmp_path / "run"),
@@ -124,7 +133,7 @@ def test_composed_config_equals_the_earlier_flat_one(name: str, tmp_path: Path) 
     assert composed == legacy
     denoiser = composed["model"]["denoiser"]["init_args"]
     expected = group_dicts(EXPECTED[name])
-    expected["backbone"]["max_frames"] = composed["data"]["window"]  # the link data.window -> max_frames
+    expected["backbone"]["max_frames"] = composed["data"]["windows"]["length"]  # the link -> max_frames
     assert {k: denoiser[k] for k in expected} == expected
 
 
@@ -140,7 +149,7 @@ def test_config_runs_a_training_step(name, cfg_root, tmp_path, monkeypatch) -> N
                     *_overrides(cfg_root, tmp_path)], run=False)
     options = cli.model.denoiser.options
     assert options["kha"] == EXPECTED[name]["kha"] and options["gapa"] == EXPECTED[name]["gapa"]
-    assert options["backbone"].max_frames == LT_DATA["window"]  # linked to data.window
+    assert options["backbone"].max_frames == LT_WINDOW  # linked to data.windows.length
     writers = [c for c in cli.trainer.callbacks if hasattr(c, "output_dir")]
     assert all(re.fullmatch(re.escape(str(tmp_path / "run")) + r"(/predict)?", str(c.output_dir)) for c in writers)
     before = {k: v.clone() for k, v in cli.model.state_dict().items()}

@@ -14,6 +14,7 @@ from mamihoi.format.batch import validate_batch
 from mamihoi.data.bps import basis_points, bps_offsets
 from mamihoi.data.datamodule import EpochSampler, EpochShuffleSampler, HOIDataModule
 from mamihoi.data.fullbody import DatasetFormatError, read_fullbody
+from mamihoi.data.options import TextOptions
 from mamihoi.format.representation import NORMALISED_CHANNELS
 from mamihoi.data.windows import from_canonical, waypoint_mask
 
@@ -21,7 +22,10 @@ pytestmark = pytest.mark.filterwarnings("ignore:CLIPTextEncoder")
 
 
 def _make(root, clip, **kwargs) -> HOIDataModule:
-    return HOIDataModule(root, batch_size=4, text_model_name=clip, sdf_grid_dim=8, bps_workers=1, **kwargs)
+    """A small datamodule; a group's mapping in ``kwargs`` (``bps={"frame": "first"}``) adds to the small one."""
+    groups = {"text": {"model_name": clip}, "sdf": {"grid_dim": 8}, "bps": {"workers": 1}}
+    groups.update({k: {**groups.get(k, {}), **kwargs.pop(k)} for k in list(kwargs) if isinstance(kwargs[k], dict)})
+    return HOIDataModule(root, batch_size=4, **groups, **kwargs)
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +121,7 @@ def test_random_reference_frames_cover_the_window(fb_prepared):
 
 
 def test_first_frame_mode_and_surface_target(fb_prepared, fb_tiny_clip, tmp_path):
-    dm = _make(fb_prepared.root, fb_tiny_clip, bps_frame="first", bps_target="surface", bps_surface_samples=300,
+    dm = _make(fb_prepared.root, fb_tiny_clip, bps={"frame": "first", "target": "surface", "surface_samples": 300},
                cache_dir=tmp_path / "cache")
     dm.setup("fit")
     batch = dm.datasets["train"].__getitems__([0, 5])
@@ -129,10 +133,10 @@ def test_first_frame_mode_and_surface_target(fb_prepared, fb_tiny_clip, tmp_path
         query = basis_points().double().numpy() + batch["bps_centre"][i].double().numpy()
         to_vertex = np.sqrt(((query[:, None] - verts[None]) ** 2).sum(-1).min(1))
         assert (batch["bps"][i].double().norm(dim=-1).numpy() <= to_vertex + 1e-5).all()
-    with pytest.raises(ValueError, match="bps_frame"):
-        _make(fb_prepared.root, fb_tiny_clip, bps_frame="middle")
-    with pytest.raises(ValueError, match="bps_target"):
-        _make(fb_prepared.root, fb_tiny_clip, bps_target="faces")
+    with pytest.raises(ValueError, match="BPSOptions.frame"):
+        _make(fb_prepared.root, fb_tiny_clip, bps={"frame": "middle"})
+    with pytest.raises(ValueError, match="BPSOptions.target"):
+        _make(fb_prepared.root, fb_tiny_clip, bps={"target": "faces"})
 
 
 def test_item_collate_equals_batched_getitems(fb_prepared):
@@ -162,19 +166,19 @@ def test_second_prepare_reuses_caches_and_touch_rebuilds(fb_prepared, monkeypatc
 
 
 def test_window_settings_key_the_cache(fb_prepared, fb_tiny_clip):
-    dm = _make(fb_prepared.root, fb_tiny_clip, stride=60)
+    dm = _make(fb_prepared.root, fb_tiny_clip, windows={"stride": 60})
     dm.setup("fit")
     assert len(dm.datasets["train"]) < len(fb_prepared.datasets["train"])
 
 
 def test_bps_settings_key_the_cache(fb_prepared, fb_tiny_clip):
-    dm = _make(fb_prepared.root, fb_tiny_clip, bps_surface_samples=300, bps_target="surface")
+    dm = _make(fb_prepared.root, fb_tiny_clip, bps={"surface_samples": 300, "target": "surface"})
     dm.setup("test")
     ours, default = dm.datasets["test"].split.bps, fb_prepared.datasets["test"].split.bps
     assert ours.shape == default.shape and not torch.equal(ours, default)
     assert fb_prepared.datasets["train"].split.bps is None  # random frames: computed per batch, not cached
-    with pytest.raises(ValueError, match="bps_surface_samples"):
-        _make(fb_prepared.root, fb_tiny_clip, bps_surface_samples=-5)
+    with pytest.raises(ValueError, match="BPSOptions.surface_samples"):
+        _make(fb_prepared.root, fb_tiny_clip, bps={"surface_samples": -5})
 
 
 def test_holdout_validation_split(tmp_path, fb_tiny_clip):
@@ -259,7 +263,7 @@ def test_shuffle_order_depends_on_seed_and_epoch_only() -> None:
 
 
 def test_short_test_sequences_can_be_kept(fb_prepared, fb_tiny_clip):
-    dm = _make(fb_prepared.root, fb_tiny_clip, full_test_windows=False)
+    dm = _make(fb_prepared.root, fb_tiny_clip, windows={"full_test_windows": False})
     dm.setup("test")
     assert sorted(dm.datasets["test"].split.windows.length.tolist()) == [95, 95, 120, 120]
 
@@ -290,7 +294,7 @@ def test_shipped_sdf_folder_can_be_ignored(tmp_path, fb_tiny_clip):
     dm = _make(_synthetic_root(tmp_path / "synthetic"), fb_tiny_clip)
     dm.setup("test")
     assert all(g.rotation is not None for g in dm.object_library.sdf_grids)  # release files, release frame
-    own = _make(tmp_path / "synthetic", fb_tiny_clip, use_shipped_sdf=False)
+    own = _make(tmp_path / "synthetic", fb_tiny_clip, sdf={"use_shipped": False})
     own.setup("test")
     assert all(g.rotation is None for g in own.object_library.sdf_grids)
     assert list((own.cache_dir / "sdf").glob("*.ply.npy"))  # computed here and cached
@@ -306,7 +310,7 @@ def test_release_basis_file_and_eval_frame_seed(fb_prepared, fb_tiny_clip, tmp_p
     ``CanoObjectTrajDataset.prep_bps_data``); the evaluation frames follow ``eval_frame_seed``, not ``seed``."""
     basis = torch.rand(1, 1024, 3, generator=torch.Generator().manual_seed(5), dtype=torch.float64) - 0.5
     torch.save({"obj": basis.float()}, tmp_path / "bps.pt")
-    dm = _make(fb_prepared.root, fb_tiny_clip, bps_basis=str(tmp_path / "bps.pt"), cache_dir=tmp_path / "c1")
+    dm = _make(fb_prepared.root, fb_tiny_clip, bps={"basis": str(tmp_path / "bps.pt")}, cache_dir=tmp_path / "c1")
     dm.setup("test")
     batch = dm.datasets["test"].__getitems__([0])
     verts = _posed_vertices_canonical(dm, batch, 0, int(batch["ref_frame"][0]))
@@ -316,15 +320,20 @@ def test_release_basis_file_and_eval_frame_seed(fb_prepared, fb_tiny_clip, tmp_p
     other_seed = _make(fb_prepared.root, fb_tiny_clip, seed=7, cache_dir=tmp_path / "c2")
     other_seed.setup("test")
     assert torch.equal(other_seed.datasets["test"].split.ref_frame, fb_prepared.datasets["test"].split.ref_frame)
-    other_frames = _make(fb_prepared.root, fb_tiny_clip, eval_frame_seed=7, cache_dir=tmp_path / "c3")
+    other_frames = _make(fb_prepared.root, fb_tiny_clip, bps={"eval_frame_seed": 7}, cache_dir=tmp_path / "c3")
     other_frames.setup("test")
     assert not torch.equal(other_frames.datasets["test"].split.ref_frame, fb_prepared.datasets["test"].split.ref_frame)
     with pytest.raises(FileNotFoundError, match="bps.pt"):
-        _make(fb_prepared.root, fb_tiny_clip, bps_basis=str(tmp_path / "missing" / "bps.pt"))
+        _make(fb_prepared.root, fb_tiny_clip, bps={"basis": str(tmp_path / "missing" / "bps.pt")})
 
 
-def test_earlier_text_normalize_keyword_maps_onto_text_normalise(tmp_path) -> None:
-    with pytest.warns(DeprecationWarning, match="text_normalize is deprecated, use text_normalise"):
-        old = HOIDataModule(tmp_path, text_normalize=True)
-    new = HOIDataModule(tmp_path, text_normalise=True)
-    assert old.text_settings == new.text_settings == {**HOIDataModule(tmp_path).text_settings, "normalize": True}
+def test_earlier_text_normalize_keywords_map_onto_text_normalise(tmp_path) -> None:
+    """Both flat spellings (``text_normalize`` of the first release, ``text_normalise``) reach ``text.normalise``;
+    ``text_normalize=None`` (what the flat constructor saved when it was not given) leaves it alone."""
+    with pytest.warns(DeprecationWarning, match=r"text_normalize=\.\.\.\) is deprecated: use text=TextOptions"):
+        oldest = HOIDataModule(tmp_path, text_normalize=True)
+    with pytest.warns(DeprecationWarning):
+        old = HOIDataModule(tmp_path, text_normalise=True, text_normalize=None)
+    new = HOIDataModule(tmp_path, text=TextOptions(normalise=True))
+    assert oldest.text_settings == old.text_settings == new.text_settings == {
+        **HOIDataModule(tmp_path).text_settings, "normalize": True}

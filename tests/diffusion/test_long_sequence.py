@@ -287,7 +287,7 @@ def trained(tmp_path_factory):
     from mamihoi.lightning import HOIDiffusionModule
 
     torch.manual_seed(0)
-    dm = datamodule(shared_dataset(tmp_path_factory), bps_frame="first")
+    dm = datamodule(shared_dataset(tmp_path_factory), bps={"frame": "first"})
     fast = DiffusionSampler(sampler="dpmpp", steps=3)
     module = HOIDiffusionModule(tiny_denoiser(dropout=0.0), val_sampler=fast, test_sampler=fast,
                                 sample_every_n_epochs=0, waypoint_frames=(8, 16, 24), sampling_progress=False)

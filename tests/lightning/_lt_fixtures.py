@@ -14,10 +14,12 @@ from typing import Any
 import yaml
 
 LT_CLIP = "mamihoi-lt-tiny-clip"
-#: datamodule arguments of the tiny dataset (short windows so that a step takes milliseconds)
+#: frames per window of the tiny dataset (short windows so that a step takes milliseconds)
+LT_WINDOW = 32
+#: datamodule arguments of the tiny dataset (option groups as YAML gives them)
 LT_DATA: dict[str, Any] = {
-    "window": 32, "stride": 16, "min_window_length": 16, "waypoint_frames": [8, 16, 24], "batch_size": 4,
-    "text_model_name": LT_CLIP, "bps_workers": 1, "sdf_grid_dim": 16,
+    "windows": {"length": LT_WINDOW, "stride": 16, "min_length": 16, "waypoint_frames": [8, 16, 24]},
+    "text": {"model_name": LT_CLIP}, "bps": {"workers": 1}, "sdf": {"grid_dim": 16}, "batch_size": 4,
 }
 #: MaMiHOI sizes of a ~100k-parameter denoiser (BPS 1024 points and 512-d text as the data provide)
 LT_DENOISER: dict[str, Any] = {
@@ -62,13 +64,20 @@ def shared_dataset(tmp_path_factory) -> Path:
 def datamodule(root: Path, **overrides: Any):
     from mamihoi.data.datamodule import HOIDataModule
 
-    return HOIDataModule(str(root), **{**LT_DATA, **overrides})
+    return HOIDataModule(str(root), **with_data(overrides))
+
+
+def with_data(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """:data:`LT_DATA` with ``overrides``; a group's mapping is merged into the tiny one (``bps={"frame": ...}``)."""
+    overrides = overrides or {}
+    return {**LT_DATA, **overrides, **{k: {**LT_DATA[k], **v} for k, v in overrides.items()
+                                       if isinstance(v, dict) and isinstance(LT_DATA.get(k), dict)}}
 
 
 def tiny_denoiser(variant: str = "full", **overrides: Any):
     from mamihoi.models import MaMiHOI
 
-    return MaMiHOI.paper(variant, **{**LT_DENOISER, "max_frames": LT_DATA["window"], **overrides})
+    return MaMiHOI.paper(variant, **{**LT_DENOISER, "max_frames": LT_WINDOW, **overrides})
 
 
 def tiny_config(path: Path, root: Path, *, variant: str = "full", trainer: dict | None = None,
@@ -92,7 +101,7 @@ def tiny_config(path: Path, root: Path, *, variant: str = "full", trainer: dict 
             "val_sampler": FAST_SAMPLER, "test_sampler": FAST_SAMPLER, "sample_every_n_epochs": 1,
             **(model or {}),
         },
-        "data": {"root": str(root), **LT_DATA, **(data or {})},
+        "data": {"root": str(root), **with_data(data)},
     }
     path.write_text(yaml.safe_dump(config, sort_keys=False))
     return path

@@ -156,11 +156,11 @@ def test_unknown_key_in_a_config_file_is_named_with_a_suggestion(lt_root, tmp_pa
 
 def _as_earlier_release(checkpoint: Path, folder: Path) -> Path:
     """The checkpoint as an earlier release wrote it: the denoiser's hyperparameters as flat keywords."""
-    from tests.lightning._lt_fixtures import LT_DATA, LT_DENOISER
+    from tests.lightning._lt_fixtures import LT_DENOISER, LT_WINDOW
 
     payload = torch.load(checkpoint, map_location="cpu", weights_only=True)
     payload["hyper_parameters"]["denoiser"]["init_args"] = {
-        **LT_DENOISER, "max_frames": LT_DATA["window"], "use_kha": True, "use_gapa": True, "cond_mask_input": False}
+        **LT_DENOISER, "max_frames": LT_WINDOW, "use_kha": True, "use_gapa": True, "cond_mask_input": False}
     path = folder / "earlier.ckpt"
     torch.save(payload, path)
     return path

@@ -22,7 +22,7 @@ def _tiny_demo_config(path: Path) -> Path:
     config["trainer"]["enable_model_summary"] = False
     config["model"]["denoiser"]["init_args"] = group_dicts(groups_from_flat(LT_DENOISER))
     config["model"]["test_sampler"] = FAST_SAMPLER
-    config["data"] = {**config["data"], **LT_DATA, "batch_size": 2, "eval_batch_size": 2, "bps_workers": 1}
+    config["data"] = {**config["data"], **LT_DATA, "batch_size": 2, "eval_batch_size": 2}  # tiny groups replace the demo's
     # still an overlay on the shipped base.yaml, which lies beside it as beside the shipped demo.yaml
     shutil.copyfile(find_demo_config().parent / "base.yaml", path.parent / "base.yaml")
     path.write_text("# Overlay on base.yaml: the demo with tiny sizes\n" + yaml.safe_dump(config, sort_keys=False))

@@ -15,8 +15,8 @@ def test_print_config_and_linked_arguments(lt_root, tmp_path, capsys) -> None:
     assert main(["fit", "--config", str(config), "--print_config"]) == 0
     printed = yaml.safe_load(capsys.readouterr().out)
     assert printed["model"]["denoiser"]["class_path"] == "mamihoi.models.MaMiHOI"
-    assert printed["data"]["waypoint_frames"] == [8, 16, 24]
-    assert "waypoint_frames" not in printed["model"]  # a link target: derived from data.waypoint_frames
+    assert printed["data"]["windows"]["waypoint_frames"] == [8, 16, 24]
+    assert "waypoint_frames" not in printed["model"]  # a link target: derived from data.windows.waypoint_frames
 
     from mamihoi.lightning.cli import cli_main
 

@@ -1,7 +1,7 @@
 """Data: the FullBodyManipulation reader, windows, BPS and SDF geometry, caches, text embeddings and the DataModule.
 
-``from mamihoi.data import HOIDataModule, WindowOptions, read_fullbody, ObjectLibrary``. Names are imported on first use, so
-``import mamihoi.data.bps`` does not pull in Lightning. The batch types live in :mod:`mamihoi.format`.
+``from mamihoi.data import HOIDataModule, WindowOptions, read_fullbody, ObjectLibrary``. Names are imported on
+first use, so ``import mamihoi.data.bps`` does not pull in Lightning. The batch types live in :mod:`mamihoi.format`.
 """
 
 from mamihoi._exports import lazy_exports

@@ -28,7 +28,7 @@ from mamihoi.data.fullbody import FullBodyData, ReaderConfig, input_files, read_
 from mamihoi.data.objects import ObjectLibrary
 from mamihoi.data.options import (
     FLAT_NAMES, GROUPS, BPSOptions, ReaderOptions, SDFOptions, TextOptions, WindowOptions, as_group, flat_message,
-    group_dicts, groups_from_flat,
+    group_dicts, groups_from_flat, upgrade_settings,
 )
 from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.data.sdf_grid import ReferencePose
@@ -176,6 +176,22 @@ class HOIDataModule(L.LightningDataModule):
         self.object_library: ObjectLibrary | None = None
         self.datasets: dict[str, HOIWindowDataset] = {}
         self._files_fingerprint: list | None = None  # computed once per prepare_data / setup call
+
+    @classmethod
+    def load_from_checkpoint(cls, checkpoint_path: str | Path, map_location: Any = None, hparams_file: Any = None,
+                             **kwargs: Any) -> HOIDataModule:
+        """The datamodule a checkpoint's ``datamodule_hyper_parameters`` describe, flat (earlier releases) or
+        grouped (:func:`~mamihoi.data.options.upgrade_settings`), with its normalisation statistics; ``kwargs``
+        replace stored settings (``root=``, ``windows=``...). ``hparams_file`` is not supported."""
+        if hparams_file is not None:
+            raise TypeError("HOIDataModule.load_from_checkpoint: hparams_file is not supported; pass settings as "
+                            "keyword arguments")
+        payload = torch.load(checkpoint_path, map_location=map_location or "cpu",
+                             weights_only=kwargs.pop("weights_only", True))
+        datamodule = cls(**{**upgrade_settings(payload.get(cls.CHECKPOINT_HYPER_PARAMS_KEY) or {}), **kwargs})
+        if cls.__qualname__ in payload:
+            datamodule.load_state_dict(payload[cls.__qualname__])
+        return datamodule
 
     # ------------------------------------------------------------------------------------------ cache keys
     def _check_root(self) -> None:

@@ -191,10 +191,14 @@ def groups_from_flat(flat: Mapping[str, Any], base: Mapping[str, Any] | None = N
     """Apply flat keywords of earlier releases (``window=64, bps_frame="first"``) onto the option groups.
 
     ``base``: the groups to start from (name -> dataclass or mapping; missing ones are the defaults). Raises
-    ``TypeError`` for an unknown keyword and ``ValueError`` for two keywords of one option (``text_normalise``
-    and its earlier spelling ``text_normalize``).
+    ``TypeError`` for an unknown keyword. ``text_normalize`` (the earliest spelling) wins over ``text_normalise``
+    unless it is None, as the flat constructor had it (whose saved hyperparameters hold both).
     """
     groups = {name: as_group(name, (base or {}).get(name, {})) for name in GROUPS}
+    flat = dict(flat)
+    if flat.get("text_normalize") is not None:
+        flat["text_normalise"] = flat["text_normalize"]
+    flat.pop("text_normalize", None)
     unknown = sorted(set(flat) - set(FLAT_NAMES))
     if unknown:
         raise TypeError(f"HOIDataModule got unknown keyword(s) {unknown}; options are grouped as "
@@ -202,8 +206,6 @@ def groups_from_flat(flat: Mapping[str, Any], base: Mapping[str, Any] | None = N
     changes: dict[str, dict[str, Any]] = {name: {} for name in GROUPS}
     for key, value in flat.items():
         group, field = FLAT_NAMES[key]
-        if field in changes[group]:
-            raise ValueError(f"HOIDataModule: {key}= and another keyword both set {group}.{field}; give one")
         changes[group][field] = tuple(value) if isinstance(value, list) else value
     return {name: replace(groups[name], **values) if values else groups[name] for name, values in changes.items()}
 
