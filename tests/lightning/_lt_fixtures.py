@@ -74,6 +74,14 @@ def with_data(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
                                        if isinstance(v, dict) and isinstance(LT_DATA.get(k), dict)}}
 
 
+def earlier_data_hparams(grouped: dict[str, Any]) -> dict[str, Any]:
+    """Grouped ``datamodule_hyper_parameters`` as the earlier flat release saved them (``text_normalize`` None)."""
+    from mamihoi.data.options import FLAT_NAMES, GROUPS
+
+    flat = {key: grouped[group][field] for key, (group, field) in FLAT_NAMES.items() if key != "text_normalize"}
+    return {**{k: v for k, v in grouped.items() if k not in GROUPS}, **flat, "text_normalize": None}
+
+
 def tiny_denoiser(variant: str = "full", **overrides: Any):
     from mamihoi.models import MaMiHOI
 

@@ -155,10 +155,12 @@ def test_unknown_key_in_a_config_file_is_named_with_a_suggestion(lt_root, tmp_pa
 
 
 def _as_earlier_release(checkpoint: Path, folder: Path) -> Path:
-    """The checkpoint as an earlier release wrote it: the denoiser's hyperparameters as flat keywords."""
-    from tests.lightning._lt_fixtures import LT_DENOISER, LT_WINDOW
+    """The checkpoint as an earlier release wrote it: the denoiser's and the datamodule's hyperparameters as flat
+    keywords."""
+    from tests.lightning._lt_fixtures import LT_DENOISER, LT_WINDOW, earlier_data_hparams
 
     payload = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    payload["datamodule_hyper_parameters"] = earlier_data_hparams(payload["datamodule_hyper_parameters"])
     payload["hyper_parameters"]["denoiser"]["init_args"] = {
         **LT_DENOISER, "max_frames": LT_WINDOW, "use_kha": True, "use_gapa": True, "cond_mask_input": False}
     path = folder / "earlier.ckpt"

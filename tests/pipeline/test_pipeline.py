@@ -141,3 +141,18 @@ def test_generate_command(tiny_checkpoint, chair_file, tmp_path, capsys):
         f"mamihoi generate: error: output folder {out} exists; choose another --out or pass --overwrite")
     assert main(["generate", "--print_example", "csv"]) == 0
     assert capsys.readouterr().out == example_path("csv").read_text()
+
+
+def test_a_checkpoint_with_the_earlier_flat_data_settings_loads(pipe, tiny_checkpoint, tmp_path):
+    """``datamodule_hyper_parameters`` of the earlier release (flat keywords) give the pipeline today's settings."""
+    from tests.lightning._lt_fixtures import earlier_data_hparams
+
+    payload = torch.load(tiny_checkpoint, map_location="cpu", weights_only=True)
+    assert "windows" in payload["datamodule_hyper_parameters"]  # written grouped today
+    payload["datamodule_hyper_parameters"] = earlier_data_hparams(payload["datamodule_hyper_parameters"])
+    assert "window" in payload["datamodule_hyper_parameters"]
+    torch.save(payload, tmp_path / "earlier.ckpt")
+    earlier = HOIPipeline.from_checkpoint(tmp_path / "earlier.ckpt", cache_dir=tmp_path / "objects",
+                                          text_cache_dir=tmp_path / "text")
+    assert earlier.data_options == pipe.data_options and earlier.window == pipe.window == 32
+    assert torch.equal(earlier.basis, pipe.basis) and earlier.text_encoder.model_name == pipe.text_encoder.model_name
