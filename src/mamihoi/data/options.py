@@ -31,7 +31,7 @@ from mamihoi.format.protocol import (
 
 __all__ = [
     "ReaderOptions", "WindowOptions", "TextOptions", "BPSOptions", "SDFOptions", "FLAT_NAMES", "GROUPS",
-    "LOADER_NAMES", "as_group", "group_dicts", "groups_from_flat", "upgrade_settings",
+    "LOADER_NAMES", "as_group", "flat_message", "group_dicts", "groups_from_flat", "upgrade_settings",
 ]
 
 @dataclass(frozen=True)
