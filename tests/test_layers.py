@@ -17,7 +17,7 @@ PACKAGE_ROOT = Path(mamihoi.__file__).parent
 
 # layer number of each top-level package or module of mamihoi; lower layers never import higher or equal ones
 LAYERS: dict[str, int] = {
-    "adapters": 0, "body": 0, "config_files": 0, "_exports": 0, "_io": 0,
+    "adapters": 0, "body": 0, "config_files": 0, "_exports": 0, "_io": 0, "_options": 0,
     "format": 1,
     "data": 2, "models": 2,
     "diffusion": 3, "metrics": 3, "viz": 3,

@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
+from mamihoi._options import options_from
 from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget
 from mamihoi.data.dataset import BPS_FRAMES, BPSFrame
 from mamihoi.data.fullbody import ReaderConfig
@@ -175,16 +176,7 @@ FLAT_NAMES: dict[str, tuple[str, str]] = {
 
 def as_group(name: str, value: Any) -> Any:
     """``value`` as the dataclass of group ``name``: itself, or a mapping of its fields (a stored checkpoint's)."""
-    cls = GROUPS[name]
-    if isinstance(value, cls):
-        return value
-    if isinstance(value, Mapping):
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(value) - known)
-        if unknown:
-            raise TypeError(f"{name}: {cls.__name__} has no option(s) {unknown}; its options are {sorted(known)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
-    raise TypeError(f"{name} must be a {cls.__name__} or a mapping of its fields, got {type(value).__name__}")
+    return options_from(GROUPS[name], value, name)
 
 
 def groups_from_flat(flat: Mapping[str, Any], base: Mapping[str, Any] | None = None) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
+from mamihoi._options import options_from
 from mamihoi.adapters.gapa import GAPA_DIM_HEAD
 from mamihoi.format.representation import FEATURE_DIM
 from mamihoi.models.denoiser import Activation
@@ -166,11 +167,7 @@ def as_group(name: str, value: Any) -> Any:
             raise TypeError("backbone=None: pass BackboneOptions(...) (or leave it out for the paper's sizes)")
         return value
     if isinstance(value, Mapping):
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(value) - known)
-        if unknown:
-            raise TypeError(f"{name}: {cls.__name__} has no option(s) {unknown}; its options are {sorted(known)}")
-        return cls(**value)
+        return options_from(cls, value, name)
     raise TypeError(f"{name} must be a {cls.__name__}, a mapping of its fields or None, got {type(value).__name__}")
 
 
