@@ -38,8 +38,8 @@ def make_inputs(model: MaMiHOI, batch: int, frames: int, seed: int = 0) -> tuple
     gen = torch.Generator().manual_seed(seed)
     dim = model.feature_dim
     conditions = {
-        "cond": torch.randn(batch, frames, dim, generator=gen),
-        "cond_mask": torch.rand(batch, frames, dim, generator=gen) < 0.05,
+        "waypoints": torch.randn(batch, frames, dim, generator=gen),
+        "waypoint_mask": torch.rand(batch, frames, dim, generator=gen) < 0.05,
         "bps": torch.randn(batch, model.bps_points, 3, generator=gen) * 0.2,
         "bps_centre": torch.randn(batch, 3, generator=gen),
         "text_embedding": torch.randn(batch, model.text_dim, generator=gen),
@@ -57,23 +57,23 @@ def flops_of(fn) -> int:
 
 
 def step_fn(model: MaMiHOI, batch: int, frames: int):
-    x_t, t, cond = make_inputs(model, batch, frames)
+    x_t, t, conditions = make_inputs(model, batch, frames)
 
     def run() -> None:
         with torch.no_grad():
-            model(x_t, t, cond)
+            model(x_t, t, conditions)
 
     return run
 
 
 def train_step_fn(model: MaMiHOI, batch: int, frames: int):
-    x_t, t, cond = make_inputs(model, batch, frames)
+    x_t, t, conditions = make_inputs(model, batch, frames)
     target = torch.randn_like(x_t)
     optimiser = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=2e-4)
 
     def run() -> None:
         optimiser.zero_grad(set_to_none=True)
-        loss = (model(x_t, t, cond) - target).abs().mean()
+        loss = (model(x_t, t, conditions) - target).abs().mean()
         loss.backward()
         optimiser.step()
 

@@ -41,8 +41,8 @@ def test_train_batch_follows_the_contract(fb_prepared):
     assert (B, T) == (4, 120) and batch["bps"].shape == (4, 1024, 3) and batch["text_embedding"].shape == (4, 512)
     assert torch.equal(batch["mask"], torch.arange(T)[None] < batch["lengths"][:, None])
     assert (batch["motion"][~batch["mask"]] == 0).all()
-    assert torch.equal(batch["cond_mask"], waypoint_mask(batch["lengths"], T))
-    assert torch.equal(batch["cond"], batch["motion"] * batch["cond_mask"])
+    assert torch.equal(batch["waypoint_mask"], waypoint_mask(batch["lengths"], T))
+    assert torch.equal(batch["waypoints"], batch["motion"] * batch["waypoint_mask"])
     torch.testing.assert_close(batch["object_points"], batch["object_scale"][:, None, None] * (
         dm.object_library.surface_points[batch["object_index"]]
         - dm.object_library.rest_means[batch["object_index"], None]))

@@ -52,14 +52,14 @@ def make_batch(
     mask = torch.arange(frames)[None] < lengths_t[:, None]
     rep = Representation(MinMaxStats.from_features(pieces["raw"], mask))
     motion = rep.normalize(pieces["raw"]) * mask[..., None]
-    cond_mask = torch.zeros(batch_size, frames, FEATURE_DIM, dtype=torch.bool)
-    cond_mask[:, 0, :216] = True
-    cond_mask[:, 8 % frames, 0:2] = True
+    given = torch.zeros(batch_size, frames, FEATURE_DIM, dtype=torch.bool)
+    given[:, 0, :216] = True
+    given[:, 8 % frames, 0:2] = True
     g = torch.Generator().manual_seed(seed + 1)
     batch = {
         "motion": motion,
-        "cond": motion * cond_mask,
-        "cond_mask": cond_mask,
+        "waypoints": motion * given,
+        "waypoint_mask": given,
         "mask": mask,
         "lengths": lengths_t,
         "bps": 0.3 * torch.randn(batch_size, BPS_POINTS, 3, generator=g),
@@ -73,13 +73,13 @@ def make_batch(
 
 
 def condition_keys(batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
-    return {k: batch[k] for k in ("cond", "cond_mask", "bps", "bps_centre", "text_embedding", "mask")}
+    return {k: batch[k] for k in ("waypoints", "waypoint_mask", "bps", "bps_centre", "text_embedding", "mask")}
 
 
 class TinyDenoiser(nn.Module):
     """A per-frame MLP that follows the denoiser contract and uses every condition.
 
-    Input per frame: [x_t | cond | cond_mask | time features | frame position features | text code | bps code].
+    Input per frame: [x_t | waypoints | waypoint_mask | time features | frame position features | text code | bps code].
     Per frame, so that padded frames cannot change the valid frames' outputs.
     """
 
@@ -101,7 +101,7 @@ class TinyDenoiser(nn.Module):
         per_seq = torch.cat([t_feat, self.text(conditions["text_embedding"]),
                              self.geometry(conditions["bps"].flatten(1))], dim=-1)
         inputs = torch.cat([
-            x_t, conditions["cond"], conditions["cond_mask"].float(),
+            x_t, conditions["waypoints"], conditions["waypoint_mask"].float(),
             per_seq[:, None].expand(bsz, frames, per_seq.shape[-1]),
             self.position[:frames][None].expand(bsz, frames, -1),
         ], dim=-1)

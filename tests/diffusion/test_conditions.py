@@ -12,15 +12,32 @@ from mamihoi.diffusion.conditions import (
     drop_conditions,
     null_conditions,
     sample_dropout,
+    with_current_keys,
 )
 
 
 def test_conditions_from_batch_takes_the_contract_keys_only() -> None:
     batch, _ = make_batch(2, 6)
     conditions = conditions_from_batch(batch)
-    assert set(conditions) == {"cond", "cond_mask", "bps", "bps_centre", "text_embedding", "mask"}
+    assert set(conditions) == {"waypoints", "waypoint_mask", "bps", "bps_centre", "text_embedding", "mask"}
     with pytest.raises(KeyError, match="mask"):
         conditions_from_batch({"motion": batch["motion"]})
+
+
+def test_earlier_batch_keys_still_give_the_same_conditions() -> None:
+    """A batch built with ``cond`` / ``cond_mask`` (the earlier names) gives exactly the conditions of the renamed
+    batch, with a DeprecationWarning; a batch with both names is refused."""
+    batch, _ = make_batch(2, 6)
+    old = {("cond" if k == "waypoints" else "cond_mask" if k == "waypoint_mask" else k): v for k, v in batch.items()}
+    assert "waypoints" not in old and "cond" in old
+    with pytest.warns(DeprecationWarning, match=r"conditions_from_batch: batch keys 'cond' -> 'waypoints'"):
+        renamed = conditions_from_batch(old)
+    current = conditions_from_batch(batch)
+    assert set(renamed) == set(current)
+    assert all(torch.equal(renamed[k], current[k]) for k in current)
+    assert with_current_keys(batch) is batch  # nothing to rename: no copy, no warning
+    with pytest.raises(ValueError, match=r"both \['cond'\] and their new names \['waypoints'\]"):
+        conditions_from_batch({**batch, "cond": batch["waypoints"]})
 
 
 def test_drop_zeroes_only_the_chosen_samples_and_groups() -> None:
@@ -33,9 +50,9 @@ def test_drop_zeroes_only_the_chosen_samples_and_groups() -> None:
         assert torch.equal(conditions[key], value)
     assert torch.equal(out["text_embedding"][[0, 2]], torch.zeros(2, 512))
     assert torch.equal(out["text_embedding"][1], before["text_embedding"][1])
-    assert not out["cond_mask"][[0, 2]].any() and out["cond_mask"].dtype == torch.bool
-    assert torch.equal(out["cond_mask"][1], before["cond_mask"][1])
-    assert torch.equal(out["cond"][[0, 2]], torch.zeros_like(out["cond"][[0, 2]]))
+    assert not out["waypoint_mask"][[0, 2]].any() and out["waypoint_mask"].dtype == torch.bool
+    assert torch.equal(out["waypoint_mask"][1], before["waypoint_mask"][1])
+    assert torch.equal(out["waypoints"][[0, 2]], torch.zeros_like(out["waypoints"][[0, 2]]))
     for key in ("bps", "bps_centre", "mask"):  # not in a dropped group
         assert torch.equal(out[key], before[key])
 

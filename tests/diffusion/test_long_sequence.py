@@ -62,7 +62,7 @@ class CircleStub:
     def __call__(self, batch, known, known_mask, index):
         self.calls.append({"batch": batch, "known": known, "known_mask": known_mask, "index": index})
         B, W = batch["mask"].shape
-        raw0 = self.rep.denormalize(batch["cond"][:, 0])  # frame 0: object and human given in full
+        raw0 = self.rep.denormalize(batch["waypoints"][:, 0])  # frame 0: object and human given in full
         angle = OMEGA * torch.arange(W, dtype=torch.float32)
         cos, sin = torch.cos(angle), torch.sin(angle)
         turn = torch.zeros(W, 3, 3)
@@ -227,12 +227,12 @@ def test_waypoints_reach_each_window_in_its_canonical_frame():
     out = sample_long_sequence(stub, inputs, FixedBPS(), window=W, overlap=overlap, representation=rep)
     for k, call in enumerate(stub.calls):
         s, n, length = out.starts[k], max(out.known[k], 1), int(call["batch"]["lengths"][0])
-        cond, cond_mask = call["batch"]["cond"], call["batch"]["cond_mask"]
+        waypoints, given_mask = call["batch"]["waypoints"], call["batch"]["waypoint_mask"]
         expected = torch.zeros(B, W, 3, dtype=torch.bool)
         expected[:, n:length] = inputs.waypoint_mask[:, s + n:s + length]
-        assert bool((cond_mask[:, :, 0:3][:, 1:] == expected[:, 1:]).all())
-        assert bool(cond_mask[:, 0, :216].all()) and not bool(cond_mask[:, :, 216:].any())
-        com = rep.denormalize(cond)[..., 0:3]
+        assert bool((given_mask[:, :, 0:3][:, 1:] == expected[:, 1:]).all())
+        assert bool(given_mask[:, 0, :216].all()) and not bool(given_mask[:, :, 216:].any())
+        com = rep.denormalize(waypoints)[..., 0:3]
         world = from_canonical(com, out.canon_rot[:, k], out.canon_trans[:, k])
         given = expected[..., 0]
         torch.testing.assert_close(world[given][:, :2], inputs.waypoints[:, s:s + W][given][:, :2], atol=1e-5, rtol=0)

@@ -167,7 +167,7 @@ def test_condition_dropout_zeroes_what_the_model_sees() -> None:
     run(DiffusionObjective(text_dropout=1.0, waypoint_dropout=1.0), model, batch, rep)
     _, _, seen = model.calls[-1]
     assert torch.equal(seen["text_embedding"], torch.zeros_like(batch["text_embedding"]))
-    assert not seen["cond_mask"].any() and not seen["cond"].any()
+    assert not seen["waypoint_mask"].any() and not seen["waypoints"].any()
     assert torch.equal(seen["bps"], batch["bps"])
     run(DiffusionObjective(), model, batch, rep)
     _, _, seen = model.calls[-1]

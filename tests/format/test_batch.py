@@ -23,8 +23,8 @@ def make_motion(B=2, T=5, P=3, **overrides):
 
 def make_batch(B=2, T=6):
     return {
-        "motion": torch.zeros(B, T, 220), "cond": torch.zeros(B, T, 220),
-        "cond_mask": torch.zeros(B, T, 220, dtype=torch.bool), "mask": torch.ones(B, T, dtype=torch.bool),
+        "motion": torch.zeros(B, T, 220), "waypoints": torch.zeros(B, T, 220),
+        "waypoint_mask": torch.zeros(B, T, 220, dtype=torch.bool), "mask": torch.ones(B, T, dtype=torch.bool),
         "lengths": torch.full((B,), T), "bps": torch.zeros(B, 1024, 3), "bps_centre": torch.zeros(B, 3),
         "text_embedding": torch.zeros(B, 512), "rest_offsets": torch.zeros(B, 24, 3),
         "object_index": torch.zeros(B, dtype=torch.long), "object_scale": torch.ones(B),
@@ -68,13 +68,16 @@ def test_validate_batch():
     del bad["bps"]
     with pytest.raises(KeyError, match="bps"):
         validate_batch(bad)
+    old = {("cond" if k == "waypoints" else k): v for k, v in make_batch().items()}
+    with pytest.raises(KeyError, match=r"missing keys \['waypoints'\] \('cond' is now 'waypoints'\)"):
+        validate_batch(old)
     bad = make_batch()
-    bad["cond"] = torch.zeros(2, 7, 220)
-    with pytest.raises(ValueError, match=r"HOIBatch\.cond: expected shape \[2,6,220\]"):
+    bad["waypoints"] = torch.zeros(2, 7, 220)
+    with pytest.raises(ValueError, match=r"HOIBatch\.waypoints: expected shape \[2,6,220\]"):
         validate_batch(bad)
     bad = make_batch()
-    bad["cond_mask"] = torch.zeros(2, 6, 220)
-    with pytest.raises(TypeError, match="cond_mask"):
+    bad["waypoint_mask"] = torch.zeros(2, 6, 220)
+    with pytest.raises(TypeError, match="waypoint_mask"):
         validate_batch(bad)
     bad = make_batch()
     bad[BATCH_LIST_KEYS[0]] = ["only one"]

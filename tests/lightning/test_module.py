@@ -96,9 +96,9 @@ def test_inpainting_imposes_the_conditions(fitted) -> None:
         x0 = module.sample(batch, FAST)
     finally:
         module.hparams.inpaint_conditions = False
-    given = batch["cond_mask"] & batch["mask"][..., None]
+    given = batch["waypoint_mask"] & batch["mask"][..., None]
     assert given.any()
-    torch.testing.assert_close(x0[given], batch["cond"][given], rtol=0, atol=0)
+    torch.testing.assert_close(x0[given], batch["waypoints"][given], rtol=0, atol=0)
 
 
 def test_guidance_reaches_the_sampler(fitted, monkeypatch) -> None:
@@ -235,7 +235,7 @@ def _check_guided_sample(module: HOIDiffusionModule, batch: dict, scale: float) 
     half = batch["motion"].shape[0]
     x_t, t = seen[0][0][:half], seen[0][1][:half]
     assert t.tolist() == [999] * half
-    conditions = {k: batch[k] for k in ("cond", "cond_mask", "bps", "bps_centre", "text_embedding", "mask")
+    conditions = {k: batch[k] for k in ("waypoints", "waypoint_mask", "bps", "bps_centre", "text_embedding", "mask")
                   if k in batch}
     module.denoiser.eval()
     with torch.no_grad():

@@ -29,13 +29,13 @@ TINY = {
 def make_conditions(batch: int = 3, frames: int = 10, *, seed: int = 0, padded_from: int | None = 7) -> dict:
     """Conditions with the batch contract's keys; sample 1 is padded from frame ``padded_from`` on."""
     generator = torch.Generator().manual_seed(seed)
-    cond_mask = torch.rand(batch, frames, FEATURES, generator=generator) < 0.3
+    given = torch.rand(batch, frames, FEATURES, generator=generator) < 0.3
     mask = torch.ones(batch, frames, dtype=torch.bool)
     if padded_from is not None:
         mask[1, padded_from:] = False
     return {
-        "cond": torch.randn(batch, frames, FEATURES, generator=generator) * cond_mask,
-        "cond_mask": cond_mask,
+        "waypoints": torch.randn(batch, frames, FEATURES, generator=generator) * given,
+        "waypoint_mask": given,
         "bps": torch.randn(batch, TINY["bps_points"], 3, generator=generator) * 0.3,
         "bps_centre": torch.randn(batch, 3, generator=generator),
         "text_embedding": torch.randn(batch, TINY["text_dim"], generator=generator),

@@ -73,10 +73,10 @@ def test_cond_mask_input_widens_input_and_hint() -> None:
     assert model.kha.hint_dim == 440
     x_t, t, conditions = make_inputs()
     hint = model.hint(conditions)
-    assert torch.equal(hint[..., 220:], conditions["cond_mask"].float())
+    assert torch.equal(hint[..., 220:], conditions["waypoint_mask"].float())
     model.eval()
     out = model(x_t, t, conditions)
-    flipped = dict(conditions, cond_mask=~conditions["cond_mask"] & (conditions["cond"] == 0))
+    flipped = dict(conditions, waypoint_mask=~conditions["waypoint_mask"] & (conditions["waypoints"] == 0))
     assert not torch.allclose(model(x_t, t, flipped), out)  # the mask itself is an input
 
 
@@ -154,9 +154,9 @@ def test_padded_frames_do_not_influence_valid_outputs(variant: str) -> None:
     out = model(x_t, t, conditions)
     valid = conditions["mask"]
     x_changed = torch.where(valid[..., None], x_t, torch.full_like(x_t, 50.0))
-    cond_mask = conditions["cond_mask"] | ~valid[..., None]
-    cond = torch.where(valid[..., None], conditions["cond"], torch.full_like(x_t, -7.0))
-    changed = dict(conditions, cond=cond, cond_mask=cond_mask)
+    given = conditions["waypoint_mask"] | ~valid[..., None]
+    waypoints = torch.where(valid[..., None], conditions["waypoints"], torch.full_like(x_t, -7.0))
+    changed = dict(conditions, waypoints=waypoints, waypoint_mask=given)
     out2 = model(x_changed, t, changed)
     assert torch.allclose(out[valid], out2[valid], atol=1e-5)
     assert not torch.allclose(out[~valid], out2[~valid])
@@ -207,8 +207,10 @@ def test_bad_inputs_name_what_is_wrong() -> None:
         model(x_t, t, {k: v for k, v in conditions.items() if k != "text_embedding"})
     with pytest.raises(ValueError, match=r"conditions\['bps'\] must have shape \[3, 16, 3\]"):
         model(x_t, t, dict(conditions, bps=torch.zeros(3, 15, 3)))
-    with pytest.raises(TypeError, match="cond_mask.*bool"):
-        model(x_t, t, dict(conditions, cond_mask=conditions["cond_mask"].float()))
+    with pytest.raises(KeyError, match="'cond' is its earlier name"):
+        model(x_t, t, {("cond" if k == "waypoints" else k): v for k, v in conditions.items()})
+    with pytest.raises(TypeError, match="waypoint_mask.*bool"):
+        model(x_t, t, dict(conditions, waypoint_mask=conditions["waypoint_mask"].float()))
     with pytest.raises(ValueError, match="GAPAOptions.tokens"):
         MaMiHOI(**TINY, gapa_tokens="points")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="variant"):

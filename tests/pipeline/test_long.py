@@ -61,8 +61,8 @@ def test_waypoints_reach_the_windows_at_their_frames(pipe, recorded):
     _, known = plan_windows(N, pipe.window, 10)
     for call, n_known in zip(calls, known):
         s = int(call["window_start"][0])
-        given = call["cond_mask"][:, :, 0:3]
-        com = from_canonical(rep.denormalize(call["cond"])[..., 0:3], call["canon_rot"], call["canon_trans"])
+        given = call["waypoint_mask"][:, :, 0:3]
+        com = from_canonical(rep.denormalize(call["waypoints"])[..., 0:3], call["canon_rot"], call["canon_trans"])
         for b in range(2):
             frames = torch.nonzero(given[b, 1:, 0]).flatten() + 1
             assert bool((frames >= max(n_known, 1)).all())  # nothing conditioned on the known frames but frame 0

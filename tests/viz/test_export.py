@@ -72,18 +72,18 @@ def _prediction_output(lengths: list[int], frames: int = 10) -> dict:
     mask = torch.arange(frames)[None] < torch.tensor(lengths)[:, None]
     prediction = _canonical(_world_motion(batch, frames, 1), canon_rot, canon_trans, mask)
     target = _canonical(_world_motion(batch, frames, 2), canon_rot, canon_trans, mask)
-    cond_mask = torch.zeros(batch, frames, 220, dtype=torch.bool)
-    cond_mask[:, 0, :216] = True
-    cond_mask[:, 4, 0:2] = True
+    given = torch.zeros(batch, frames, 220, dtype=torch.bool)
+    given[:, 0, :216] = True
+    given[:, 4, 0:2] = True
     for b, length in enumerate(lengths):
-        cond_mask[b, length - 1, 0:3] = True
-    cond = torch.randn(batch, frames, 220) * cond_mask
+        given[b, length - 1, 0:3] = True
+    waypoints = torch.randn(batch, frames, 220) * given
     return {
         "prediction": prediction, "target": target, "sample": torch.zeros(batch, frames, 220),
         "batch": {"seq_name": [f"sub16_box_{b:03d}" for b in range(batch)], "text": ["Lift the box."] * batch,
                   "object_name": ["box"] * batch, "canon_rot": canon_rot, "canon_trans": canon_trans,
                   "window_start": torch.tensor([0, 30][:batch]), "lengths": torch.tensor(lengths),
-                  "rest_offsets": DEFAULT_REST_OFFSETS.expand(batch, 24, 3), "cond": cond, "cond_mask": cond_mask,
+                  "rest_offsets": DEFAULT_REST_OFFSETS.expand(batch, 24, 3), "waypoints": waypoints, "waypoint_mask": given,
                   "object_index": torch.zeros(batch, dtype=torch.long), "object_scale": torch.full((batch,), 0.9)},
         "sampler": {"sampler": "dpmpp", "steps": 10}, "seed": 7,
     }
@@ -101,7 +101,7 @@ def test_sequence_arrays_keys_shapes_and_waypoints() -> None:
     assert np.isnan(arrays["waypoints"][1, 2]) and np.isfinite(arrays["waypoints"][[0, 2], 2]).all()
     # the given canonical COM maps to the world like the object's own COM
     meta = output["batch"]
-    expected = export.from_canonical(meta["cond"][1, [0, 6], 0:3][None], meta["canon_rot"][1:2],
+    expected = export.from_canonical(meta["waypoints"][1, [0, 6], 0:3][None], meta["canon_rot"][1:2],
                                      meta["canon_trans"][1:2])[0]
     np.testing.assert_allclose(arrays["waypoints"][[0, 2]], expected.numpy(), atol=1e-5)
     sampler = __import__("json").loads(str(arrays["sampler"]))

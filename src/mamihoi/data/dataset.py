@@ -250,7 +250,7 @@ class HOIWindowDataset(Dataset):
         with torch.no_grad():
             motion = self.representation.normalise(out["features"]) * mask[..., None]
         lengths = win.length[rows]
-        cond_mask = waypoint_mask(lengths, W, self.config.waypoint_frames)
+        given = waypoint_mask(lengths, W, self.config.waypoint_frames)
         seq = win.seq_index[rows]
         obj, scale = s.object_index[seq], s.object_scale[seq]
         if s.random_frame:
@@ -260,7 +260,7 @@ class HOIWindowDataset(Dataset):
             rot_ref, centre, bps = s.obj_rot_ref[rows], s.bps_centre[rows], s.bps[rows]
         seq_list = seq.tolist()
         return {
-            "motion": motion, "cond": motion * cond_mask, "cond_mask": cond_mask, "mask": mask, "lengths": lengths,
+            "motion": motion, "waypoints": motion * given, "waypoint_mask": given, "mask": mask, "lengths": lengths,
             "bps": bps, "bps_centre": centre, "text_embedding": self.text_embedding[seq],
             "rest_offsets": s.rest_offsets[seq], "object_index": obj, "object_scale": scale,
             "object_points": self.library.object_points(obj, scale), "obj_rot_ref": rot_ref, "ref_frame": ref_frame,

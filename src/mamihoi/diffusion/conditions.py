@@ -6,25 +6,51 @@ conditions are grouped; *dropping* a group for a sample sets that sample's tenso
 (``False`` for boolean masks), which is also what the unconditional branch sees at sampling time.
 The geometry group is everything that describes the object: the BPS offsets and the object centre that dense
 GAPA tokens read (``bps_centre``), so the unconditional branch sees no object at all.
+
+The waypoint condition's batch keys were ``cond`` / ``cond_mask`` in earlier releases
+(:data:`mamihoi.format.batch.RENAMED_BATCH_KEYS`); :func:`conditions_from_batch` is the one place that still reads
+them, with a ``DeprecationWarning``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
+import warnings
+
 import torch
 from torch import Tensor
 
-CONDITION_KEYS: tuple[str, ...] = ("cond", "cond_mask", "bps", "bps_centre", "text_embedding", "mask")
+from mamihoi.format.batch import RENAMED_BATCH_KEYS
+
+CONDITION_KEYS: tuple[str, ...] = ("waypoints", "waypoint_mask", "bps", "bps_centre", "text_embedding", "mask")
 CONDITION_GROUPS: dict[str, tuple[str, ...]] = {
     "text": ("text_embedding",),
     "geometry": ("bps", "bps_centre"),
-    "waypoints": ("cond", "cond_mask"),
+    "waypoints": ("waypoints", "waypoint_mask"),
 }
 
 
+def with_current_keys(batch: Mapping[str, object]) -> Mapping[str, object]:
+    """``batch`` itself, or a shallow copy with the keys of earlier releases (``cond``, ``cond_mask``) renamed to
+    today's (``waypoints``, ``waypoint_mask``) and a DeprecationWarning. Raises ValueError if it has both names."""
+    old = [key for key in RENAMED_BATCH_KEYS if key in batch]
+    if not old:
+        return batch
+    both = [key for key in old if RENAMED_BATCH_KEYS[key] in batch]
+    if both:
+        raise ValueError(f"the batch has both {both} and their new names {[RENAMED_BATCH_KEYS[k] for k in both]}; "
+                         "keep the new names only")
+    names = ", ".join(f"{key!r} -> {RENAMED_BATCH_KEYS[key]!r}" for key in old)
+    warnings.warn(f"conditions_from_batch: batch keys {names} (their earlier names) are deprecated; build the batch "
+                  "with the new names", DeprecationWarning, stacklevel=3)
+    return {RENAMED_BATCH_KEYS.get(key, key): value for key, value in batch.items()}
+
+
 def conditions_from_batch(batch: Mapping[str, object]) -> dict[str, Tensor]:
-    """The denoiser conditions held by a batch (the keys of :data:`CONDITION_KEYS` that it has)."""
+    """The denoiser conditions held by a batch (the keys of :data:`CONDITION_KEYS` that it has; earlier key names
+    are renamed by :func:`with_current_keys`)."""
+    batch = with_current_keys(batch)
     if "mask" not in batch:
         raise KeyError(f"batch lacks the condition key 'mask' (valid frames); it has {sorted(batch)}")
     return {k: batch[k] for k in CONDITION_KEYS if k in batch}  # type: ignore[misc]

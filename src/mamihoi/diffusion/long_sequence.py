@@ -319,17 +319,17 @@ def sample_long_sequence(
         given[:, have:length] = path_mask[:, s + have:s + length]
         raw[:, :length, OBJ_COM] = torch.where(given[:, :length], to_canonical(path[:, s:s + length], rot, trans),
                                                raw[:, :length, OBJ_COM])
-        cond_mask = torch.zeros(B, window, FEATURE_DIM, dtype=torch.bool, device=device)
-        cond_mask[:, 0, OBJECT] = cond_mask[:, 0, HUMAN] = True
-        cond_mask[:, :, OBJ_COM] |= given
-        normalised = representation.normalize(raw)
+        given_mask = torch.zeros(B, window, FEATURE_DIM, dtype=torch.bool, device=device)
+        given_mask[:, 0, OBJECT] = given_mask[:, 0, HUMAN] = True
+        given_mask[:, :, OBJ_COM] |= given
+        normalised = representation.normalise(raw)
         known_mask = (frame < n_known)[None, :, None].expand(B, window, FEATURE_DIM)
         centre = to_canonical(world["com"][:, s], rot, trans)
         mask = (frame < length)[None].expand(B, window)
         text = inputs.text_embedding if inputs.text_embedding.dim() == 2 else inputs.text_embedding[:, k]
         batch = {
-            "motion": torch.zeros(B, window, FEATURE_DIM, **f32), "cond": torch.where(cond_mask, normalised, 0.0),
-            "cond_mask": cond_mask, "mask": mask, "lengths": torch.full((B,), length, device=device),
+            "motion": torch.zeros(B, window, FEATURE_DIM, **f32),
+            "waypoints": torch.where(given_mask, normalised, 0.0), "waypoint_mask": given_mask, "mask": mask, "lengths": torch.full((B,), length, device=device),
             "bps": geometry.bps(inputs.object_index.cpu(), inputs.object_scale.cpu(), ref.cpu(), centre.cpu())
             .to(**f32), "bps_centre": centre, "text_embedding": text.to(**f32),
             "rest_offsets": inputs.rest_offsets.to(**f32), "object_index": inputs.object_index.to(device),
@@ -341,7 +341,7 @@ def sample_long_sequence(
         if tuple(x0.shape) != (B, window, FEATURE_DIM):
             raise ValueError(f"sample_window must return [{B}, {window}, {FEATURE_DIM}], got {list(x0.shape)}")
         first = 0 if crossfade else n_known  # without the crossfade the known frames keep window k's values
-        new = window_to_world(representation.denormalize(x0[:, first:length].to(**f32)), rot, trans, ref)
+        new = window_to_world(representation.denormalise(x0[:, first:length].to(**f32)), rot, trans, ref)
         if crossfade and n_known:
             head = crossfade_world({key: v[:, s:s + n_known] for key, v in world.items()},
                                    {key: v[:, :n_known] for key, v in new.items()})

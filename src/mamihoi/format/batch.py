@@ -14,15 +14,16 @@ except ImportError:  # Python 3.10; typing_extensions comes with torch
 
 import torch
 
-__all__ = ["HOIBatch", "HOIMotion", "validate_batch", "batch_to", "BATCH_TENSOR_KEYS", "BATCH_LIST_KEYS"]
+__all__ = ["HOIBatch", "HOIMotion", "validate_batch", "batch_to", "BATCH_TENSOR_KEYS", "BATCH_LIST_KEYS",
+           "RENAMED_BATCH_KEYS"]
 
 
 class HOIBatch(TypedDict):
     """One collated batch of canonical windows (produced by ``HOIDataModule``)."""
 
     motion: torch.Tensor  # [B,T,220] float: normalised clean representation x0 (zeros on padded frames)
-    cond: torch.Tensor  # [B,T,220] float: masked waypoint condition (normalised values where given, 0 elsewhere)
-    cond_mask: torch.Tensor  # [B,T,220] bool: True where `cond` is given
+    waypoints: torch.Tensor  # [B,T,220] float: the waypoint condition (normalised values where given, 0 elsewhere)
+    waypoint_mask: torch.Tensor  # [B,T,220] bool: True where `waypoints` is given
     mask: torch.Tensor  # [B,T] bool: True on valid (unpadded) frames
     lengths: torch.Tensor  # [B] long: number of valid frames
     bps: torch.Tensor  # [B,1024,3] float: nearest object surface point minus basis point, metres
@@ -45,8 +46,8 @@ class HOIBatch(TypedDict):
 # Expected trailing shapes; "B", "T" are symbolic and must agree across keys. None = any size there.
 _BATCH_SPEC: dict[str, tuple[tuple[str | int | None, ...], str]] = {
     "motion": (("B", "T", 220), "float"),
-    "cond": (("B", "T", 220), "float"),
-    "cond_mask": (("B", "T", 220), "bool"),
+    "waypoints": (("B", "T", 220), "float"),
+    "waypoint_mask": (("B", "T", 220), "bool"),
     "mask": (("B", "T"), "bool"),
     "lengths": (("B",), "int"),
     "bps": (("B", None, 3), "float"),
@@ -63,6 +64,9 @@ _BATCH_SPEC: dict[str, tuple[tuple[str | int | None, ...], str]] = {
 }
 BATCH_TENSOR_KEYS: tuple[str, ...] = tuple(_BATCH_SPEC)
 BATCH_LIST_KEYS: tuple[str, ...] = ("seq_name", "text", "object_name")
+#: batch keys of earlier releases -> today's; :func:`mamihoi.diffusion.conditions_from_batch` still reads the old
+#: ones (with a DeprecationWarning) for this release
+RENAMED_BATCH_KEYS: dict[str, str] = {"cond": "waypoints", "cond_mask": "waypoint_mask"}
 
 
 def _fmt(shape: tuple) -> str:
@@ -107,7 +111,8 @@ def validate_batch(batch: HOIBatch) -> HOIBatch:
     """
     missing = [k for k in (*BATCH_TENSOR_KEYS, *BATCH_LIST_KEYS) if k not in batch]
     if missing:
-        raise KeyError(f"HOIBatch: missing keys {missing}")
+        renamed = [f"{old!r} is now {new!r}" for old, new in RENAMED_BATCH_KEYS.items() if old in batch]
+        raise KeyError(f"HOIBatch: missing keys {missing}" + (f" ({', '.join(renamed)})" if renamed else ""))
     sizes: dict[str, int] = {}
     for key, (spec, kind) in _BATCH_SPEC.items():
         _check(key, batch[key], spec, kind, sizes, "HOIBatch")

@@ -35,6 +35,7 @@ from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.diffusion import (
     DiffusionObjective, DiffusionSampler, ReleaseReconstructionGuidance, conditions_from_batch,
 )
+from mamihoi.diffusion.conditions import with_current_keys
 from mamihoi.lightning._support import (
     CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
     as_sampler, check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, stored_denoiser_hparams,
@@ -327,14 +328,15 @@ class HOIDiffusionModule(L.LightningModule):
         check_batch(self.denoiser, batch)
         progress = bool(self.hparams.sampling_progress) and self.trainer.is_global_zero and \
             self.trainer.progress_bar_callback is not None
+        batch = with_current_keys(batch)
         x0 = self.sample(batch, self.predict_sampler, batch_idx=batch_idx, stage="predict", guided=True,
                          progress=progress)
         prediction = self.representation.decode(x0, batch).to("cpu")
         target = self.representation.decode(batch["motion"], batch).to("cpu")
         keep = ("seq_name", "text", "object_name", "canon_rot", "canon_trans", "window_start", "lengths",
-                "rest_offsets", "cond", "cond_mask", "object_index", "object_scale")
+                "rest_offsets", "waypoints", "waypoint_mask", "object_index", "object_scale")
         meta = {k: (v.detach().cpu() if isinstance(v, Tensor) else v) for k, v in batch.items() if k in keep}
-        meta["cond"] = self.representation.denormalise(batch["cond"]).cpu() * batch["cond_mask"].cpu()
+        meta["waypoints"] = self.representation.denormalise(batch["waypoints"]).cpu() * batch["waypoint_mask"].cpu()
         return {"prediction": prediction, "target": target, "sample": x0.cpu(), "batch": meta,
                 "sampler": {k: v for k, v in self.sampling_settings("predict").items()
                             if k not in ("metric_protocol", "sample_seed")},
@@ -372,7 +374,7 @@ class HOIDiffusionModule(L.LightningModule):
             options["guidance"] = options.get("guidance", []) + [ReleaseReconstructionGuidance.from_batch(
                 batch, self.representation.denormalise, num_train_timesteps=self.objective.num_train_timesteps)]
         if self.hparams.inpaint_conditions:
-            options["waypoints"], options["waypoint_mask"] = batch["cond"], batch["cond_mask"]
+            options["waypoints"], options["waypoint_mask"] = conditions["waypoints"], conditions["waypoint_mask"]
         if generator is None:
             generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
         was_training = self.denoiser.training

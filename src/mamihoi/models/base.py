@@ -9,7 +9,8 @@ Forward contract::
     denoiser(x_t [B, T, feature_dim] float, timesteps [B] long, conditions) -> x0_hat [B, T, feature_dim]
 
 ``conditions`` holds the batch's condition tensors (:data:`mamihoi.diffusion.conditions.CONDITION_KEYS`): the
-waypoints ``cond`` [B, T, feature_dim] (normalised units) with their bool mask ``cond_mask`` [B, T, feature_dim],
+waypoint condition ``waypoints`` [B, T, feature_dim] (normalised units) with its bool mask ``waypoint_mask``
+[B, T, feature_dim],
 the BPS offsets ``bps`` [B, N, 3] (metres), ``text_embedding`` [B, text_dim], the valid-frame mask ``mask``
 [B, T] bool and, for dense geometry, ``bps_centre`` [B, 3] (metres). Outputs on padded frames are unspecified.
 

@@ -17,7 +17,7 @@ The adapters are composed through their public hooks, exactly as a user attaches
 ``gapa.condition`` and runs the plain ``backbone``.
 
 ``model(x_t [B,T,220], timesteps [B] long, conditions) -> x0_hat [B,T,220]`` with the ``conditions`` keys of the
-batch contract (``cond``, ``cond_mask``, ``bps``, ``bps_centre``, ``text_embedding``, ``mask``).
+batch contract (``waypoints``, ``waypoint_mask``, ``bps``, ``bps_centre``, ``text_embedding``, ``mask``).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import torch
 from torch import Tensor, nn
 
 from mamihoi.adapters import GAPA, KHA, freeze_base
+from mamihoi.format.batch import RENAMED_BATCH_KEYS
 from mamihoi.format.bps_basis import basis_points
 from mamihoi.models.conditioning import BPSEncoder, DenseGeometryEncoder, TimestepEncoder
 from mamihoi.models.base import HOIDenoiser
@@ -234,10 +235,10 @@ class MaMiHOI(HOIDenoiser):
     # -- forward ---------------------------------------------------------------------------------------------
     def hint(self, conditions: Mapping[str, Tensor]) -> Tensor:
         """Per-frame KHA hint [B, T, hint_dim]: the masked waypoints (| their mask as 0/1 with waypoint_mask_input)."""
-        cond, cond_mask = conditions["cond"], conditions["cond_mask"]
-        masked = torch.where(cond_mask, cond, torch.zeros((), dtype=cond.dtype, device=cond.device))
+        waypoints, given = conditions["waypoints"], conditions["waypoint_mask"]
+        masked = torch.where(given, waypoints, torch.zeros((), dtype=waypoints.dtype, device=waypoints.device))
         if self.waypoint_mask_input:
-            return torch.cat([masked, cond_mask.to(cond.dtype)], dim=-1)
+            return torch.cat([masked, given.to(waypoints.dtype)], dim=-1)
         return masked
 
     def prefix_token(self, timesteps: Tensor, text_embedding: Tensor) -> Tensor:
@@ -292,7 +293,7 @@ class MaMiHOI(HOIDenoiser):
         Args:
             x_t: [B, T, feature_dim] noisy motion.
             timesteps: [B] long diffusion steps.
-            conditions: ``cond`` [B,T,F], ``cond_mask`` [B,T,F] bool, ``bps`` [B,N,3] (m), ``text_embedding``
+            conditions: ``waypoints`` [B,T,F], ``waypoint_mask`` [B,T,F] bool, ``bps`` [B,N,3] (m), ``text_embedding``
                 [B,text_dim], optional ``mask`` [B,T] bool (True = valid frame; padded frames do not reach valid
                 outputs), ``bps_centre`` [B,3] (m; dense mode).
         Returns:
@@ -321,8 +322,8 @@ class MaMiHOI(HOIDenoiser):
         if not isinstance(conditions, Mapping):
             raise TypeError(f"conditions must be a mapping of tensors, got {type(conditions).__name__}")
         expected = {
-            "cond": (batch, frames, self.feature_dim),
-            "cond_mask": (batch, frames, self.feature_dim),
+            "waypoints": (batch, frames, self.feature_dim),
+            "waypoint_mask": (batch, frames, self.feature_dim),
             "bps": (batch, self.bps_points, 3),
             "text_embedding": (batch, self.text_dim),
         }
@@ -332,13 +333,15 @@ class MaMiHOI(HOIDenoiser):
             expected["mask"] = (batch, frames)
         for key, shape in expected.items():
             if key not in conditions:
-                raise KeyError(f"conditions lacks {key!r} (expected shape {list(shape)}); "
+                old = [o for o, new in RENAMED_BATCH_KEYS.items() if new == key and o in conditions]
+                hint = f" ({old[0]!r} is its earlier name; conditions_from_batch renames it)" if old else ""
+                raise KeyError(f"conditions lacks {key!r} (expected shape {list(shape)}){hint}; "
                                f"got keys {sorted(conditions)}")
             value = conditions[key]
             if not isinstance(value, Tensor) or tuple(value.shape) != shape:
                 got = tuple(value.shape) if isinstance(value, Tensor) else type(value).__name__
                 raise ValueError(f"conditions[{key!r}] must have shape {list(shape)}, got {got}")
-        for key in ("cond_mask", "mask"):
+        for key in ("waypoint_mask", "mask"):
             if key in expected and conditions[key].dtype != torch.bool:
                 raise TypeError(f"conditions[{key!r}] must be a bool tensor, got {conditions[key].dtype}")
 

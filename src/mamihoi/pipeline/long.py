@@ -75,14 +75,14 @@ def long_output(sequence: LongSequence, inputs: LongSequenceInputs, requests: Se
     given path as the condition (frame 0 in full, the waypoints, the end)."""
     motion = sequence.motion.to("cpu")
     B, N = motion.joints.shape[:2]
-    cond = torch.zeros(B, N, FEATURE_DIM)
-    cond[:, 0] = pack_features(inputs.object_com0, torch.eye(3).expand(B, 3, 3), inputs.joints0,
+    given = torch.zeros(B, N, FEATURE_DIM)
+    given[:, 0] = pack_features(inputs.object_com0, torch.eye(3).expand(B, 3, 3), inputs.joints0,
                                inputs.joint_rot0, torch.zeros(B, 4))
-    cond[..., OBJ_COM] = torch.where(inputs.waypoint_mask, inputs.waypoints, cond[..., OBJ_COM])
-    cond_mask = torch.zeros(B, N, FEATURE_DIM, dtype=torch.bool)
-    cond_mask[:, 0, OBJECT] = cond_mask[:, 0, HUMAN] = True
-    cond_mask[..., OBJ_COM] |= inputs.waypoint_mask
-    meta = {"cond": cond * cond_mask, "cond_mask": cond_mask, "lengths": torch.full((B,), N, dtype=torch.long),
+    given[..., OBJ_COM] = torch.where(inputs.waypoint_mask, inputs.waypoints, given[..., OBJ_COM])
+    given_mask = torch.zeros(B, N, FEATURE_DIM, dtype=torch.bool)
+    given_mask[:, 0, OBJECT] = given_mask[:, 0, HUMAN] = True
+    given_mask[..., OBJ_COM] |= inputs.waypoint_mask
+    meta = {"waypoints": given * given_mask, "waypoint_mask": given_mask, "lengths": torch.full((B,), N, dtype=torch.long),
             "canon_rot": torch.eye(3).expand(B, 3, 3).clone(), "canon_trans": torch.zeros(B, 3),
             "window_start": torch.zeros(B, dtype=torch.long), "rest_offsets": inputs.rest_offsets,
             "object_index": inputs.object_index, "object_scale": inputs.object_scale, "seq_name": list(names),

@@ -290,7 +290,7 @@ class HOIPipeline:
         x0 = module.sample(device_batch, sampler, stage="predict", guided=True, generator=generators).detach()
         prediction = module.representation.decode(x0, device_batch).to("cpu")
         meta = {k: v for k, v in batch.items() if k not in ("motion", "bps", "text_embedding", "object_points")}
-        meta["cond"] = self.representation.denormalize(batch["cond"]) * batch["cond_mask"]
+        meta["waypoints"] = self.representation.denormalise(batch["waypoints"]) * batch["waypoint_mask"]
         return {"prediction": prediction.detach(), "sample": x0.cpu(), "batch": meta,
                 "sampler": {**sampler.options, "guidance": list(module.guidance)}, "seed": list(seeds)}
 

@@ -129,8 +129,8 @@ def window_batch(
             raw[b, frames, 0:2] = given[:, :2]  # canon_rot turns about z: x, y do not depend on z
         raw[b, r.num_frames - 1, 0:3] = end_c[b]
         masks.append(waypoint_mask(lengths[b:b + 1], window, frames))
-    cond_mask = torch.cat(masks)
-    cond = representation.normalize(raw.float()) * cond_mask
+    given = torch.cat(masks)
+    waypoints = representation.normalise(raw.float()) * given
     index = torch.tensor([r.object_index for r in requests], dtype=torch.long)
     scale = torch.ones(B)
     bps = torch.empty(B, basis.shape[0], 3)
@@ -141,7 +141,7 @@ def window_batch(
         bps[rows] = RestFrameBPS(bps_points[obj], workers=1).posed(basis, obj_rot_c[rows], translation, com_c[rows])
     object_names = [library.names[i] for i in index.tolist()]
     return {
-        "motion": torch.zeros(B, window, FEATURE_DIM), "cond": cond, "cond_mask": cond_mask,
+        "motion": torch.zeros(B, window, FEATURE_DIM), "waypoints": waypoints, "waypoint_mask": given,
         "mask": padding_mask(lengths, window), "lengths": lengths, "bps": bps, "bps_centre": com_c.float(),
         "text_embedding": text_embedding.float(), "rest_offsets": _stack([r.rest_offsets for r in requests]).float(),
         "object_index": index, "object_scale": scale, "object_points": library.object_points(index, scale),

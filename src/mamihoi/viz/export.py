@@ -94,11 +94,13 @@ def motion_to_world(motion: HOIMotion, canon_rot: Tensor, canon_trans: Tensor) -
     }
 
 
-def _waypoints(cond: Tensor, cond_mask: Tensor, canon_rot: Tensor, canon_trans: Tensor) -> tuple[Tensor, Tensor]:
-    """Given object COM of one window: frames ``[K]`` and world points ``[K, 3]`` (z NaN where not given)."""
-    given = cond_mask[:, OBJ_COM]  # [T, 3]
+def _waypoints(waypoints: Tensor, waypoint_mask: Tensor, canon_rot: Tensor,
+               canon_trans: Tensor) -> tuple[Tensor, Tensor]:
+    """Given object COM of one window (``[T, 220]`` condition and mask, metres): frames ``[K]`` and world points
+    ``[K, 3]`` (z NaN where not given)."""
+    given = waypoint_mask[:, OBJ_COM]  # [T, 3]
     frames = torch.nonzero(given[:, :2].all(dim=-1)).flatten()
-    points = cond[frames, OBJ_COM].clone()
+    points = waypoints[frames, OBJ_COM].clone()
     has_z = given[frames, 2]
     world = from_canonical(points[None], canon_rot[None], canon_trans[None])[0]
     # canon_rot is a rotation about z, so x, y do not depend on the (unknown) z
@@ -121,7 +123,7 @@ def sequence_arrays(output: Mapping[str, Any], index: int) -> dict[str, np.ndarr
         world = motion_to_world(_select(motion, index), canon_rot, canon_trans)
         for key, value in world.items():
             arrays[prefix + key] = value[0, :length]
-    frames, waypoints = _waypoints(meta["cond"][index, :length], meta["cond_mask"][index, :length],
+    frames, waypoints = _waypoints(meta["waypoints"][index, :length], meta["waypoint_mask"][index, :length],
                                    canon_rot[0], canon_trans[0])
     arrays.update({
         "waypoint_frames": frames, "waypoints": waypoints, "rest_offsets": meta["rest_offsets"][index],
