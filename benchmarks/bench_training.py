@@ -9,7 +9,7 @@ when it exists, else a small synthetic set generated into a temporary folder.
 - Lightning: ``Trainer.fit(module, datamodule)`` with ``max_steps`` steps on the demo's trainer settings
   (CPU, 1 device, no validation) with the logger, checkpointing, progress bar, model summary and the EMA
   callback disabled (the bare loop has none of them; the module's own ``self.log`` calls stay).
-- Bare: the same module's objective (``module.objective(denoiser, batch, denormalize=...)``) with
+- Bare: the same module's objective (``module.objective(denoiser, batch, denormalise=...)``) with
   ``zero_grad / backward / step`` of an Adam built the same way, over the same ``train_dataloader``.
 
 Both start from the same initial weights (a copy taken before any training), after one untimed short run of
@@ -82,7 +82,7 @@ def lightning_run(module, datamodule, steps: int, warmup: int) -> dict[str, floa
 
 def bare_run(module, datamodule, steps: int, warmup: int) -> dict[str, float]:
     denoiser, objective = module.denoiser, module.objective
-    denormalize = module.representation.denormalize
+    denormalise = module.representation.denormalise
     optimiser = module.configure_optimizers()  # the same Adam settings Lightning gets
     if isinstance(optimiser, dict):
         optimiser = optimiser["optimizer"]
@@ -92,7 +92,7 @@ def bare_run(module, datamodule, steps: int, warmup: int) -> dict[str, float]:
     while done < steps:
         for batch in datamodule.train_dataloader():
             optimiser.zero_grad(set_to_none=True)
-            loss = objective(denoiser, batch, denormalize=denormalize).total
+            loss = objective(denoiser, batch, denormalise=denormalise).total
             loss.backward()
             optimiser.step()
             ends.append(time.perf_counter())

@@ -89,7 +89,8 @@ def test_mkdocs_build_strict(tmp_path) -> None:
 
 #: mamihoi's deprecation messages start with the deprecated API's owner and say "deprecated" (``MaMiHOI: flat
 #: keywords are deprecated``, ``sample(): known= is deprecated``); third-party ones (numpy, Lightning) are left alone
-_OUR_DEPRECATION = r"(MaMiHOI|sample\(\)|CLIPTextEncoder|HOIDataModule)[.: ].*\bdeprecated\b"
+_OUR_DEPRECATION = (r"(MaMiHOI|sample\(\)|CLIPTextEncoder|HOIDataModule|conditions_from_batch|DiffusionObjective|"
+                    r"\w*Guidance|SamplerOptions)[.: ].*\bdeprecated\b")
 
 
 #: pages whose examples may still call deprecated names: generate-and-view.md is being rewritten on another branch

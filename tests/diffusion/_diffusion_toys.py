@@ -51,7 +51,7 @@ def make_batch(
     lengths_t = torch.tensor(lengths if lengths is not None else [frames] * batch_size)
     mask = torch.arange(frames)[None] < lengths_t[:, None]
     rep = Representation(MinMaxStats.from_features(pieces["raw"], mask))
-    motion = rep.normalize(pieces["raw"]) * mask[..., None]
+    motion = rep.normalise(pieces["raw"]) * mask[..., None]
     given = torch.zeros(batch_size, frames, FEATURE_DIM, dtype=torch.bool)
     given[:, 0, :216] = True
     given[:, 8 % frames, 0:2] = True

@@ -29,7 +29,7 @@ def trained():
         def evaluation_loss() -> float:
             g = torch.Generator().manual_seed(123)  # the same 8 (t, noise) draws before and after
             with torch.no_grad():
-                return sum(objective(model, batch, denormalize=rep.denormalize, generator=g).total.item()
+                return sum(objective(model, batch, denormalise=rep.denormalise, generator=g).total.item()
                            for _ in range(8)) / 8
 
         before = evaluation_loss()
@@ -37,7 +37,7 @@ def trained():
         schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=5e-3, total_steps=STEPS, pct_start=0.1)
         g = torch.Generator().manual_seed(0)
         for _ in range(STEPS):
-            loss = objective(model, batch, denormalize=rep.denormalize, generator=g).total
+            loss = objective(model, batch, denormalise=rep.denormalise, generator=g).total
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

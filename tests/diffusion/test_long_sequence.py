@@ -62,7 +62,7 @@ class CircleStub:
     def __call__(self, batch, known, known_mask, index):
         self.calls.append({"batch": batch, "known": known, "known_mask": known_mask, "index": index})
         B, W = batch["mask"].shape
-        raw0 = self.rep.denormalize(batch["waypoints"][:, 0])  # frame 0: object and human given in full
+        raw0 = self.rep.denormalise(batch["waypoints"][:, 0])  # frame 0: object and human given in full
         angle = OMEGA * torch.arange(W, dtype=torch.float32)
         cos, sin = torch.cos(angle), torch.sin(angle)
         turn = torch.zeros(W, 3, 3)
@@ -79,7 +79,7 @@ class CircleStub:
         raw = torch.cat([points(raw0[:, 0:3]), turn[None].expand(B, W, 3, 3).reshape(B, W, 9),
                          points(raw0[:, 12:84].reshape(B, 24, 3)).reshape(B, W, 72), rows(raw0[:, 84:216]).reshape(
                              B, W, 132), torch.full((B, W, 4), 0.5)], dim=-1)
-        x0 = torch.where(known_mask, known, self.rep.normalize(raw))
+        x0 = torch.where(known_mask, known, self.rep.normalise(raw))
         return x0 * batch["mask"][..., None]
 
 
@@ -207,9 +207,9 @@ def test_overlap_frames_equal_the_previous_window_after_the_frame_change():
     for k in range(1, len(out.starts)):
         s, n = out.starts[k], out.known[k]
         prev_s = out.starts[k - 1]
-        prev = window_to_world(rep.denormalize(out.window_samples[k - 1]), out.canon_rot[:, k - 1],
+        prev = window_to_world(rep.denormalise(out.window_samples[k - 1]), out.canon_rot[:, k - 1],
                                out.canon_trans[:, k - 1], stub.calls[k - 1]["batch"]["obj_rot_ref"])
-        mine = window_to_world(rep.denormalize(out.window_samples[k][:, :n]), out.canon_rot[:, k],
+        mine = window_to_world(rep.denormalise(out.window_samples[k][:, :n]), out.canon_rot[:, k],
                                out.canon_trans[:, k], stub.calls[k]["batch"]["obj_rot_ref"])
         lo = max(s, prev_s)  # the last window may start before the previous one: compare where both have frames
         for key in ("joints", "com", "rot6d", "obj_rot", "contacts"):
@@ -232,7 +232,7 @@ def test_waypoints_reach_each_window_in_its_canonical_frame():
         expected[:, n:length] = inputs.waypoint_mask[:, s + n:s + length]
         assert bool((given_mask[:, :, 0:3][:, 1:] == expected[:, 1:]).all())
         assert bool(given_mask[:, 0, :216].all()) and not bool(given_mask[:, :, 216:].any())
-        com = rep.denormalize(waypoints)[..., 0:3]
+        com = rep.denormalise(waypoints)[..., 0:3]
         world = from_canonical(com, out.canon_rot[:, k], out.canon_trans[:, k])
         given = expected[..., 0]
         torch.testing.assert_close(world[given][:, :2], inputs.waypoints[:, s:s + W][given][:, :2], atol=1e-5, rtol=0)
@@ -327,7 +327,7 @@ def test_long_sequence_of_the_trained_model_and_its_seam_statistic(trained):
     assert len(out.seams) == len(plan_windows(100, W, overlap)[0]) - 1
 
     def own_joints(seq, k, n):
-        raw = module.representation.denormalize(seq.window_samples[k][:, :n])
+        raw = module.representation.denormalise(seq.window_samples[k][:, :n])
         return from_canonical(raw[..., 12:84].reshape(2, n, 24, 3), seq.canon_rot[:, k], seq.canon_trans[:, k])
 
     for k in range(1, len(out.starts)):

@@ -18,7 +18,7 @@ def constant_model(output: torch.Tensor):
 
 def run(objective, model, batch, rep, **kwargs):
     g = torch.Generator().manual_seed(0)
-    return objective(model, batch, denormalize=rep.denormalize, generator=g, **kwargs)
+    return objective(model, batch, denormalise=rep.denormalise, generator=g, **kwargs)
 
 
 def test_the_clean_sample_has_zero_loss_on_every_term() -> None:
@@ -42,9 +42,9 @@ def test_simple_and_contact_terms_are_means_over_valid_frames() -> None:
 
 
 def shifted(batch, rep, channels: slice, delta: torch.Tensor) -> torch.Tensor:
-    metric = rep.denormalize(batch["motion"])
+    metric = rep.denormalise(batch["motion"])
     metric[..., channels] += delta
-    return rep.normalize(metric)
+    return rep.normalise(metric)
 
 
 def test_fk_term_of_a_shifted_root_is_the_shift() -> None:
@@ -63,7 +63,7 @@ def test_fk_term_is_the_sum_of_the_hand_and_foot_means() -> None:
     mask, mean over T x 4 joints x 3 per sample, then the batch mean; hand + foot) gives, on full windows,
     mean_{b,t} sum_xyz |delta_22| / 12 + 0. The former 8-joint mean would give half of it."""
     batch, rep = make_batch(2, 6, seed=3)
-    metric = rep.denormalize(batch["motion"])
+    metric = rep.denormalise(batch["motion"])
     rot6d = metric[..., JOINT_ROT6D].reshape(2, 6, 22, 6)
     rows = torch.stack([rot6d[..., 20, :3], rot6d[..., 20, 3:]], dim=-2)  # [B,T,2,3]: the first two rows of G
     third = torch.cross(rows[..., 0, :], rows[..., 1, :], dim=-1)
@@ -78,7 +78,7 @@ def test_fk_term_is_the_sum_of_the_hand_and_foot_means() -> None:
     delta = ((turned - g20) @ offset).squeeze(-1)  # [B,T,3]
     expected = (delta.abs().sum(-1) / 12).mean()
     out = run(DiffusionObjective(contact_weight=0, object_points_weight=0),
-              constant_model(rep.normalize(metric_pred)), batch, rep)
+              constant_model(rep.normalise(metric_pred)), batch, rep)
     assert out.terms["fk"].item() == pytest.approx(expected.item(), rel=1e-4)
     assert out.total.item() == pytest.approx(out.terms["simple"].item() + 0.5 * expected.item(), rel=1e-4)
 
@@ -94,12 +94,12 @@ def test_fk_term_ignores_non_root_joint_positions() -> None:
 
 def test_object_point_term_matches_a_slow_reference() -> None:
     batch, rep = make_batch(2, 5, lengths=[5, 3])
-    metric = rep.denormalize(batch["motion"])
+    metric = rep.denormalise(batch["motion"])
     pred_metric = metric.clone()
     pred_metric[..., OBJ_COM] += torch.tensor([0.0, 0.2, 0.0])
     turn = axis_angle_to_matrix(torch.tensor([0.0, 0.0, 0.4]))
     pred_metric[..., OBJ_ROT] = (turn @ metric[..., OBJ_ROT].reshape(2, 5, 3, 3)).reshape(2, 5, 9)
-    out = run(DiffusionObjective(contact_weight=0, fk_weight=0), constant_model(rep.normalize(pred_metric)), batch, rep)
+    out = run(DiffusionObjective(contact_weight=0, fk_weight=0), constant_model(rep.normalise(pred_metric)), batch, rep)
 
     errors = []
     for b in range(2):
@@ -130,8 +130,8 @@ def test_padding_does_not_change_the_loss() -> None:
     padded["motion"][1, 5:] = 77.0  # garbage on frames the mask already excludes
     batch["motion"][1, 5:] = -3.0
     objective = DiffusionObjective()
-    short = objective(model, batch, denormalize=rep.denormalize, timesteps=t, noise=noise[:, :8])
-    long = objective(model, padded, denormalize=rep.denormalize, timesteps=t, noise=noise)
+    short = objective(model, batch, denormalise=rep.denormalise, timesteps=t, noise=noise[:, :8])
+    long = objective(model, padded, denormalise=rep.denormalise, timesteps=t, noise=noise)
     for name in short.terms:
         torch.testing.assert_close(long.terms[name], short.terms[name], rtol=1e-6, atol=1e-7)
     torch.testing.assert_close(long.total, short.total, rtol=1e-6, atol=1e-7)
@@ -147,7 +147,7 @@ def test_weights_scale_and_disable_terms() -> None:
     torch.testing.assert_close(heavy.total, base.terms["simple"] + 2 * base.terms["contact"]
                                + 3 * base.terms["fk"] + 0.25 * base.terms["object_points"])
     plain = DiffusionObjective(contact_weight=0, fk_weight=0, object_points_weight=0)
-    out = plain(model, batch, generator=torch.Generator().manual_seed(0))  # no denormalize needed
+    out = plain(model, batch, generator=torch.Generator().manual_seed(0))  # no denormalise needed
     assert set(out.terms) == {"simple"}
     torch.testing.assert_close(out.total, base.terms["simple"])
 
@@ -181,7 +181,7 @@ def test_timesteps_and_noise_are_drawn_from_the_generator() -> None:
     model = TinyDenoiser(frames=6)
     a, b = run(DiffusionObjective(), model, batch, rep), run(DiffusionObjective(), model, batch, rep)
     assert torch.equal(a.timesteps, b.timesteps) and torch.equal(a.total, b.total)
-    draws = DiffusionObjective()(model, batch, denormalize=rep.denormalize,
+    draws = DiffusionObjective()(model, batch, denormalise=rep.denormalise,
                                  generator=torch.Generator().manual_seed(5)).timesteps
     assert ((draws >= 0) & (draws < 1000)).all()
 
@@ -190,19 +190,34 @@ def test_bad_input_is_named() -> None:
     batch, rep = make_batch(2, 6)
     model = TinyDenoiser(frames=6)
     objective = DiffusionObjective()
-    with pytest.raises(ValueError, match="denormalize is required"):
+    with pytest.raises(ValueError, match="denormalise= is required"):
         objective(model, batch)
     with pytest.raises(KeyError, match="rest_offsets"):
-        objective(model, {k: v for k, v in batch.items() if k != "rest_offsets"}, denormalize=rep.denormalize)
+        objective(model, {k: v for k, v in batch.items() if k != "rest_offsets"}, denormalise=rep.denormalise)
     with pytest.raises(ValueError, match=r"batch\['motion'\] must have shape"):
-        objective(model, {**batch, "motion": batch["motion"][..., :200]}, denormalize=rep.denormalize)
+        objective(model, {**batch, "motion": batch["motion"][..., :200]}, denormalise=rep.denormalise)
     with pytest.raises(ValueError, match="no valid frame"):
-        objective(model, {**batch, "mask": torch.zeros(2, 6, dtype=torch.bool)}, denormalize=rep.denormalize)
+        objective(model, {**batch, "mask": torch.zeros(2, 6, dtype=torch.bool)}, denormalise=rep.denormalise)
     with pytest.raises(ValueError, match="timesteps must be"):
-        objective(model, batch, denormalize=rep.denormalize, timesteps=torch.tensor([0, 1000]))
+        objective(model, batch, denormalise=rep.denormalise, timesteps=torch.tensor([0, 1000]))
     with pytest.raises(ValueError, match="model output must have shape"):
-        objective(lambda x, t, c: x[..., :10], batch, denormalize=rep.denormalize)
+        objective(lambda x, t, c: x[..., :10], batch, denormalise=rep.denormalise)
     with pytest.raises(ValueError, match="fk_weight must be >= 0"):
         DiffusionObjective(fk_weight=-1)
     with pytest.raises(ValueError, match="dropout must be in"):
         DiffusionObjective(text_dropout=2.0)
+
+
+def test_the_earlier_denormalize_keyword_gives_the_same_loss() -> None:
+    """``denormalize=`` (the US spelling of earlier releases) still works, with a DeprecationWarning, and computes
+    the very loss of ``denormalise=``; passing both is refused."""
+    batch, rep = make_batch(2, 6)
+    model = constant_model(torch.zeros_like(batch["motion"]))
+    new = run(DiffusionObjective(), model, batch, rep)
+    with pytest.warns(DeprecationWarning, match="DiffusionObjective: denormalize= is deprecated, use denormalise="):
+        old = DiffusionObjective()(model, batch, denormalize=rep.denormalise,
+                                   generator=torch.Generator().manual_seed(0))
+    assert set(old.terms) == set(new.terms) == {"simple", "contact", "fk", "object_points"}
+    assert all(torch.equal(old.terms[k], new.terms[k]) for k in new.terms)
+    with pytest.raises(TypeError, match="pass denormalise= only"):
+        DiffusionObjective()(model, batch, denormalise=rep.denormalise, denormalize=rep.denormalise)

@@ -34,7 +34,7 @@ def release_posterior_variance(t: int, steps: int = 1000, s: float = 0.008) -> f
 def release_loss(x0: torch.Tensor, batch: dict, rep) -> torch.Tensor:
     """The release's loss, one sequence and frame at a time (full windows: no padding)."""
     bsz, frames, _ = x0.shape
-    metric = rep.denormalize(x0)
+    metric = rep.denormalise(x0)
     feet, contact_terms, floor_terms = [], [], []
     consistency = torch.zeros(())
     labels = (x0[..., CONTACTS.start:CONTACTS.start + 2] > 0.95).float()
@@ -75,7 +75,7 @@ def _toy():
 
 def test_update_is_the_release_step() -> None:
     batch, rep, x0 = _toy()
-    guide = ReleaseReconstructionGuidance.from_batch(batch, rep.denormalize)
+    guide = ReleaseReconstructionGuidance.from_batch(batch, rep.denormalise)
     x = x0.clone().requires_grad_(True)
     reference = release_loss(x, batch, rep)
     assert torch.allclose(guide.loss(x0), reference.detach(), rtol=1e-4)
@@ -90,7 +90,7 @@ def test_update_is_the_release_step() -> None:
 
 def test_inactive_outside_zero_to_ten() -> None:
     batch, rep, x0 = _toy()
-    guide = ReleaseReconstructionGuidance.from_batch(batch, rep.denormalize)
+    guide = ReleaseReconstructionGuidance.from_batch(batch, rep.denormalise)
     assert guide(x0, 0) is x0 and guide(x0, 10) is x0 and guide(x0, 500) is x0
 
 

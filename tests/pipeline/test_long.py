@@ -62,7 +62,7 @@ def test_waypoints_reach_the_windows_at_their_frames(pipe, recorded):
     for call, n_known in zip(calls, known):
         s = int(call["window_start"][0])
         given = call["waypoint_mask"][:, :, 0:3]
-        com = from_canonical(rep.denormalize(call["waypoints"])[..., 0:3], call["canon_rot"], call["canon_trans"])
+        com = from_canonical(rep.denormalise(call["waypoints"])[..., 0:3], call["canon_rot"], call["canon_trans"])
         for b in range(2):
             frames = torch.nonzero(given[b, 1:, 0]).flatten() + 1
             assert bool((frames >= max(n_known, 1)).all())  # nothing conditioned on the known frames but frame 0

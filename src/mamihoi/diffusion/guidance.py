@@ -4,8 +4,8 @@ Each guidance object is a callable ``x0 [B,T,220] (normalised) -> x0'`` for :fun
 ``guidance=[...]`` (applied in the last ``guidance_last_k`` steps). With C(x0) its cost summed over the batch,
 one call does ``num_iterations`` times ``x0 <- x0 - step_size * dC/dx0`` (gradient in the normalised space).
 Costs are sums over valid frames (so a frame's gradient does not shrink with the sequence length) and decode
-x0 with the given ``denormalize`` (``Representation.denormalize``); heights are z, metres, floor at
-``floor_height``. Contact indicators come from the predicted contact channels and are not differentiated.
+x0 with the given ``denormalise`` (``Representation.denormalise``; ``denormalize=``: its earlier name, deprecated);
+heights are z, metres, floor at ``floor_height``. Contact indicators come from the predicted contact channels and are not differentiated.
 
 - :class:`HandObjectContactGuidance`: on frames whose predicted hand contact label > 0.5,
   ``C = sum d(hand joint, nearest object point)`` with object points ``c + R_rel R_ref v_p``.
@@ -16,16 +16,16 @@ x0 with the given ``denormalize`` (``Representation.denormalize``); heights are 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 from torch import Tensor
 
 from mamihoi.body.skeleton import LEFT_FOOT, LEFT_MIDDLE, NUM_JOINTS, RIGHT_FOOT, RIGHT_MIDDLE
 from mamihoi.format.representation import CONTACTS, JOINT_POS
-from mamihoi.diffusion.objective import object_points_world
+from mamihoi.diffusion._renamed import renamed_keywords
+from mamihoi.diffusion.objective import Denormalise, object_points_world
 
-Denormalize = Callable[[Tensor], Tensor]
 _LHAND, _RHAND, _LFOOT, _RFOOT = (CONTACTS.start + i for i in range(4))
 
 
@@ -39,15 +39,16 @@ class ReconstructionGuidance:
     """Base class: subclasses define :meth:`cost` (``[B]`` per-sequence cost of a normalised x0).
 
     Args:
-        denormalize: normalised [B,T,220] -> metric [B,T,220].
+        denormalise: normalised [B,T,220] -> metric [B,T,220].
         step_size: gradient step on x0 (normalised units per unit of cost gradient).
         num_iterations: gradient steps per call.
         mask: ``[B,T]`` bool valid frames (None = all frames valid).
     """
 
+    @renamed_keywords("ReconstructionGuidance", denormalize="denormalise")
     def __init__(
         self,
-        denormalize: Denormalize,
+        denormalise: Denormalise,
         *,
         step_size: float = 0.02,
         num_iterations: int = 1,
@@ -59,7 +60,7 @@ class ReconstructionGuidance:
             raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
         if mask is not None and (mask.dtype != torch.bool or mask.ndim != 2):
             raise ValueError(f"mask must be a [B,T] bool tensor, got {mask.dtype} {list(mask.shape)}")
-        self.denormalize = denormalize
+        self.denormalise = denormalise
         self.step_size = float(step_size)
         self.num_iterations = int(num_iterations)
         self.mask = mask
@@ -100,12 +101,12 @@ def _joints(x_metric: Tensor) -> Tensor:
 class _ObjectGuidance(ReconstructionGuidance):
     def __init__(
         self,
-        denormalize: Denormalize,
+        denormalise: Denormalise,
         object_points: Tensor,
         obj_rot_ref: Tensor,
         **kwargs: object,
     ) -> None:
-        super().__init__(denormalize, **kwargs)  # type: ignore[arg-type]
+        super().__init__(denormalise, **kwargs)  # type: ignore[arg-type]
         if object_points.ndim != 3 or object_points.shape[-1] != 3:
             raise ValueError(f"object_points must be [B,P,3], got {list(object_points.shape)}")
         if obj_rot_ref.shape != (object_points.shape[0], 3, 3):
@@ -122,9 +123,10 @@ class _ObjectGuidance(ReconstructionGuidance):
         return object_points_world(flat, pts, rot).reshape(bsz, frames, -1, 3)
 
     @classmethod
-    def from_batch(cls, batch: Mapping[str, object], denormalize: Denormalize, **kwargs: object):
+    @renamed_keywords("ReconstructionGuidance.from_batch", denormalize="denormalise")
+    def from_batch(cls, batch: Mapping[str, object], denormalise: Denormalise, **kwargs: object):
         """Build from an ``HOIBatch`` (``object_points``, ``obj_rot_ref``, ``mask``)."""
-        return cls(denormalize, _batch_tensor(batch, "object_points"), _batch_tensor(batch, "obj_rot_ref"),
+        return cls(denormalise, _batch_tensor(batch, "object_points"), _batch_tensor(batch, "obj_rot_ref"),
                    mask=_batch_tensor(batch, "mask"), **kwargs)
 
 
@@ -137,9 +139,10 @@ class HandObjectContactGuidance(_ObjectGuidance):
     ``obj_rot_ref [B,3,3]``, ``contact_threshold``.
     """
 
+    @renamed_keywords("HandObjectContactGuidance", denormalize="denormalise")
     def __init__(
         self,
-        denormalize: Denormalize,
+        denormalise: Denormalise,
         object_points: Tensor,
         obj_rot_ref: Tensor,
         *,
@@ -147,14 +150,14 @@ class HandObjectContactGuidance(_ObjectGuidance):
         contact_threshold: float = 0.5,
         **kwargs: object,
     ) -> None:
-        super().__init__(denormalize, object_points, obj_rot_ref, **kwargs)
+        super().__init__(denormalise, object_points, obj_rot_ref, **kwargs)
         if len(hand_joints) != 2:
             raise ValueError(f"hand_joints must be (left, right), got {hand_joints}")
         self.hand_joints = tuple(hand_joints)
         self.contact_threshold = float(contact_threshold)
 
     def cost(self, x0: Tensor) -> Tensor:
-        x_metric = self.denormalize(x0)
+        x_metric = self.denormalise(x0)
         hands = _joints(x_metric)[:, :, list(self.hand_joints)]  # [B,T,2,3]
         pts = self.points(x_metric)  # [B,T,P,3]
         sq = (hands[:, :, :, None, :] - pts[:, :, None, :, :]).square().sum(-1)  # [B,T,2,P]
@@ -170,16 +173,17 @@ class FeetOnFloorGuidance(ReconstructionGuidance):
     height of ``foot_joints[f]`` (default the toe joints 10, 11; contact channels 218, 219).
     """
 
+    @renamed_keywords("FeetOnFloorGuidance", denormalize="denormalise")
     def __init__(
         self,
-        denormalize: Denormalize,
+        denormalise: Denormalise,
         *,
         floor_height: float = 0.0,
         foot_joints: Sequence[int] = (LEFT_FOOT, RIGHT_FOOT),
         contact_threshold: float = 0.5,
         **kwargs: object,
     ) -> None:
-        super().__init__(denormalize, **kwargs)  # type: ignore[arg-type]
+        super().__init__(denormalise, **kwargs)  # type: ignore[arg-type]
         if len(foot_joints) != 2:
             raise ValueError(f"foot_joints must be (left, right), got {foot_joints}")
         self.floor_height = float(floor_height)
@@ -187,32 +191,34 @@ class FeetOnFloorGuidance(ReconstructionGuidance):
         self.contact_threshold = float(contact_threshold)
 
     def cost(self, x0: Tensor) -> Tensor:
-        heights = _joints(self.denormalize(x0))[:, :, list(self.foot_joints), 2]  # [B,T,2]
+        heights = _joints(self.denormalise(x0))[:, :, list(self.foot_joints), 2]  # [B,T,2]
         contact = (x0[..., [_LFOOT, _RFOOT]].detach() > self.contact_threshold).to(x0.dtype)
         per_foot = torch.relu(self.floor_height - heights) + contact * (heights - self.floor_height).abs()
         return (per_foot * self.valid(x0)[..., None]).sum(dim=(1, 2))
 
     @classmethod
-    def from_batch(cls, batch: Mapping[str, object], denormalize: Denormalize, **kwargs: object):
+    @renamed_keywords("FeetOnFloorGuidance.from_batch", denormalize="denormalise")
+    def from_batch(cls, batch: Mapping[str, object], denormalise: Denormalise, **kwargs: object):
         """Build from an ``HOIBatch`` (uses its ``mask``)."""
-        return cls(denormalize, mask=_batch_tensor(batch, "mask"), **kwargs)
+        return cls(denormalise, mask=_batch_tensor(batch, "mask"), **kwargs)
 
 
 class ObjectAboveFloorGuidance(_ObjectGuidance):
     """Lift the object out of the floor: ``C_b = sum_t valid * relu(floor - min_p z_p)`` (metres)."""
 
+    @renamed_keywords("ObjectAboveFloorGuidance", denormalize="denormalise")
     def __init__(
         self,
-        denormalize: Denormalize,
+        denormalise: Denormalise,
         object_points: Tensor,
         obj_rot_ref: Tensor,
         *,
         floor_height: float = 0.0,
         **kwargs: object,
     ) -> None:
-        super().__init__(denormalize, object_points, obj_rot_ref, **kwargs)
+        super().__init__(denormalise, object_points, obj_rot_ref, **kwargs)
         self.floor_height = float(floor_height)
 
     def cost(self, x0: Tensor) -> Tensor:
-        lowest = self.points(self.denormalize(x0))[..., 2].min(dim=-1).values  # [B,T]
+        lowest = self.points(self.denormalise(x0))[..., 2].min(dim=-1).values  # [B,T]
         return (torch.relu(self.floor_height - lowest) * self.valid(x0)).sum(dim=1)

@@ -35,11 +35,13 @@ from mamihoi.body.rotations import rot6d_to_matrix
 from mamihoi.body.skeleton import FOOT_JOINTS, HAND_JOINTS, NUM_JOINTS, NUM_ROT_JOINTS
 from mamihoi.body.skeleton import forward_kinematics, global_to_local
 from mamihoi.format.representation import CONTACTS, FEATURE_DIM, JOINT_POS, JOINT_ROT6D, OBJ_COM, OBJ_ROT
+from mamihoi.diffusion._renamed import renamed_keywords
 from mamihoi.diffusion.conditions import CONDITION_GROUPS, conditions_from_batch, drop_conditions, sample_dropout
 from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS, add_noise, make_train_scheduler
 
 Denoiser = Callable[[Tensor, Tensor, Mapping[str, Tensor]], Tensor]
-Denormalize = Callable[[Tensor], Tensor]
+#: normalised [B,T,220] -> metric [B,T,220] (``Representation.denormalise``)
+Denormalise = Callable[[Tensor], Tensor]
 FK_JOINTS: tuple[int, ...] = HAND_JOINTS + FOOT_JOINTS
 #: the FK term's joint groups: one mean per group, summed (the release's hand + foot)
 FK_JOINT_GROUPS: tuple[tuple[int, ...], ...] = (tuple(HAND_JOINTS), tuple(FOOT_JOINTS))
@@ -209,15 +211,19 @@ class DiffusionObjective(nn.Module):
         return tuple(g for g in CONDITION_GROUPS if self.dropout[g] > 0)
 
     @property
-    def needs_denormalize(self) -> bool:
+    def needs_denormalise(self) -> bool:
+        """Whether a term decodes to metres (FK or object points), so ``denormalise=`` is required."""
         return self.fk_weight > 0 or self.object_points_weight > 0
 
+    needs_denormalize = needs_denormalise  # the earlier (US) name
+
+    @renamed_keywords("DiffusionObjective", denormalize="denormalise")
     def forward(
         self,
         model: Denoiser,
         batch: Mapping[str, object],
         *,
-        denormalize: Denormalize | None = None,
+        denormalise: Denormalise | None = None,
         timesteps: Tensor | None = None,
         noise: Tensor | None = None,
         generator: torch.Generator | None = None,
@@ -228,8 +234,8 @@ class DiffusionObjective(nn.Module):
             model: the denoiser, ``model(x_t, timesteps, conditions) -> x0_hat``.
             batch: an ``HOIBatch`` (``motion``, ``mask`` and the conditions; ``rest_offsets`` for the FK term,
                 ``object_points`` and ``obj_rot_ref`` for the object-point term).
-            denormalize: normalised [B,T,220] -> metric [B,T,220] (``Representation.denormalize``); required
-                when the FK or object-point weight is non-zero.
+            denormalise: normalised [B,T,220] -> metric [B,T,220] (``Representation.denormalise``); required
+                when the FK or object-point weight is non-zero (``denormalize=``: its earlier name, deprecated).
             timesteps: ``[B]`` long; drawn uniformly from [0, T) when None.
             noise: ``[B, T, 220]``; standard normal when None.
             generator: random source for timesteps, noise and condition dropout.
@@ -267,10 +273,11 @@ class DiffusionObjective(nn.Module):
         if self.contact_weight > 0:
             terms["contact"] = contact_l1(x0_hat, x0, mask)
             total = total + self.contact_weight * terms["contact"]
-        if self.needs_denormalize:
-            if denormalize is None:
-                raise ValueError("denormalize is required when fk_weight or object_points_weight is non-zero")
-            pred_metric, target_metric = denormalize(x0_hat), denormalize(x0)
+        if self.needs_denormalise:
+            if denormalise is None:
+                raise ValueError("denormalise= is required when fk_weight or object_points_weight is non-zero: "
+                                 "pass Representation.denormalise")
+            pred_metric, target_metric = denormalise(x0_hat), denormalise(x0)
             if self.fk_weight > 0:
                 rest = _require(batch, "rest_offsets", (bsz, NUM_JOINTS, 3), "the FK loss")
                 terms["fk"] = fk_l1(pred_metric, target_metric, rest, mask, groups=self.fk_joint_groups)

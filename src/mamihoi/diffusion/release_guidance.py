@@ -24,19 +24,18 @@ SMPL-X on the same pose). Differences, on purpose: the object points are the bat
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 
 import torch
 from torch import Tensor
 
 from mamihoi.body.skeleton import LEFT_FOOT, LEFT_MIDDLE, RIGHT_FOOT, RIGHT_MIDDLE
 from mamihoi.format.representation import CONTACTS, OBJ_COM, OBJ_ROT
-from mamihoi.diffusion.objective import fk_joints, object_points_world
+from mamihoi.diffusion._renamed import renamed_keywords
+from mamihoi.diffusion.objective import Denormalise, fk_joints, object_points_world
 from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS
 
 __all__ = ["ReleaseReconstructionGuidance"]
-
-Denormalize = Callable[[Tensor], Tensor]
 
 
 def posterior_variance(num_train_timesteps: int = NUM_TRAIN_TIMESTEPS, s: float = 0.008) -> Tensor:
@@ -57,7 +56,7 @@ class ReleaseReconstructionGuidance:
     with ``guidance_last_k >= 10`` (the default) and 1000-step DDPM, the release's sampler.
 
     Args:
-        denormalize: normalised [B,T,220] -> metric [B,T,220].
+        denormalise: normalised [B,T,220] -> metric [B,T,220] (``denormalize=``: its earlier name, deprecated).
         rest_offsets: ``[B,24,3]`` the subjects' joint offsets (metres), for FK.
         object_points: ``[B,P,3]`` object surface points in the object's local frame (metres).
         obj_rot_ref: ``[B,3,3]`` each window's reference rotation (object rotation = R_rel @ R_ref).
@@ -70,9 +69,10 @@ class ReleaseReconstructionGuidance:
 
     timestep_aware = True
 
+    @renamed_keywords("ReleaseReconstructionGuidance", denormalize="denormalise")
     def __init__(
         self,
-        denormalize: Denormalize,
+        denormalise: Denormalise,
         rest_offsets: Tensor,
         object_points: Tensor,
         obj_rot_ref: Tensor,
@@ -94,7 +94,7 @@ class ReleaseReconstructionGuidance:
             raise ValueError(f"obj_rot_ref must be [{batch},3,3], got {list(obj_rot_ref.shape)}")
         if mask is not None and (mask.dtype != torch.bool or mask.ndim != 2 or mask.shape[0] != batch):
             raise ValueError(f"mask must be a [{batch},T] bool tensor, got {mask.dtype} {list(mask.shape)}")
-        self.denormalize = denormalize
+        self.denormalise = denormalise
         self.rest_offsets, self.object_points = rest_offsets, object_points
         self.obj_rot_ref, self.mask = obj_rot_ref, mask
         self.variance = posterior_variance(num_train_timesteps)
@@ -102,14 +102,15 @@ class ReleaseReconstructionGuidance:
         self.active, self.clamp = active, clamp
 
     @classmethod
-    def from_batch(cls, batch: Mapping[str, object], denormalize: Denormalize, **kwargs: object):
+    @renamed_keywords("ReleaseReconstructionGuidance.from_batch", denormalize="denormalise")
+    def from_batch(cls, batch: Mapping[str, object], denormalise: Denormalise, **kwargs: object):
         """Build from an ``HOIBatch`` (``rest_offsets``, ``object_points``, ``obj_rot_ref``, ``mask``)."""
         missing = [k for k in ("rest_offsets", "object_points", "obj_rot_ref", "mask")
                    if not isinstance(batch.get(k), Tensor)]
         if missing:
             raise KeyError(f"ReleaseReconstructionGuidance needs batch tensors {missing}; "
                            f"the batch has {sorted(batch)}")
-        return cls(denormalize, batch["rest_offsets"], batch["object_points"], batch["obj_rot_ref"],
+        return cls(denormalise, batch["rest_offsets"], batch["object_points"], batch["obj_rot_ref"],
                    mask=batch["mask"], **kwargs)  # type: ignore[arg-type]
 
     def loss(self, x0: Tensor) -> Tensor:
@@ -118,7 +119,7 @@ class ReleaseReconstructionGuidance:
         valid = (torch.ones(bsz, frames, device=x0.device) if self.mask is None else
                  self.mask.to(x0.device).float()).to(x0.dtype)
         count = valid.sum().clamp_min(1.0)
-        metric = self.denormalize(x0)
+        metric = self.denormalise(x0)
         flat = metric.reshape(bsz * frames, -1)
         joints = fk_joints(flat, self.rest_offsets.to(x0).repeat_interleave(frames, 0)).reshape(bsz, frames, 24, 3)
         points = object_points_world(flat, self.object_points.to(x0).repeat_interleave(frames, 0),

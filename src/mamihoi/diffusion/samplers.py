@@ -31,6 +31,7 @@ import torch
 from torch import Tensor
 
 from mamihoi.format.representation import FEATURE_DIM, NORMALISED_CHANNELS
+from mamihoi.diffusion._renamed import renamed_keywords
 from mamihoi.diffusion.conditions import CONDITION_GROUPS, check_groups, null_conditions
 from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS, SAMPLERS, add_noise, make_sampling_scheduler
 from mamihoi.diffusion.schedule import make_train_scheduler
@@ -94,19 +95,6 @@ def guided_x0(
 RENAMED_KEYWORDS: dict[str, str] = {"known": "waypoints", "known_mask": "waypoint_mask"}
 
 
-def _renamed(given: Mapping[str, Any], current: dict[str, Any]) -> dict[str, Any]:
-    """Map the earlier keyword names in ``given`` onto ``current`` (a DeprecationWarning; TypeError otherwise)."""
-    for old, value in given.items():
-        if old not in RENAMED_KEYWORDS:
-            raise TypeError(f"sample() got an unexpected keyword argument {old!r}")
-        new = RENAMED_KEYWORDS[old]
-        if current[new] is not None:
-            raise TypeError(f"sample(): pass {new}= only ({old}= is its earlier name)")
-        warnings.warn(f"sample(): {old}= is deprecated, use {new}=", DeprecationWarning, stacklevel=3)
-        current[new] = value
-    return current
-
-
 def _check_inputs(
     conditions: Mapping[str, Tensor], shape: Sequence[int], known: Tensor | None, known_mask: Tensor | None
 ) -> tuple[int, int, int]:
@@ -130,6 +118,7 @@ def _check_inputs(
     return bsz, frames, dim
 
 
+@renamed_keywords("sample()", **RENAMED_KEYWORDS)
 def sample(
     model: Denoiser,
     conditions: Mapping[str, Tensor],
@@ -153,7 +142,6 @@ def sample(
     progress: bool = False,
     callback: StepCallback | None = None,
     impose_known_last_step: bool = True,
-    **renamed: Any,
 ) -> Tensor:
     """Draw samples x0 ``[B, T, D]`` (normalised representation) from the denoiser.
 
@@ -182,11 +170,9 @@ def sample(
         progress: show a tqdm bar. callback: ``callback(step_index, timestep, x0)`` after each step.
         impose_known_last_step: set the masked entries of the last step's x0 too (False: x_t is still inpainted
             at every step, the returned x0 is the model's there).
-        renamed: ``known`` / ``known_mask``, the earlier names of ``waypoints`` / ``waypoint_mask``.
+
+    ``known=`` / ``known_mask=``, the earlier names of ``waypoints`` / ``waypoint_mask``, still work (deprecated).
     """
-    if renamed:
-        given = _renamed(renamed, {"waypoints": waypoints, "waypoint_mask": waypoint_mask})
-        waypoints, waypoint_mask = given["waypoints"], given["waypoint_mask"]
     bsz, frames, dim = _check_inputs(conditions, shape, waypoints, waypoint_mask)
     if sampler not in SAMPLERS:
         raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")

@@ -50,14 +50,14 @@ def seeded(seed: int, device: torch.device) -> Iterator[None]:
 
 
 def build_guidance(
-    names: Sequence[str], batch: Mapping[str, Any], denormalize, *, step_size: float, iterations: int,
+    names: Sequence[str], batch: Mapping[str, Any], denormalise, *, step_size: float, iterations: int,
 ) -> list:
     """Reconstruction-guidance callables for ``batch`` (see :mod:`mamihoi.diffusion.guidance`)."""
     from mamihoi.diffusion import FeetOnFloorGuidance, HandObjectContactGuidance, ObjectAboveFloorGuidance
 
     kinds = {"hand_contact": HandObjectContactGuidance, "feet_on_floor": FeetOnFloorGuidance,
              "object_above_floor": ObjectAboveFloorGuidance}
-    return [kinds[name].from_batch(batch, denormalize, step_size=step_size, num_iterations=iterations)
+    return [kinds[name].from_batch(batch, denormalise, step_size=step_size, num_iterations=iterations)
             for name in names]
 
 

@@ -288,7 +288,7 @@ class HOIDiffusionModule(L.LightningModule):
 
     def _loss(self, batch: dict, stage: str, batch_idx: int) -> Tensor:
         with seeded(self._seed(stage, batch_idx), self.device):
-            loss = self.objective(self.denoiser, batch, denormalize=self.representation.denormalise)
+            loss = self.objective(self.denoiser, batch, denormalise=self.representation.denormalise)
         size = int(batch["motion"].shape[0])
         on_step = stage == "train"
         self.log(f"{stage}/loss", loss.total, prog_bar=True, on_step=on_step, on_epoch=True, sync_dist=True,

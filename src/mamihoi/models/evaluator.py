@@ -158,7 +158,7 @@ class TextMotionEvaluator(nn.Module):
     def normalise(self, features: Tensor) -> Tensor:
         """Raw ``[B, T, 216]`` features -> the encoder's input scale (positions to [-1, 1])."""
         padded = torch.cat([features, features.new_zeros(*features.shape[:-1], FEATURE_DIM - features.shape[-1])], -1)
-        return self.normalisation.normalize(padded)[..., :MOTION_FEATURE_DIM]
+        return self.normalisation.normalise(padded)[..., :MOTION_FEATURE_DIM]
 
     def encode_features(self, features: Tensor, lengths: Tensor) -> Tensor:
         """Normalised features ``[B, T, 216]`` and frame counts ``[B]`` -> motion co-embeddings ``[B, coemb]``."""
