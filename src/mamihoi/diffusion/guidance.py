@@ -5,7 +5,8 @@ Each guidance object is a callable ``x0 [B,T,220] (normalised) -> x0'`` for :fun
 one call does ``num_iterations`` times ``x0 <- x0 - step_size * dC/dx0`` (gradient in the normalised space).
 Costs are sums over valid frames (so a frame's gradient does not shrink with the sequence length) and decode
 x0 with the given ``denormalise`` (``Representation.denormalise``; ``denormalize=``: its earlier name, deprecated);
-heights are z, metres, floor at ``floor_height``. Contact indicators come from the predicted contact channels and are not differentiated.
+heights are z, metres, floor at ``floor_height``. Contact indicators come from the predicted contact channels and
+are not differentiated.
 
 - :class:`HandObjectContactGuidance`: on frames whose predicted hand contact label > 0.5,
   ``C = sum d(hand joint, nearest object point)`` with object points ``c + R_rel R_ref v_p``.
