@@ -151,7 +151,7 @@ def cost(module, data, *, overlap: int, frames: int, repeats: int, crossfade: bo
     return {"frames": frames, "windows": len(recorded), "long_s": times["long"]["median"],
             "windows_s": times["windows"]["median"], "ratio": times["long"]["ratio"]["median"],
             "ratio_IQR": times["long"]["ratio"]["IQR"], "repeats": repeats,
-            "sampler": f"{module.test_sampler.options['sampler']} ({module.test_sampler.options['steps']} steps)"}
+            "sampler": f"{module.test_sampler.options.sampler} ({module.test_sampler.options.steps} steps)"}
 
 
 def main(argv: list[str] | None = None) -> dict:

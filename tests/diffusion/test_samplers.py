@@ -220,6 +220,35 @@ def test_progress_bar_and_sampler_object(setup) -> None:
     assert "dpmpp" in repr(configured)
 
 
+def test_sampler_options_are_one_typed_record() -> None:
+    """``DiffusionSampler.options`` is a frozen ``SamplerOptions``: its fields are the constructor's keywords, it
+    round-trips through ``as_dict`` (what configs and checkpoints store), bad values are refused, and the dict access
+    of earlier releases still reads the value (deprecated)."""
+    import dataclasses
+
+    from mamihoi.diffusion import SamplerOptions
+
+    configured = DiffusionSampler(sampler="ddim", steps=10, eta=0.5, guidance_scale=2.0, cfg_groups=["text"],
+                                  guidance_last_k=3, clamp=False, num_train_timesteps=500)
+    options = configured.options
+    assert isinstance(options, SamplerOptions)
+    assert options.as_dict() == {"sampler": "ddim", "steps": 10, "eta": 0.5, "guidance_scale": 2.0,
+                                 "cfg_groups": ("text",), "guidance_last_k": 3, "clamp": False,
+                                 "num_train_timesteps": 500}
+    assert list(options.as_dict()) == [f.name for f in dataclasses.fields(SamplerOptions)]
+    assert DiffusionSampler(**options.as_dict()).options == options
+    assert DiffusionSampler.from_options(options).options == options
+    assert DiffusionSampler().options == SamplerOptions()  # the same defaults, declared once
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        options.steps = 20  # type: ignore[misc]
+    with pytest.raises(ValueError, match="sampler must be one of"):
+        SamplerOptions(sampler="heun")
+    with pytest.raises(ValueError, match="unknown condition group"):
+        DiffusionSampler(cfg_groups=["objects"])
+    with pytest.warns(DeprecationWarning, match=r"SamplerOptions: options\['steps'\] is deprecated"):
+        assert options["steps"] == 10
+
+
 def test_bad_sampling_input_is_named(setup) -> None:
     model, conditions = setup
     with pytest.raises(ValueError, match="eta applies to sampler='ddim'"):

@@ -111,7 +111,7 @@ def test_guidance_reaches_the_sampler(fitted, monkeypatch) -> None:
         seen.update(kwargs)
         return torch.zeros(shape)
 
-    monkeypatch.setattr(DiffusionSampler, "__call__", lambda self, *a, **k: spy(*a, **{**self.options, **k}))
+    monkeypatch.setattr(DiffusionSampler, "__call__", lambda self, *a, **k: spy(*a, **{**self.options.as_dict(), **k}))
     module.guidance = ["hand_contact", "feet_on_floor"]
     try:
         module.sample(next(iter(dm.test_dataloader())), FAST, guided=True)

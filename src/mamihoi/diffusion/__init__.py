@@ -24,7 +24,7 @@ from mamihoi.diffusion.long_sequence import (
 )
 from mamihoi.diffusion.objective import DiffusionLoss, DiffusionObjective
 from mamihoi.diffusion.release_guidance import ReleaseReconstructionGuidance
-from mamihoi.diffusion.samplers import DEFAULT_STEPS, DiffusionSampler, guided_x0, sample
+from mamihoi.diffusion.samplers import DEFAULT_STEPS, DiffusionSampler, SamplerOptions, guided_x0, sample
 from mamihoi.diffusion.schedule import (
     NUM_TRAIN_TIMESTEPS,
     SAMPLERS,
@@ -48,6 +48,7 @@ __all__ = [
     "ObjectAboveFloorGuidance",
     "ReconstructionGuidance",
     "ReleaseReconstructionGuidance",
+    "SamplerOptions",
     "conditions_from_batch",
     "drop_conditions",
     "guided_x0",

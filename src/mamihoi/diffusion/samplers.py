@@ -1,6 +1,7 @@
 """Sampling: ancestral DDPM, DDIM and DPM-Solver++ on diffusers schedulers, all with x0 prediction.
 
-One entry point, :func:`sample` (and :class:`DiffusionSampler`, the same with its options stored, for configs).
+One entry point, :func:`sample` (and :class:`DiffusionSampler`, the same with its :class:`SamplerOptions` stored,
+for configs).
 At every step, with x_t the current sample at timestep t:
 
 1. inpainting: the ``waypoint_mask`` entries of x_t are replaced by
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields
 from typing import Any
 
 import torch
@@ -242,14 +244,50 @@ def sample(
     return x0
 
 
+@dataclass(frozen=True)
+class SamplerOptions:
+    """The options a :class:`DiffusionSampler` stores (the keywords of :func:`sample` that configs set).
+
+    Attributes:
+        sampler: ``"ddpm"``, ``"ddim"`` or ``"dpmpp"``. steps: denoising steps (None = the sampler's default).
+        eta: DDIM eta. guidance_scale: classifier-free guidance scale w. cfg_groups: condition groups dropped in
+        the unconditional branch (None = all). guidance_last_k: steps with reconstruction guidance.
+        clamp: clamp x0 on the normalised channels. num_train_timesteps: T of the training schedule.
+    """
+
+    sampler: str = "ddpm"
+    steps: int | None = None
+    eta: float = 0.0
+    guidance_scale: float = 1.0
+    cfg_groups: tuple[str, ...] | None = None
+    guidance_last_k: int = 10
+    clamp: bool = True
+    num_train_timesteps: int = NUM_TRAIN_TIMESTEPS
+
+    def __post_init__(self) -> None:
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.cfg_groups is not None:
+            object.__setattr__(self, "cfg_groups", check_groups(self.cfg_groups))
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{name: value}`` in declaration order: the keywords of :func:`sample` (and of a config's init_args)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __getitem__(self, name: str) -> Any:
+        """``options["steps"]``, the access of earlier releases (when ``options`` was a dict); deprecated."""
+        warnings.warn(f"SamplerOptions: options[{name!r}] is deprecated, use options.{name}", DeprecationWarning,
+                      stacklevel=2)
+        if name not in self.as_dict():
+            raise KeyError(name)
+        return getattr(self, name)
+
+
 class DiffusionSampler:
     """:func:`sample` with its options stored (for configs); ``sampler(model, conditions, shape, **overrides)``.
 
-    Args:
-        sampler: ``"ddpm"``, ``"ddim"`` or ``"dpmpp"``. steps: denoising steps (None = sampler default).
-        eta: DDIM eta. guidance_scale: classifier-free guidance scale. cfg_groups: groups dropped in the
-        unconditional branch (None = all). guidance_last_k: steps with reconstruction guidance.
-        clamp: clamp x0 on the normalised channels. num_train_timesteps: T of the training schedule.
+    The keywords are those of :class:`SamplerOptions`, held as ``.options`` (a config writes them under
+    ``init_args:``).
     """
 
     def __init__(
@@ -264,18 +302,20 @@ class DiffusionSampler:
         clamp: bool = True,
         num_train_timesteps: int = NUM_TRAIN_TIMESTEPS,
     ) -> None:
-        if sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
-        self.options: dict[str, object] = {
-            "sampler": sampler, "steps": steps, "eta": eta, "guidance_scale": guidance_scale,
-            "cfg_groups": None if cfg_groups is None else check_groups(cfg_groups),
-            "guidance_last_k": guidance_last_k, "clamp": clamp, "num_train_timesteps": num_train_timesteps,
-        }
+        self.options = SamplerOptions(
+            sampler=sampler, steps=steps, eta=eta, guidance_scale=guidance_scale,
+            cfg_groups=None if cfg_groups is None else tuple(cfg_groups), guidance_last_k=guidance_last_k,
+            clamp=clamp, num_train_timesteps=num_train_timesteps)
+
+    @classmethod
+    def from_options(cls, options: SamplerOptions) -> DiffusionSampler:
+        """The sampler of ``options``."""
+        return cls(**options.as_dict())
 
     def __call__(
         self, model: Denoiser, conditions: Mapping[str, Tensor], shape: Sequence[int], **overrides: object
     ) -> Tensor:
-        return sample(model, conditions, shape, **{**self.options, **overrides})  # type: ignore[arg-type]
+        return sample(model, conditions, shape, **{**self.options.as_dict(), **overrides})  # type: ignore[arg-type]
 
     def __repr__(self) -> str:
-        return f"DiffusionSampler({', '.join(f'{k}={v!r}' for k, v in self.options.items())})"
+        return f"DiffusionSampler({', '.join(f'{k}={v!r}' for k, v in self.options.as_dict().items())})"

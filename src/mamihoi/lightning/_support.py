@@ -106,7 +106,8 @@ def to_plain_config(value: Any, name: str) -> Any:
     """Turn an argument object into what a checkpoint can store and jsonargparse can rebuild.
 
     ``nn.Module`` s exposing a ``hparams`` dict (``MaMiHOI``) and ``DiffusionSampler`` s become
-    ``{"class_path", "init_args"}``; plain data passes through; anything else raises.
+    ``{"class_path", "init_args"}`` (a sampler's init_args: its ``SamplerOptions.as_dict()``); plain data passes
+    through; anything else raises.
     """
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
@@ -115,6 +116,8 @@ def to_plain_config(value: Any, name: str) -> Any:
     if isinstance(value, Mapping):
         return {str(k): to_plain_config(v, name) for k, v in value.items()}
     options = getattr(value, "options", None) if not isinstance(value, nn.Module) else None
+    if callable(getattr(options, "as_dict", None)):  # a DiffusionSampler's SamplerOptions
+        options = options.as_dict()
     init_args = getattr(value, "hparams", None) if isinstance(value, nn.Module) else options
     if isinstance(init_args, Mapping):
         cls = type(value)

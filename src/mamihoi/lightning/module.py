@@ -164,8 +164,8 @@ class HOIDiffusionModule(L.LightningModule):
         self.test_sampler = as_sampler(test_sampler, "test_sampler") or DiffusionSampler(sampler="ddpm", steps=1000)
         self.predict_sampler = as_sampler(predict_sampler, "predict_sampler") or self.test_sampler
         for sampler in (self.val_sampler, self.test_sampler, self.predict_sampler):
-            if sampler.options["num_train_timesteps"] != num_train_timesteps:
-                raise ValueError(f"sampler {sampler} uses num_train_timesteps={sampler.options['num_train_timesteps']}"
+            if sampler.options.num_train_timesteps != num_train_timesteps:
+                raise ValueError(f"sampler {sampler} uses num_train_timesteps={sampler.options.num_train_timesteps}"
                                  f" but the model is trained with {num_train_timesteps}")
         self.guidance = guidance
         self.optimizer_factory, self.scheduler_factory = optimizer, lr_scheduler
@@ -346,7 +346,7 @@ class HOIDiffusionModule(L.LightningModule):
         """What the samples of ``stage`` (``"val"``, ``"test"``, ``"predict"``) are drawn and scored with: the
         sampler's options, the guidance and the metric protocol (written beside results, e.g. ``metrics.json``)."""
         sampler = {"val": self.val_sampler, "test": self.test_sampler, "predict": self.predict_sampler}[stage]
-        return {**sampler.options, "guidance": list(self.guidance),
+        return {**sampler.options.as_dict(), "guidance": list(self.guidance),
                 "release_guidance": bool(self.hparams.get("release_guidance", False)),
                 "inpaint_conditions": bool(self.hparams.inpaint_conditions),
                 "metric_protocol": str(self.hparams.metric_protocol), "sample_seed": int(self.hparams.sample_seed)}
@@ -360,11 +360,11 @@ class HOIDiffusionModule(L.LightningModule):
         ``generator``: the noise source (one, or one per sample); default seeded by the stage and batch index."""
         conditions = conditions_from_batch(batch)
         options: dict[str, Any] = {}
-        if sampler.options["guidance_scale"] != 1.0:
+        if sampler.options.guidance_scale != 1.0:
             if not self.objective.cfg_groups:
                 raise ValueError("guidance_scale != 1 needs a model trained with condition dropout "
                                  "(text_dropout / geometry_dropout / waypoint_dropout > 0)")
-            if sampler.options["cfg_groups"] is None:
+            if sampler.options.cfg_groups is None:
                 options["cfg_groups"] = self.objective.cfg_groups
         if guided and self.guidance:
             options["guidance"] = build_guidance(self.guidance, batch, self.representation.denormalise,

@@ -292,7 +292,7 @@ class HOIPipeline:
         meta = {k: v for k, v in batch.items() if k not in ("motion", "bps", "text_embedding", "object_points")}
         meta["waypoints"] = self.representation.denormalise(batch["waypoints"]) * batch["waypoint_mask"]
         return {"prediction": prediction.detach(), "sample": x0.cpu(), "batch": meta,
-                "sampler": {**sampler.options, "guidance": list(module.guidance)}, "seed": list(seeds)}
+                "sampler": {**sampler.options.as_dict(), "guidance": list(module.guidance)}, "seed": list(seeds)}
 
     def window_sampler(self, sampler, seeds: Sequence[int]):
         """The window sampler of a long sequence (:func:`~mamihoi.diffusion.long_sequence.module_window_sampler`):
@@ -315,7 +315,7 @@ class HOIPipeline:
                                         PosedBPS(library, bps_points, self.basis), window=self.window,
                                         overlap=overlap, representation=self.module.representation,
                                         heading=self.settings.get("canonical_heading", "root_x"), device=self.device)
-        options = {**sampler.options, "guidance": list(self.module.guidance), "overlap": overlap, "crossfade": True}
+        options = {**sampler.options.as_dict(), "guidance": list(self.module.guidance), "overlap": overlap, "crossfade": True}
         return long_output(sequence, inputs, requests, library, names, options, seeds)
 
 
