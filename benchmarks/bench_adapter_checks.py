@@ -15,17 +15,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
-from pathlib import Path
 
 import torch
 from torch import Tensor, nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, interleaved, timing_columns  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, interleaved, timing_columns
+from _results import Record
 
-from mamihoi.adapters import GAPA, KHA, debug_checks  # noqa: E402
+from mamihoi.adapters import GAPA, KHA, debug_checks
 
 
 class Denoiser(nn.Module):

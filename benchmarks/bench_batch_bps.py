@@ -15,20 +15,18 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import compare, interleaved, timing_columns  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, interleaved, timing_columns
+from _results import Record
 
-from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
-from mamihoi.synthetic import generate_dataset  # noqa: E402
+from mamihoi.data.datamodule import HOIDataModule
+from mamihoi.synthetic import generate_dataset
 
 
 def main() -> None:

@@ -19,16 +19,14 @@ import argparse
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved, matmul_fn, peak_growth_mb, timing_columns  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved, matmul_fn, peak_growth_mb, timing_columns
+from _results import Record
 
-from mamihoi.models import MaMiHOI  # noqa: E402
+from mamihoi.models import MaMiHOI
 
 VARIANTS = {"baseline": "CHOIS (baseline)", "no_kha": "+ GAPA", "no_gapa": "+ KHA", "full": "MaMi-HOI",
             "dense": "MaMi-HOI, dense GAPA"}

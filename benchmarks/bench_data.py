@@ -41,7 +41,6 @@ import pstats
 import re
 import shutil
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -51,20 +50,19 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved, peak_rss_mb, timing_columns  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved, peak_rss_mb, timing_columns
+from _results import Record
 
-from mamihoi.data.bps import SURFACE_SAMPLES, RestFrameBPS, basis_points  # noqa: E402
-from mamihoi.data.datamodule import HOIDataModule  # noqa: E402
-from mamihoi.data.dataset import build_split  # noqa: E402
-from mamihoi.data.fullbody import (  # noqa: E402
+from mamihoi.data.bps import SURFACE_SAMPLES, RestFrameBPS, basis_points
+from mamihoi.data.datamodule import HOIDataModule
+from mamihoi.data.dataset import build_split
+from mamihoi.data.fullbody import (
     CONTACT_DIR, MESH_DIR, SDF_DIR, TEST_FILE, TEXT_DIR, TRAIN_FILE, parse_seq_name, read_fullbody,
 )
-from mamihoi.data.objects import ObjectLibrary  # noqa: E402
-from mamihoi.synthetic import generate_dataset  # noqa: E402
-from mamihoi.synthetic.writer import write_annotations, write_split  # noqa: E402
-from mamihoi.data.windows import WindowConfig, window_starts  # noqa: E402
+from mamihoi.data.objects import ObjectLibrary
+from mamihoi.synthetic import generate_dataset
+from mamihoi.synthetic.writer import write_annotations, write_split
+from mamihoi.data.windows import WindowConfig, window_starts
 
 GOAL_S = 60.0  # the target: the paper-settings data build in "about a minute"
 ABOUT = 1.1  # "about": within 10 %; the strict 60 s is reported beside it

@@ -28,17 +28,15 @@ import math
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved, peak_growth_mb, timing_columns  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved, peak_growth_mb, timing_columns
+from _results import Record
 
-from mamihoi.adapters import GAPA  # noqa: E402
+from mamihoi.adapters import GAPA
 
 GOAL_RATIO = 3.0
 IMPLEMENTATIONS = ("sdpa", "gapa", "naive")

@@ -26,15 +26,13 @@ import argparse
 import inspect
 import shutil
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved
+from _results import Record
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,19 +17,16 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import compare, goal, interleaved, peak_rss_mb  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved, peak_rss_mb
+from _results import Record
 
-from mamihoi.metrics import COLUMNS, HOIMetrics  # noqa: E402
-from mamihoi.metrics._testing import box_library, random_motion_pair, reference_metrics, select  # noqa: E402
+from mamihoi.metrics import COLUMNS, HOIMetrics
+from mamihoi.metrics._testing import box_library, random_motion_pair, reference_metrics, select
 
 SPEEDUP_GOAL = 20.0  # the vectorised suite against the per-frame loop
 

@@ -23,16 +23,14 @@ import argparse
 import inspect
 import math
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved, timing_columns  # noqa: E402
-from _results import REPO, Record  # noqa: E402
+from _common import compare, goal, interleaved, timing_columns
+from _results import REPO, Record
 
 GOAL_METRICS = ("Txy_cm", "Te_cm", "CF1", "FS_cm", "Phand_cm")
 GOAL_TOLERANCE = 0.05

@@ -22,7 +22,7 @@ from _common import timeit
 
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.data.bps import RestFrameBPS, basis_points
-from mamihoi.models import text_encoder
+from mamihoi.data import text_encoder
 from mamihoi.data.text_encoder import CLIPTextEncoder, TextEncoderWeightsError
 
 
@@ -43,14 +43,14 @@ def main() -> None:
     reachable = text_encoder.hub_reachable("unreachable.invalid", 443, timeout_s=0.5)
     rows.append(("hub probe, unreachable host, timeout 0.5 s", time.perf_counter() - start, f"reachable={reachable}"))
     offline = timeit(_offline_failure, repeats=3)
-    rows.append(("CLIPTextEncoder offline, missing weights", offline["median_s"], "median of 3"))
+    rows.append(("CLIPTextEncoder offline, missing weights", offline["median"], "median of 3"))
 
     bps = RestFrameBPS(trimesh.creation.box(extents=(0.6, 0.4, 0.8)))
     windows = 200
     rot = axis_angle_to_matrix(torch.randn(windows, 3, generator=torch.Generator().manual_seed(0)))
     zeros = torch.zeros(windows, 3)
     posed = timeit(lambda: bps.posed(basis_points(), rot, zeros, zeros), repeats=3)
-    rows.append((f"RestFrameBPS.posed, {windows} windows x 1024 points", posed["median_s"], "median of 3"))
+    rows.append((f"RestFrameBPS.posed, {windows} windows x 1024 points", posed["median"], "median of 3"))
 
     width = max(len(name) for name, _, _ in rows)
     for name, seconds, note in rows:

@@ -25,7 +25,6 @@ import argparse
 import copy
 import functools
 import statistics
-import sys
 import tempfile
 import time
 import warnings
@@ -34,9 +33,8 @@ from pathlib import Path
 import lightning as L
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved, timing_columns  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved, timing_columns
+from _results import Record
 
 REPO = Path(__file__).resolve().parents[1]
 GOAL_OVERHEAD = 0.05

@@ -10,13 +10,11 @@ which folder, revision and command produced it. ``run_all.py`` calls this at the
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import cell, markdown_table  # noqa: E402
-from _results import LATEST, REPO, RESULTS_DIR, load_run, write_atomic  # noqa: E402
+from _common import cell, markdown_table
+from _results import LATEST, REPO, RESULTS_DIR, load_run, write_atomic
 
 DOCS_PAGE = REPO / "docs" / "benchmarks.md"
 STATISTICS = ("Timings are medians over interleaved rounds (every configuration once per round, in a random order "

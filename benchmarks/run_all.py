@@ -25,12 +25,11 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import (  # noqa: E402
+from _results import (
     LATEST, REPO, RESULTS_DIR, RUN_ENV, command_line, environment, git_state, load_average, new_run_folder,
     utc_now, write_atomic,
 )
-from render import DOCS_PAGE, render_run  # noqa: E402
+from render import DOCS_PAGE, render_run
 
 HERE = Path(__file__).resolve().parent
 
