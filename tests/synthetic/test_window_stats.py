@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from mamihoi.data.fullbody import read_fullbody
 from mamihoi.data.objects import mesh_path
 from mamihoi.synthetic import generate_dataset, get_object
+from mamihoi.synthetic.text import describe, direction_phrase, turn_phrase
 from mamihoi.synthetic.window_stats import dataset_window_stats, main, summarize, window_interaction
 
 WINDOW, STRIDE, MIN_LENGTH = 120, 30, 30  # WindowConfig defaults
@@ -72,18 +73,62 @@ def test_most_windows_show_contact_and_a_moving_object(root):
         assert row.displaced_share >= 0.6, (split, row)
 
 
-def _expected_direction(angle_deg: float) -> str:
-    """Direction words for a displacement at ``angle_deg`` (counter-clockwise from the person's forward)."""
-    side, a = ("left" if angle_deg > 0 else "right"), abs(angle_deg)
-    if a <= 25:
-        return "forward"
-    if a <= 65:
-        return f"forward and to the {side}"
-    if a <= 115:
-        return f"to the {side}"
-    if a <= 155:
-        return f"backward and to the {side}"
-    return "backward"
+def _body_axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """(forward, left) floor axes of a body turned by ``yaw`` about +z from the rest pose (facing -y, left +x),
+    by rotating the rest axes (independent of ``mamihoi.synthetic.gait``)."""
+    turn = Rotation.from_euler("z", yaw)
+    return turn.apply([0.0, -1.0, 0.0])[:2], turn.apply([1.0, 0.0, 0.0])[:2]
+
+
+#: a displacement at this angle (degrees, counter-clockwise from the body's forward) is described so: the centre of
+#: each word's sector, where no threshold is in doubt
+_KNOWN_DIRECTIONS = {0.0: "forward", 45.0: "forward and to the left", 90.0: "to the left",
+                     135.0: "backward and to the left", 180.0: "backward", -135.0: "backward and to the right",
+                     -90.0: "to the right", -45.0: "forward and to the right"}
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 90.0, -150.0])
+def test_direction_phrase_of_known_geometry(yaw_deg):
+    """A displacement built at a known angle in the body frame gets that angle's words, whichever way the body
+    faces; a straight carry along +x by a body facing +x is "forward", and seen by the rest pose "to the left"."""
+    forward, left = _body_axes(np.radians(yaw_deg))
+    for angle, words in _KNOWN_DIRECTIONS.items():
+        a = np.radians(angle)
+        move = 1.5 * (np.cos(a) * forward + np.sin(a) * left)
+        assert direction_phrase(move, np.radians(yaw_deg)) == words, (yaw_deg, angle)
+    along_x = np.array([2.0, 0.0])
+    assert direction_phrase(along_x, np.radians(90.0)) == "forward"
+    assert direction_phrase(along_x, 0.0) == "to the left"
+    assert direction_phrase(along_x, np.pi) == "to the right"
+
+
+def test_turn_phrase_and_sentence_of_a_quarter_turn():
+    """A heading change of +90 degrees (counter-clockwise seen from above) is a left turn, -90 a right one, 10
+    degrees none; the sentence of a forward carry with a left quarter turn says both."""
+    assert turn_phrase(np.pi / 2) == "left" and turn_phrase(-np.pi / 2) == "right"
+    assert turn_phrase(np.radians(10.0)) is None
+    rng = np.random.default_rng(0)
+    for _ in range(8):  # every phrasing
+        text = describe("carry", "box", np.array([2.0, 0.0]), np.pi / 2, np.pi / 2, rng)
+        assert "box" in text and _DIRECTION.findall(_TURN.sub("", text)) == ["forward"], text
+        assert _TURN.search(text).group(1) == "left", text
+        straight = describe("push", "box", np.array([0.0, 1.0]), 0.0, 0.0, rng)
+        assert _TURN.search(straight) is None and _DIRECTION.findall(straight) == ["backward"], straight
+
+
+def _means(words: str, angle: float) -> bool:
+    """Whether ``words`` can describe a displacement at ``angle`` degrees (counter-clockwise from forward): the
+    quadrants the words name, wider than any threshold the generator may pick."""
+    side = {"left": 1.0, "right": -1.0}.get(words.rsplit(" ", 1)[-1], 0.0)
+    if words == "forward":
+        return abs(angle) < 45.0
+    if words == "backward":
+        return abs(angle) > 135.0
+    if words.startswith("forward and"):
+        return 0.0 < side * angle < 90.0
+    if words.startswith("backward and"):
+        return 90.0 < side * angle < 180.0
+    return 45.0 < side * angle < 135.0  # "to the left / right"
 
 
 _TURN = re.compile(r"(?:turn(?:ing)?(?: it)?|steer it) (?:to the )?(left|right)")
@@ -123,7 +168,7 @@ def test_sentences_match_what_the_motion_does(root, data):
         rest = _TURN.sub("", text)
         words = _DIRECTION.findall(rest)
         assert len(words) == 1, text
-        assert words[0] in {_expected_direction(angle + d) for d in (-10.0, 0.0, 10.0)}, (text, angle)
+        assert _means(words[0], angle), (text, angle)
         yaw = np.unwrap(np.arctan2(record.obj_rot[:, 1, 0], record.obj_rot[:, 0, 0]))
         change = np.degrees(yaw[last] - yaw[first])
         if turn is None:
