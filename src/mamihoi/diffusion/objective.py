@@ -165,7 +165,7 @@ class DiffusionObjective(nn.Module):
         fk_joint_groups: the FK term's groups, one mean each, summed (default hands 20-23, feet 7, 8, 10, 11).
         text_dropout: per-sample probability of dropping the text condition (classifier-free guidance).
         geometry_dropout: per-sample probability of dropping the BPS geometry.
-        waypoint_dropout: per-sample probability of dropping the waypoints (``cond`` and ``cond_mask``).
+        waypoint_dropout: per-sample probability of dropping the waypoints (``waypoints`` and ``waypoint_mask``).
     """
 
     def __init__(
