@@ -19,16 +19,14 @@ import argparse
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved, matmul_fn, peak_growth_mb, timing_columns  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved, matmul_fn, peak_growth_mb, timing_columns
+from _results import Record
 
-from mamihoi.models import MaMiHOI  # noqa: E402
+from mamihoi.models import MaMiHOI
 
 VARIANTS = {"baseline": "CHOIS (baseline)", "no_kha": "+ GAPA", "no_gapa": "+ KHA", "full": "MaMi-HOI",
             "dense": "MaMi-HOI, dense GAPA"}
@@ -38,8 +36,8 @@ def make_inputs(model: MaMiHOI, batch: int, frames: int, seed: int = 0) -> tuple
     gen = torch.Generator().manual_seed(seed)
     dim = model.feature_dim
     conditions = {
-        "cond": torch.randn(batch, frames, dim, generator=gen),
-        "cond_mask": torch.rand(batch, frames, dim, generator=gen) < 0.05,
+        "waypoints": torch.randn(batch, frames, dim, generator=gen),
+        "waypoint_mask": torch.rand(batch, frames, dim, generator=gen) < 0.05,
         "bps": torch.randn(batch, model.bps_points, 3, generator=gen) * 0.2,
         "bps_centre": torch.randn(batch, 3, generator=gen),
         "text_embedding": torch.randn(batch, model.text_dim, generator=gen),
@@ -57,23 +55,23 @@ def flops_of(fn) -> int:
 
 
 def step_fn(model: MaMiHOI, batch: int, frames: int):
-    x_t, t, cond = make_inputs(model, batch, frames)
+    x_t, t, conditions = make_inputs(model, batch, frames)
 
     def run() -> None:
         with torch.no_grad():
-            model(x_t, t, cond)
+            model(x_t, t, conditions)
 
     return run
 
 
 def train_step_fn(model: MaMiHOI, batch: int, frames: int):
-    x_t, t, cond = make_inputs(model, batch, frames)
+    x_t, t, conditions = make_inputs(model, batch, frames)
     target = torch.randn_like(x_t)
     optimiser = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=2e-4)
 
     def run() -> None:
         optimiser.zero_grad(set_to_none=True)
-        loss = (model(x_t, t, cond) - target).abs().mean()
+        loss = (model(x_t, t, conditions) - target).abs().mean()
         loss.backward()
         optimiser.step()
 

@@ -25,15 +25,13 @@ from __future__ import annotations
 import argparse
 import shutil
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import compare, goal, interleaved  # noqa: E402
-from _results import Record  # noqa: E402
+from _common import compare, goal, interleaved
+from _results import Record
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -150,7 +148,7 @@ def cost(module, data, *, overlap: int, frames: int, repeats: int, crossfade: bo
     return {"frames": frames, "windows": len(recorded), "long_s": times["long"]["median"],
             "windows_s": times["windows"]["median"], "ratio": times["long"]["ratio"]["median"],
             "ratio_IQR": times["long"]["ratio"]["IQR"], "repeats": repeats,
-            "sampler": f"{module.test_sampler.options['sampler']} ({module.test_sampler.options['steps']} steps)"}
+            "sampler": f"{module.test_sampler.options.sampler} ({module.test_sampler.options.steps} steps)"}
 
 
 def main(argv: list[str] | None = None) -> dict:

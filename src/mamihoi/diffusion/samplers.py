@@ -1,6 +1,7 @@
 """Sampling: ancestral DDPM, DDIM and DPM-Solver++ on diffusers schedulers, all with x0 prediction.
 
-One entry point, :func:`sample` (and :class:`DiffusionSampler`, the same with its options stored, for configs).
+One entry point, :func:`sample` (and :class:`DiffusionSampler`, the same with its :class:`SamplerOptions` stored,
+for configs).
 At every step, with x_t the current sample at timestep t:
 
 1. inpainting: the ``waypoint_mask`` entries of x_t are replaced by
@@ -25,12 +26,14 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from mamihoi.format.representation import FEATURE_DIM, NORMALISED_CHANNELS
+from mamihoi.diffusion._renamed import renamed_keywords
 from mamihoi.diffusion.conditions import CONDITION_GROUPS, check_groups, null_conditions
 from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS, SAMPLERS, add_noise, make_sampling_scheduler
 from mamihoi.diffusion.schedule import make_train_scheduler
@@ -94,19 +97,6 @@ def guided_x0(
 RENAMED_KEYWORDS: dict[str, str] = {"known": "waypoints", "known_mask": "waypoint_mask"}
 
 
-def _renamed(given: Mapping[str, Any], current: dict[str, Any]) -> dict[str, Any]:
-    """Map the earlier keyword names in ``given`` onto ``current`` (a DeprecationWarning; TypeError otherwise)."""
-    for old, value in given.items():
-        if old not in RENAMED_KEYWORDS:
-            raise TypeError(f"sample() got an unexpected keyword argument {old!r}")
-        new = RENAMED_KEYWORDS[old]
-        if current[new] is not None:
-            raise TypeError(f"sample(): pass {new}= only ({old}= is its earlier name)")
-        warnings.warn(f"sample(): {old}= is deprecated, use {new}=", DeprecationWarning, stacklevel=3)
-        current[new] = value
-    return current
-
-
 def _check_inputs(
     conditions: Mapping[str, Tensor], shape: Sequence[int], known: Tensor | None, known_mask: Tensor | None
 ) -> tuple[int, int, int]:
@@ -130,6 +120,7 @@ def _check_inputs(
     return bsz, frames, dim
 
 
+@renamed_keywords("sample()", **RENAMED_KEYWORDS)
 def sample(
     model: Denoiser,
     conditions: Mapping[str, Tensor],
@@ -153,7 +144,6 @@ def sample(
     progress: bool = False,
     callback: StepCallback | None = None,
     impose_known_last_step: bool = True,
-    **renamed: Any,
 ) -> Tensor:
     """Draw samples x0 ``[B, T, D]`` (normalised representation) from the denoiser.
 
@@ -182,11 +172,9 @@ def sample(
         progress: show a tqdm bar. callback: ``callback(step_index, timestep, x0)`` after each step.
         impose_known_last_step: set the masked entries of the last step's x0 too (False: x_t is still inpainted
             at every step, the returned x0 is the model's there).
-        renamed: ``known`` / ``known_mask``, the earlier names of ``waypoints`` / ``waypoint_mask``.
+
+    ``known=`` / ``known_mask=``, the earlier names of ``waypoints`` / ``waypoint_mask``, still work (deprecated).
     """
-    if renamed:
-        given = _renamed(renamed, {"waypoints": waypoints, "waypoint_mask": waypoint_mask})
-        waypoints, waypoint_mask = given["waypoints"], given["waypoint_mask"]
     bsz, frames, dim = _check_inputs(conditions, shape, waypoints, waypoint_mask)
     if sampler not in SAMPLERS:
         raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
@@ -256,14 +244,50 @@ def sample(
     return x0
 
 
+@dataclass(frozen=True)
+class SamplerOptions:
+    """The options a :class:`DiffusionSampler` stores (the keywords of :func:`sample` that configs set).
+
+    Attributes:
+        sampler: ``"ddpm"``, ``"ddim"`` or ``"dpmpp"``. steps: denoising steps (None = the sampler's default).
+        eta: DDIM eta. guidance_scale: classifier-free guidance scale w. cfg_groups: condition groups dropped in
+        the unconditional branch (None = all). guidance_last_k: steps with reconstruction guidance.
+        clamp: clamp x0 on the normalised channels. num_train_timesteps: T of the training schedule.
+    """
+
+    sampler: str = "ddpm"
+    steps: int | None = None
+    eta: float = 0.0
+    guidance_scale: float = 1.0
+    cfg_groups: tuple[str, ...] | None = None
+    guidance_last_k: int = 10
+    clamp: bool = True
+    num_train_timesteps: int = NUM_TRAIN_TIMESTEPS
+
+    def __post_init__(self) -> None:
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.cfg_groups is not None:
+            object.__setattr__(self, "cfg_groups", check_groups(self.cfg_groups))
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{name: value}`` in declaration order: the keywords of :func:`sample` (and of a config's init_args)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __getitem__(self, name: str) -> Any:
+        """``options["steps"]``, the access of earlier releases (when ``options`` was a dict); deprecated."""
+        warnings.warn(f"SamplerOptions: options[{name!r}] is deprecated, use options.{name}", DeprecationWarning,
+                      stacklevel=2)
+        if name not in self.as_dict():
+            raise KeyError(name)
+        return getattr(self, name)
+
+
 class DiffusionSampler:
     """:func:`sample` with its options stored (for configs); ``sampler(model, conditions, shape, **overrides)``.
 
-    Args:
-        sampler: ``"ddpm"``, ``"ddim"`` or ``"dpmpp"``. steps: denoising steps (None = sampler default).
-        eta: DDIM eta. guidance_scale: classifier-free guidance scale. cfg_groups: groups dropped in the
-        unconditional branch (None = all). guidance_last_k: steps with reconstruction guidance.
-        clamp: clamp x0 on the normalised channels. num_train_timesteps: T of the training schedule.
+    The keywords are those of :class:`SamplerOptions`, held as ``.options`` (a config writes them under
+    ``init_args:``).
     """
 
     def __init__(
@@ -278,18 +302,20 @@ class DiffusionSampler:
         clamp: bool = True,
         num_train_timesteps: int = NUM_TRAIN_TIMESTEPS,
     ) -> None:
-        if sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
-        self.options: dict[str, object] = {
-            "sampler": sampler, "steps": steps, "eta": eta, "guidance_scale": guidance_scale,
-            "cfg_groups": None if cfg_groups is None else check_groups(cfg_groups),
-            "guidance_last_k": guidance_last_k, "clamp": clamp, "num_train_timesteps": num_train_timesteps,
-        }
+        self.options = SamplerOptions(
+            sampler=sampler, steps=steps, eta=eta, guidance_scale=guidance_scale,
+            cfg_groups=None if cfg_groups is None else tuple(cfg_groups), guidance_last_k=guidance_last_k,
+            clamp=clamp, num_train_timesteps=num_train_timesteps)
+
+    @classmethod
+    def from_options(cls, options: SamplerOptions) -> DiffusionSampler:
+        """The sampler of ``options``."""
+        return cls(**options.as_dict())
 
     def __call__(
         self, model: Denoiser, conditions: Mapping[str, Tensor], shape: Sequence[int], **overrides: object
     ) -> Tensor:
-        return sample(model, conditions, shape, **{**self.options, **overrides})  # type: ignore[arg-type]
+        return sample(model, conditions, shape, **{**self.options.as_dict(), **overrides})  # type: ignore[arg-type]
 
     def __repr__(self) -> str:
-        return f"DiffusionSampler({', '.join(f'{k}={v!r}' for k, v in self.options.items())})"
+        return f"DiffusionSampler({', '.join(f'{k}={v!r}' for k, v in self.options.as_dict().items())})"

@@ -35,6 +35,7 @@ from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.diffusion import (
     DiffusionObjective, DiffusionSampler, ReleaseReconstructionGuidance, conditions_from_batch,
 )
+from mamihoi.diffusion.conditions import with_current_keys
 from mamihoi.lightning._support import (
     CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
     as_sampler, check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, stored_denoiser_hparams,
@@ -163,8 +164,8 @@ class HOIDiffusionModule(L.LightningModule):
         self.test_sampler = as_sampler(test_sampler, "test_sampler") or DiffusionSampler(sampler="ddpm", steps=1000)
         self.predict_sampler = as_sampler(predict_sampler, "predict_sampler") or self.test_sampler
         for sampler in (self.val_sampler, self.test_sampler, self.predict_sampler):
-            if sampler.options["num_train_timesteps"] != num_train_timesteps:
-                raise ValueError(f"sampler {sampler} uses num_train_timesteps={sampler.options['num_train_timesteps']}"
+            if sampler.options.num_train_timesteps != num_train_timesteps:
+                raise ValueError(f"sampler {sampler} uses num_train_timesteps={sampler.options.num_train_timesteps}"
                                  f" but the model is trained with {num_train_timesteps}")
         self.guidance = guidance
         self.optimizer_factory, self.scheduler_factory = optimizer, lr_scheduler
@@ -287,7 +288,7 @@ class HOIDiffusionModule(L.LightningModule):
 
     def _loss(self, batch: dict, stage: str, batch_idx: int) -> Tensor:
         with seeded(self._seed(stage, batch_idx), self.device):
-            loss = self.objective(self.denoiser, batch, denormalize=self.representation.denormalise)
+            loss = self.objective(self.denoiser, batch, denormalise=self.representation.denormalise)
         size = int(batch["motion"].shape[0])
         on_step = stage == "train"
         self.log(f"{stage}/loss", loss.total, prog_bar=True, on_step=on_step, on_epoch=True, sync_dist=True,
@@ -327,14 +328,15 @@ class HOIDiffusionModule(L.LightningModule):
         check_batch(self.denoiser, batch)
         progress = bool(self.hparams.sampling_progress) and self.trainer.is_global_zero and \
             self.trainer.progress_bar_callback is not None
+        batch = with_current_keys(batch)
         x0 = self.sample(batch, self.predict_sampler, batch_idx=batch_idx, stage="predict", guided=True,
                          progress=progress)
         prediction = self.representation.decode(x0, batch).to("cpu")
         target = self.representation.decode(batch["motion"], batch).to("cpu")
         keep = ("seq_name", "text", "object_name", "canon_rot", "canon_trans", "window_start", "lengths",
-                "rest_offsets", "cond", "cond_mask", "object_index", "object_scale")
+                "rest_offsets", "waypoints", "waypoint_mask", "object_index", "object_scale")
         meta = {k: (v.detach().cpu() if isinstance(v, Tensor) else v) for k, v in batch.items() if k in keep}
-        meta["cond"] = self.representation.denormalise(batch["cond"]).cpu() * batch["cond_mask"].cpu()
+        meta["waypoints"] = self.representation.denormalise(batch["waypoints"]).cpu() * batch["waypoint_mask"].cpu()
         return {"prediction": prediction, "target": target, "sample": x0.cpu(), "batch": meta,
                 "sampler": {k: v for k, v in self.sampling_settings("predict").items()
                             if k not in ("metric_protocol", "sample_seed")},
@@ -344,7 +346,7 @@ class HOIDiffusionModule(L.LightningModule):
         """What the samples of ``stage`` (``"val"``, ``"test"``, ``"predict"``) are drawn and scored with: the
         sampler's options, the guidance and the metric protocol (written beside results, e.g. ``metrics.json``)."""
         sampler = {"val": self.val_sampler, "test": self.test_sampler, "predict": self.predict_sampler}[stage]
-        return {**sampler.options, "guidance": list(self.guidance),
+        return {**sampler.options.as_dict(), "guidance": list(self.guidance),
                 "release_guidance": bool(self.hparams.get("release_guidance", False)),
                 "inpaint_conditions": bool(self.hparams.inpaint_conditions),
                 "metric_protocol": str(self.hparams.metric_protocol), "sample_seed": int(self.hparams.sample_seed)}
@@ -358,11 +360,11 @@ class HOIDiffusionModule(L.LightningModule):
         ``generator``: the noise source (one, or one per sample); default seeded by the stage and batch index."""
         conditions = conditions_from_batch(batch)
         options: dict[str, Any] = {}
-        if sampler.options["guidance_scale"] != 1.0:
+        if sampler.options.guidance_scale != 1.0:
             if not self.objective.cfg_groups:
                 raise ValueError("guidance_scale != 1 needs a model trained with condition dropout "
                                  "(text_dropout / geometry_dropout / waypoint_dropout > 0)")
-            if sampler.options["cfg_groups"] is None:
+            if sampler.options.cfg_groups is None:
                 options["cfg_groups"] = self.objective.cfg_groups
         if guided and self.guidance:
             options["guidance"] = build_guidance(self.guidance, batch, self.representation.denormalise,
@@ -372,7 +374,7 @@ class HOIDiffusionModule(L.LightningModule):
             options["guidance"] = options.get("guidance", []) + [ReleaseReconstructionGuidance.from_batch(
                 batch, self.representation.denormalise, num_train_timesteps=self.objective.num_train_timesteps)]
         if self.hparams.inpaint_conditions:
-            options["waypoints"], options["waypoint_mask"] = batch["cond"], batch["cond_mask"]
+            options["waypoints"], options["waypoint_mask"] = conditions["waypoints"], conditions["waypoint_mask"]
         if generator is None:
             generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
         was_training = self.denoiser.training
