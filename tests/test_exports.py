@@ -7,7 +7,8 @@ import importlib
 import pytest
 
 PACKAGES = ["mamihoi", "mamihoi.adapters", "mamihoi.body", "mamihoi.format", "mamihoi.data", "mamihoi.models",
-            "mamihoi.diffusion", "mamihoi.metrics", "mamihoi.viz", "mamihoi.synthetic", "mamihoi.lightning"]
+            "mamihoi.diffusion", "mamihoi.metrics", "mamihoi.viz", "mamihoi.synthetic", "mamihoi.lightning",
+            "mamihoi.analysis"]
 
 
 @pytest.mark.parametrize("name", PACKAGES)

@@ -20,7 +20,7 @@ LAYERS: dict[str, int] = {
     "adapters": 0, "body": 0, "config_files": 0, "_exports": 0, "_io": 0,
     "format": 1,
     "data": 2, "models": 2,
-    "diffusion": 3, "metrics": 3, "viz": 3,
+    "diffusion": 3, "metrics": 3, "viz": 3, "analysis": 3,
     "synthetic": 4,
     "lightning": 5,
     "pipeline": 6,
