@@ -123,12 +123,12 @@ def test_feature_probe_collects_over_batches():
     model = ToyDiT()
     probe = FeatureProbe(model.blocks, prefix_tokens=1)
     g = torch.Generator().manual_seed(1)
-    for _ in range(3):
-        x = torch.randn(4, 6, 8, generator=g)
-        mask = torch.ones(4, 5, dtype=torch.bool)
+    for _ in range(5):  # 40 windows: more than D + 1 in every training fold, so hidden -> hidden is exact
+        x = torch.randn(8, 6, 8, generator=g)
+        mask = torch.ones(8, 5, dtype=torch.bool)
         probe.add(lambda: model(x), {"own": model.manual(x)[1][:, 1:].mean(1)}, mask=mask)
     hidden, targets = probe.features()
-    assert len(probe) == 12 and len(hidden) == 3
+    assert len(probe) == 40 and len(hidden) == 3
     torch.testing.assert_close(hidden[1], targets["own"])
     rows = probe.table(folds=3, ridge=1e-10)
     assert rows[1]["own_r2"] == pytest.approx(1.0, abs=1e-6)
