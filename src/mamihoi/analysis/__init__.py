@@ -7,9 +7,9 @@ a checkpoint's test windows is :mod:`mamihoi.lightning.probe`.
 from mamihoi.analysis.feature_probe import TABLE_COLUMNS, FeatureProbe, pool_frames, probe_table, record_block_outputs
 from mamihoi.analysis.linear import (
     Alignment, Summary, geometry_alignment, kfold_indices, layer_norm_rows, linear_probe_r2,
-    random_cosine_calibration, ridge_fit, truncated_cosine,
+    random_cosine_calibration, truncated_cosine,
 )
 
 __all__ = ["Alignment", "FeatureProbe", "Summary", "TABLE_COLUMNS", "geometry_alignment", "kfold_indices",
            "layer_norm_rows", "linear_probe_r2", "pool_frames", "probe_table", "random_cosine_calibration",
-           "record_block_outputs", "ridge_fit", "truncated_cosine"]
+           "record_block_outputs", "truncated_cosine"]

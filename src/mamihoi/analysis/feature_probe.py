@@ -30,7 +30,7 @@ from torch import Tensor, nn
 from mamihoi.adapters._hooks import check_layout, module_sequence, to_batch_first
 from mamihoi.adapters._surgery import unnest
 from mamihoi.analysis.linear import (
-    Summary, geometry_alignment, linear_probe_r2, random_cosine_calibration, truncated_cosine,
+    Summary, _alignment, _check_pair, _folds, _r2, _random_projection, random_cosine_calibration, truncated_cosine,
 )
 
 __all__ = ["FeatureProbe", "record_block_outputs", "pool_frames", "probe_table", "TABLE_COLUMNS"]
@@ -127,12 +127,22 @@ def probe_table(hidden: Sequence[Tensor], targets: Mapping[str, Tensor], *, fold
     unknown = sorted(set(truncate) - set(targets))
     if unknown:
         raise ValueError(f"probe_table: truncate names {unknown} that are not targets ({sorted(targets)})")
+    pairs = {name: _check_pair(hidden[0], target, f"probe_table(targets[{name!r}])") for name, target in targets.items()}
+    targets = {name: pair[1] for name, pair in pairs.items()}
+    # read-outs from each target (alignment) and from each layer (R^2) are shared: one Gram matrix each
+    from_target = {name: _folds(target, folds, ridge, seed) for name, target in targets.items()}
+    projected: dict[tuple[str, int], Tensor] = {}
     rows = []
     for index, layer in enumerate(hidden):
+        layer, _ = _check_pair(layer, hidden[0][:, :1], f"probe_table(hidden[{index}])")
+        from_layer = _folds(layer, folds, ridge, seed)
         row: dict[str, Any] = {"layer": index}
         for name, target in targets.items():
-            alignment = geometry_alignment(layer, target, folds=folds, ridge=ridge, seed=seed)
-            r2 = linear_probe_r2(layer, target, folds=folds, ridge=ridge, components=components, seed=seed)
+            key = (name, layer.shape[1])
+            if key not in projected:
+                projected[key] = _random_projection(target, layer.shape[1], seed)
+            alignment = _alignment(from_target[name], projected[key], layer, True)
+            r2 = _r2(from_layer, target, components)
             row |= _columns(name, "cos", alignment.fitted) | _columns(name, "random_cos", alignment.random)
             row |= _columns(name, "r2", r2)
             if name in truncate:

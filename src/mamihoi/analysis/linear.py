@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["Alignment", "Summary", "kfold_indices", "ridge_fit", "linear_probe_r2", "geometry_alignment", "layer_norm_rows",
+__all__ = ["Alignment", "Summary", "kfold_indices", "linear_probe_r2", "geometry_alignment", "layer_norm_rows",
            "random_cosine_calibration", "truncated_cosine"]
 
 
@@ -59,25 +59,61 @@ def kfold_indices(count: int, folds: int, *, seed: int = 0) -> list[Tensor]:
     return list(torch.tensor_split(order, folds))
 
 
-def ridge_fit(x: Tensor, y: Tensor, ridge: float) -> tuple[Tensor, Tensor, Tensor]:
-    """Ridge regression of y [n, K] on x [n, D] with an intercept -> (W [D, K], x mean [D], y mean [K]).
-
-    Prediction: ``(x_new - x_mean) @ W + y_mean``. Solved in the primal (D x D) or the dual (n x n) form,
-    whichever is smaller; both give the same W for ridge > 0.
-    """
+def _strength(trace: float, dim: int, ridge: float) -> float:
     if ridge < 0:
         raise ValueError(f"ridge must be >= 0, got {ridge}")
-    x_mean, y_mean = x.mean(0), y.mean(0)
-    xc, yc = x - x_mean, y - y_mean
-    scale = float((xc * xc).sum()) / max(x.shape[1], 1)
-    lam = ridge * scale if scale > 0 else ridge
-    if x.shape[1] <= x.shape[0]:
-        gram = xc.T @ xc + lam * torch.eye(x.shape[1], dtype=x.dtype, device=x.device)
-        weights = torch.linalg.lstsq(gram, xc.T @ yc).solution
-    else:  # dual: W = X^T (X X^T + lam I)^-1 Y
-        gram = xc @ xc.T + lam * torch.eye(x.shape[0], dtype=x.dtype, device=x.device)
-        weights = xc.T @ torch.linalg.lstsq(gram, yc).solution
-    return weights, x_mean, y_mean
+    scale = trace / max(dim, 1)
+    return ridge * scale if scale > 0 else ridge
+
+
+@dataclass(frozen=True)
+class _Fold:
+    """One fold's ridge read-out in kernel form: held-out predictions are ``smoother @ (out[train] - mean) + mean``
+    with ``smoother = Kc[held, train] (Kc[train, train] + lam I)^-1`` (Kc: the Gram matrix centred on the training
+    rows), exactly the ridge regression with an intercept fitted on the training rows."""
+
+    train: Tensor
+    held: Tensor
+    smoother: Tensor
+
+    def predict(self, outputs: Tensor) -> tuple[Tensor, Tensor]:
+        """(held-out predictions [n_held, K], training mean [K]) of the read-out onto ``outputs`` [N, K]."""
+        mean = outputs[self.train].mean(0)
+        return self.smoother @ (outputs[self.train] - mean) + mean, mean
+
+
+def _solve(system: Tensor, rhs: Tensor, lam: float) -> Tensor:
+    """system^-1 rhs for a symmetric system (positive definite when lam > 0; least squares otherwise)."""
+    return torch.linalg.solve(system, rhs) if lam > 0 else torch.linalg.lstsq(system, rhs).solution
+
+
+def _folds(inputs: Tensor, folds: int, ridge: float, seed: int) -> list[_Fold]:
+    """The ridge read-outs from ``inputs`` [N, D] of every fold: primal (a D x D system) when D is below the
+    training size, else kernel form from one N x N Gram matrix (memory O(N^2))."""
+    count, dim = inputs.shape
+    gram = inputs @ inputs.T if dim >= count - count // folds else None
+    out = []
+    for held in kfold_indices(count, folds, seed=seed):
+        held = held.to(inputs.device)
+        keep = torch.ones(count, dtype=torch.bool, device=inputs.device)
+        keep[held] = False
+        train = keep.nonzero().squeeze(1)
+        if gram is None:
+            mean = inputs[train].mean(0)
+            centred, centred_v = inputs[train] - mean, inputs[held] - mean
+            lam = _strength(float((centred * centred).sum()), dim, ridge)
+            system = centred.T @ centred + lam * torch.eye(dim, dtype=inputs.dtype, device=inputs.device)
+            smoother = centred_v @ _solve(system, centred.T, lam)
+        else:
+            k_tt, k_vt = gram[train][:, train], gram[held][:, train]
+            row_t, row_v, total = k_tt.mean(1), k_vt.mean(1), k_tt.mean()
+            centred_tt = k_tt - row_t[:, None] - row_t[None, :] + total
+            centred_vt = k_vt - row_v[:, None] - row_t[None, :] + total
+            lam = _strength(float(centred_tt.diagonal().sum()), dim, ridge)
+            system = centred_tt + lam * torch.eye(train.numel(), dtype=inputs.dtype, device=inputs.device)
+            smoother = _solve(system, centred_vt.T, lam).T  # the system is symmetric
+        out.append(_Fold(train, held, smoother))
+    return out
 
 
 def _pca_basis(y_train: Tensor, components: int | None) -> Tensor | None:
@@ -91,6 +127,20 @@ def _pca_basis(y_train: Tensor, components: int | None) -> Tensor | None:
     return vh[: min(components, vh.shape[0])].T
 
 
+def _r2(folds: list[_Fold], target: Tensor, components: int | None) -> Summary:
+    scores = []
+    for fold in folds:
+        predicted, mean = fold.predict(target)
+        actual = target[fold.held]
+        basis = _pca_basis(target[fold.train], components)
+        if basis is not None:  # the projection is linear, so project the full prediction
+            predicted, actual, mean = (predicted - mean) @ basis, (actual - mean) @ basis, mean.new_zeros(())
+        sst = ((actual - mean) ** 2).sum()
+        sse = ((actual - predicted) ** 2).sum()
+        scores.append(1.0 - sse / sst if sst > 0 else torch.zeros((), dtype=target.dtype, device=target.device))
+    return Summary.of(torch.stack(scores))
+
+
 def linear_probe_r2(hidden: Tensor, target: Tensor, *, folds: int = 5, ridge: float = 1e-2,
                     components: int | None = None, seed: int = 0) -> Summary:
     """Held-out R^2 of a ridge read-out hidden -> target, mean +- std over ``folds`` folds.
@@ -98,28 +148,14 @@ def linear_probe_r2(hidden: Tensor, target: Tensor, *, folds: int = 5, ridge: fl
     Per fold: fit on the other folds (``ridge`` relative, see the module docstring); when ``components`` is given,
     the targets are first reduced to their top ``components`` principal directions fitted on the training fold.
     ``R^2 = 1 - SSE / SST`` pooled over target dimensions, with SST about the TRAINING-fold target mean (so a
-    read-out no better than predicting that mean scores 0 or below).
+    read-out no better than predicting that mean scores 0 or below). Solved in kernel form (one N x N Gram).
 
     Args:
         hidden: [N, D] pooled hidden states (one row per window).
         target: [N, K] what the hidden states should carry (flattened BPS offsets, text embeddings...).
     """
     x, y = _check_pair(hidden, target, "linear_probe_r2")
-    scores = []
-    for held in kfold_indices(x.shape[0], folds, seed=seed):
-        train = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
-        train[held.to(x.device)] = False
-        y_train, y_test = y[train], y[~train]
-        basis = _pca_basis(y_train, components)
-        if basis is not None:
-            offset = y_train.mean(0)
-            y_train, y_test = (y_train - offset) @ basis, (y_test - offset) @ basis
-        weights, x_mean, y_mean = ridge_fit(x[train], y_train, ridge)
-        predicted = (x[~train] - x_mean) @ weights + y_mean
-        sst = ((y_test - y_mean) ** 2).sum()
-        sse = ((y_test - predicted) ** 2).sum()
-        scores.append(1.0 - sse / sst if sst > 0 else torch.zeros((), dtype=x.dtype))
-    return Summary.of(torch.stack(scores))
+    return _r2(_folds(x, folds, ridge, seed), y, components)
 
 
 def layer_norm_rows(rows: Tensor, eps: float = 1e-5) -> Tensor:
@@ -162,22 +198,27 @@ def geometry_alignment(hidden: Tensor, target: Tensor, *, folds: int = 5, ridge:
         :class:`Alignment` of the N held-out cosines (each window is held out once).
     """
     x, y = _check_pair(hidden, target, "geometry_alignment")
-    fitted = torch.empty(x.shape[0], dtype=x.dtype, device=x.device)
-    random = torch.empty_like(fitted)
+    return _alignment(_folds(y, folds, ridge, seed), _random_projection(y, x.shape[1], seed), x, center)
+
+
+def _random_projection(target: Tensor, dim: int, seed: int) -> Tensor:
+    """target [N, K] times a fixed seeded Gaussian [K, dim] / sqrt(K)."""
     generator = torch.Generator().manual_seed(seed)
-    projection = (torch.randn(y.shape[1], x.shape[1], generator=generator, dtype=x.dtype)
-                  / math.sqrt(y.shape[1])).to(x.device)
-    for held in kfold_indices(x.shape[0], folds, seed=seed):
-        held = held.to(x.device)
-        train = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
-        train[held] = False
-        weights, y_mean, x_mean = ridge_fit(y[train], x[train], ridge)  # target -> hidden
-        offset = x_mean if center else torch.zeros_like(x_mean)
-        hidden_test = x[held] - offset
-        predicted = (y[held] - y_mean) @ weights + (x_mean - offset)
-        fitted[held] = _row_cosine(hidden_test, predicted)
-        random_target = (y[held] - (y_mean if center else 0.0)) @ projection
-        random[held] = _row_cosine(hidden_test, random_target)
+    projection = torch.randn(target.shape[1], dim, generator=generator, dtype=target.dtype) / math.sqrt(target.shape[1])
+    return target @ projection.to(target.device)
+
+
+def _alignment(folds: list[_Fold], projected: Tensor, hidden: Tensor, center: bool) -> Alignment:
+    """Held-out cosines from the target's read-outs ``folds`` (target -> hidden) and its random image ``projected``."""
+    fitted = torch.empty(hidden.shape[0], dtype=hidden.dtype, device=hidden.device)
+    random = torch.empty_like(fitted)
+    for fold in folds:
+        predicted, hidden_mean = fold.predict(hidden)
+        offset = hidden_mean if center else torch.zeros_like(hidden_mean)
+        actual = hidden[fold.held] - offset
+        fitted[fold.held] = _row_cosine(actual, predicted - offset)
+        random_image = projected[fold.held] - (projected[fold.train].mean(0) if center else 0.0)
+        random[fold.held] = _row_cosine(actual, random_image)
     return Alignment(Summary.of(fitted), Summary.of(random))
 
 
