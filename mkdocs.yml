@@ -74,6 +74,7 @@ nav:
       - Adapters: concepts/adapters.md
       - Denoiser: concepts/denoiser.md
       - Diffusion and samplers: concepts/diffusion.md
+      - Feature probe: concepts/feature-probe.md
       - Body and geometry: concepts/body-geometry.md
       - Configs and CLI: concepts/configs-cli.md
       - Outputs and run folders: concepts/outputs.md
@@ -96,6 +97,7 @@ nav:
       - models: reference/models.md
       - diffusion: reference/diffusion.md
       - metrics: reference/metrics.md
+      - analysis: reference/analysis.md
       - viz: reference/viz.md
       - lightning: reference/lightning.md
       - pipeline: reference/pipeline.md
