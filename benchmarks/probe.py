@@ -61,13 +61,13 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"--label given {len(labels)} times for {len(args.ckpt_path)} --ckpt_path")
     record = Record("probe", argv)  # created first: it notes the start time and load
 
-    from mamihoi.lightning.probe import format_rows, load_checkpoint, probe_module, test_batches
+    from mamihoi.lightning.probe import format_rows, load_checkpoint, probe_module, window_batches
 
     torch.set_grad_enabled(False)
     results: dict[str, dict] = {}
     for label, path in zip(labels, args.ckpt_path):
         module, data = load_checkpoint(path, root=args.root, stage="fit" if args.split != "test" else "test")
-        batches = test_batches(data, batch_size=args.batch_size, max_windows=args.max_windows, split=args.split)
+        batches = window_batches(data, batch_size=args.batch_size, max_windows=args.max_windows, split=args.split)
         start = time.perf_counter()
         probed = probe_module(module, batches, timesteps=args.timesteps, seed=args.seed, folds=args.folds,
                               ridge=args.ridge, components=args.components)

@@ -34,10 +34,10 @@ def probe_checkpoint(lt_root, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def probed(probe_checkpoint):
-    from mamihoi.lightning.probe import load_checkpoint, probe_module, test_batches
+    from mamihoi.lightning.probe import load_checkpoint, probe_module, window_batches
 
     module, data = load_checkpoint(probe_checkpoint, stage="fit")
-    batches = test_batches(data, batch_size=16, split="train")  # the tiny test split has one window per sequence
+    batches = window_batches(data, batch_size=16, split="train")  # the tiny test split has one window per sequence
     return module, batches, probe_module(module, batches, timesteps=(10, 500), folds=3)
 
 

@@ -13,7 +13,7 @@ token dropped) and probed against
   the released probe, scored there by a truncated cosine (column ``bps_code_trunc_cos``).
 
     module, data = load_checkpoint("last.ckpt")
-    results = probe_module(module, test_batches(data, batch_size=32), timesteps=(50, 500))
+    results = probe_module(module, window_batches(data, batch_size=32), timesteps=(50, 500))
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from mamihoi.diffusion import conditions_from_batch
 from mamihoi.diffusion.schedule import add_noise
 from mamihoi.lightning.module import HOIDiffusionModule
 
-__all__ = ["ProbeResult", "format_rows", "load_checkpoint", "probe_module", "test_batches"]
+__all__ = ["ProbeResult", "format_rows", "load_checkpoint", "probe_module", "window_batches"]
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def load_checkpoint(path: str | Path, *, root: str | Path | None = None, stage: 
     return module, data
 
 
-def test_batches(data, *, batch_size: int = 32, max_windows: int | None = None, split: str = "test") -> list[dict]:
+def window_batches(data, *, batch_size: int = 32, max_windows: int | None = None, split: str = "test") -> list[dict]:
     """The first ``max_windows`` windows (all when None) of a set-up datamodule's ``split``, in batches."""
     dataset = data.datasets[split]
     count = len(dataset) if max_windows is None else min(max_windows, len(dataset))
