@@ -127,8 +127,8 @@ def probe_table(hidden: Sequence[Tensor], targets: Mapping[str, Tensor], *, fold
     unknown = sorted(set(truncate) - set(targets))
     if unknown:
         raise ValueError(f"probe_table: truncate names {unknown} that are not targets ({sorted(targets)})")
-    pairs = {name: _check_pair(hidden[0], target, f"probe_table(targets[{name!r}])") for name, target in targets.items()}
-    targets = {name: pair[1] for name, pair in pairs.items()}
+    targets = {name: _check_pair(hidden[0], target, f"probe_table(targets[{name!r}])")[1]
+               for name, target in targets.items()}
     # read-outs from each target (alignment) and from each layer (R^2) are shared: one Gram matrix each
     from_target = {name: _folds(target, folds, ridge, seed) for name, target in targets.items()}
     projected: dict[tuple[str, int], Tensor] = {}

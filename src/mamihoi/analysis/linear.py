@@ -44,7 +44,8 @@ def _check_pair(hidden: Tensor, target: Tensor, what: str) -> tuple[Tensor, Tens
                          f"{tuple(hidden.shape) if isinstance(hidden, Tensor) else type(hidden).__name__}")
     if not isinstance(target, Tensor) or target.dim() != 2 or target.shape[0] != hidden.shape[0]:
         got = tuple(target.shape) if isinstance(target, Tensor) else type(target).__name__
-        raise ValueError(f"{what}: target must be a [N={hidden.shape[0]}, K] tensor (one row per hidden row), got {got}")
+        raise ValueError(f"{what}: target must be a [N={hidden.shape[0]}, K] tensor (one row per hidden row), "
+                         f"got {got}")
     return hidden.detach().double(), target.detach().double().to(hidden.device)
 
 
