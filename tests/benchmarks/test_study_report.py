@@ -4,17 +4,17 @@ paired differences against a hand computation, and a round trip from run records
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
-sys.path.insert(0, str(BENCHMARKS))
+from tests.benchmarks._loader import load_benchmark_module
 
-import study_report  # noqa: E402
-from _results import Record  # noqa: E402
+for _name in ("_common", "_results", "render"):  # what study_report and Record.write import, in order
+    load_benchmark_module(_name)
+study_report = load_benchmark_module("study_report")
+Record = load_benchmark_module("_results").Record
 
 
 def test_bootstrap_interval_of_two_values_is_their_range():
