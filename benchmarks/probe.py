@@ -1,7 +1,7 @@
 """Feature probe (paper App. E.1, Table 6) of trained checkpoints: how much object geometry each block carries.
 
     .venv/bin/python benchmarks/probe.py --ckpt_path runs/baseline/last.ckpt --ckpt_path runs/full/last.ckpt \
-        --timesteps 50 500 [--max_windows 100] [--root data/]
+        --timesteps 50 500 [--max_windows 100] [--root data/] [--group baseline --group full]
 
 For every checkpoint and timestep (mamihoi.lightning.probe.probe_module): the test windows' ground truth noised to
 x_t with a seeded generator (the same noise for every checkpoint and timestep), one denoiser call with all the
@@ -46,6 +46,9 @@ def main(argv: list[str] | None = None) -> dict:
                         help="a HOIDiffusionModule checkpoint (repeat the option for several)")
     parser.add_argument("--label", action="append", default=None,
                         help="name of each checkpoint in the tables, in order (default: its parent folder)")
+    parser.add_argument("--group", action="append", default=None,
+                        help="group of each checkpoint, in order (e.g. baseline x 3 seeds): adds per-group tables, "
+                             "mean +- std over the group's checkpoints of each layer's mean")
     parser.add_argument("--timesteps", type=int, nargs="+", default=[50, 500])
     parser.add_argument("--root", type=Path, default=None, help="dataset folder (default: the checkpoint's)")
     parser.add_argument("--split", default="test", choices=("test", "val", "train"))
@@ -59,6 +62,8 @@ def main(argv: list[str] | None = None) -> dict:
     labels = args.label or [path.resolve().parent.name for path in args.ckpt_path]
     if len(labels) != len(args.ckpt_path):
         parser.error(f"--label given {len(labels)} times for {len(args.ckpt_path)} --ckpt_path")
+    if args.group is not None and len(args.group) != len(args.ckpt_path):
+        parser.error(f"--group given {len(args.group)} times for {len(args.ckpt_path)} --ckpt_path")
     record = Record("probe", argv)  # created first: it notes the start time and load
 
     from mamihoi.lightning.probe import format_rows, load_checkpoint, probe_module, window_batches
@@ -86,6 +91,14 @@ def main(argv: list[str] | None = None) -> dict:
                           "calibration": vars(calibration),
                           "timesteps": {step: {"windows": r.windows, "rows": r.rows} for step, r in probed.items()}}
         print(f"{label}: {len(probed)} timesteps x {len(batches)} batches probed in {seconds:.2f} s")
+    if args.group is not None:
+        for group in dict.fromkeys(args.group):
+            members = [label for label, g in zip(labels, args.group) if g == group]
+            for step in args.timesteps:
+                rows = group_rows([results[label]["timesteps"][step]["rows"] for label in members])
+                record.table(f"group {group} ({len(members)} checkpoints: {', '.join(members)}): t = {step}, "
+                             "mean +- std over the checkpoints of each layer's value", format_rows(rows, COLUMNS),
+                             ["layer", *COLUMNS])
     record.table("Paper Table 6 (FullBodyManipulation test set; their projection unspecified)",
                  [{"layer": layer, "baseline_text": v[0], "baseline_bps": v[1], "mamihoi_text": v[2],
                    "mamihoi_bps": v[3]} for layer, v in PAPER_TABLE_6.items()],
@@ -94,6 +107,21 @@ def main(argv: list[str] | None = None) -> dict:
     record.measurements = {"config": {k: str(v) for k, v in vars(args).items()}, "results": results}
     record.write()
     return results
+
+
+def group_rows(per_checkpoint: list[list[dict]]) -> list[dict]:
+    """Per layer, the mean and the std (over checkpoints; 0 for one) of every column's per-checkpoint mean."""
+    out = []
+    for layer_rows in zip(*per_checkpoint):
+        row: dict = {"layer": layer_rows[0]["layer"]}
+        for column in COLUMNS:
+            values = torch.tensor([float(r[column]) for r in layer_rows if r.get(column) is not None],
+                                  dtype=torch.float64)
+            if len(values):
+                row[column] = float(values.mean())
+                row[f"{column}_std"] = float(values.std()) if len(values) > 1 else 0.0
+        out.append(row)
+    return out
 
 
 if __name__ == "__main__":

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,7 +11,6 @@ import torch
 
 from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
 @pytest.fixture(scope="module")
@@ -105,12 +102,14 @@ def test_missing_data_folder_is_a_clear_error(probe_checkpoint, tmp_path):
 
 
 def test_benchmark_script_writes_a_record(probe_checkpoint, tmp_path, monkeypatch):
+    from tests.benchmarks._loader import load_benchmark_module
+
     monkeypatch.setenv("MAMIHOI_BENCH_RUN", str(tmp_path / "run"))
-    monkeypatch.syspath_prepend(str(BENCHMARKS))
-    spec = importlib.util.spec_from_file_location("bench_probe", BENCHMARKS / "probe.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    script.main(["--ckpt_path", str(probe_checkpoint), "--label", "tiny", "--timesteps", "5", "--split", "train",
+    for name in ("_common", "_results", "render"):  # what probe.py and Record.write import
+        load_benchmark_module(name)
+    script = load_benchmark_module("probe")
+    script.main(["--ckpt_path", str(probe_checkpoint), "--label", "tiny", "--ckpt_path", str(probe_checkpoint),
+                 "--label", "again", "--group", "g", "--group", "g", "--timesteps", "5", "--split", "train",
                  "--max_windows", "30", "--folds", "3"])
     record = json.loads((tmp_path / "run" / "probe.json").read_text())
     titles = [table["title"] for table in record["tables"]]
@@ -120,4 +119,8 @@ def test_benchmark_script_writes_a_record(probe_checkpoint, tmp_path, monkeypatc
     assert len(rows) == 2 and record["tables"][0]["rows"][1]["layer"] == "Layer_1"
     assert record["tables"][0]["rows"][0]["geometry_r2"] == f"{rows[0]['geometry_r2']:.3f} +- " \
                                                           f"{rows[0]['geometry_r2_std']:.3f}"
-    sys.modules.pop("bench_probe", None)
+    # the group's row: mean and (n - 1) std over its two checkpoints of each layer's value
+    again = record["measurements"]["results"]["again"]["timesteps"]["5"]["rows"]
+    values = torch.tensor([rows[0]["geometry_r2"], again[0]["geometry_r2"]], dtype=torch.float64)
+    group = next(table for table in record["tables"] if table["title"].startswith("group g (2 checkpoints"))
+    assert group["rows"][0]["geometry_r2"] == f"{values.mean():.3f} +- {abs(values[0] - values[1]) / 2 ** 0.5:.3f}"
