@@ -21,6 +21,8 @@ from _results import REPO, Record, write_atomic
 
 RUN_NAME = re.compile(r"^(?P<variant>.+)-seed(?P<seed>\d+)$")
 CONFIDENCE = 0.95
+Z_ALPHA, Z_POWER = 1.96, 0.84  # two-sided 5 % level, 80 % power
+SEEDS_NEEDED_COLUMNS = ("Te_cm", "Txy_cm", "CF1", "Phand_cm", "FS_cm", "MPJPE_cm", "FID", "R_prec_top3")
 NAN = float("nan")
 
 
@@ -216,7 +218,25 @@ def reading_text(paired: list[dict], better: dict[str, bool | None], names: dict
         bad = [r["column"] for r in rows if (r["mean_diff"] > 0) != bool(better[r["column"]])]
         lines.append(f"- {names.get(variant, variant)}: better on {', '.join(good) or 'none'}; "
                      f"worse on {', '.join(bad) or 'none'}.")
+    shown = [c for c in SEEDS_NEEDED_COLUMNS if any(r["column"] == c for r in paired)]
+    if shown:
+        lines += ["", "Seeds a paired comparison would need to tell the observed mean difference from 0 (two-sided "
+                  "5 % level, 80 % power, normal approximation: n = ((1.96 + 0.84) std / |mean|)^2 from the "
+                  "differences above; a guide to the scale needed, not a test):", "",
+                  "| variant | " + " | ".join(shown) + " |", "|" + "---|" * (len(shown) + 1)]
+        by_diff = {(r["variant"], r["column"]): r for r in paired}
+        for variant in dict.fromkeys(r["variant"] for r in paired):
+            cells = [str(seeds_needed(by_diff[variant, c]["mean_diff"], by_diff[variant, c]["std_diff"]))
+                     if (variant, c) in by_diff else "" for c in shown]
+            lines.append(f"| {names.get(variant, variant)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def seeds_needed(mean_diff: float, std_diff: float) -> int | str:
+    """Paired samples for 80 % power at the two-sided 5 % level (normal approximation), or "-" if undefined."""
+    if not np.isfinite(std_diff) or mean_diff == 0:
+        return "-"
+    return max(2, int(np.ceil(((Z_ALPHA + Z_POWER) * std_diff / abs(mean_diff)) ** 2)))
 
 
 def write_report(folder: Path, *, baseline: str, names: dict[str, str], resamples: int = 10_000,

@@ -60,6 +60,14 @@ def test_paired_differences_use_the_shared_seeds():
     assert (base["mean"], base["std"], base["values"]) == (11.0, 1.0, [10.0, 12.0, 11.0])
 
 
+def test_seeds_needed_is_the_normal_approximation():
+    """n = ((1.96 + 0.84) sd / |d|)^2: d = sd gives 7.84 -> 8; d = 2 sd gives 1.96 -> at least 2."""
+    assert study_report.seeds_needed(1.0, 1.0) == 8
+    assert study_report.seeds_needed(-0.5, 0.5) == 8
+    assert study_report.seeds_needed(2.0, 1.0) == 2
+    assert study_report.seeds_needed(0.0, 1.0) == "-" and study_report.seeds_needed(1.0, float("nan")) == "-"
+
+
 def _write_runs(folder: Path) -> None:
     for variant, seeds in RUNS.items():
         for seed, metrics in seeds.items():
@@ -80,6 +88,7 @@ def test_report_round_trip_from_records_to_page(tmp_path: Path):
     assert "| Te_cm | ↓ | 11 ± 1 | 9.5 ± 2.1 |" in text  # mean ± std of each variant, rows are columns
     assert "**-1.5 ± 0.71 [-2, -1] (+)**" in text  # lower Te is better: a bold (+) difference
     assert "- Full: better on Te_cm; worse on none." in text
+    assert "| variant | Te_cm | CF1 |" in text and "| Full | 2 | " in text  # seeds needed for Te: 1.74 -> 2
     assert (page.parent / "assets" / "study-ablation.png").read_bytes()[:4] == b"\x89PNG"
     record = json.loads((folder / "study.json").read_text())
     assert record["measurements"]["runs"]["mamihoi"]["1"]["Te_cm"] == 11.0
