@@ -194,7 +194,7 @@ def setup_text(folder: Path, runs: dict[str, dict[int, dict[str, float]]], names
               f"`--seed_everything <seed>`, exactly the steps below, configs/base.yaml + configs/demo.yaml + the "
               f"variant's overlay; scored with DPM-Solver++ (20 steps, EMA weights), the mean over sampling seeds "
               f"{first['sample_seeds']}; contact metrics with the reference protocol.", "",
-              "| variant | parameters | steps | seeds | mean train s | revision |", "|---|---|---|---|---|---|",
+              "| variant | parameters | steps | seeds | mean train wall s (a shared machine: not a timing) | revision |", "|---|---|---|---|---|---|",
               *rows, ""]
     evaluator = folder / "evaluator.json"
     if evaluator.is_file():
