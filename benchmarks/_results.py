@@ -17,11 +17,12 @@ import platform
 import shlex
 import subprocess
 import sys
-import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+from mamihoi._io import atomic_write
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -33,20 +34,6 @@ PACKAGES = ("torch", "lightning", "numpy", "scipy", "mamihoi")
 
 def utc_now() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def write_atomic(path: Path, text: str) -> Path:
-    """Write `text` to `path` through a temporary file in the same folder and a rename (never half-written)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def git_state(repo: Path = REPO) -> dict[str, Any]:
@@ -161,8 +148,8 @@ class Record:
 
         folder = self.folder or run_folder()
         payload = self.payload()
-        path = write_atomic(folder / f"{self.name}.json", json.dumps(payload, indent=1, default=str) + "\n")
-        write_atomic(folder / "summary.md", render_run(folder))
+        path = atomic_write(folder / f"{self.name}.json", json.dumps(payload, indent=1, default=str) + "\n")
+        atomic_write(folder / "summary.md", render_run(folder))
         print(render_record(payload))
         print(f"\nwrote {path}")
         return path

@@ -13,8 +13,10 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from mamihoi._io import atomic_write
+
 from _common import cell, markdown_table
-from _results import LATEST, REPO, RESULTS_DIR, load_run, write_atomic
+from _results import LATEST, REPO, RESULTS_DIR, load_run
 
 DOCS_PAGE = REPO / "docs" / "benchmarks.md"
 STATISTICS = ("Timings are medians over interleaved rounds (every configuration once per round, in a random order "
@@ -112,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=DOCS_PAGE, help="page to write (default docs/benchmarks.md)")
     args = parser.parse_args(argv)
     folder = args.folder or latest_folder()
-    write_atomic(args.output, render_run(folder, docs=True))
+    atomic_write(args.output, render_run(folder, docs=True))
     print(f"rendered {_shown(folder)} into {_shown(args.output)}")
     return 0
 

@@ -25,9 +25,11 @@ import sys
 import time
 from pathlib import Path
 
+from mamihoi._io import atomic_write
+
 from _results import (
     LATEST, REPO, RESULTS_DIR, RUN_ENV, command_line, environment, git_state, load_average, new_run_folder,
-    utc_now, write_atomic,
+    utc_now,
 )
 from render import DOCS_PAGE, render_run
 
@@ -102,7 +104,7 @@ def main() -> int:
     run = {"name": "run_all", "mode": mode, "command": command_line(), "git": git, **environment(),
            "started_utc": utc_now(), "load_average": {"start": load_average()},
            "benchmarks": {name: {"status": "pending"} for name in names}}
-    write_atomic(folder / "run.json", json.dumps(run, indent=1, default=str) + "\n")
+    atomic_write(folder / "run.json", json.dumps(run, indent=1, default=str) + "\n")
     print(f"run folder {folder.relative_to(REPO)} (mode {mode})", flush=True)
     start = time.perf_counter()
     for name in names:
@@ -110,14 +112,14 @@ def main() -> int:
         extra = ["--ckpt_path", str(args.ckpt_path.resolve())] if name == "samplers" and args.ckpt_path else []
         run["benchmarks"][name] = run_one(name, (quick if args.quick else full if args.full else default) + extra,
                                           folder)
-        write_atomic(folder / "run.json", json.dumps(run, indent=1, default=str) + "\n")
+        atomic_write(folder / "run.json", json.dumps(run, indent=1, default=str) + "\n")
     run.update(finished_utc=utc_now(), total_wall_s=time.perf_counter() - start)
     run["load_average"]["end"] = load_average()
-    write_atomic(folder / "run.json", json.dumps(run, indent=1, default=str) + "\n")
-    write_atomic(folder / "summary.md", render_run(folder))
-    write_atomic(RESULTS_DIR / LATEST, folder.name + "\n")
+    atomic_write(folder / "run.json", json.dumps(run, indent=1, default=str) + "\n")
+    atomic_write(folder / "summary.md", render_run(folder))
+    atomic_write(RESULTS_DIR / LATEST, folder.name + "\n")
     if not (args.quick or args.no_docs):
-        write_atomic(DOCS_PAGE, render_run(folder, docs=True))
+        atomic_write(DOCS_PAGE, render_run(folder, docs=True))
     print(f"\nrun folder {folder.relative_to(REPO)}: "
           + ", ".join(f"{n} {e['status']} ({e['wall_s']:.0f} s)" for n, e in run["benchmarks"].items())
           + f"; total {run['total_wall_s']:.0f} s")

@@ -155,6 +155,15 @@ def test_write_npz_failure_leaves_old_file_and_no_temporaries(tmp_path, monkeypa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seq.npz"]
 
 
+def test_the_removed_atomic_path_names_its_replacement() -> None:
+    """``atomic_path`` left the public API (an unused wrapper of ``mamihoi._io.temporary_sibling``)."""
+    assert "atomic_path" not in export.__all__
+    with pytest.raises(ImportError, match=r"atomic_path moved to mamihoi\._io\.temporary_sibling"):
+        from mamihoi.viz.export import atomic_path  # noqa: F401
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        export.nonexistent
+
+
 def test_object_vertices_pose_the_centred_rest_mesh() -> None:
     rest = np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0], [0, 0, 2]]) + 5.0  # mean (5.5, 5.5, 5.5)
     rot = np.stack([np.eye(3), np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])])

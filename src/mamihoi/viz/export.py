@@ -44,7 +44,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from mamihoi._io import atomic_folder, atomic_write, temporary_sibling
+from mamihoi._exports import lazy_exports
+from mamihoi._io import atomic_folder, atomic_write
 from mamihoi.body.rotations import matrix_to_axis_angle
 from mamihoi.body.skeleton import global_to_local
 from mamihoi.format.batch import HOIMotion
@@ -52,9 +53,13 @@ from mamihoi.format.representation import OBJ_COM
 from mamihoi.format.canonical import from_canonical, rotations_from_canonical
 
 __all__ = ["NPZ_KEYS", "FPS", "motion_to_world", "sequence_arrays", "write_npz", "object_vertices",
-           "write_ply_sequence", "write_folder", "atomic_path", "sequence_file_stem"]
+           "write_ply_sequence", "write_folder", "sequence_file_stem"]
 
 T = TypeVar("T")
+
+# the old temp-file helper: ImportError naming its replacement
+__getattr__, _ = lazy_exports(__name__, {}, {"atomic_path": "mamihoi._io.temporary_sibling (mamihoi._io.atomic_write "
+                                               "writes, renames and cleans up in one call)"})
 
 FPS = 30
 NPZ_KEYS: tuple[str, ...] = (
@@ -145,12 +150,6 @@ def _select(motion: HOIMotion, index: int) -> HOIMotion:
     changes = {f.name: getattr(motion, f.name)[index:index + 1] for f in fields(motion)
                if isinstance(getattr(motion, f.name), Tensor)}
     return replace(motion, **changes)
-
-
-def atomic_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` (same folder, so ``os.replace`` is atomic); :func:`mamihoi._io.atomic_write`
-    does the write, rename and cleanup in one call."""
-    return temporary_sibling(path)
 
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], *, compressed: bool = True) -> Path:
