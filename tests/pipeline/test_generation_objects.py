@@ -100,3 +100,32 @@ def test_assets_are_cached_by_content(tmp_path, monkeypatch):
     moved = load_object(_box_file(tmp_path, size=(0.5, 0.3, 0.5)))
     object_assets(moved, tmp_path / "cache", bps_target="surface", surface_samples=200, sdf_grid_dim=8)
     assert len(calls) == 2
+
+
+def test_bps_points_cache_is_keyed_on_the_code_that_samples_them(tmp_path, monkeypatch):
+    """As the datamodule caches (mamihoi.data.cache.code_fingerprint): a changed builder changes the key and
+    the points are sampled again into a new entry; the same code hits the cache."""
+    import mamihoi.pipeline.objects as pipeline_objects
+    from mamihoi.data.cache import module_sources
+
+    assert "bps.py" in [p.name for p in module_sources(pipeline_objects._BPS_POINT_BUILDERS)]
+    calls = []
+    sample = pipeline_objects.bps_target_points
+    monkeypatch.setattr(pipeline_objects, "bps_target_points", lambda *a, **k: calls.append(1) or sample(*a, **k))
+    obj = load_object(_box_file(tmp_path))
+
+    def assets():
+        return object_assets(obj, tmp_path / "cache", bps_target="surface", surface_samples=50, sdf_grid_dim=6)
+
+    def entries():
+        return sorted(p.name for p in (tmp_path / "cache").rglob("bps_points_*.npy"))
+
+    key = pipeline_objects.bps_points_key("surface", 50)
+    assets(), assets()
+    assert len(calls) == 1 and entries() == [f"bps_points_{key}.npy"]
+    assert pipeline_objects.bps_points_key("surface", 51) != key
+    monkeypatch.setattr(pipeline_objects, "code_fingerprint", lambda modules: "changed-bps-code")
+    changed = pipeline_objects.bps_points_key("surface", 50)
+    assert changed != key
+    assets()
+    assert len(calls) == 2 and entries() == sorted([f"bps_points_{key}.npy", f"bps_points_{changed}.npy"])

@@ -22,6 +22,7 @@ import numpy as np
 
 from mamihoi._io import atomic_write
 from mamihoi.data.bps import SURFACE_SAMPLES, BPSTarget, bps_target_points
+from mamihoi.data.cache import code_fingerprint
 from mamihoi.data.objects import cached_sdf_grid, mesh_hash, mesh_path
 from mamihoi.data.sdf_grid import SDFGrid
 
@@ -237,6 +238,17 @@ def load_object(
                             faces=np.asarray(mesh.faces, np.int64), source=origin, scale=factor, warnings=notes)
 
 
+#: the modules whose code builds the BPS target points (their source is part of the points' cache key)
+_BPS_POINT_BUILDERS = ("mamihoi.data.bps",)
+
+
+def bps_points_key(bps_target: BPSTarget, surface_samples: int) -> str:
+    """12 hex digits keying the cached BPS target points: the target, the sample count and the code of
+    :data:`_BPS_POINT_BUILDERS` (:func:`mamihoi.data.cache.code_fingerprint`), so a changed builder rebuilds."""
+    code = code_fingerprint(_BPS_POINT_BUILDERS)
+    return hashlib.sha256(f"{code}|{bps_target}|{surface_samples}".encode()).hexdigest()[:12]
+
+
 def _atomic_save(path: Path, array: np.ndarray) -> None:
     atomic_write(path, lambda handle: np.save(handle, array))
 
@@ -252,7 +264,8 @@ def object_assets(
 ) -> ObjectAssets:
     """BPS target points and SDF grid of ``obj``, cached under ``cache_dir/<content hash>/`` (atomic writes).
 
-    The cache entry of the points is keyed by the target and sample count, the grid's by its settings (see
+    The cache entry of the points is keyed by the target, the sample count and the code that samples them
+    (:func:`bps_points_key`), the grid's by its settings (see
     :func:`mamihoi.data.objects.cached_sdf_grid`), so a second call with the same mesh recomputes nothing.
     """
     folder = Path(cache_dir).expanduser() if cache_dir is not None else default_object_cache_dir()
@@ -262,8 +275,7 @@ def object_assets(
     if bps_target == "vertices":
         points = bps_target_points(mesh, "vertices")
     else:
-        key = hashlib.sha256(f"{bps_target}|{surface_samples}".encode()).hexdigest()[:12]
-        file = folder / f"bps_points_{key}.npy"
+        file = folder / f"bps_points_{bps_points_key(bps_target, surface_samples)}.npy"
         if file.is_file():
             points = np.load(file)
         else:
