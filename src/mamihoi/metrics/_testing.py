@@ -14,11 +14,17 @@ import trimesh
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
+from mamihoi.body import skeleton as S
 from mamihoi.format.batch import HOIMotion
+from mamihoi.format.protocol import WAYPOINT_FRAMES
 from mamihoi.data.objects import ObjectLibrary, SDFGrid
 
 BOX_EXTENTS = (0.4, 0.3, 0.2)
 BOX_OFFSET = (0.1, -0.05, 0.3)  # rest-frame centre of the box, so the rest vertex mean m is not 0
+#: the foot joints 10 / 11 (the released floor and foot-height code calls them toes)
+TOES: tuple[int, int] = (S.LEFT_FOOT, S.RIGHT_FOOT)
+#: the middle-finger joints 22 / 23 (the released contact points)
+MIDDLES: tuple[int, int] = (S.LEFT_MIDDLE, S.RIGHT_MIDDLE)
 
 
 def box_sdf_values(points: np.ndarray, centre: np.ndarray, extents: np.ndarray) -> np.ndarray:
@@ -82,17 +88,18 @@ def random_motion_pair(
     scale = rng.uniform(0.8, 1.2, size=batch)
     mask = np.arange(frames)[None, :] < np.asarray(lengths)[:, None]
 
-    step = rng.normal(scale=0.01, size=(batch, frames, 24, 3))
-    static = rng.random((batch, frames, 24)) < 0.4
+    step = rng.normal(scale=0.01, size=(batch, frames, S.NUM_JOINTS, 3))
+    static = rng.random((batch, frames, S.NUM_JOINTS)) < 0.4
     step[static] = rng.normal(scale=0.001, size=(int(static.sum()), 3))
-    joints = np.cumsum(step, axis=1) + rng.normal(scale=0.3, size=(batch, 1, 24, 3))
+    joints = np.cumsum(step, axis=1) + rng.normal(scale=0.3, size=(batch, 1, S.NUM_JOINTS, 3))
     joints[..., 2] = np.abs(joints[..., 2] - joints[:, :1, :, 2]) * 0.3 + rng.uniform(-0.02, 0.02, (batch, 1, 1))
     obj_rot = np.einsum("btij,bjk->btik", random_rotations(rng, (batch, frames), 0.2), random_rotations(rng, (batch,)))
     com = np.cumsum(rng.normal(scale=0.01, size=(batch, frames, 3)), axis=1) + np.array([0.5, 0.0, 0.5])
     target_state = {"joints": joints, "object_com": com, "object_rot": obj_rot}
     pred_joints = joints + rng.normal(scale=0.02, size=joints.shape)
     # toes follow the target closely, so that the prediction has static toe phases and a non-trivial floor
-    pred_joints[:, :, [10, 11]] = joints[:, :, [10, 11]] + 0.05 * (pred_joints[:, :, [10, 11]] - joints[:, :, [10, 11]])
+    toes = list(TOES)
+    pred_joints[:, :, toes] = joints[:, :, toes] + 0.05 * (pred_joints[:, :, toes] - joints[:, :, toes])
     drift = 0.3 * np.minimum(np.arange(frames)[None, :] / np.maximum(np.asarray(lengths)[:, None] - 1, 1), 1.0)
     pred_state = {
         "joints": pred_joints,
@@ -113,9 +120,9 @@ def random_motion_pair(
             )
         joints = state["joints"].copy()
         # middle-finger joints near the hand points (the reference definition's contact points)
-        joints[:, :, [22, 23]] = hands.mean(axis=3) + rng.normal(scale=0.02, size=(batch, frames, 2, 3))
+        joints[:, :, list(MIDDLES)] = hands.mean(axis=3) + rng.normal(scale=0.02, size=(batch, frames, 2, 3))
         values = {**state, "joints": joints, "hand_points": hands,
-                  "joint_rot": random_rotations(rng, (batch, frames, 22))}
+                  "joint_rot": random_rotations(rng, (batch, frames, S.NUM_ROT_JOINTS))}
         tensors = {}
         for name, value in values.items():
             value = value.copy()
@@ -171,13 +178,13 @@ def slow_lowest_median(x: np.ndarray, eps: float = 0.005, min_samples: int = 3) 
 
 def slow_floor(joints: np.ndarray, quantile: float | None = None) -> float:
     """``determine_floor_height_and_contacts`` re-derived for one unpadded sequence ``[T, J, 3]``: toe joints
-    10 / 11, 3-D step to the next frame (the last frame repeats the last step) < 5 mm is static, heights of
-    the left toe's static frames then the right toe's, DBSCAN eps 5 mm, min_samples 3; 0 without static
-    samples (and, where the released code fails, for a single frame). ``quantile``: that quantile instead."""
+    10 / 11 (:data:`TOES`), 3-D step to the next frame (the last frame repeats the last step) < 5 mm is static,
+    heights of the left toe's static frames then the right toe's, DBSCAN eps 5 mm, min_samples 3; 0 without
+    static samples (and, where the released code fails, for a single frame). ``quantile``: that quantile instead."""
     if len(joints) < 2:
         return 0.0
     heights = []
-    for toe in (10, 11):
+    for toe in TOES:
         vel = np.linalg.norm(joints[1:, toe] - joints[:-1, toe], axis=1)
         vel = np.append(vel, vel[-1])
         heights.append(joints[:, toe, 2][vel < 0.005])
@@ -228,7 +235,7 @@ def reference_metrics(
 
     def hands_of(motion: HOIMotion, b: int, length: int) -> np.ndarray:
         if contact_definition == "reference":
-            return motion.joints[b, :length, [22, 23]].double().numpy()[:, :, None, :]
+            return motion.joints[b, :length, list(MIDDLES)].double().numpy()[:, :, None, :]
         return motion.hand_points[b, :length].double().numpy()
 
     for b in range(prediction.batch_size):
@@ -242,14 +249,15 @@ def reference_metrics(
 
         add("Ts_cm", 100 * np.linalg.norm(p["object_com"][0] - g["object_com"][0]))
         add("Te_cm", 100 * np.linalg.norm(p["object_com"][-1] - g["object_com"][-1]))
-        wp = [np.linalg.norm(p["object_com"][t, :2] - g["object_com"][t, :2]) for t in (29, 59, 89) if t < length]
+        wp = [np.linalg.norm(p["object_com"][t, :2] - g["object_com"][t, :2]) for t in WAYPOINT_FRAMES
+              if t < length]
         add("Txy_cm", 100 * float(np.mean(wp)) if wp else None)
 
         estimated = slow_floor(p["joints"], floor_quantile)
         floor = estimated if floor_height is None else floor_height
         ground = 0.0 if floor_height is None else floor_height
         slide = []
-        for joint, limit in ((7, 0.08), (8, 0.08), (10, 0.04), (11, 0.04)):
+        for joint, limit in ((S.LEFT_ANKLE, 0.08), (S.RIGHT_ANKLE, 0.08), (S.LEFT_FOOT, 0.04), (S.RIGHT_FOOT, 0.04)):
             total = 0.0
             for t in range(length - 1):
                 h = p["joints"][t, joint, 2] - floor
@@ -259,7 +267,7 @@ def reference_metrics(
             slide.append(total / length)
         add("FS_cm", 100 * float(np.mean(slide)))
         if foot_height_definition == "paper":
-            add("Hfeet_cm", 100 * float(np.mean(p["joints"][:, [10, 11], 2] - ground)))
+            add("Hfeet_cm", 100 * float(np.mean(p["joints"][:, list(TOES), 2] - ground)))
         else:
             add("Hfeet_cm", 100 * (estimated - ground))
 
