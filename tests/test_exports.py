@@ -1,14 +1,58 @@
-"""Each package's ``__init__`` exports its public names (all resolvable) and names that moved say where they went."""
+"""Each package's ``__init__`` exports its public names (all resolvable) and names that moved say where they went;
+the version is written once."""
 
 from __future__ import annotations
 
 import importlib
+import re
+from pathlib import Path
 
 import pytest
 
+import mamihoi
+
+SRC = Path(mamihoi.__file__).parent
 PACKAGES = ["mamihoi", "mamihoi.adapters", "mamihoi.body", "mamihoi.format", "mamihoi.data", "mamihoi.models",
-            "mamihoi.diffusion", "mamihoi.metrics", "mamihoi.viz", "mamihoi.synthetic", "mamihoi.lightning",
-            "mamihoi.analysis"]
+            "mamihoi.diffusion", "mamihoi.metrics", "mamihoi.viz", "mamihoi.analysis", "mamihoi.synthetic",
+            "mamihoi.lightning", "mamihoi.pipeline"]
+
+
+def _subpackages() -> set[str]:
+    """``mamihoi.<name>`` of every public sub-package folder of the source tree."""
+    return {f"mamihoi.{p.parent.name}" for p in SRC.glob("*/__init__.py") if not p.parent.name.startswith("_")}
+
+
+def test_packages_lists_every_subpackage():
+    assert set(PACKAGES) == {"mamihoi"} | _subpackages()
+
+
+def test_the_top_level_docstring_names_every_package():
+    named = set(re.findall(r":mod:`(mamihoi\.\w+)`", mamihoi.__doc__))
+    assert named == _subpackages() | {"mamihoi.cli"}, sorted(named ^ (_subpackages() | {"mamihoi.cli"}))
+
+
+def test_the_version_is_written_once():
+    """pyproject.toml declares the version dynamic and setuptools resolves it to ``mamihoi.__version__``."""
+    from setuptools.config.pyprojecttoml import read_configuration
+
+    pyproject = SRC.parents[1] / "pyproject.toml"
+    if not pyproject.is_file():
+        pytest.skip("an installed mamihoi without its source tree")
+    raw = read_configuration(pyproject, expand=False)["project"]
+    assert "version" not in raw and "version" in raw["dynamic"], "pyproject.toml must not write the version"
+    assert read_configuration(pyproject, expand=True)["project"]["version"] == mamihoi.__version__
+    assert re.fullmatch(r"\d+(\.\d+)*((a|b|rc)\d+)?(\.post\d+)?(\.dev\d+)?", mamihoi.__version__)  # PEP 440
+
+
+def test_the_backbone_building_blocks_are_the_defining_classes():
+    """``TransformerBackbone`` / ``TransformerBlock`` are public (exported by mamihoi.models, documented under
+    mamihoi.models.denoiser in docs/reference/models.md)."""
+    from mamihoi import models
+    from mamihoi.models import denoiser
+
+    assert (models.TransformerBackbone, models.TransformerBlock) == (denoiser.TransformerBackbone,
+                                                                     denoiser.TransformerBlock)
+    assert "::: mamihoi.models.denoiser" in (SRC.parents[1] / "docs" / "reference" / "models.md").read_text()
 
 
 @pytest.mark.parametrize("name", PACKAGES)

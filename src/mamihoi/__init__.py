@@ -4,11 +4,13 @@ The main names are reachable from the top (imported on first use)::
 
     from mamihoi import GAPA, KHA, MaMiHOI, HOIDiffusionModule, HOIDataModule, HOIMetrics
 
-Packages, lowest layer first: :mod:`mamihoi.adapters`, :mod:`mamihoi.body`, :mod:`mamihoi.format`,
-:mod:`mamihoi.data`, :mod:`mamihoi.models`, :mod:`mamihoi.diffusion`, :mod:`mamihoi.metrics`, :mod:`mamihoi.viz`,
-:mod:`mamihoi.synthetic`, :mod:`mamihoi.lightning`.
+Packages, lowest layer first (docs/concepts/layout.md): :mod:`mamihoi.adapters`, :mod:`mamihoi.body`,
+:mod:`mamihoi.format`, :mod:`mamihoi.data`, :mod:`mamihoi.models`, :mod:`mamihoi.diffusion`,
+:mod:`mamihoi.metrics`, :mod:`mamihoi.viz`, :mod:`mamihoi.analysis`, :mod:`mamihoi.synthetic`,
+:mod:`mamihoi.lightning`, :mod:`mamihoi.pipeline`, :mod:`mamihoi.cli`.
 """
 
+# the one place the version is written: pyproject.toml reads it ([tool.setuptools.dynamic])
 __version__ = "0.1.0"
 
 from mamihoi._exports import lazy_exports  # noqa: E402

@@ -7,8 +7,11 @@
 
 Options are typed groups (:mod:`mamihoi.models.options`); every denoiser subclasses :class:`HOIDenoiser`.
 
-Building blocks (attention, feed-forward, condition encoders) are importable from
-:mod:`mamihoi.models.denoiser` and :mod:`mamihoi.models.conditioning`.
+The backbone and its block, :class:`TransformerBackbone` and :class:`TransformerBlock`, are public building
+blocks exported here: the adapters attach to ``backbone.blocks`` (KHA's ``inject_into="attn_norm"`` names a
+``TransformerBlock`` sub-module) and they build a CHOIS-style denoiser of your own. Their parts (attention,
+feed-forward) and the condition encoders are importable from :mod:`mamihoi.models.denoiser` and
+:mod:`mamihoi.models.conditioning`.
 """
 
 from mamihoi._exports import lazy_exports
