@@ -1,5 +1,6 @@
-"""Every metric class through the shared harness (tests/metrics/harness.py): reference, functional form, batch
-split, padding, dtypes, reset, forward, and 2-process DDP (all cases in one spawn).
+"""Every motion metric class through the shared harness (tests/metrics/harness.py): reference, functional form,
+batch split, padding, dtypes, reset, forward, and 2-process DDP (these cases and the perceptual ones of
+tests/metrics/perceptual_cases.py in one spawn).
 
 References: :func:`mamihoi.metrics._testing.reference_metrics` (per-frame loops over posed object vertices,
 numpy / scipy, no library code). Its "released" options re-derive DON738110198/MaMi-HOI
@@ -32,7 +33,7 @@ from mamihoi.metrics import (
 )
 from mamihoi.metrics import functional as F
 from mamihoi.metrics._testing import box_library, random_motion_pair, reference_metrics
-from tests.metrics import harness
+from tests.metrics import harness, perceptual_cases
 from tests.metrics.harness import MetricCase
 
 LENGTHS = [100, 61, 25, 90]
@@ -210,6 +211,7 @@ def _ddp_worker(rank: int, world_size: int, init_file: str, out_dir: str) -> Non
     try:
         objects = box_library(names=("box_small", "box_large"))
         result = harness.ddp_values(CASES, make_pair(objects), objects, DDP_ROWS[rank])
+        result.update(perceptual_cases.ddp_values(perceptual_cases.make_features(), perceptual_cases.DDP_ROWS[rank]))
         torch.save(result, Path(out_dir) / f"rank{rank}.pt")
     finally:
         dist.destroy_process_group()
@@ -217,13 +219,19 @@ def _ddp_worker(rank: int, world_size: int, init_file: str, out_dir: str) -> Non
 
 @pytest.mark.skipif(not dist.is_available(), reason="torch.distributed is not available")
 def test_two_process_ddp_equals_one_process(boxes, pair, tmp_path: Path, run_ddp_workers) -> None:
-    """Two gloo processes holding different rows reduce, on every rank, to the one-process values of all rows;
-    one rank alone gives other numbers for every case, so the reduction really happened."""
+    """Two gloo processes holding different rows reduce, on every rank, to the one-process values of all rows
+    (for the perceptual metrics in gathered order: rank 0's rows, then rank 1's); one rank alone gives other
+    numbers for every case, so the reduction really happened."""
     run_ddp_workers(_ddp_worker)
-    single = harness.ddp_values(CASES, pair, boxes, DDP_ROWS[0] + DDP_ROWS[1])
-    alone = harness.ddp_values(CASES, pair, boxes, DDP_ROWS[0])
+    features, feature_rows = perceptual_cases.make_features(), perceptual_cases.DDP_ROWS
+    single = {**harness.ddp_values(CASES, pair, boxes, DDP_ROWS[0] + DDP_ROWS[1]),
+              **perceptual_cases.ddp_values(features, feature_rows[0] + feature_rows[1])}
+    alone = {**harness.ddp_values(CASES, pair, boxes, DDP_ROWS[0]),
+             **perceptual_cases.ddp_values(features, feature_rows[0])}
+    assert len(single) == len(CASES) + len(perceptual_cases.CASES)
     for rank in (0, 1):
         got = torch.load(tmp_path / f"rank{rank}.pt")
-        for case in CASES:
-            harness.assert_same(got[case.id], single[case.id], rel=1e-9, abs_=1e-12, what=f"{case} rank {rank}")
-    assert all(alone[c.id] != single[c.id] for c in CASES)
+        assert list(got) == list(single)
+        for case_id, expected in single.items():
+            harness.assert_same(got[case_id], expected, rel=1e-9, abs_=1e-12, what=f"{case_id} rank {rank}")
+    assert all(alone[case_id] != single[case_id] for case_id in single)

@@ -27,6 +27,36 @@ __all__ = ["FeatureMetric", "FrechetDistance", "RPrecision", "MatchingDistance",
            "TextMotionMetrics"]
 
 
+def _check_top_k(top_k: int, pool_size: int) -> None:
+    if not 1 <= top_k <= pool_size:
+        raise ValueError(f"top_k: expected 1..pool_size ({pool_size}), got {top_k}")
+
+
+def _check_times(times: int) -> None:
+    if times < 1:
+        raise ValueError(f"times: expected a positive number of pairs, got {times}")
+
+
+def _seeded(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def _r_precision_value(text: Tensor, motion: Tensor, top_k: int, pool_size: int, direction: Direction,
+                       shuffle: bool, seed: int) -> Tensor:
+    """``[top_k]`` R-precision over pools drawn from a generator seeded ``seed`` (or consecutive blocks)."""
+    pools = r_precision_pools(text.shape[0], pool_size, generator=_seeded(seed), shuffle=shuffle)
+    return r_precision(text, motion, pools, top_k, direction)
+
+
+def _diversity_value(motion: Tensor, times: int, seed: int, owner: str) -> Tensor:
+    """Diversity of ``times`` seeded pairs; with ``N <= times`` features a warning and ``N - 1`` pairs."""
+    if motion.shape[0] <= times:
+        rank_zero_warn(f"{owner}: {motion.shape[0]} samples for times={times} pairs; "
+                       f"using {motion.shape[0] - 1} pairs")
+        times = motion.shape[0] - 1
+    return diversity(motion, times, generator=_seeded(seed))
+
+
 class FeatureMetric(Metric):
     """Base: named ``[B, D]`` feature states concatenated over batches and processes."""
 
@@ -60,7 +90,7 @@ class FeatureMetric(Metric):
         return dim_zero_cat(state)
 
     def _generator(self) -> torch.Generator:
-        return torch.Generator().manual_seed(self.seed)
+        return _seeded(self.seed)
 
 
 class FrechetDistance(FeatureMetric):
@@ -91,18 +121,15 @@ class RPrecision(FeatureMetric):
     def __init__(self, top_k: int = 3, pool_size: int = R_PRECISION_POOL_SIZE, *,
                  direction: Direction = "text_to_motion", shuffle_pools: bool = True, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        if not 1 <= top_k <= pool_size:
-            raise ValueError(f"top_k: expected 1..pool_size ({pool_size}), got {top_k}")
+        _check_top_k(top_k, pool_size)
         self.top_k, self.pool_size, self.direction, self.shuffle_pools = top_k, pool_size, direction, shuffle_pools
 
     def update(self, text: Tensor, motion: Tensor) -> None:
         self._append(text=text, motion=motion)
 
     def compute(self) -> Tensor:
-        text, motion = self._gathered("text"), self._gathered("motion")
-        pools = r_precision_pools(text.shape[0], self.pool_size, generator=self._generator(),
-                                  shuffle=self.shuffle_pools)
-        return r_precision(text, motion, pools, self.top_k, self.direction)
+        return _r_precision_value(self._gathered("text"), self._gathered("motion"), self.top_k, self.pool_size,
+                                  self.direction, self.shuffle_pools, self.seed)
 
 
 class MatchingDistance(FeatureMetric):
@@ -130,20 +157,14 @@ class Diversity(FeatureMetric):
 
     def __init__(self, times: int = DIVERSITY_TIMES, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        if times < 1:
-            raise ValueError(f"times: expected a positive number of pairs, got {times}")
+        _check_times(times)
         self.times = int(times)
 
     def update(self, motion: Tensor) -> None:
         self._append(motion=motion)
 
     def compute(self) -> Tensor:
-        motion = self._gathered("motion")
-        times = self.times
-        if motion.shape[0] <= times:
-            times = motion.shape[0] - 1
-            rank_zero_warn(f"Diversity: {motion.shape[0]} samples for times={self.times} pairs; using {times} pairs")
-        return diversity(motion, times, generator=self._generator())
+        return _diversity_value(self._gathered("motion"), self.times, self.seed, "Diversity")
 
 
 class MultiModality(FeatureMetric):
@@ -185,60 +206,51 @@ class MultiModality(FeatureMetric):
         return multimodality(motion[order][rows], self.times, generator=self._generator())
 
 
-class TextMotionMetrics(Metric):
+class TextMotionMetrics(FeatureMetric):
     """The perceptual table columns from one ``update(text, prediction, target)`` per batch.
 
-    ``text``, ``prediction`` and ``target`` are ``[B, D]`` evaluator features of the texts, the generated and the
-    ground-truth motions. ``compute()`` returns ``{prefix + key: value}`` with keys ``R_prec_top1..top_k``
+    ``text``, ``prediction`` and ``target`` are matched ``[B, D]`` evaluator features of the texts, the generated
+    and the ground-truth motions. ``compute()`` returns ``{prefix + key: value}`` with keys ``R_prec_top1..top_k``
     (generated motion against its text, pools of ``pool_size``), ``FID`` (generated vs ground truth), ``MM_Dist``
-    and ``Diversity`` (of the generated motions), plus ``GT_R_prec_top{k}`` and ``GT_Diversity`` for reference.
+    and ``Diversity`` (of the generated motions), plus ``GT_R_prec_top{k}`` and ``GT_Diversity`` for reference:
+    the values of :class:`RPrecision`, :class:`FrechetDistance`, :class:`MatchingDistance` and :class:`Diversity`
+    with the same ``seed``. The three feature sets are this metric's own states, so ``forward`` (the batch's
+    value, accumulating) and DDP gathering work as for any torchmetrics metric.
     """
 
-    full_state_update: ClassVar[bool] = False
-    is_differentiable: ClassVar[bool] = False
     higher_is_better: ClassVar[bool | None] = None
     higher_is_better_by_key: ClassVar[dict[str, bool | None]] = {
         "FID": False, "MM_Dist": False, "Diversity": None, "GT_Diversity": None,
         **{f"{p}R_prec_top{k}": True for p in ("", "GT_") for k in (1, 2, 3)},
     }
+    feature_states = ("text", "prediction", "target")
 
-    def __init__(self, top_k: int = 3, pool_size: int = R_PRECISION_POOL_SIZE, *, diversity_times: int = DIVERSITY_TIMES,
-                 seed: int = 0, direction: Direction = "text_to_motion", prefix: str = "", **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.prefix = prefix
-        self.fid = FrechetDistance(seed=seed, **kwargs)
-        self.r_precision = RPrecision(top_k, pool_size, direction=direction, seed=seed, **kwargs)
-        self.gt_r_precision = RPrecision(top_k, pool_size, direction=direction, seed=seed, **kwargs)
-        self.matching = MatchingDistance(seed=seed, **kwargs)
-        self.diversity = Diversity(diversity_times, seed=seed, **kwargs)
-        self.gt_diversity = Diversity(diversity_times, seed=seed, **kwargs)
+    def __init__(self, top_k: int = 3, pool_size: int = R_PRECISION_POOL_SIZE, *,
+                 diversity_times: int = DIVERSITY_TIMES, seed: int = 0, direction: Direction = "text_to_motion",
+                 prefix: str = "", **kwargs: Any) -> None:
+        super().__init__(seed=seed, **kwargs)
+        _check_top_k(top_k, pool_size)
+        _check_times(diversity_times)
+        self.top_k, self.pool_size, self.direction = top_k, pool_size, direction
+        self.diversity_times, self.prefix = int(diversity_times), prefix
 
     def update(self, text: Tensor, prediction: Tensor, target: Tensor) -> None:
-        self.fid.update(prediction, target)
-        self.r_precision.update(text, prediction)
-        self.gt_r_precision.update(text, target)
-        self.matching.update(text, prediction)
-        self.diversity.update(prediction)
-        self.gt_diversity.update(target)
+        self._append(text=text, prediction=prediction, target=target)
 
     def compute(self) -> dict[str, Tensor]:
+        text, prediction, target = (self._gathered(name) for name in self.feature_states)
         out: dict[str, Tensor] = {}
-        for prefix, metric in (("", self.r_precision), ("GT_", self.gt_r_precision)):
+        for prefix, motion in (("", prediction), ("GT_", target)):
             try:
-                precision = metric.compute()
+                precision = _r_precision_value(text, motion, self.top_k, self.pool_size, self.direction, True,
+                                               self.seed)
             except ValueError as error:  # fewer items than one pool
                 rank_zero_warn(f"TextMotionMetrics: {prefix}R_prec left out: {error}")
                 continue
             for k, value in enumerate(precision, start=1):
                 out[f"{prefix}R_prec_top{k}"] = value
-        out["FID"] = self.fid.compute()
-        out["MM_Dist"] = self.matching.compute()
-        out["Diversity"] = self.diversity.compute()
-        out["GT_Diversity"] = self.gt_diversity.compute()
+        out["FID"] = frechet_distance(prediction, target)
+        out["MM_Dist"] = matching_distance(text, prediction)
+        out["Diversity"] = _diversity_value(prediction, self.diversity_times, self.seed, "TextMotionMetrics")
+        out["GT_Diversity"] = _diversity_value(target, self.diversity_times, self.seed, "TextMotionMetrics")
         return {self.prefix + key: value for key, value in out.items()}
-
-    def reset(self) -> None:
-        super().reset()
-        for child in (self.fid, self.r_precision, self.gt_r_precision, self.matching, self.diversity,
-                      self.gt_diversity):
-            child.reset()

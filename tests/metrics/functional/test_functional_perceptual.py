@@ -2,8 +2,8 @@
 
 The slow references re-derive the formulas of lijiaman/chois_release ``t2m_eval/utils/metrics.py``
 (``calculate_frechet_distance`` with ``scipy.linalg.sqrtm``, ``calculate_R_precision`` / ``calculate_top_k`` by
-``np.argsort`` per query, ``calculate_diversity``, ``calculate_multimodality``) in NumPy loops. Standalone; they
-can move onto the shared metric harness (``tests/metrics/harness.py``) once it lands.
+``np.argsort`` per query, ``calculate_diversity``, ``calculate_multimodality``) in NumPy loops. The metric classes
+built on these functions run on the shared harness (tests/metrics/test_metrics_perceptual.py).
 """
 
 from __future__ import annotations
