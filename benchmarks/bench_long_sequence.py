@@ -80,7 +80,7 @@ def quality(module, data, *, overlap: int, max_sequences: int, crossfade: bool =
     dataset = data.datasets["test"]
     geometry = dataset.geometry
     window = dataset.config.window
-    sampler = module_window_sampler(module, module.test_sampler, stage="test", impose_known_last_step=not crossfade)
+    sampler = module_window_sampler(module, module.test_sampler, stage="test", impose_last_step=not crossfade)
     metrics = module.make_metrics()
     txy, seams, seams_truth, starts, frames, windows, regions = [], [], [], [], [], [], []
     for row in range(min(len(dataset), max_sequences)):
@@ -124,7 +124,7 @@ def cost(module, data, *, overlap: int, frames: int, repeats: int, crossfade: bo
         torch.argmax(dataset.split.frames.seq_length[dataset.split.windows.seq_index]))
     inputs, _ = inputs_from_dataset(dataset, [longest], overlap=overlap)
     inputs = stretched(inputs, frames, config.window, overlap, config.waypoint_frames)
-    sampler = module_window_sampler(module, module.test_sampler, stage="test", impose_known_last_step=not crossfade)
+    sampler = module_window_sampler(module, module.test_sampler, stage="test", impose_last_step=not crossfade)
     recorded: list[tuple] = []
 
     def recording(batch, known, known_mask, index):

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import fields
 from typing import Any, TypeVar
 
-__all__ = ["options_from"]
+__all__ = ["keyword_defaults", "options_from"]
 
 T = TypeVar("T")
 
@@ -27,3 +27,14 @@ def options_from(cls: type[T], value: Any, name: str) -> T:
     if unknown:
         raise TypeError(f"{name}: {cls.__name__} has no option(s) {unknown}; its options are {sorted(known)}")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+
+
+def keyword_defaults(fn: Any) -> dict[str, Any]:
+    """``{name: default}`` of the parameters of ``fn`` (a function or class) that have a default.
+
+    Lets an option dataclass take its field defaults from the class it builds, where that class is the one
+    declaration (a lower layer, such as an adapter, cannot import the dataclass)."""
+    import inspect
+
+    return {name: p.default for name, p in inspect.signature(fn).parameters.items()
+            if p.default is not inspect.Parameter.empty}

@@ -291,30 +291,44 @@ def test_per_sample_generators_make_a_sample_independent_of_its_batch(sampler: s
 
 
 @pytest.mark.parametrize("sampler", ["ddim", "dpmpp"])
-def test_known_entries_left_to_the_model_at_the_last_step_only(setup, sampler: str) -> None:
-    """``impose_known_last_step=False`` (CHOIS's sliding window, lijiaman/chois_release
+def test_imposed_entries_left_to_the_model_at_the_last_step_only(setup, sampler: str) -> None:
+    """``impose_last_step=False`` (CHOIS's sliding window, lijiaman/chois_release
     p_sample_loop_sliding_window_w_canonical: the previous frames overwrite x_t after every step but the last):
     every step is bit-identical to the default run but the last, whose x0 keeps the model's own (clamped)
-    prediction on the known entries; the default still returns the known values exactly."""
+    prediction on the imposed entries; the default still returns the imposed values exactly."""
     model, conditions = setup
-    known = torch.randn(SHAPE, generator=gen(5))
-    known_mask = torch.zeros(SHAPE, dtype=torch.bool)
-    known_mask[:, :2] = True
+    imposed = torch.randn(SHAPE, generator=gen(5))
+    imposed_mask = torch.zeros(SHAPE, dtype=torch.bool)
+    imposed_mask[:, :2] = True
     runs = {}
     for impose in (True, False):
         steps, recorder = [], RecordingModel(model)
-        out = sample(recorder, conditions, SHAPE, sampler=sampler, steps=4, waypoints=known,
-                     waypoint_mask=known_mask, generator=gen(0), callback=lambda i, t, x0: steps.append(x0.clone()),
-                     impose_known_last_step=impose)
+        out = sample(recorder, conditions, SHAPE, sampler=sampler, steps=4, waypoints=imposed,
+                     waypoint_mask=imposed_mask, generator=gen(0), callback=lambda i, t, x0: steps.append(x0.clone()),
+                     impose_last_step=impose)
         runs[impose] = (out, steps, recorder.calls)
     (fixed, fixed_steps, fixed_calls), (free, free_steps, free_calls) = runs[True], runs[False]
-    assert torch.equal(fixed[known_mask], known[known_mask])
+    assert torch.equal(fixed[imposed_mask], imposed[imposed_mask])
     for a, b in zip(fixed_steps[:-1], free_steps[:-1]):
         assert torch.equal(a, b)
     for (xa, ta, _), (xb, tb, _) in zip(fixed_calls, free_calls):  # the model saw the same x_t every step
         assert torch.equal(xa, xb) and torch.equal(ta, tb)
-    assert torch.equal(free[~known_mask], fixed[~known_mask])
+    assert torch.equal(free[~imposed_mask], fixed[~imposed_mask])
     x_t, t, _ = free_calls[-1]
     own = model(x_t, t, conditions)
     own = torch.where(NORMALISED_CHANNELS_MASK, own.clamp(-1.0, 1.0), own)
-    assert torch.equal(free[known_mask], own[known_mask]) and not torch.equal(free[known_mask], known[known_mask])
+    assert torch.equal(free[imposed_mask], own[imposed_mask]) and not torch.equal(free[imposed_mask], imposed[imposed_mask])
+
+
+def test_the_earlier_impose_keyword_gives_the_same_sample(setup) -> None:
+    """``impose_known_last_step=`` (the earlier name of ``impose_last_step=``) warns and draws the same sample."""
+    model, conditions = setup
+    imposed = torch.randn(SHAPE, generator=gen(5))
+    imposed_mask = torch.zeros(SHAPE, dtype=torch.bool)
+    imposed_mask[:, :2] = True
+    common = dict(sampler="ddim", steps=3, waypoints=imposed, waypoint_mask=imposed_mask)
+    new = sample(model, conditions, SHAPE, generator=gen(0), impose_last_step=False, **common)
+    with pytest.warns(DeprecationWarning, match="impose_known_last_step= is deprecated, use impose_last_step="):
+        old = sample(model, conditions, SHAPE, generator=gen(0), impose_known_last_step=False, **common)
+    assert torch.equal(old, new)
+    assert not torch.equal(new[imposed_mask], imposed[imposed_mask])  # the keyword reached the sampler

@@ -70,13 +70,15 @@ def test_normalise_maps_min_max_to_unit_interval_and_inverts():
     x[0, 0, channels] = stats.min
     x[0, 1, channels] = stats.max
     n = rep.normalise(x)
-    assert torch.equal(rep.normalize(x), n)  # the earlier (US) names stay for this release
+    with pytest.warns(DeprecationWarning, match=r"Representation.normalize\(\) is deprecated, use normalise\(\)"):
+        assert torch.equal(rep.normalize(x), n)  # the earlier (US) names stay for this release
     torch.testing.assert_close(n[0, 0, channels], -torch.ones(75))
     torch.testing.assert_close(n[0, 1, channels], torch.ones(75))
     other = [c for c in range(220) if c not in channels]
     assert torch.equal(n[..., other], x[..., other])  # rotations and contacts untouched
     torch.testing.assert_close(rep.denormalise(n), x)
-    assert torch.equal(rep.denormalize(n), rep.denormalise(n))
+    with pytest.warns(DeprecationWarning, match=r"Representation.denormalize\(\) is deprecated, use denormalise"):
+        assert torch.equal(rep.denormalize(n), rep.denormalise(n))
     # the min-max formula, written out
     torch.testing.assert_close(n[..., channels], 2 * (x[..., channels] - stats.min) / (stats.max - stats.min) - 1)
 
@@ -87,20 +89,20 @@ def test_degenerate_channel_gives_no_nan():
     rep = Representation(stats)
     x = torch.zeros(1, 2, 220)
     x[..., NORMALISED_CHANNELS[5]] = stats.min[5]
-    n = rep.normalize(x)
+    n = rep.normalise(x)
     assert torch.isfinite(n).all() and n[..., NORMALISED_CHANNELS[5]].eq(0).all()
-    torch.testing.assert_close(rep.denormalize(n), x)
+    torch.testing.assert_close(rep.denormalise(n), x)
 
 
 def test_identity_default_and_state_dict_round_trip():
     x = torch.randn(2, 3, 220, generator=G)
-    assert torch.equal(Representation().normalize(x), x)
+    assert torch.equal(Representation().normalise(x), x)
     rep = Representation(_random_stats())
     state = rep.state_dict()
     assert set(state) == {"stat_min", "stat_max"}
     fresh = Representation()
     fresh.load_state_dict(state)
-    torch.testing.assert_close(fresh.normalize(x), rep.normalize(x))
+    torch.testing.assert_close(fresh.normalise(x), rep.normalise(x))
     assert MinMaxStats.from_dict(rep.stats.to_dict()).max.equal(rep.stat_max)
     with pytest.raises(RuntimeError, match="Unexpected key"):
         fresh.load_state_dict({**state, "bogus": torch.zeros(1)})
@@ -121,7 +123,7 @@ def test_stats_validation_and_from_features():
     valid = torch.cat([x[0], x[1, :3]])[:, list(NORMALISED_CHANNELS)]
     torch.testing.assert_close(stats.max, valid.amax(0))
     with pytest.raises(ValueError, match=r"expected shape \[\.\.\., 220\]"):
-        Representation().normalize(torch.zeros(2, 219))
+        Representation().normalise(torch.zeros(2, 219))
 
 
 def test_decode_recovers_ground_truth():
@@ -131,7 +133,7 @@ def test_decode_recovers_ground_truth():
     obj_ref = axis_angle_to_matrix(torch.randn(B, 3, generator=G))
     batch = {"obj_rot_ref": obj_ref, "mask": torch.ones(B, T, dtype=torch.bool),
              "object_index": torch.tensor([0, 1]), "object_scale": torch.tensor([1.0, 0.9])}
-    motion = rep.decode(rep.normalize(pack_features(**parts)), batch)
+    motion = rep.decode(rep.normalise(pack_features(**parts)), batch)
     assert isinstance(motion, HOIMotion) and motion.hand_points is None
     torch.testing.assert_close(motion.joints, parts["joints"], atol=1e-5, rtol=0)
     torch.testing.assert_close(motion.joint_rot, parts["joint_rot"], atol=1e-5, rtol=0)

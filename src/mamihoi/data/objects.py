@@ -23,6 +23,8 @@ import torch
 from mamihoi.data.cache import code_fingerprint
 from mamihoi.data.sdf_grid import (
     MESH_FRAME,
+    SDF_GRID_DIM,
+    SDF_PADDING,
     ReferencePose,
     SDFGrid,
     SDFLayoutError,
@@ -41,8 +43,6 @@ __all__ = [
 
 MESH_FOLDER = "captured_objects"
 SHIPPED_SDF_FOLDER = "rest_object_sdf_256_npy_files"
-#: samples per axis of the SDF grids computed here (the release ships 256)
-SDF_GRID_DIM = 64
 #: the code that computes and writes a cached SDF grid (its source fingerprint is part of the cache key)
 _SDF_BUILDERS = ("mamihoi.data.sdf_grid",)
 
@@ -161,7 +161,7 @@ class ObjectLibrary:
         names: Sequence[str],
         *,
         sdf_grid_dim: int = SDF_GRID_DIM,
-        sdf_padding: float = 0.1,
+        sdf_padding: float = SDF_PADDING,
         cache_dir: str | os.PathLike | None = None,
         use_shipped_sdf: bool = True,
         check_shipped_sdf: bool = True,

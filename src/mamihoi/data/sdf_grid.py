@@ -39,9 +39,13 @@ import torch.nn.functional as F
 from mamihoi._io import atomic_write
 
 __all__ = ["SDFGrid", "ReferencePose", "compute_sdf_grid", "save_sdf_grid", "save_release_sdf_grid", "load_sdf_grid",
-           "check_sdf_grid", "SDFLayoutError", "MESH_FRAME"]
+           "check_sdf_grid", "SDFLayoutError", "MESH_FRAME", "SDF_GRID_DIM", "SDF_PADDING"]
 
 MESH_FRAME = "mesh"  # json "frame" value of files in the mesh frame, in metres
+#: samples per axis of the SDF grids computed here (the release ships 256)
+SDF_GRID_DIM = 64
+#: margin of a computed grid on each side, a fraction of the mesh's largest extent
+SDF_PADDING = 0.1
 
 
 class SDFLayoutError(ValueError):
@@ -150,7 +154,8 @@ def grid_points(bounds_min: torch.Tensor, bounds_max: torch.Tensor, grid_dim: in
     return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1)
 
 
-def compute_sdf_grid(mesh, grid_dim: int = 64, *, padding: float = 0.1, chunk_size: int = 20000) -> SDFGrid:
+def compute_sdf_grid(mesh, grid_dim: int = SDF_GRID_DIM, *, padding: float = SDF_PADDING,
+                     chunk_size: int = 20000) -> SDFGrid:
     """SDF grid of a trimesh mesh with ``trimesh.proximity.signed_distance`` (sign flipped: negative inside).
 
     The grid is a cube centred on the mesh's bounding-box centre, side ``max(extents) * (1 + 2 * padding)``.

@@ -4,23 +4,24 @@ Windows start every ``W - overlap`` frames; the last one is moved back to end at
 full window and no frame is dropped. Window k+1:
 
 1. takes its canonical frame from the generated world pose at its first frame (the first overlap frame), with
-   the training rule (:func:`mamihoi.data.windows.canonical_transform`);
+   the training rule (:func:`mamihoi.format.canonical.canonical_transform`);
 2. is conditioned like a training window: frame 0 in full (object and human), the waypoints of the path that fall
    inside it (object COM, the channels given by the path's mask), the BPS of the object posed at its frame 0;
-3. has its first ``overlap`` frames (all 220 channels) *known*: window k's frames re-expressed in window k+1's
-   canonical frame, inpainted at every denoising step by the sampler (:func:`mamihoi.diffusion.samplers.sample`).
+3. has its first ``overlap`` frames (all 220 channels) *imposed*: window k's frames re-expressed in window k+1's
+   canonical frame, inpainted at every denoising step by the sampler (:func:`mamihoi.diffusion.samplers.sample`);
+   ``LongSequence.known`` counts them.
 
 Seams. CHOIS (lijiaman/chois_release ``manip/model/transformer_object_motion_cond_diffusion.py``,
 ``p_sample_loop_sliding_window_w_canonical``) overwrites the overlap frames of x_t with the previous frames at
 every step but the last, then crossfades (``interpolate_transition``) from the previous frames into the last
 step's output over the overlap. With ``crossfade=True`` (the default) we do the same: the window sampler inpaints
-the known frames at every step but leaves the last step's x0 to the model (``impose_known_last_step=False`` of
-:func:`mamihoi.diffusion.samplers.sample`), and :func:`~mamihoi.diffusion.seams.crossfade_world` blends the known
-frames from window k's world frames (first known frame) to window k+1's own (last known frame), so the frames
+the imposed frames at every step but leaves the last step's x0 to the model (``impose_last_step=False`` of
+:func:`mamihoi.diffusion.samplers.sample`), and :func:`~mamihoi.diffusion.seams.crossfade_world` blends the imposed
+frames from window k's world frames (first imposed frame) to window k+1's own (last imposed frame), so the frames
 after the overlap continue the frames before them. ``crossfade=False`` keeps window k's frames on the overlap
-(the known entries of x0 imposed at every step, including the last).
+(the imposed entries of x0 set at every step, including the last).
 
-``sample_window(batch, known, known_mask, window_index) -> x0`` samples one window batch (a
+``sample_window(batch, imposed, imposed_mask, window_index) -> x0`` samples one window batch (a
 :class:`~mamihoi.format.batch.HOIBatch`-like dict whose ``motion`` is a zero placeholder giving the shape);
 :func:`module_window_sampler` builds it from a ``HOIDiffusionModule``, which may also be passed directly.
 """
@@ -36,8 +37,13 @@ from torch import Tensor
 
 from mamihoi.body.rotations import matrix_to_rot6d, rot6d_to_matrix
 from mamihoi.format.batch import HOIMotion
-from mamihoi.format.representation import FEATURE_DIM, HUMAN, OBJ_COM, OBJECT, Representation, project_to_rotation
-from mamihoi.data.windows import canonical_transform, from_canonical, to_canonical
+from mamihoi.format.canonical import canonical_transform, from_canonical, to_canonical
+from mamihoi.format.protocol import WAYPOINT_FRAMES
+from mamihoi.format.representation import (
+    CONTACTS, FEATURE_DIM, HUMAN, JOINT_POS, JOINT_ROT6D, OBJ_COM, OBJ_ROT, OBJECT, Representation,
+    project_to_rotation, unpack_features,
+)
+from mamihoi.diffusion._renamed import renamed_keywords
 from mamihoi.diffusion.seams import SeamSpeed, crossfade_world, seam_speed_ratio
 
 __all__ = [
@@ -114,8 +120,8 @@ class LongSequence:
     """The result of :func:`sample_long_sequence`.
 
     Attributes:
-        motion: ``[B, N]`` world-frame motion. starts: first frame of each window. known: frames inpainted at the
-        start of each window (0 for the first). canon_rot ``[B, K, 3, 3]``, canon_trans ``[B, K, 3]``: each
+        motion: ``[B, N]`` world-frame motion. starts: first frame of each window. known: number of imposed
+        frames (inpainted, the overlap) at the start of each window (0 for the first). canon_rot ``[B, K, 3, 3]``, canon_trans ``[B, K, 3]``: each
         window's world -> canonical transform. window_samples: each window's normalised sample ``[B, W, 220]``.
     """
 
@@ -128,14 +134,14 @@ class LongSequence:
 
     @property
     def seams(self) -> tuple[int, ...]:
-        """The last known frame f of each window after the first: (f, f + 1) is where generated frames begin."""
+        """The last imposed frame f of each window after the first: (f, f + 1) is where generated frames begin."""
         return tuple(s + n - 1 for s, n in zip(self.starts[1:], self.known[1:]))
 
 
 def plan_windows(num_frames: int, window: int, overlap: int) -> tuple[list[int], list[int]]:
-    """Window starts and known-frame counts: ``[0, s, 2 s, ..., N - W]`` with ``s = W - overlap``.
+    """Window starts and imposed-frame counts: ``[0, s, 2 s, ..., N - W]`` with ``s = W - overlap``.
 
-    One window when ``N <= W`` (padded when shorter). The last window starts at ``N - W``, so its known prefix is
+    One window when ``N <= W`` (padded when shorter). The last window starts at ``N - W``, so its imposed prefix is
     every frame already generated (``>= overlap``). Window count: ``1 + ceil((N - W) / (W - overlap))``.
     """
     if not isinstance(num_frames, int) or num_frames < 1:
@@ -149,17 +155,18 @@ def plan_windows(num_frames: int, window: int, overlap: int) -> tuple[list[int],
     stride = window - overlap
     count = 1 + -(-(num_frames - window) // stride)
     starts = [k * stride for k in range(count - 1)] + [num_frames - window]
-    known = [0] + [starts[k - 1] + window - starts[k] for k in range(1, count)]
-    return starts, known
+    imposed = [0] + [starts[k - 1] + window - starts[k] for k in range(1, count)]
+    return starts, imposed
 
 
 def default_waypoint_mask(num_frames: int, window: int, overlap: int,
-                          waypoint_frames: Sequence[int] = (29, 59, 89)) -> Tensor:
+                          waypoint_frames: Sequence[int] = WAYPOINT_FRAMES) -> Tensor:
     """``[N, 3]`` bool: the training pattern on the grid of windows ``s = 0, W - overlap, ...``: COM x, y at
     window frames ``waypoint_frames`` and x, y, z at each window's last frame (clipped to the sequence).
 
     The last, moved-back window of :func:`plan_windows` thus sees the grid's waypoints after the frames it knows
-    (the pattern continues every ``W - overlap`` frames) and the sequence's last frame in x, y, z.
+    (the pattern continues every ``W - overlap`` frames) and the sequence's last frame in x, y, z. The default
+    ``waypoint_frames`` are the protocol's (:data:`mamihoi.format.protocol.WAYPOINT_FRAMES`).
     """
     starts, _ = plan_windows(num_frames, window, overlap)
     mask = torch.zeros(num_frames, 3, dtype=torch.bool)
@@ -188,58 +195,63 @@ def world_to_window(world: dict[str, Tensor], canon_rot: Tensor, canon_trans: Te
     rot = canon_rot.to(world["com"].dtype)
     obj = torch.einsum("bij,btjk->btik", rot, world["obj_rot"])
     rel = obj @ obj_rot_ref.to(obj.dtype).transpose(1, 2)[:, None]
-    return torch.cat([to_canonical(world["com"], rot, canon_trans), rel.reshape(B, T, 9),
-                      to_canonical(world["joints"], rot, canon_trans).reshape(B, T, 72),
-                      _rows_2x2(rot, world["rot6d"]).reshape(B, T, 132), world["contacts"]], dim=-1)
+    raw = world["com"].new_empty(B, T, FEATURE_DIM)
+    raw[..., OBJ_COM] = to_canonical(world["com"], rot, canon_trans)
+    raw[..., OBJ_ROT] = rel.flatten(2)
+    raw[..., JOINT_POS] = to_canonical(world["joints"], rot, canon_trans).flatten(2)
+    raw[..., JOINT_ROT6D] = _rows_2x2(rot, world["rot6d"]).flatten(2)
+    raw[..., CONTACTS] = world["contacts"]
+    return raw
 
 
 def window_to_world(raw: Tensor, canon_rot: Tensor, canon_trans: Tensor, obj_rot_ref: Tensor) -> dict[str, Tensor]:
     """Inverse of :func:`world_to_window` on raw frames ``[B, T, 220]``; the relative object rotation is first
     projected to the nearest rotation (as :meth:`~mamihoi.format.representation.Representation.decode` does)."""
-    B, T = raw.shape[:2]
+    parts = unpack_features(raw)
     rot = canon_rot.to(raw.dtype)
-    rel = project_to_rotation(raw[..., 3:12].reshape(B, T, 3, 3))
+    rel = project_to_rotation(parts["object_rot_rel"])
     obj = torch.einsum("bji,btjk->btik", rot, rel @ obj_rot_ref.to(raw.dtype)[:, None])
-    return {"com": from_canonical(raw[..., 0:3], rot, canon_trans), "obj_rot": obj,
-            "joints": from_canonical(raw[..., 12:84].reshape(B, T, 24, 3), rot, canon_trans),
-            "rot6d": _rows_2x2(rot.transpose(1, 2), raw[..., 84:216].reshape(B, T, 22, 6)),
-            "contacts": raw[..., 216:220]}
+    return {"com": from_canonical(parts["object_com"], rot, canon_trans), "obj_rot": obj,
+            "joints": from_canonical(parts["joints"], rot, canon_trans),
+            "rot6d": _rows_2x2(rot.transpose(1, 2), parts["joint_rot6d"]), "contacts": parts["contacts"]}
 
 
-class _WithKnown:
-    """A ``DiffusionSampler`` stand-in that adds known entries to whatever the caller passes (its own options)."""
+class _WithImposed:
+    """A ``DiffusionSampler`` stand-in that adds imposed entries to whatever the caller passes (its own options)."""
 
-    def __init__(self, base: Any, known: Tensor, known_mask: Tensor, impose_last: bool = True) -> None:
-        self.base, self.known, self.known_mask, self.impose_last = base, known, known_mask, impose_last
+    def __init__(self, base: Any, imposed: Tensor, imposed_mask: Tensor, impose_last: bool = True) -> None:
+        self.base, self.imposed, self.imposed_mask, self.impose_last = base, imposed, imposed_mask, impose_last
         self.options = base.options
 
     def __call__(self, model: Any, conditions: Any, shape: Sequence[int], **kwargs: Any) -> Tensor:
-        if bool(self.known_mask.any()):
-            mask = self.known_mask.to(conditions["mask"].device)
-            known = self.known.to(mask.device)
+        if bool(self.imposed_mask.any()):
+            mask = self.imposed_mask.to(conditions["mask"].device)
+            imposed = self.imposed.to(mask.device)
             if kwargs.get("waypoints") is not None:  # the module's own inpainted waypoints (inpaint_conditions)
-                known = torch.where(mask, known, kwargs["waypoints"])
+                imposed = torch.where(mask, imposed, kwargs["waypoints"])
                 mask = mask | kwargs["waypoint_mask"]
-            kwargs["waypoints"], kwargs["waypoint_mask"] = known, mask
+            kwargs["waypoints"], kwargs["waypoint_mask"] = imposed, mask
             if not self.impose_last:
-                kwargs["impose_known_last_step"] = False
+                kwargs["impose_last_step"] = False
         return self.base(model, conditions, shape, **kwargs)
 
 
+@renamed_keywords("module_window_sampler", impose_known_last_step="impose_last_step")
 def module_window_sampler(module: Any, sampler: Any = None, *, stage: str = "predict", guided: bool = True,
-                          impose_known_last_step: bool = False,
+                          impose_last_step: bool = False,
                           generator: torch.Generator | Sequence[torch.Generator] | None = None) -> WindowSampler:
     """A window sampler from a ``HOIDiffusionModule``: ``module.sample`` with ``sampler`` (default the module's
     ``predict_sampler``) and its guidance when ``guided``.
 
-    ``impose_known_last_step``: also set the known frames on the last step's x0 (False, the default, leaves them
-    to the model for :func:`sample_long_sequence`'s crossfade; True for ``crossfade=False``). ``generator``: one
-    (or one per sample) drawn from window after window; default a fresh one seeded by ``(stage, window index)``.
+    ``impose_last_step``: also set the imposed frames on the last step's x0 (False, the default, leaves them
+    to the model for :func:`sample_long_sequence`'s crossfade; True for ``crossfade=False``; earlier name
+    ``impose_known_last_step``, deprecated). ``generator``: one (or one per sample) drawn from window after window;
+    default a fresh one seeded by ``(stage, window index)``.
     """
     base = module.predict_sampler if sampler is None else sampler
 
-    def sample_window(batch: dict, known: Tensor, known_mask: Tensor, index: int) -> Tensor:
-        return module.sample(batch, _WithKnown(base, known, known_mask, impose_known_last_step), batch_idx=index,
+    def sample_window(batch: dict, imposed: Tensor, imposed_mask: Tensor, index: int) -> Tensor:
+        return module.sample(batch, _WithImposed(base, imposed, imposed_mask, impose_last_step), batch_idx=index,
                              stage=stage, guided=guided, generator=generator)
 
     return sample_window
@@ -264,18 +276,18 @@ def sample_long_sequence(
     """Generate ``N = inputs.waypoints.shape[1]`` frames window after window (see the module docstring).
 
     Args:
-        sample_window: ``(batch, known [B,W,220], known_mask [B,W,220] bool, window_index) -> x0 [B,W,220]``
+        sample_window: ``(batch, imposed [B,W,220], imposed_mask [B,W,220] bool, window_index) -> x0 [B,W,220]``
             (normalised), or a ``HOIDiffusionModule`` (its predict sampler, guidance and statistics).
         inputs: start state, path and conditions, world frame.
         geometry: ``geometry.bps(object_index, scale, rot [B,3,3], centre [B,3]) -> [B, n, 3]``, the BPS of the
             objects posed in a window's canonical frame (``mamihoi.data.dataset.WindowGeometry``).
-        window: frames per window W (the model's). overlap: known frames shared by consecutive windows (paper:
+        window: frames per window W (the model's). overlap: imposed frames shared by consecutive windows (paper:
             10 of 120).
         representation: the model's normalisation (default: the module's).
         heading: canonical heading rule of the training windows.
         device: where the windows are built (default: the module's, else the inputs').
-        crossfade: blend each window's known frames from the previous window's values into its own (see the
-            module docstring; a module is then sampled with ``impose_known_last_step=False``); False keeps the
+        crossfade: blend each window's imposed frames from the previous window's values into its own (see the
+            module docstring; a module is then sampled with ``impose_last_step=False``); False keeps the
             previous window's frames there.
 
     Returns:
@@ -284,12 +296,12 @@ def sample_long_sequence(
     if _is_module(sample_window):
         representation = sample_window.representation if representation is None else representation
         device = sample_window.device if device is None else device
-        sample_window = module_window_sampler(sample_window, impose_known_last_step=not crossfade)
+        sample_window = module_window_sampler(sample_window, impose_last_step=not crossfade)
     if representation is None:
         raise ValueError("representation is required when sample_window is a plain callable (the model's "
                          "normalisation statistics)")
     B, N = inputs.shape()
-    starts, known = plan_windows(N, window, overlap)
+    starts, imposed = plan_windows(N, window, overlap)
     K = len(starts)
     if inputs.text_embedding.dim() == 3 and inputs.text_embedding.shape[1] != K:
         raise ValueError(f"text_embedding: [B, K, D] needs K = {K} windows for N={N}, window={window}, "
@@ -307,12 +319,12 @@ def sample_long_sequence(
     trans2joint = inputs.trans2joint.to(**f32)
     frame = torch.arange(window, device=device)
     rots, transes, samples = [], [], []
-    for k, (s, n_known) in enumerate(zip(starts, known)):
+    for k, (s, n_imposed) in enumerate(zip(starts, imposed)):
         length = min(window, N - s)
         rot, trans = canonical_transform(world["joints"][:, s], world["rot6d"][:, s, 0], trans2joint,
                                          heading=heading)
         ref = rot @ world["obj_rot"][:, s]
-        have = max(n_known, 1)  # frame 0 is always given (the start state, or the previous window's)
+        have = max(n_imposed, 1)  # frame 0 is always given (the start state, or the previous window's)
         raw = torch.zeros(B, window, FEATURE_DIM, **f32)
         raw[:, :have] = world_to_window({key: v[:, s:s + have] for key, v in world.items()}, rot, trans, ref)
         given = torch.zeros(B, window, 3, dtype=torch.bool, device=device)
@@ -323,7 +335,7 @@ def sample_long_sequence(
         given_mask[:, 0, OBJECT] = given_mask[:, 0, HUMAN] = True
         given_mask[:, :, OBJ_COM] |= given
         normalised = representation.normalise(raw)
-        known_mask = (frame < n_known)[None, :, None].expand(B, window, FEATURE_DIM)
+        imposed_mask = (frame < n_imposed)[None, :, None].expand(B, window, FEATURE_DIM)
         centre = to_canonical(world["com"][:, s], rot, trans)
         mask = (frame < length)[None].expand(B, window)
         text = inputs.text_embedding if inputs.text_embedding.dim() == 2 else inputs.text_embedding[:, k]
@@ -337,15 +349,15 @@ def sample_long_sequence(
             "obj_rot_ref": ref, "ref_frame": torch.zeros(B, dtype=torch.long, device=device), "canon_rot": rot,
             "canon_trans": trans, "window_start": torch.full((B,), s, device=device),
         }
-        x0 = sample_window(batch, torch.where(known_mask, normalised, 0.0), known_mask.clone(), k)
+        x0 = sample_window(batch, torch.where(imposed_mask, normalised, 0.0), imposed_mask.clone(), k)
         if tuple(x0.shape) != (B, window, FEATURE_DIM):
             raise ValueError(f"sample_window must return [{B}, {window}, {FEATURE_DIM}], got {list(x0.shape)}")
-        first = 0 if crossfade else n_known  # without the crossfade the known frames keep window k's values
+        first = 0 if crossfade else n_imposed  # without the crossfade the imposed frames keep window k's values
         new = window_to_world(representation.denormalise(x0[:, first:length].to(**f32)), rot, trans, ref)
-        if crossfade and n_known:
-            head = crossfade_world({key: v[:, s:s + n_known] for key, v in world.items()},
-                                   {key: v[:, :n_known] for key, v in new.items()})
-            new = {key: torch.cat([head[key], value[:, n_known:]], dim=1) for key, value in new.items()}
+        if crossfade and n_imposed:
+            head = crossfade_world({key: v[:, s:s + n_imposed] for key, v in world.items()},
+                                   {key: v[:, :n_imposed] for key, v in new.items()})
+            new = {key: torch.cat([head[key], value[:, n_imposed:]], dim=1) for key, value in new.items()}
         for key, value in new.items():
             world[key][:, s + first:s + length] = value
         rots.append(rot), transes.append(trans), samples.append(x0)
@@ -353,7 +365,7 @@ def sample_long_sequence(
                        object_rot=world["obj_rot"], contacts=world["contacts"],
                        mask=torch.ones(B, N, dtype=torch.bool, device=device),
                        object_index=inputs.object_index.to(device), object_scale=inputs.object_scale.to(**f32))
-    return LongSequence(motion=motion, starts=tuple(starts), known=tuple(known), canon_rot=torch.stack(rots, 1),
+    return LongSequence(motion=motion, starts=tuple(starts), known=tuple(imposed), canon_rot=torch.stack(rots, 1),
                         canon_trans=torch.stack(transes, 1), window_samples=samples)
 
 

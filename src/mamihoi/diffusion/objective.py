@@ -25,6 +25,7 @@ Classifier-free guidance training drops condition groups per sample (see :mod:`m
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -215,7 +216,12 @@ class DiffusionObjective(nn.Module):
         """Whether a term decodes to metres (FK or object points), so ``denormalise=`` is required."""
         return self.fk_weight > 0 or self.object_points_weight > 0
 
-    needs_denormalize = needs_denormalise  # the earlier (US) name
+    @property
+    def needs_denormalize(self) -> bool:
+        """The earlier (US) name of :attr:`needs_denormalise` (``DeprecationWarning``)."""
+        warnings.warn("DiffusionObjective.needs_denormalize is deprecated, use needs_denormalise",
+                      DeprecationWarning, stacklevel=2)
+        return self.needs_denormalise
 
     @renamed_keywords("DiffusionObjective", denormalize="denormalise")
     def forward(

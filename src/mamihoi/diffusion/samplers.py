@@ -14,12 +14,15 @@ At every step, with x_t the current sample at timestep t:
    (see :mod:`mamihoi.diffusion.guidance`), or (x0, t) -> x0 when its ``timestep_aware`` is True (the
    release's guidance, :mod:`mamihoi.diffusion.release_guidance`);
 5. the ``waypoint_mask`` entries of x0 are set to the waypoints (at the last step only with
-   ``impose_known_last_step``); the scheduler steps x_t -> x_{t-1} from x0.
+   ``impose_last_step``); the scheduler steps x_t -> x_{t-1} from x0.
 
-The result is the last step's x0 (which each scheduler's last update returns, up to rounding), so its masked
-entries equal ``waypoints`` exactly, unless ``impose_known_last_step=False``: then they are the model's own last
-prediction (x_t was inpainted), as CHOIS leaves the overlap frames of a sliding window before its crossfade.
-(``waypoints`` / ``waypoint_mask`` were called ``known`` / ``known_mask``.) Call ``model.eval()`` first (dropout).
+The entries under ``waypoint_mask`` are the *imposed entries* (docs/glossary.md): in MaMi-HOI the waypoint
+condition, in a long sequence also the overlap frames a window shares with the previous one. The result is the last
+step's x0 (which each scheduler's last update returns, up to rounding), so its imposed entries equal ``waypoints``
+exactly, unless ``impose_last_step=False``: then they are the model's own last prediction (x_t was inpainted), as
+CHOIS leaves the overlap frames of a sliding window before its crossfade. Earlier keyword names (``known``,
+``known_mask``, ``impose_known_last_step``) still work with a ``DeprecationWarning`` (:data:`RENAMED_KEYWORDS`).
+Call ``model.eval()`` first (dropout).
 """
 
 from __future__ import annotations
@@ -70,13 +73,56 @@ def channel_mask(channels: ChannelSpec, dim: int = FEATURE_DIM) -> Tensor:
     return mask
 
 
+@dataclass(frozen=True)
+class SamplerOptions:
+    """The options a :class:`DiffusionSampler` stores (the keywords of :func:`sample` that configs set).
+
+    Attributes:
+        sampler: ``"ddpm"``, ``"ddim"`` or ``"dpmpp"``. steps: denoising steps (None = the sampler's default).
+        eta: DDIM eta. guidance_scale: classifier-free guidance scale w. cfg_groups: condition groups dropped in
+        the unconditional branch (None = all). guidance_last_k: steps with reconstruction guidance.
+        clamp: clamp x0 on the normalised channels. num_train_timesteps: T of the training schedule.
+    """
+
+    sampler: str = "ddpm"
+    steps: int | None = None
+    eta: float = 0.0
+    guidance_scale: float = 1.0
+    cfg_groups: tuple[str, ...] | None = None
+    guidance_last_k: int = 10
+    clamp: bool = True
+    num_train_timesteps: int = NUM_TRAIN_TIMESTEPS
+
+    def __post_init__(self) -> None:
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.cfg_groups is not None:
+            object.__setattr__(self, "cfg_groups", check_groups(self.cfg_groups))
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{name: value}`` in declaration order: the keywords of :func:`sample` (and of a config's init_args)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __getitem__(self, name: str) -> Any:
+        """``options["steps"]``, the access of earlier releases (when ``options`` was a dict); deprecated."""
+        warnings.warn(f"SamplerOptions: options[{name!r}] is deprecated, use options.{name}", DeprecationWarning,
+                      stacklevel=2)
+        if name not in self.as_dict():
+            raise KeyError(name)
+        return getattr(self, name)
+
+
+#: the keyword defaults of :func:`sample`, :func:`guided_x0` and :class:`DiffusionSampler`, declared once
+_DEFAULTS = SamplerOptions()
+
+
 def guided_x0(
     model: Denoiser,
     x_t: Tensor,
     timesteps: Tensor,
     conditions: Mapping[str, Tensor],
     *,
-    guidance_scale: float = 1.0,
+    guidance_scale: float = _DEFAULTS.guidance_scale,
     null: Mapping[str, Tensor] | None = None,
 ) -> Tensor:
     """x0 prediction with classifier-free guidance: ``x0_u + w (x0_c - x0_u)``; w == 1 calls the model once.
@@ -94,11 +140,12 @@ def guided_x0(
 
 
 #: keyword names of earlier releases -> today's (accepted with a DeprecationWarning)
-RENAMED_KEYWORDS: dict[str, str] = {"known": "waypoints", "known_mask": "waypoint_mask"}
+RENAMED_KEYWORDS: dict[str, str] = {"known": "waypoints", "known_mask": "waypoint_mask",
+                                    "impose_known_last_step": "impose_last_step"}
 
 
 def _check_inputs(
-    conditions: Mapping[str, Tensor], shape: Sequence[int], known: Tensor | None, known_mask: Tensor | None
+    conditions: Mapping[str, Tensor], shape: Sequence[int], imposed: Tensor | None, imposed_mask: Tensor | None
 ) -> tuple[int, int, int]:
     if len(shape) != 3 or any(int(s) <= 0 for s in shape):
         raise ValueError(f"shape must be (B, T, D) with positive sizes, got {tuple(shape)}")
@@ -107,16 +154,16 @@ def _check_inputs(
         if not isinstance(value, Tensor) or value.shape[0] != bsz:
             got = list(value.shape) if isinstance(value, Tensor) else type(value).__name__
             raise ValueError(f"conditions[{key!r}] must be a batch-first tensor with B={bsz}, got {got}")
-    if (known is None) != (known_mask is None):
+    if (imposed is None) != (imposed_mask is None):
         raise ValueError("waypoints and waypoint_mask must be given together")
-    if known is not None and known_mask is not None:
-        if tuple(known.shape) != (bsz, frames, dim) or tuple(known_mask.shape) != (bsz, frames, dim):
+    if imposed is not None and imposed_mask is not None:
+        if tuple(imposed.shape) != (bsz, frames, dim) or tuple(imposed_mask.shape) != (bsz, frames, dim):
             raise ValueError(
                 f"waypoints and waypoint_mask must have shape {[bsz, frames, dim]}, "
-                f"got {list(known.shape)} and {list(known_mask.shape)}"
+                f"got {list(imposed.shape)} and {list(imposed_mask.shape)}"
             )
-        if known_mask.dtype != torch.bool:
-            raise TypeError(f"waypoint_mask must be a bool tensor, got {known_mask.dtype}")
+        if imposed_mask.dtype != torch.bool:
+            raise TypeError(f"waypoint_mask must be a bool tensor, got {imposed_mask.dtype}")
     return bsz, frames, dim
 
 
@@ -126,24 +173,24 @@ def sample(
     conditions: Mapping[str, Tensor],
     shape: Sequence[int],
     *,
-    sampler: str = "ddpm",
-    steps: int | None = None,
-    eta: float = 0.0,
-    guidance_scale: float = 1.0,
-    cfg_groups: Iterable[str] | None = None,
+    sampler: str = _DEFAULTS.sampler,
+    steps: int | None = _DEFAULTS.steps,
+    eta: float = _DEFAULTS.eta,
+    guidance_scale: float = _DEFAULTS.guidance_scale,
+    cfg_groups: Iterable[str] | None = _DEFAULTS.cfg_groups,
     guidance: Sequence[GuidanceFn] | None = None,
-    guidance_last_k: int = 10,
+    guidance_last_k: int = _DEFAULTS.guidance_last_k,
     waypoints: Tensor | None = None,
     waypoint_mask: Tensor | None = None,
     generator: torch.Generator | Sequence[torch.Generator] | None = None,
-    clamp: bool = True,
+    clamp: bool = _DEFAULTS.clamp,
     clamp_channels: ChannelSpec = NORMALISED_CHANNELS,
-    num_train_timesteps: int = NUM_TRAIN_TIMESTEPS,
+    num_train_timesteps: int = _DEFAULTS.num_train_timesteps,
     device: torch.device | str | None = None,
     dtype: torch.dtype = torch.float32,
     progress: bool = False,
     callback: StepCallback | None = None,
-    impose_known_last_step: bool = True,
+    impose_last_step: bool = True,
 ) -> Tensor:
     """Draw samples x0 ``[B, T, D]`` (normalised representation) from the denoiser.
 
@@ -162,18 +209,19 @@ def sample(
             groups trained with dropout.
         guidance: reconstruction-guidance callables ``x0 -> x0`` (``(x0, t) -> x0`` when ``fn.timestep_aware``)
             applied in the last ``guidance_last_k`` steps.
-        waypoints, waypoint_mask: ``[B,T,D]`` values (normalised units) and bool mask of the entries imposed by
-            inpainting (both or neither); in MaMi-HOI the batch's waypoint condition.
+        waypoints, waypoint_mask: ``[B,T,D]`` values (normalised units) and bool mask of the imposed entries
+            (inpainted into x_t, set on x0; both or neither); in MaMi-HOI the batch's waypoint condition.
         generator: random source (initial noise, ancestral noise, inpainting noise): same seed, same sample.
             A sequence of B generators seeds each sample on its own, so a sample does not depend on its batch.
         clamp: clamp x0 to [-1, 1] on ``clamp_channels`` (None = all channels, as the reference code) each step.
         num_train_timesteps: T of the training schedule.
         device, dtype: of the sample; device defaults to that of the first condition tensor.
         progress: show a tqdm bar. callback: ``callback(step_index, timestep, x0)`` after each step.
-        impose_known_last_step: set the masked entries of the last step's x0 too (False: x_t is still inpainted
+        impose_last_step: set the imposed entries of the last step's x0 too (False: x_t is still inpainted
             at every step, the returned x0 is the model's there).
 
-    ``known=`` / ``known_mask=``, the earlier names of ``waypoints`` / ``waypoint_mask``, still work (deprecated).
+    ``known=`` / ``known_mask=`` / ``impose_known_last_step=``, the earlier names of ``waypoints`` /
+    ``waypoint_mask`` / ``impose_last_step``, still work (deprecated).
     """
     bsz, frames, dim = _check_inputs(conditions, shape, waypoints, waypoint_mask)
     if sampler not in SAMPLERS:
@@ -234,7 +282,7 @@ def sample(
         if guidance and i >= len(timesteps) - guidance_last_k:
             for fn in guidance:
                 x0 = (fn(x0, t) if getattr(fn, "timestep_aware", False) else fn(x0)).detach()
-        if waypoints is not None and (impose_known_last_step or i < len(timesteps) - 1):
+        if waypoints is not None and (impose_last_step or i < len(timesteps) - 1):
             x0 = torch.where(waypoint_mask, waypoints, x0)
         x = scheduler.step(x0, t, x, **step_kwargs).prev_sample
         if callback is not None:
@@ -242,45 +290,6 @@ def sample(
     # The last update of each scheduler returns x0 (up to rounding); return x0 itself so that clamping,
     # guidance and the imposed waypoint entries hold exactly.
     return x0
-
-
-@dataclass(frozen=True)
-class SamplerOptions:
-    """The options a :class:`DiffusionSampler` stores (the keywords of :func:`sample` that configs set).
-
-    Attributes:
-        sampler: ``"ddpm"``, ``"ddim"`` or ``"dpmpp"``. steps: denoising steps (None = the sampler's default).
-        eta: DDIM eta. guidance_scale: classifier-free guidance scale w. cfg_groups: condition groups dropped in
-        the unconditional branch (None = all). guidance_last_k: steps with reconstruction guidance.
-        clamp: clamp x0 on the normalised channels. num_train_timesteps: T of the training schedule.
-    """
-
-    sampler: str = "ddpm"
-    steps: int | None = None
-    eta: float = 0.0
-    guidance_scale: float = 1.0
-    cfg_groups: tuple[str, ...] | None = None
-    guidance_last_k: int = 10
-    clamp: bool = True
-    num_train_timesteps: int = NUM_TRAIN_TIMESTEPS
-
-    def __post_init__(self) -> None:
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
-        if self.cfg_groups is not None:
-            object.__setattr__(self, "cfg_groups", check_groups(self.cfg_groups))
-
-    def as_dict(self) -> dict[str, Any]:
-        """``{name: value}`` in declaration order: the keywords of :func:`sample` (and of a config's init_args)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def __getitem__(self, name: str) -> Any:
-        """``options["steps"]``, the access of earlier releases (when ``options`` was a dict); deprecated."""
-        warnings.warn(f"SamplerOptions: options[{name!r}] is deprecated, use options.{name}", DeprecationWarning,
-                      stacklevel=2)
-        if name not in self.as_dict():
-            raise KeyError(name)
-        return getattr(self, name)
 
 
 class DiffusionSampler:
@@ -293,14 +302,14 @@ class DiffusionSampler:
     def __init__(
         self,
         *,
-        sampler: str = "ddpm",
-        steps: int | None = None,
-        eta: float = 0.0,
-        guidance_scale: float = 1.0,
-        cfg_groups: Sequence[str] | None = None,
-        guidance_last_k: int = 10,
-        clamp: bool = True,
-        num_train_timesteps: int = NUM_TRAIN_TIMESTEPS,
+        sampler: str = _DEFAULTS.sampler,
+        steps: int | None = _DEFAULTS.steps,
+        eta: float = _DEFAULTS.eta,
+        guidance_scale: float = _DEFAULTS.guidance_scale,
+        cfg_groups: Sequence[str] | None = _DEFAULTS.cfg_groups,
+        guidance_last_k: int = _DEFAULTS.guidance_last_k,
+        clamp: bool = _DEFAULTS.clamp,
+        num_train_timesteps: int = _DEFAULTS.num_train_timesteps,
     ) -> None:
         self.options = SamplerOptions(
             sampler=sampler, steps=steps, eta=eta, guidance_scale=guidance_scale,

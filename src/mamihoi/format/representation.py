@@ -19,6 +19,7 @@ training windows to ``[-1, 1]``: ``x_n = (x - centre) / half`` with ``centre = (
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Mapping
 
@@ -202,11 +203,14 @@ class Representation(nn.Module):
         return x * scale + shift
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        """The earlier (US) name of :meth:`normalise`, kept for this release."""
+        """The earlier (US) name of :meth:`normalise`, kept for this release (``DeprecationWarning``)."""
+        warnings.warn("Representation.normalize() is deprecated, use normalise()", DeprecationWarning, stacklevel=2)
         return self.normalise(x)
 
     def denormalize(self, x: torch.Tensor) -> torch.Tensor:
-        """The earlier (US) name of :meth:`denormalise`, kept for this release."""
+        """The earlier (US) name of :meth:`denormalise`, kept for this release (``DeprecationWarning``)."""
+        warnings.warn("Representation.denormalize() is deprecated, use denormalise()", DeprecationWarning,
+                      stacklevel=2)
         return self.denormalise(x)
 
     # slicing helpers on (raw or normalised) frames
@@ -249,7 +253,7 @@ class Representation(nn.Module):
         ref = batch["obj_rot_ref"]
         if tuple(ref.shape) != (B, 3, 3):
             raise ValueError(f"batch['obj_rot_ref']: expected shape [{B}, 3, 3], got {list(ref.shape)}")
-        x = self.denormalize(x_normalised)
+        x = self.denormalise(x_normalised)
         rel = self.object_rot_rel(x)
         if project_object_rot:
             rel = project_to_rotation(rel)

@@ -12,6 +12,8 @@ import math
 import torch
 from torch import Tensor, nn
 
+from mamihoi.models.options import BackboneOptions, GAPAOptions
+
 __all__ = [
     "BPSEncoder",
     "DenseGeometryEncoder",
@@ -19,6 +21,10 @@ __all__ = [
     "sinusoidal_position_table",
     "timestep_sinusoid",
 ]
+
+
+# the keyword defaults below: the paper's sizes, declared once in the option groups
+_PAPER, _GAPA = BackboneOptions(), GAPAOptions()
 
 
 def _check_even(dim: int, what: str) -> None:
@@ -77,7 +83,8 @@ class TimestepEncoder(nn.Module):
         hidden_dim: hidden width of the MLP.
     """
 
-    def __init__(self, out_dim: int = 512, *, sinusoid_dim: int = 64, hidden_dim: int = 256) -> None:
+    def __init__(self, out_dim: int = _PAPER.dim, *, sinusoid_dim: int = _PAPER.time_sinusoid_dim,
+                 hidden_dim: int = _PAPER.time_hidden_dim) -> None:
         super().__init__()
         _check_even(sinusoid_dim, "sinusoid_dim")
         self.sinusoid_dim = sinusoid_dim
@@ -100,7 +107,8 @@ class BPSEncoder(nn.Module):
         out_dim: code width.
     """
 
-    def __init__(self, num_points: int = 1024, *, hidden_dim: int = 512, out_dim: int = 256) -> None:
+    def __init__(self, num_points: int = _PAPER.bps_points, *, hidden_dim: int = _PAPER.bps_hidden,
+                 out_dim: int = _PAPER.bps_code_dim) -> None:
         super().__init__()
         self.num_points = num_points
         self.out_dim = out_dim
@@ -133,7 +141,8 @@ class DenseGeometryEncoder(nn.Module):
 
     feature_dim = 9
 
-    def __init__(self, basis: Tensor, *, out_dim: int = 512, hidden_dim: int = 256) -> None:
+    def __init__(self, basis: Tensor, *, out_dim: int = _GAPA.geometry_dim,
+                 hidden_dim: int = _GAPA.dense_hidden_dim) -> None:
         super().__init__()
         if not isinstance(basis, Tensor) or basis.dim() != 2 or basis.shape[1] != 3 or basis.shape[0] < 1:
             shape = tuple(basis.shape) if isinstance(basis, Tensor) else type(basis).__name__

@@ -22,17 +22,17 @@ inject_into="attn_norm")``).
 from __future__ import annotations
 
 import math
-from typing import Literal
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from mamihoi.models.conditioning import sinusoidal_position_table
+from mamihoi.models.options import Activation, BackboneOptions
 
 __all__ = ["FeedForward", "SelfAttention", "TransformerBackbone", "TransformerBlock"]
 
-Activation = Literal["gelu", "relu"]
+#: the keyword defaults below: the paper's sizes, declared once in :class:`BackboneOptions`
+_PAPER = BackboneOptions()
 _ACTIVATIONS = {"gelu": nn.GELU, "relu": nn.ReLU}
 
 
@@ -60,8 +60,8 @@ class SelfAttention(nn.Module):
         bias: biases on the four projections (False: the layout of checkpoints made before they were added).
     """
 
-    def __init__(self, dim: int, *, heads: int = 4, dim_head: int = 256, dropout: float = 0.1,
-                 bias: bool = True) -> None:
+    def __init__(self, dim: int, *, heads: int = _PAPER.heads, dim_head: int = _PAPER.dim_head,
+                 dropout: float = _PAPER.dropout, bias: bool = _PAPER.attention_bias) -> None:
         super().__init__()
         inner = heads * dim_head
         self.heads = heads
@@ -94,7 +94,7 @@ class SelfAttention(nn.Module):
 class FeedForward(nn.Sequential):
     """Position-wise MLP: Linear(dim, hidden) -> activation -> Linear(hidden, dim), with biases."""
 
-    def __init__(self, dim: int, hidden_dim: int, *, activation: Activation = "relu") -> None:
+    def __init__(self, dim: int, hidden_dim: int, *, activation: Activation = _PAPER.activation) -> None:
         if activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
         super().__init__(nn.Linear(dim, hidden_dim), _ACTIVATIONS[activation](), nn.Linear(hidden_dim, dim))
@@ -107,12 +107,12 @@ class TransformerBlock(nn.Module):
         self,
         dim: int,
         *,
-        heads: int = 4,
-        dim_head: int = 256,
-        ff_dim: int = 512,
-        dropout: float = 0.1,
-        activation: Activation = "relu",
-        attention_bias: bool = True,
+        heads: int = _PAPER.heads,
+        dim_head: int = _PAPER.dim_head,
+        ff_dim: int = _PAPER.ff_dim,
+        dropout: float = _PAPER.dropout,
+        activation: Activation = _PAPER.activation,
+        attention_bias: bool = _PAPER.attention_bias,
     ) -> None:
         super().__init__()
         self.attn = SelfAttention(dim, heads=heads, dim_head=dim_head, dropout=dropout, bias=attention_bias)
@@ -131,8 +131,9 @@ class TransformerBackbone(nn.Module):
     """Input projection + sinusoidal positions + post-LN blocks + output head.
 
     Args:
-        in_dim: per-frame input width (696 in the paper: noisy x 220 | BPS code 256 | masked condition 220).
-        out_dim: per-frame output width (220).
+        in_dim: per-frame input width (696 in the paper: noisy x 220 | BPS code 256 | masked waypoints 220, the
+            widths of :data:`mamihoi.format.FEATURE_DIM` and ``BackboneOptions.bps_code_dim``).
+        out_dim: per-frame output width (220, :data:`mamihoi.format.FEATURE_DIM`).
         dim: transformer width D.
         depth: number of blocks.
         heads: attention heads per block.
@@ -148,20 +149,20 @@ class TransformerBackbone(nn.Module):
 
     def __init__(
         self,
-        in_dim: int = 696,
-        out_dim: int = 220,
+        in_dim: int = 2 * _PAPER.feature_dim + _PAPER.bps_code_dim,
+        out_dim: int = _PAPER.feature_dim,
         *,
-        dim: int = 512,
-        depth: int = 4,
-        heads: int = 4,
-        dim_head: int = 256,
-        ff_dim: int = 512,
-        dropout: float = 0.1,
-        activation: Activation = "relu",
-        attention_bias: bool = True,
+        dim: int = _PAPER.dim,
+        depth: int = _PAPER.depth,
+        heads: int = _PAPER.heads,
+        dim_head: int = _PAPER.dim_head,
+        ff_dim: int = _PAPER.ff_dim,
+        dropout: float = _PAPER.dropout,
+        activation: Activation = _PAPER.activation,
+        attention_bias: bool = _PAPER.attention_bias,
         prefix_tokens: int = 1,
-        max_tokens: int = 512,
-        position_offset: int = 1,
+        max_tokens: int = _PAPER.max_frames + 1,
+        position_offset: int = _PAPER.position_offset,
     ) -> None:
         super().__init__()
         if depth < 1:

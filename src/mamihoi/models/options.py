@@ -3,7 +3,9 @@
 Defaults are the paper's full model at the released sizes (paper Sec. 4.1 and Table 5; lijiaman/chois_release
 ``manip/model/transformer_object_motion_cond_diffusion.py`` for the backbone, DON738110198/MaMi-HOI
 ``manip/model/transformer_control_GAPA_motion_cond_diffusion.py`` for the adapters, whose GAPA attention uses
-the backbone's ``d_k = d_v = 256``). ``kha=None`` / ``gapa=None`` leave that adapter out. jsonargparse builds the
+the backbone's ``d_k = d_v = 256``). Each default is declared once: the backbone's here (the building blocks
+of :mod:`mamihoi.models.denoiser` and :mod:`mamihoi.models.conditioning` read theirs from these groups), the
+adapters' in their own signatures (the adapters also attach to foreign models). ``kha=None`` / ``gapa=None`` leave that adapter out. jsonargparse builds the
 groups from YAML directly (``model.denoiser.init_args.gapa.tokens: dense``).
 
 The constructor keywords of earlier releases (32 flat names such as ``use_kha``, ``gapa_heads``,
@@ -17,16 +19,20 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
-from mamihoi._options import options_from
-from mamihoi.adapters.gapa import GAPA_DIM_HEAD
+from mamihoi._options import keyword_defaults, options_from
+from mamihoi.adapters import GAPA, KHA
 from mamihoi.format.representation import FEATURE_DIM
-from mamihoi.models.denoiser import Activation
 
 __all__ = [
     "BackboneOptions", "KHAOptions", "GAPAOptions", "FLAT_NAMES", "as_group", "group_dicts", "groups_from_flat",
     "is_flat", "upgrade_init_args",
 ]
 
+# The adapters are usable without these groups (on a foreign DiT), so their signatures hold the defaults.
+_KHA = keyword_defaults(KHA.from_blocks)
+_GAPA = keyword_defaults(GAPA)
+
+Activation = Literal["gelu", "relu"]
 GapaTokens = Literal["global", "dense"]
 KhaInjection = Literal["attention", "block"]
 TimeFusion = Literal["none", "first", "mean"]
@@ -94,10 +100,12 @@ class KHAOptions:
             decoder); False feeds it the backbone's projected tokens.
         waypoint_time_fusion: add the hint embedding to the copy's time token (paper Sec. 3.3): "first" (frame 0's
             embedding, as the release), "mean" (mean over valid frames) or "none".
+
+    ``hint_hidden`` and ``scale`` default to :meth:`KHA.from_blocks <mamihoi.adapters.KHA.from_blocks>`'s.
     """
 
-    hint_hidden: int | None = None
-    scale: float = 1.0
+    hint_hidden: int | None = _KHA["hint_hidden"]
+    scale: float = _KHA["scale"]
     injection: KhaInjection = "attention"
     input_proj: bool = True
     waypoint_time_fusion: TimeFusion = "first"
@@ -126,17 +134,19 @@ class GAPAOptions:
         dropout: dropout on the attention weights.
         chunk_size: frames per chunk of the dense psi term (None: automatic).
         dense_hidden_dim: hidden width of the dense geometry-token MLP (dense mode).
+
+    ``heads`` to ``chunk_size`` default to :class:`~mamihoi.adapters.GAPA`'s keyword defaults (declared there).
     """
 
     tokens: GapaTokens = "global"
     geometry_dim: int = 512
-    heads: int = 4
-    dim_head: int = GAPA_DIM_HEAD
-    coord_dim: int = 3
-    psi_hidden: int = 128
-    gamma_init: float = 10.0
-    dropout: float = 0.0
-    chunk_size: int | None = None
+    heads: int = _GAPA["heads"]
+    dim_head: int = _GAPA["dim_head"]
+    coord_dim: int = _GAPA["coord_dim"]
+    psi_hidden: int = _GAPA["psi_hidden"]
+    gamma_init: float = _GAPA["gamma_init"]
+    dropout: float = _GAPA["dropout"]
+    chunk_size: int | None = _GAPA["chunk_size"]
     dense_hidden_dim: int = 256
 
     def __post_init__(self) -> None:

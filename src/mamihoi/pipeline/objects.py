@@ -23,7 +23,7 @@ import numpy as np
 from mamihoi._io import atomic_write
 from mamihoi.data.bps import SURFACE_SAMPLES, BPSTarget, bps_target_points
 from mamihoi.data.objects import cached_sdf_grid, mesh_hash, mesh_path
-from mamihoi.data.sdf_grid import SDFGrid
+from mamihoi.data.sdf_grid import SDF_GRID_DIM, SDF_PADDING, SDFGrid
 
 __all__ = ["GenerationObject", "ObjectAssets", "load_object", "object_assets", "default_object_cache_dir",
            "library_object_names", "MESH_SUFFIXES"]
@@ -247,8 +247,8 @@ def object_assets(
     *,
     bps_target: BPSTarget = "vertices",
     surface_samples: int = SURFACE_SAMPLES,
-    sdf_grid_dim: int = 64,
-    sdf_padding: float = 0.1,
+    sdf_grid_dim: int = SDF_GRID_DIM,
+    sdf_padding: float = SDF_PADDING,
 ) -> ObjectAssets:
     """BPS target points and SDF grid of ``obj``, cached under ``cache_dir/<content hash>/`` (atomic writes).
 

@@ -15,7 +15,7 @@ import torch
 
 from mamihoi.body import skeleton as S
 from mamihoi.body.proxies import HAND_PROXY_COEFFS, rest_body_axes
-from mamihoi.synthetic.ik import align, normalize, orthogonalize, rot_x, rot_z
+from mamihoi.synthetic.ik import align, normalise, orthogonalise, rot_x, rot_z
 
 __all__ = ["BodyGeometry", "TOE_HEIGHT", "PALM_CLEARANCE", "POSTURE_SIZE"]
 
@@ -50,9 +50,9 @@ class BodyGeometry:
         self.arm_length = np.linalg.norm(self.arm_upper, axis=1) + np.linalg.norm(self.arm_lower, axis=1)
         hand = off[[S.LEFT_MIDDLE, S.RIGHT_MIDDLE]]
         self.hand_length = np.linalg.norm(hand, axis=1)
-        self.finger_axis = normalize(hand)
-        self.palm_normal = orthogonalize(np.broadcast_to(-up, (2, 3)), self.finger_axis)  # out of the palm
-        thumb = orthogonalize(orthogonalize(np.broadcast_to(forward, (2, 3)), self.finger_axis), self.palm_normal)
+        self.finger_axis = normalise(hand)
+        self.palm_normal = orthogonalise(np.broadcast_to(-up, (2, 3)), self.finger_axis)  # out of the palm
+        thumb = orthogonalise(orthogonalise(np.broadcast_to(forward, (2, 3)), self.finger_axis), self.palm_normal)
         axes = np.stack([self.finger_axis, thumb, self.palm_normal], axis=1)  # [2, 3 axes, 3]
         coeffs = HAND_PROXY_COEFFS.numpy().astype(np.float64)
         # The proxy points of mamihoi.body.proxies in each hand's rest frame (wrist at the origin): [2, P, 3].
@@ -126,7 +126,7 @@ class BodyGeometry:
         outward ``normals``; the fingers point along ``fingers`` (made tangent). ``[..., 2, 3]`` each
         (left, right) -> ``(wrist [..., 2, 3], hand_rot [..., 2, 3, 3])``.
         """
-        tangent = orthogonalize(fingers, normals)
+        tangent = orthogonalise(fingers, normals)
         hand_rot = align(self.finger_axis, self.palm_normal, tangent, -normals)
         length = self.hand_length[:, None]
         wrist = points + normals * (_PALM_DEPTH * length + clearance) - hand_point * length * tangent

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mamihoi.data.sdf_grid import SDF_GRID_DIM
 from mamihoi.synthetic.body import BodyGeometry
 from mamihoi.synthetic.objects import get_object, object_names, unseen_objects as make_unseen_objects
 from mamihoi.synthetic.sequence import GeneratedSequence, generate_sequence
@@ -104,7 +105,7 @@ def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[s
 
 
 def generate_dataset(root: str | Path, *, num_sequences: int = 64, seed: int = 0,
-                     objects: Sequence[str] | None = None, sdf_grid_dim: int = 64, test_fraction: float = 0.2,
+                     objects: Sequence[str] | None = None, sdf_grid_dim: int = SDF_GRID_DIM, test_fraction: float = 0.2,
                      fps: int = 30, overwrite: bool = False, unseen_objects: int = 0) -> DatasetSummary:
     """Write a synthetic dataset in the real FullBodyManipulation format under ``root``.
 

@@ -5,28 +5,43 @@ Everything broadcasts over leading dimensions (frames, candidates); float64, met
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 __all__ = [
-    "normalize", "orthogonalize", "frame", "align", "rot_x", "rot_z", "smoothstep", "smootherstep", "keyframes",
+    "normalise", "orthogonalise", "frame", "align", "rot_x", "rot_z", "smoothstep", "smootherstep", "keyframes",
     "two_bone_ik", "apply",
 ]
 
 
-def normalize(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+def normalise(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     """Unit vectors along the last axis."""
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
 
 
-def orthogonalize(v: np.ndarray, against: np.ndarray) -> np.ndarray:
+def orthogonalise(v: np.ndarray, against: np.ndarray) -> np.ndarray:
     """Unit component of ``v`` orthogonal to the unit vector ``against``."""
-    return normalize(v - np.sum(v * against, axis=-1, keepdims=True) * against)
+    return normalise(v - np.sum(v * against, axis=-1, keepdims=True) * against)
+
+
+def normalize(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    """The earlier (US) name of :func:`normalise` (``DeprecationWarning``)."""
+    warnings.warn("mamihoi.synthetic.ik.normalize is deprecated, use normalise", DeprecationWarning, stacklevel=2)
+    return normalise(v, eps)
+
+
+def orthogonalize(v: np.ndarray, against: np.ndarray) -> np.ndarray:
+    """The earlier (US) name of :func:`orthogonalise` (``DeprecationWarning``)."""
+    warnings.warn("mamihoi.synthetic.ik.orthogonalize is deprecated, use orthogonalise", DeprecationWarning,
+                  stacklevel=2)
+    return orthogonalise(v, against)
 
 
 def frame(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     """Right-handed orthonormal frame ``[..., 3, 3]`` (columns): ``first``, ``second`` made orthogonal, their cross."""
-    e1 = normalize(first)
-    e2 = orthogonalize(second, e1)
+    e1 = normalise(first)
+    e2 = orthogonalise(second, e1)
     return np.stack([e1, e2, np.cross(e1, e2)], axis=-1)
 
 
@@ -116,14 +131,14 @@ def two_bone_ik(
     l1, l2 = float(np.linalg.norm(rest_upper)), float(np.linalg.norm(rest_lower))
     delta = target - base
     dist = np.linalg.norm(delta, axis=-1, keepdims=True)
-    direction = normalize(delta)
+    direction = normalise(delta)
     dist = np.clip(dist, abs(l1 - l2) + 1e-4, max_stretch * (l1 + l2))
     end = base + direction * dist
-    side = orthogonalize(pole, direction)
+    side = orthogonalise(pole, direction)
     cos_a = np.clip((l1 * l1 + dist * dist - l2 * l2) / (2.0 * l1 * dist), -1.0, 1.0)
     upper_dir = cos_a * direction + np.sqrt(1.0 - cos_a * cos_a) * side
     middle = base + l1 * upper_dir
-    hinge = normalize(np.cross(direction, side))
+    hinge = normalise(np.cross(direction, side))
     rest_hinge = np.cross(rest_upper, rest_pole)
     upper_rot = align(rest_upper, rest_hinge, upper_dir, hinge)
     lower_rot = align(rest_lower, rest_hinge, end - middle, hinge)

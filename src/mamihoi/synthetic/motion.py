@@ -20,7 +20,7 @@ from mamihoi.body import rotations as R
 from mamihoi.body import skeleton as S
 from mamihoi.synthetic.body import BodyGeometry
 from mamihoi.synthetic.gait import forward_of_heading, left_of_heading
-from mamihoi.synthetic.ik import apply, normalize, rot_x, rot_z, smoothstep, two_bone_ik
+from mamihoi.synthetic.ik import apply, normalise, rot_x, rot_z, smoothstep, two_bone_ik
 from mamihoi.synthetic.labels import object_distance
 from mamihoi.synthetic.plan import SequencePlan
 
@@ -104,7 +104,7 @@ def _push_out(plan: SequencePlan, obj_trans: np.ndarray, obj_rot: np.ndarray, po
     eps = 1e-3
     grad = np.stack([sdf(points + eps * e) - sdf(points - eps * e) for e in np.eye(3)], axis=-1) / (2 * eps)
     depth = np.maximum(0.0, clearance - sdf(points))
-    return points + depth[:, None] * normalize(grad)
+    return points + depth[:, None] * normalise(grad)
 
 
 def _object_pose(plan: SequencePlan) -> tuple[np.ndarray, np.ndarray]:
@@ -185,11 +185,11 @@ def synthesize_motion(plan: SequencePlan, body: BodyGeometry) -> SynthesizedMoti
         # The arm swings forward with the opposite leg: a smoothed, softly bounded copy of that foot's lead.
         lead = gaussian_filter1d(np.sum((ankles[:, 1 - side] - root) * forward, axis=-1), sigma=4.0, mode="nearest")
         swing = 0.4 * np.tanh(lead / 0.4)
-        hang = normalize(-up + 0.13 * out + swing[:, None] * forward)
+        hang = normalise(-up + 0.13 * out + swing[:, None] * forward)
         free = torso_joints[:, shoulder] + _ARM_REACH * body.arm_length[side] * hang
         free = _push_out(plan, obj_trans, obj_rot, free, _FREE_HAND_CLEARANCE)
         target = (1 - w) ** 2 * free + 2 * w * (1 - w) * pregrasp[:, side] + w ** 2 * grasp_wrist[:, side]
-        pole = normalize(0.7 * out - 0.35 * forward - 0.6 * up)
+        pole = normalise(0.7 * out - 0.35 * forward - 0.6 * up)
         for attempt in range(2):
             upper, lower, mid, end = two_bone_ik(torso_joints[:, shoulder], target, pole, body.arm_upper[side],
                                                  body.arm_lower[side], np.array([0.0, 1.0, 0.0]))

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from mamihoi.body.skeleton import NUM_JOINTS, PARENTS
+from mamihoi.body.skeleton import HEAD, NUM_JOINTS, PARENTS
 from mamihoi.viz.body_mesh import BODY_MESH_COLOUR
 from mamihoi.viz.layout import CONTACT_COLOUR, CONTACT_JOINTS, FREE_COLOUR, OBJECT_COLOUR, SIDE_COLOURS, contact_frames
 from mamihoi.viz.viewer_data import ViewerMotion, ViewerResult
@@ -194,7 +194,7 @@ def build_scene(result: ViewerResult, *, body_meshes: Mapping[str, tuple[np.ndar
         nodes.append(SceneNode(group, "frame", {"show_axes": False, "position": shift}))
         nodes += _motion_nodes(group, motion, result, palette, body_meshes.get(group))
         # labels are static world-frame nodes: a label under a recorded group frame is not moved by it
-        head = motion.joints[0, 15] + shift + np.array([0.0, 0.0, 0.3], np.float32)
+        head = motion.joints[0, HEAD] + shift + np.array([0.0, 0.0, 0.3], np.float32)
         nodes.append(SceneNode(f"/labels{group}", "label", {"text": label, "position": head,
                                                              "anchor": "bottom-center"}, timeline=False))
         if full.any():
