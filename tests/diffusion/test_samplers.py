@@ -326,7 +326,7 @@ def test_the_earlier_impose_keyword_gives_the_same_sample(setup) -> None:
     imposed = torch.randn(SHAPE, generator=gen(5))
     imposed_mask = torch.zeros(SHAPE, dtype=torch.bool)
     imposed_mask[:, :2] = True
-    common = dict(sampler="ddim", steps=3, waypoints=imposed, waypoint_mask=imposed_mask)
+    common = dict(sampler="ddim", steps=4, waypoints=imposed, waypoint_mask=imposed_mask)
     new = sample(model, conditions, SHAPE, generator=gen(0), impose_last_step=False, **common)
     with pytest.warns(DeprecationWarning, match="impose_known_last_step= is deprecated, use impose_last_step="):
         old = sample(model, conditions, SHAPE, generator=gen(0), impose_known_last_step=False, **common)

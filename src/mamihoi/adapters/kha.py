@@ -43,6 +43,9 @@ from mamihoi.adapters._hooks import (
 from mamihoi.adapters._kha_binding import Hook, KHABinding, block_tensor, injection_points
 from mamihoi.adapters._surgery import base_class, hook_free_deepcopy, own_parameters
 
+#: default conditioning scale of every residual (``KHA(...)``, ``KHA.from_blocks(...)``, ``KHAOptions.scale``)
+KHA_SCALE = 1.0
+
 
 def _infer_width(block: nn.Module) -> int | None:
     """The token width of a transformer block: an attention's embed_dim, else its first 1-D LayerNorm."""
@@ -95,7 +98,7 @@ class KHA(AttachableAdapter):
         dim: int,
         hint_dim: int,
         hint_hidden: int | None = None,
-        scale: float = 1.0,
+        scale: float = KHA_SCALE,
         check_inputs: bool = False,
     ) -> None:
         super().__init__()
@@ -126,7 +129,7 @@ class KHA(AttachableAdapter):
         copy_weights: bool = True,
         hint_hidden: int | None = None,
         dim: int | None = None,
-        scale: float = 1.0,
+        scale: float = KHA_SCALE,
         check_inputs: bool = False,
     ) -> KHA:
         """Build a KHA whose copy mirrors ``blocks`` (nn.ModuleList / nn.Sequential / list of blocks).
