@@ -98,9 +98,10 @@ class MaMiHOI(HOIDenoiser):
         self.feature_dim, self.text_dim, self.bps_points = b.feature_dim, b.text_dim, b.bps_points
         self.waypoint_mask_input = b.waypoint_mask_input
         self.use_kha, self.use_gapa = kha_options is not None, gapa_options is not None
-        self.gapa_tokens = gapa_options.tokens if gapa_options is not None else "global"
-        self.kha_injection = kha_options.injection if kha_options is not None else "attention"
-        self.waypoint_time_fusion = kha_options.waypoint_time_fusion if kha_options is not None else "first"
+        # without the adapter, its attributes read the group's defaults
+        gapa_or_default, kha_or_default = gapa_options or GAPAOptions(), kha_options or KHAOptions()
+        self.gapa_tokens = gapa_or_default.tokens
+        self.kha_injection, self.waypoint_time_fusion = kha_or_default.injection, kha_or_default.waypoint_time_fusion
         self.hint_dim = b.feature_dim * (2 if b.waypoint_mask_input else 1)
 
         self.time_encoder = TimestepEncoder(b.dim, sinusoid_dim=b.time_sinusoid_dim, hidden_dim=b.time_hidden_dim)
