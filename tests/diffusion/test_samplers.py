@@ -317,7 +317,8 @@ def test_imposed_entries_left_to_the_model_at_the_last_step_only(setup, sampler:
     x_t, t, _ = free_calls[-1]
     own = model(x_t, t, conditions)
     own = torch.where(NORMALISED_CHANNELS_MASK, own.clamp(-1.0, 1.0), own)
-    assert torch.equal(free[imposed_mask], own[imposed_mask]) and not torch.equal(free[imposed_mask], imposed[imposed_mask])
+    assert torch.equal(free[imposed_mask], own[imposed_mask])
+    assert not torch.equal(free[imposed_mask], imposed[imposed_mask])
 
 
 def test_the_earlier_impose_keyword_gives_the_same_sample(setup) -> None:

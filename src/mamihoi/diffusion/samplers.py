@@ -77,6 +77,9 @@ def channel_mask(channels: ChannelSpec, dim: int = FEATURE_DIM) -> Tensor:
 class SamplerOptions:
     """The options a :class:`DiffusionSampler` stores (the keywords of :func:`sample` that configs set).
 
+    Its field defaults are the one declaration of the defaults of :func:`sample`, :func:`guided_x0` and
+    :class:`DiffusionSampler` (their signatures read ``SamplerOptions.<field>``).
+
     Attributes:
         sampler: ``"ddpm"``, ``"ddim"`` or ``"dpmpp"``. steps: denoising steps (None = the sampler's default).
         eta: DDIM eta. guidance_scale: classifier-free guidance scale w. cfg_groups: condition groups dropped in
@@ -112,17 +115,13 @@ class SamplerOptions:
         return getattr(self, name)
 
 
-#: the keyword defaults of :func:`sample`, :func:`guided_x0` and :class:`DiffusionSampler`, declared once
-_DEFAULTS = SamplerOptions()
-
-
 def guided_x0(
     model: Denoiser,
     x_t: Tensor,
     timesteps: Tensor,
     conditions: Mapping[str, Tensor],
     *,
-    guidance_scale: float = _DEFAULTS.guidance_scale,
+    guidance_scale: float = SamplerOptions.guidance_scale,
     null: Mapping[str, Tensor] | None = None,
 ) -> Tensor:
     """x0 prediction with classifier-free guidance: ``x0_u + w (x0_c - x0_u)``; w == 1 calls the model once.
@@ -173,19 +172,19 @@ def sample(
     conditions: Mapping[str, Tensor],
     shape: Sequence[int],
     *,
-    sampler: str = _DEFAULTS.sampler,
-    steps: int | None = _DEFAULTS.steps,
-    eta: float = _DEFAULTS.eta,
-    guidance_scale: float = _DEFAULTS.guidance_scale,
-    cfg_groups: Iterable[str] | None = _DEFAULTS.cfg_groups,
+    sampler: str = SamplerOptions.sampler,
+    steps: int | None = SamplerOptions.steps,
+    eta: float = SamplerOptions.eta,
+    guidance_scale: float = SamplerOptions.guidance_scale,
+    cfg_groups: Iterable[str] | None = SamplerOptions.cfg_groups,
     guidance: Sequence[GuidanceFn] | None = None,
-    guidance_last_k: int = _DEFAULTS.guidance_last_k,
+    guidance_last_k: int = SamplerOptions.guidance_last_k,
     waypoints: Tensor | None = None,
     waypoint_mask: Tensor | None = None,
     generator: torch.Generator | Sequence[torch.Generator] | None = None,
-    clamp: bool = _DEFAULTS.clamp,
+    clamp: bool = SamplerOptions.clamp,
     clamp_channels: ChannelSpec = NORMALISED_CHANNELS,
-    num_train_timesteps: int = _DEFAULTS.num_train_timesteps,
+    num_train_timesteps: int = SamplerOptions.num_train_timesteps,
     device: torch.device | str | None = None,
     dtype: torch.dtype = torch.float32,
     progress: bool = False,
@@ -302,14 +301,14 @@ class DiffusionSampler:
     def __init__(
         self,
         *,
-        sampler: str = _DEFAULTS.sampler,
-        steps: int | None = _DEFAULTS.steps,
-        eta: float = _DEFAULTS.eta,
-        guidance_scale: float = _DEFAULTS.guidance_scale,
-        cfg_groups: Sequence[str] | None = _DEFAULTS.cfg_groups,
-        guidance_last_k: int = _DEFAULTS.guidance_last_k,
-        clamp: bool = _DEFAULTS.clamp,
-        num_train_timesteps: int = _DEFAULTS.num_train_timesteps,
+        sampler: str = SamplerOptions.sampler,
+        steps: int | None = SamplerOptions.steps,
+        eta: float = SamplerOptions.eta,
+        guidance_scale: float = SamplerOptions.guidance_scale,
+        cfg_groups: Sequence[str] | None = SamplerOptions.cfg_groups,
+        guidance_last_k: int = SamplerOptions.guidance_last_k,
+        clamp: bool = SamplerOptions.clamp,
+        num_train_timesteps: int = SamplerOptions.num_train_timesteps,
     ) -> None:
         self.options = SamplerOptions(
             sampler=sampler, steps=steps, eta=eta, guidance_scale=guidance_scale,

@@ -12,6 +12,7 @@ import math
 import torch
 from torch import Tensor, nn
 
+# the keyword defaults below are the paper's sizes, declared once as the option groups' field defaults
 from mamihoi.models.options import BackboneOptions, GAPAOptions
 
 __all__ = [
@@ -21,10 +22,6 @@ __all__ = [
     "sinusoidal_position_table",
     "timestep_sinusoid",
 ]
-
-
-# the keyword defaults below: the paper's sizes, declared once in the option groups
-_PAPER, _GAPA = BackboneOptions(), GAPAOptions()
 
 
 def _check_even(dim: int, what: str) -> None:
@@ -83,8 +80,8 @@ class TimestepEncoder(nn.Module):
         hidden_dim: hidden width of the MLP.
     """
 
-    def __init__(self, out_dim: int = _PAPER.dim, *, sinusoid_dim: int = _PAPER.time_sinusoid_dim,
-                 hidden_dim: int = _PAPER.time_hidden_dim) -> None:
+    def __init__(self, out_dim: int = BackboneOptions.dim, *, sinusoid_dim: int = BackboneOptions.time_sinusoid_dim,
+                 hidden_dim: int = BackboneOptions.time_hidden_dim) -> None:
         super().__init__()
         _check_even(sinusoid_dim, "sinusoid_dim")
         self.sinusoid_dim = sinusoid_dim
@@ -107,8 +104,8 @@ class BPSEncoder(nn.Module):
         out_dim: code width.
     """
 
-    def __init__(self, num_points: int = _PAPER.bps_points, *, hidden_dim: int = _PAPER.bps_hidden,
-                 out_dim: int = _PAPER.bps_code_dim) -> None:
+    def __init__(self, num_points: int = BackboneOptions.bps_points, *, hidden_dim: int = BackboneOptions.bps_hidden,
+                 out_dim: int = BackboneOptions.bps_code_dim) -> None:
         super().__init__()
         self.num_points = num_points
         self.out_dim = out_dim
@@ -141,8 +138,8 @@ class DenseGeometryEncoder(nn.Module):
 
     feature_dim = 9
 
-    def __init__(self, basis: Tensor, *, out_dim: int = _GAPA.geometry_dim,
-                 hidden_dim: int = _GAPA.dense_hidden_dim) -> None:
+    def __init__(self, basis: Tensor, *, out_dim: int = GAPAOptions.geometry_dim,
+                 hidden_dim: int = GAPAOptions.dense_hidden_dim) -> None:
         super().__init__()
         if not isinstance(basis, Tensor) or basis.dim() != 2 or basis.shape[1] != 3 or basis.shape[0] < 1:
             shape = tuple(basis.shape) if isinstance(basis, Tensor) else type(basis).__name__

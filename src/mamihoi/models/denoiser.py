@@ -31,8 +31,7 @@ from mamihoi.models.options import Activation, BackboneOptions
 
 __all__ = ["FeedForward", "SelfAttention", "TransformerBackbone", "TransformerBlock"]
 
-#: the keyword defaults below: the paper's sizes, declared once in :class:`BackboneOptions`
-_PAPER = BackboneOptions()
+# The keyword defaults below are the paper's sizes, declared once as BackboneOptions' field defaults.
 _ACTIVATIONS = {"gelu": nn.GELU, "relu": nn.ReLU}
 
 
@@ -60,8 +59,8 @@ class SelfAttention(nn.Module):
         bias: biases on the four projections (False: the layout of checkpoints made before they were added).
     """
 
-    def __init__(self, dim: int, *, heads: int = _PAPER.heads, dim_head: int = _PAPER.dim_head,
-                 dropout: float = _PAPER.dropout, bias: bool = _PAPER.attention_bias) -> None:
+    def __init__(self, dim: int, *, heads: int = BackboneOptions.heads, dim_head: int = BackboneOptions.dim_head,
+                 dropout: float = BackboneOptions.dropout, bias: bool = BackboneOptions.attention_bias) -> None:
         super().__init__()
         inner = heads * dim_head
         self.heads = heads
@@ -94,7 +93,7 @@ class SelfAttention(nn.Module):
 class FeedForward(nn.Sequential):
     """Position-wise MLP: Linear(dim, hidden) -> activation -> Linear(hidden, dim), with biases."""
 
-    def __init__(self, dim: int, hidden_dim: int, *, activation: Activation = _PAPER.activation) -> None:
+    def __init__(self, dim: int, hidden_dim: int, *, activation: Activation = BackboneOptions.activation) -> None:
         if activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
         super().__init__(nn.Linear(dim, hidden_dim), _ACTIVATIONS[activation](), nn.Linear(hidden_dim, dim))
@@ -107,12 +106,12 @@ class TransformerBlock(nn.Module):
         self,
         dim: int,
         *,
-        heads: int = _PAPER.heads,
-        dim_head: int = _PAPER.dim_head,
-        ff_dim: int = _PAPER.ff_dim,
-        dropout: float = _PAPER.dropout,
-        activation: Activation = _PAPER.activation,
-        attention_bias: bool = _PAPER.attention_bias,
+        heads: int = BackboneOptions.heads,
+        dim_head: int = BackboneOptions.dim_head,
+        ff_dim: int = BackboneOptions.ff_dim,
+        dropout: float = BackboneOptions.dropout,
+        activation: Activation = BackboneOptions.activation,
+        attention_bias: bool = BackboneOptions.attention_bias,
     ) -> None:
         super().__init__()
         self.attn = SelfAttention(dim, heads=heads, dim_head=dim_head, dropout=dropout, bias=attention_bias)
@@ -149,20 +148,20 @@ class TransformerBackbone(nn.Module):
 
     def __init__(
         self,
-        in_dim: int = 2 * _PAPER.feature_dim + _PAPER.bps_code_dim,
-        out_dim: int = _PAPER.feature_dim,
+        in_dim: int = 2 * BackboneOptions.feature_dim + BackboneOptions.bps_code_dim,
+        out_dim: int = BackboneOptions.feature_dim,
         *,
-        dim: int = _PAPER.dim,
-        depth: int = _PAPER.depth,
-        heads: int = _PAPER.heads,
-        dim_head: int = _PAPER.dim_head,
-        ff_dim: int = _PAPER.ff_dim,
-        dropout: float = _PAPER.dropout,
-        activation: Activation = _PAPER.activation,
-        attention_bias: bool = _PAPER.attention_bias,
+        dim: int = BackboneOptions.dim,
+        depth: int = BackboneOptions.depth,
+        heads: int = BackboneOptions.heads,
+        dim_head: int = BackboneOptions.dim_head,
+        ff_dim: int = BackboneOptions.ff_dim,
+        dropout: float = BackboneOptions.dropout,
+        activation: Activation = BackboneOptions.activation,
+        attention_bias: bool = BackboneOptions.attention_bias,
         prefix_tokens: int = 1,
-        max_tokens: int = _PAPER.max_frames + 1,
-        position_offset: int = _PAPER.position_offset,
+        max_tokens: int = BackboneOptions.max_frames + 1,
+        position_offset: int = BackboneOptions.position_offset,
     ) -> None:
         super().__init__()
         if depth < 1:

@@ -5,8 +5,9 @@ Defaults are the paper's full model at the released sizes (paper Sec. 4.1 and Ta
 ``manip/model/transformer_control_GAPA_motion_cond_diffusion.py`` for the adapters, whose GAPA attention uses
 the backbone's ``d_k = d_v = 256``). Each default is declared once: the backbone's here (the building blocks
 of :mod:`mamihoi.models.denoiser` and :mod:`mamihoi.models.conditioning` read theirs from these groups), the
-adapters' in their own signatures (the adapters also attach to foreign models). ``kha=None`` / ``gapa=None`` leave that adapter out. jsonargparse builds the
-groups from YAML directly (``model.denoiser.init_args.gapa.tokens: dense``).
+adapters' in their own signatures (the adapters also attach to foreign models, without these groups).
+``kha=None`` / ``gapa=None`` leave that adapter out. jsonargparse builds the groups from YAML directly
+(``model.denoiser.init_args.gapa.tokens: dense``).
 
 The constructor keywords of earlier releases (32 flat names such as ``use_kha``, ``gapa_heads``,
 ``cond_mask_input``) are translated by :func:`groups_from_flat`, in one place; :data:`FLAT_NAMES` says where each
@@ -27,10 +28,6 @@ __all__ = [
     "BackboneOptions", "KHAOptions", "GAPAOptions", "FLAT_NAMES", "as_group", "group_dicts", "groups_from_flat",
     "is_flat", "upgrade_init_args",
 ]
-
-# The adapters are usable without these groups (on a foreign DiT), so their signatures hold the defaults.
-_KHA = keyword_defaults(KHA.from_blocks)
-_GAPA = keyword_defaults(GAPA)
 
 Activation = Literal["gelu", "relu"]
 GapaTokens = Literal["global", "dense"]
@@ -104,8 +101,8 @@ class KHAOptions:
     ``hint_hidden`` and ``scale`` default to :meth:`KHA.from_blocks <mamihoi.adapters.KHA.from_blocks>`'s.
     """
 
-    hint_hidden: int | None = _KHA["hint_hidden"]
-    scale: float = _KHA["scale"]
+    hint_hidden: int | None = keyword_defaults(KHA.from_blocks)["hint_hidden"]
+    scale: float = keyword_defaults(KHA.from_blocks)["scale"]
     injection: KhaInjection = "attention"
     input_proj: bool = True
     waypoint_time_fusion: TimeFusion = "first"
@@ -140,13 +137,13 @@ class GAPAOptions:
 
     tokens: GapaTokens = "global"
     geometry_dim: int = 512
-    heads: int = _GAPA["heads"]
-    dim_head: int = _GAPA["dim_head"]
-    coord_dim: int = _GAPA["coord_dim"]
-    psi_hidden: int = _GAPA["psi_hidden"]
-    gamma_init: float = _GAPA["gamma_init"]
-    dropout: float = _GAPA["dropout"]
-    chunk_size: int | None = _GAPA["chunk_size"]
+    heads: int = keyword_defaults(GAPA)["heads"]
+    dim_head: int = keyword_defaults(GAPA)["dim_head"]
+    coord_dim: int = keyword_defaults(GAPA)["coord_dim"]
+    psi_hidden: int = keyword_defaults(GAPA)["psi_hidden"]
+    gamma_init: float = keyword_defaults(GAPA)["gamma_init"]
+    dropout: float = keyword_defaults(GAPA)["dropout"]
+    chunk_size: int | None = keyword_defaults(GAPA)["chunk_size"]
     dense_hidden_dim: int = 256
 
     def __post_init__(self) -> None:
