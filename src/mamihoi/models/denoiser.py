@@ -22,6 +22,7 @@ inject_into="attn_norm")``).
 from __future__ import annotations
 
 import math
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
