@@ -120,10 +120,12 @@ class LongSequence:
     """The result of :func:`sample_long_sequence`.
 
     Attributes:
-        motion: ``[B, N]`` world-frame motion. starts: first frame of each window. known: number of imposed
-        frames (inpainted, the overlap) at the start of each window (0 for the first). canon_rot ``[B, K, 3, 3]``,
-        canon_trans ``[B, K, 3]``: each window's world -> canonical transform. window_samples: each window's
-        normalised sample ``[B, W, 220]``.
+        motion: ``[B, N]`` world-frame motion.
+        starts: first frame of each window.
+        known: number of imposed frames (inpainted, the overlap) at the start of each window (0 for the first).
+        canon_rot: ``[B, K, 3, 3]`` each window's world -> canonical rotation.
+        canon_trans: ``[B, K, 3]`` each window's world -> canonical translation.
+        window_samples: each window's normalised sample ``[B, W, 220]``.
     """
 
     motion: HOIMotion
