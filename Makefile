@@ -29,7 +29,7 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 
-# The ablation study (5 variants x 3 seeds, about 75 min on 2 cores; resumable: a rerun skips finished runs) into
+# The ablation study (4 variants x 3 seeds, about an hour on 2 cores; resumable: a rerun skips finished runs) into
 # benchmarks/results/study-ablation/, rendered into docs/benchmarks-ablation.md.
 .PHONY: study
 study: $(STAMP)

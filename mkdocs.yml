@@ -84,6 +84,8 @@ nav:
   - Benchmarks:
       - Cost, GAPA, data, metrics: benchmarks.md
       - Samplers, training, long sequences: benchmarks-sampling.md
+      - Ablation study (synthetic): benchmarks-ablation.md
+      - Samplers and probe on the study's models: benchmarks-study-models.md
   - Metrics: metrics.md
   - Perceptual metrics: metrics-perceptual.md
   - Differences from the release: differences-from-release.md

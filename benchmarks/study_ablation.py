@@ -1,12 +1,17 @@
 """The ablation study of the paper's Tables 3 and 8 on the synthetic benchmark, with seeds and intervals.
 
     make study         # = .venv/bin/python benchmarks/study_ablation.py --docs docs/benchmarks-ablation.md
+                       #   (4 variants x 3 seeds: about an hour on a quiet 2-core CPU)
     .venv/bin/python benchmarks/study_ablation.py --seeds 0 1 --steps 300 --folder /tmp/study   # a smaller one
     .venv/bin/python benchmarks/study_ablation.py --report-only          # re-aggregate what is there
 
 Variants (configs/base.yaml + configs/demo.yaml sizes + the variant's overlay, so a variant IS its overlay):
-``chois`` (the baseline: no adapters), ``mamihoi_no_kha``, ``mamihoi_no_gapa``, ``mamihoi`` (full) and
-``mamihoi_dense`` (GAPA over dense BPS tokens). Every run trains exactly ``--steps`` optimizer steps (equal
+``chois`` (the baseline: no adapters), ``mamihoi_no_kha``, ``mamihoi_no_gapa``, ``mamihoi`` (full), and on
+request (``--variants ... mamihoi_dense``) ``mamihoi_dense``, GAPA over the 1024 dense BPS tokens: at these sizes
+it trained 120 steps in 590 s where the single-token model trains 1200 in about 240 s, so three seeds of it
+take about five hours on 2 cores and it is not in the default set.
+
+Every run trains exactly ``--steps`` optimizer steps (equal
 budgets) from the seed ``--seed_everything <seed>`` on one synthetic dataset (``--sequences`` sequences of data
 seed 0, generated once into ``--work``), then is scored on every test window by the module's test sampler
 (DPM-Solver++ 20 steps, EMA weights), ``--sample-seeds`` times with different sampling noise (their mean is the
@@ -15,7 +20,7 @@ training windows (``configs/evaluator.yaml`` at the sizes below), FID, R-precisi
 
 Resumable: each run writes ``<folder>/<variant>-seed<k>.json`` (a :class:`_results.Record`: command, revision,
 versions, load, times) when it finishes; a rerun skips every run whose file exists and the evaluator and data
-when they exist. ``<folder>/study.json`` and ``summary.md`` aggregate all runs found: per variant mean +- std
+when they exist. ``<folder>/study.json`` and ``study.md`` aggregate all runs found: per variant mean +- std
 over seeds with a bootstrap interval of the mean, the paired differences against the baseline (same seed), and
 ``study.png`` (one panel per column).
 """
@@ -40,6 +45,7 @@ VARIANTS: dict[str, str] = {
     "mamihoi_dense": "MaMi-HOI, dense GAPA",
 }
 BASELINE = "chois"
+DEFAULT_VARIANTS = ("chois", "mamihoi_no_kha", "mamihoi_no_gapa", "mamihoi")  # dense GAPA is opt-in (cost)
 PERCEPTUAL = ("FID", "R_prec_top1", "R_prec_top2", "R_prec_top3", "MM_Dist", "Diversity")
 DEFAULT_FOLDER = RESULTS_DIR / "study-ablation"
 BOOTSTRAP_RESAMPLES = 10_000
@@ -151,7 +157,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="results folder: one record per run, study.json, summary.md, study.png")
     parser.add_argument("--work", type=Path, default=REPO / "outputs" / "study",
                         help="data, evaluator and checkpoints (large; not results)")
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=1200, help="optimizer steps of every run (equal budgets)")
     parser.add_argument("--sequences", type=int, default=320, help="synthetic sequences (about 20 %% test)")
