@@ -56,8 +56,9 @@ model:
     init_args:
       sampler: dpmpp
       steps: 20
-  sample_every_n_epochs: 0
-  metric_protocol: reference    # contact = middle-finger joints within 5 cm (the paper's 4 mm needs SMPL-X hands)
+  evaluation:
+    sample_every_n_epochs: 0
+    metric_protocol: reference  # contact = middle-finger joints within 5 cm (the paper's 4 mm needs SMPL-X hands)
 data:
   root: outputs/demo/data
   windows:

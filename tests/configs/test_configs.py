@@ -17,6 +17,7 @@ from mamihoi.data.options import FLAT_NAMES
 from mamihoi.lightning._cli_support import MaMiHOIArgumentParser
 from mamihoi.lightning.cli import ROOT_PLACEHOLDER, MaMiHOICLI, cli_main
 from mamihoi.lightning.module import HOIDiffusionModule
+from mamihoi.lightning.options import FLAT_NAMES as MODEL_FLAT_NAMES
 from mamihoi.models import BackboneOptions, GAPAOptions, KHAOptions
 from mamihoi.models.options import group_dicts, upgrade_init_args
 
@@ -66,16 +67,18 @@ def _parsed(*configs: Path) -> dict[str, Any]:
 
 
 def _legacy(name: str, tmp_path: Path) -> Path:
-    """The earlier flat config with its flat denoiser and data keywords translated (the only changes to the file):
-    the data keys onto the option groups they moved to, stated only where the earlier file stated them."""
+    """The earlier flat config with its flat denoiser, model and data keywords translated (the only changes to the
+    file): the model and data keys onto the option groups they moved to, stated only where the earlier file stated
+    them."""
     config = yaml.safe_load((LEGACY / name).read_text())
     denoiser = config["model"]["denoiser"]
     denoiser["init_args"] = upgrade_init_args(denoiser["init_args"])
-    data = config.get("data") or {}
-    config["data"] = {k: v for k, v in data.items() if k not in FLAT_NAMES}
-    for key in [k for k in data if k in FLAT_NAMES]:
-        group, field = FLAT_NAMES[key]
-        config["data"].setdefault(group, {})[field] = data[key]
+    for section, names in (("model", MODEL_FLAT_NAMES), ("data", FLAT_NAMES)):
+        flat = config.get(section) or {}
+        config[section] = {k: v for k, v in flat.items() if k not in names}
+        for key in [k for k in flat if k in names]:
+            group, field = names[key]
+            config[section].setdefault(group, {})[field] = flat[key]
     path = tmp_path / f"legacy_{name}"
     path.write_text(yaml.safe_dump(config))
     return path

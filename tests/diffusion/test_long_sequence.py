@@ -284,13 +284,14 @@ def trained(tmp_path_factory):
 
     from tests.lightning._lt_fixtures import datamodule, shared_dataset, tiny_denoiser
     from mamihoi.diffusion import DiffusionSampler
-    from mamihoi.lightning import HOIDiffusionModule
+    from mamihoi.lightning import EvaluationOptions, HOIDiffusionModule
 
     torch.manual_seed(0)
     dm = datamodule(shared_dataset(tmp_path_factory), bps={"frame": "first"})
     fast = DiffusionSampler(sampler="dpmpp", steps=3)
     module = HOIDiffusionModule(tiny_denoiser(dropout=0.0), val_sampler=fast, test_sampler=fast,
-                                sample_every_n_epochs=0, waypoint_frames=(8, 16, 24), sampling_progress=False)
+                                evaluation=EvaluationOptions(sample_every_n_epochs=0, waypoint_frames=(8, 16, 24),
+                                                              sampling_progress=False))
     L.Trainer(accelerator="cpu", max_steps=4, logger=False, enable_progress_bar=False, enable_model_summary=False,
               enable_checkpointing=False, limit_val_batches=0, default_root_dir=str(tmp_path_factory.mktemp("ls"))
               ).fit(module, dm)

@@ -106,8 +106,8 @@ def tiny_config(path: Path, root: Path, *, variant: str = "full", trainer: dict 
         "model": {
             "denoiser": {"class_path": "mamihoi.models.MaMiHOI",
                          "init_args": group_dicts(groups_from_flat(LT_DENOISER, PAPER_VARIANTS[variant]))},
-            "val_sampler": FAST_SAMPLER, "test_sampler": FAST_SAMPLER, "sample_every_n_epochs": 1,
-            **(model or {}),
+            "val_sampler": FAST_SAMPLER, "test_sampler": FAST_SAMPLER,
+            **{**(model or {}), "evaluation": {"sample_every_n_epochs": 1, **(model or {}).get("evaluation", {})}},
         },
         "data": {"root": str(root), **with_data(data)},
     }

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
-from mamihoi.diffusion import DiffusionSampler
-from mamihoi.lightning import HOIDiffusionModule, HOIPredictionWriter, MetricsWriter, metrics_markdown
+from mamihoi.diffusion import DiffusionSampler, GuidanceOptions
+from mamihoi.lightning import (
+    EvaluationOptions, HOIDiffusionModule, HOIPredictionWriter, MetricsWriter, metrics_markdown,
+)
 from mamihoi.viz.export import NPZ_KEYS
 
 
@@ -82,7 +84,8 @@ def test_metrics_writer_and_table(tmp_path) -> None:
 
 def test_metrics_writer_records_what_produced_the_numbers(tmp_path) -> None:
     module = HOIDiffusionModule(tiny_denoiser(), test_sampler=DiffusionSampler(sampler="ddim", steps=7),
-                                guidance=["feet_on_floor"], metric_protocol="reference", sample_seed=4)
+                                guidance=GuidanceOptions(names=("feet_on_floor",)),
+                                evaluation=EvaluationOptions(metric_protocol="reference", sample_seed=4))
 
     class FakeTrainer:
         is_global_zero, global_rank, sanity_checking, log_dir, ckpt_path = True, 0, False, str(tmp_path), "a.ckpt"

@@ -78,7 +78,7 @@ def test_architecture_comes_from_the_checkpoint(trained) -> None:
     with pytest.warns(UserWarning, match=r"trained with denoiser\.backbone\.dim=32 \(config: 64\)"):
         code = main(["validate", "--config", str(config), "--ckpt_path", str(checkpoint),
                      "--model.denoiser.init_args.backbone.dim", "64", "--trainer.limit_val_batches", "1",
-                     "--model.sample_every_n_epochs", "0"])
+                     "--model.evaluation.sample_every_n_epochs", "0"])
     assert code == 0  # the weights loaded into the checkpoint's 32-wide denoiser
     newest = max((checkpoint.parents[1] / "logs").iterdir(), key=lambda p: int(p.name.split("_")[1]))
     saved = yaml.safe_load((newest / "config.yaml").read_text())["model"]["denoiser"]["init_args"]
@@ -134,10 +134,10 @@ def test_a_run_that_fails_after_parsing_leaves_no_version_folder(trained) -> Non
 
 
 @pytest.mark.parametrize(("args", "wanted"), [
-    (["--model.fk_wieght", "1"], "did you mean --model.fk_weight?"),
+    (["--model.objective.fk_wieght", "1"], "did you mean --model.objective.fk_weight?"),
     (["--trainer.max_step", "5"], "did you mean --trainer.max_steps?"),  # no prefix abbreviation
     (["--model.test_sampler.init_args.stepz", "5"], "did you mean model.test_sampler.init_args.steps?"),
-    (["--model.metric_protocol", "paperr"], "model.metric_protocol"),
+    (["--model.evaluation.metric_protocol", "paperr"], "model.evaluation.metric_protocol"),
 ])
 def test_argument_errors_are_short_with_suggestions(lt_root, tmp_path, capsys, args, wanted) -> None:
     config = tiny_config(tmp_path / "c.yaml", lt_root)
@@ -148,10 +148,11 @@ def test_argument_errors_are_short_with_suggestions(lt_root, tmp_path, capsys, a
 
 
 def test_unknown_key_in_a_config_file_is_named_with_a_suggestion(lt_root, tmp_path, capsys) -> None:
-    config = tiny_config(tmp_path / "c.yaml", lt_root, model={"fk_wieght": 1.0})
+    config = tiny_config(tmp_path / "c.yaml", lt_root, model={"objective": {"fk_wieght": 1.0}})
     assert main(["fit", "--config", str(config)]) == 2
     err = _errors(capsys)
-    assert "'model.fk_wieght'" in err[0] and "did you mean model.fk_weight?" in err[0] and len(err) <= 2
+    assert "'model.objective.fk_wieght'" in err[0] and "did you mean model.objective.fk_weight?" in err[0]
+    assert len(err) <= 2
 
 
 def _as_earlier_release(checkpoint: Path, folder: Path) -> Path:
@@ -180,4 +181,4 @@ def test_a_checkpoint_of_the_earlier_flat_release_loads(trained, tmp_path) -> No
         assert torch.equal(loaded.state_dict()[key], value), key
     # and on the command line: the architecture comes from the upgraded stored config
     assert main(["validate", "--config", str(config), "--ckpt_path", str(earlier), "--trainer.limit_val_batches",
-                 "1", "--model.sample_every_n_epochs", "0", "--trainer.default_root_dir", str(tmp_path / "v")]) == 0
+                 "1", "--model.evaluation.sample_every_n_epochs", "0", "--trainer.default_root_dir", str(tmp_path / "v")]) == 0

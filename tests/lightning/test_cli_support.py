@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from mamihoi.lightning._cli_support import (
-    architecture_differences, remove_stray_folder, short_error, suggest,
+    architecture_differences, architecture_settings, remove_stray_folder, short_error, suggest,
 )
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -50,13 +50,18 @@ def test_architecture_differences_name_the_keys_and_skip_the_linked_ones() -> No
         backbone = {"dim": dim, "depth": 1, **({} if max_frames is None else {"max_frames": max_frames})}
         return {"class_path": "a.B", "init_args": {"backbone": backbone, "gapa": gapa}}
 
-    stored = {"denoiser": denoiser(32, 32, {"heads": 2}), "num_train_timesteps": 1000, "test_sampler": {"steps": 3}}
-    same = {"denoiser": denoiser(32, 120, {"heads": 2}), "num_train_timesteps": 1000, "test_sampler": {"steps": 50}}
-    # samplers are not architecture; backbone.max_frames is linked to the data
+    def objective(steps: int, fk_weight: float = 0.5) -> dict:
+        return {"num_train_timesteps": steps, "fk_weight": fk_weight}
+
+    stored = {"denoiser": denoiser(32, 32, {"heads": 2}), "objective": objective(1000), "test_sampler": {"steps": 3}}
+    same = {"denoiser": denoiser(32, 120, {"heads": 2}), "objective": objective(1000, 0.1),
+            "test_sampler": {"steps": 50}}
+    # samplers and loss weights are not architecture; backbone.max_frames is linked to the data
     assert architecture_differences(stored, same) == []
-    other = {**same, "denoiser": denoiser(64, gapa={"heads": 2}), "num_train_timesteps": 500}
+    assert architecture_settings(stored) == {"denoiser": stored["denoiser"], "objective": {"num_train_timesteps": 1000}}
+    other = {**same, "denoiser": denoiser(64, gapa={"heads": 2}), "objective": objective(500)}
     assert architecture_differences(stored, other) == ["denoiser.backbone.dim=32 (config: 64)",
-                                                       "num_train_timesteps=1000 (config: 500)"]
+                                                       "objective.num_train_timesteps=1000 (config: 500)"]
     assert architecture_differences(stored, {**same, "denoiser": denoiser(32, 32)}) == [
         "denoiser.gapa={'heads': 2} (config: None)"]  # an adapter the config leaves out
     assert architecture_differences(stored, {**same, "denoiser": {"class_path": "c.D"}}) == [

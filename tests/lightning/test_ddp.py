@@ -22,7 +22,7 @@ def test_two_process_ddp_fit_syncs_validation_metrics(lt_root, tmp_path) -> None
         tmp_path / "ddp.yaml", lt_root,
         trainer={"max_epochs": 1, "limit_train_batches": 2, "limit_val_batches": 2, "num_sanity_val_steps": 0,
                  "callbacks": [ema, writer]},
-        model={"val_sample_batches": 2}, data={"eval_batch_size": 1, "shuffle": False})
+        model={"evaluation": {"val_sample_batches": 2}}, data={"eval_batch_size": 1, "shuffle": False})
     # the worker processes cannot register the tiny CLIP, so their caches must be ready (other tests share the
     # dataset with other settings, e.g. bps_frame="first", and may have rebuilt its caches for those)
     HOIDataModule(lt_root, **LT_DATA).prepare_data()

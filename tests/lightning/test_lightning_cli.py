@@ -16,20 +16,20 @@ def test_print_config_and_linked_arguments(lt_root, tmp_path, capsys) -> None:
     printed = yaml.safe_load(capsys.readouterr().out)
     assert printed["model"]["denoiser"]["class_path"] == "mamihoi.models.MaMiHOI"
     assert printed["data"]["windows"]["waypoint_frames"] == [8, 16, 24]
-    assert "waypoint_frames" not in printed["model"]  # a link target: derived from data.windows.waypoint_frames
+    assert "waypoint_frames" not in printed["model"]["evaluation"]  # a link target: from data.windows.waypoint_frames
 
     from mamihoi.lightning.cli import cli_main
 
     cli = cli_main(["--config", str(config)], run=False)
-    assert tuple(cli.model.hparams.waypoint_frames) == (8, 16, 24)
+    assert cli.model.options["evaluation"].waypoint_frames == (8, 16, 24)
     assert cli.model.denoiser.hparams["backbone"]["max_frames"] == 32 == cli.datamodule.window_config.window
 
 
 def test_unknown_key_wrong_type_and_missing_root_are_reported(lt_root, tmp_path, capsys) -> None:
     config = str(tiny_config(tmp_path / "c.yaml", lt_root))
-    assert main(["fit", "--config", config, "--model.fk_wieght", "1"]) == 2
+    assert main(["fit", "--config", config, "--model.objective.fk_wieght", "1"]) == 2
     assert "fk_wieght" in capsys.readouterr().err
-    assert main(["fit", "--config", config, "--model.fk_weight", "heavy"]) == 2
+    assert main(["fit", "--config", config, "--model.objective.fk_weight", "heavy"]) == 2
     assert "fk_weight" in capsys.readouterr().err
     assert main(["fit", "--config", config, "--data.root", str(tmp_path / "nowhere")]) == 2
     err = capsys.readouterr().err

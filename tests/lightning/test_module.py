@@ -8,8 +8,8 @@ import torch
 from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 
 from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
-from mamihoi.diffusion import DiffusionSampler
-from mamihoi.lightning import HOIDiffusionModule
+from mamihoi.diffusion import DiffusionSampler, GuidanceOptions, ObjectiveOptions
+from mamihoi.lightning import EvaluationOptions, HOIDiffusionModule
 from mamihoi.lightning._support import check_batch
 from mamihoi.metrics import COLUMNS
 
@@ -23,9 +23,10 @@ def _trainer(tmp_path, **kwargs) -> L.Trainer:
     return L.Trainer(**{**options, **kwargs})
 
 
-def _module(variant: str = "full", **kwargs) -> HOIDiffusionModule:
-    options = {"val_sampler": FAST, "test_sampler": FAST, "sample_every_n_epochs": 1, "waypoint_frames": (8, 16, 24)}
-    return HOIDiffusionModule(tiny_denoiser(variant), **{**options, **kwargs})
+def _module(variant: str = "full", sample_every_n_epochs: int = 1, **kwargs) -> HOIDiffusionModule:
+    evaluation = EvaluationOptions(sample_every_n_epochs=sample_every_n_epochs, waypoint_frames=(8, 16, 24))
+    return HOIDiffusionModule(tiny_denoiser(variant), val_sampler=FAST, test_sampler=FAST, evaluation=evaluation,
+                              **kwargs)
 
 
 @pytest.fixture(scope="module")
@@ -90,12 +91,12 @@ def test_test_logs_every_paper_column(fitted, tmp_path) -> None:
 
 def test_inpainting_imposes_the_conditions(fitted) -> None:
     module, dm, _, _ = fitted
-    module.hparams.inpaint_conditions = True
+    module.set_options(guidance={"inpaint_conditions": True})
     try:
         batch = next(iter(dm.test_dataloader()))
         x0 = module.sample(batch, FAST)
     finally:
-        module.hparams.inpaint_conditions = False
+        module.set_options(guidance=GuidanceOptions())
     given = batch["waypoint_mask"] & batch["mask"][..., None]
     assert given.any()
     torch.testing.assert_close(x0[given], batch["waypoints"][given], rtol=0, atol=0)
@@ -112,11 +113,11 @@ def test_guidance_reaches_the_sampler(fitted, monkeypatch) -> None:
         return torch.zeros(shape)
 
     monkeypatch.setattr(DiffusionSampler, "__call__", lambda self, *a, **k: spy(*a, **{**self.options.as_dict(), **k}))
-    module.guidance = ["hand_contact", "feet_on_floor"]
+    module.set_options(guidance={"names": ("hand_contact", "feet_on_floor")})
     try:
         module.sample(next(iter(dm.test_dataloader())), FAST, guided=True)
     finally:
-        module.guidance = []
+        module.set_options(guidance=GuidanceOptions())
     assert [type(g) for g in seen["guidance"]] == [HandObjectContactGuidance, FeetOnFloorGuidance]
 
 
@@ -148,7 +149,7 @@ def test_release_guidance_reaches_the_sampler(fitted, monkeypatch) -> None:
     seen = {}
     monkeypatch.setattr(DiffusionSampler, "__call__", lambda self, model, conditions, shape, **k:
                         seen.update(k) or torch.zeros(shape))
-    module.hparams.release_guidance = True
+    module.set_options(guidance={"release": True})
     try:
         module.sample(next(iter(dm.test_dataloader())), FAST, guided=True)
         assert [type(g) for g in seen["guidance"]] == [ReleaseReconstructionGuidance]
@@ -156,7 +157,7 @@ def test_release_guidance_reaches_the_sampler(fitted, monkeypatch) -> None:
         module.sample(next(iter(dm.test_dataloader())), FAST, guided=False)
         assert "guidance" not in seen
     finally:
-        module.hparams.release_guidance = False
+        module.set_options(guidance=GuidanceOptions())
 
 
 def test_init_from_baseline_refuses_a_different_activation(lt_root, tmp_path) -> None:
@@ -168,17 +169,17 @@ def test_init_from_baseline_refuses_a_different_activation(lt_root, tmp_path) ->
     _trainer(tmp_path / "base", max_steps=1, limit_val_batches=0, callbacks=[]).fit(baseline, dm)
     torch.save({"state_dict": baseline.state_dict(), "hyper_parameters": dict(baseline.hparams),
                 "mamihoi": {"normalisation": baseline.normalisation.to_dict()}}, checkpoint)
-    full = HOIDiffusionModule(tiny_denoiser("full", activation="gelu"), sample_every_n_epochs=0,
-                              init_from_baseline=str(checkpoint))
+    full = HOIDiffusionModule(tiny_denoiser("full", activation="gelu"), init_from_baseline=str(checkpoint),
+                              evaluation=EvaluationOptions(sample_every_n_epochs=0))
     with pytest.raises(ValueError, match="activation='gelu' but the baseline was trained with activation='relu'"):
         _trainer(tmp_path / "full", max_steps=1, limit_val_batches=0, callbacks=[]).fit(full, dm)
 
 
 def test_bad_arguments_and_mismatched_data_are_named(lt_root) -> None:
-    with pytest.raises(ValueError, match="guidance"):
-        HOIDiffusionModule(tiny_denoiser(), guidance=["gravity"])
+    with pytest.raises(ValueError, match="guidance: unknown"):
+        HOIDiffusionModule(tiny_denoiser(), guidance=GuidanceOptions(names=("gravity",)))
     with pytest.raises(ValueError, match="num_train_timesteps"):
-        HOIDiffusionModule(tiny_denoiser(), num_train_timesteps=100)
+        HOIDiffusionModule(tiny_denoiser(), objective=ObjectiveOptions(num_train_timesteps=100))
     module = HOIDiffusionModule(tiny_denoiser(text_dim=16))
     batch = next(iter(datamodule(lt_root).test_dataloader()))
     with pytest.raises(ValueError, match="text_dim=16"):
@@ -200,7 +201,8 @@ class _PlainDenoiser(torch.nn.Module):
 
 def test_a_denoiser_without_config_is_passed_again_when_loading(lt_root, tmp_path) -> None:
     with pytest.warns(UserWarning, match="load_from_checkpoint"):
-        module = HOIDiffusionModule(_PlainDenoiser(), val_sampler=FAST, sample_every_n_epochs=0)
+        module = HOIDiffusionModule(_PlainDenoiser(), val_sampler=FAST,
+                                    evaluation=EvaluationOptions(sample_every_n_epochs=0))
     trainer = _trainer(tmp_path, max_steps=1, limit_val_batches=0, callbacks=[])
     trainer.fit(module, datamodule(lt_root))
     trainer.save_checkpoint(tmp_path / "plain.ckpt")
@@ -218,7 +220,7 @@ def test_classifier_free_guidance_through_the_module(lt_root) -> None:
     denoiser on the sampler's x_T with the batch's conditions, x0_u with the dropped group (text, the only one
     trained with dropout) zeroed, each computed here in its own call."""
     dm = datamodule(lt_root, shuffle=False)
-    module = _module(text_dropout=0.2, sample_every_n_epochs=0)
+    module = _module(objective=ObjectiveOptions(text_dropout=0.2), sample_every_n_epochs=0)
     batch = next(iter(dm.train_dataloader()))
     for scale in (0.0, 2.5):
         _check_guided_sample(module, batch, scale)

@@ -18,12 +18,13 @@ def probe_checkpoint(lt_root, tmp_path_factory) -> Path:
     """The full model (KHA + GAPA, 2 blocks of width 32) fitted 2 steps on the tiny dataset."""
     import lightning as L
 
-    from mamihoi.lightning import HOIDiffusionModule
+    from mamihoi.lightning import EvaluationOptions, HOIDiffusionModule
 
     folder = tmp_path_factory.mktemp("probe_ckpt")
     trainer = L.Trainer(max_steps=2, accelerator="cpu", logger=False, enable_progress_bar=False,
                         enable_model_summary=False, enable_checkpointing=False, default_root_dir=str(folder))
-    trainer.fit(HOIDiffusionModule(tiny_denoiser("full", depth=2), sample_every_n_epochs=0),
+    trainer.fit(HOIDiffusionModule(tiny_denoiser("full", depth=2),
+                                   evaluation=EvaluationOptions(sample_every_n_epochs=0)),
                 datamodule=datamodule(lt_root))
     trainer.save_checkpoint(folder / "probe.ckpt")
     return folder / "probe.ckpt"

@@ -7,7 +7,7 @@ import torch
 from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 
 from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
-from mamihoi.lightning import HOIDiffusionModule
+from mamihoi.lightning import EvaluationOptions, HOIDiffusionModule
 
 
 class _BatchRecorder(L.Callback):
@@ -24,7 +24,7 @@ def _run(root, folder, *, max_steps: int, ckpt_path=None, shuffle: bool = False,
          recorder: _BatchRecorder | None = None) -> L.Trainer:
     L.seed_everything(0, verbose=False)
     dm = datamodule(root, shuffle=shuffle)
-    module = HOIDiffusionModule(tiny_denoiser(), sample_every_n_epochs=0)
+    module = HOIDiffusionModule(tiny_denoiser(), evaluation=EvaluationOptions(sample_every_n_epochs=0))
     trainer = L.Trainer(accelerator="cpu", max_steps=max_steps, limit_train_batches=2, limit_val_batches=0,
                         logger=False, enable_progress_bar=False, enable_model_summary=False,
                         default_root_dir=str(folder), deterministic=True,

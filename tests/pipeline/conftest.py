@@ -16,7 +16,7 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
 
     from mamihoi.data.datamodule import HOIDataModule
     from mamihoi.synthetic import generate_dataset
-    from mamihoi.lightning import HOIDiffusionModule
+    from mamihoi.lightning import EvaluationOptions, HOIDiffusionModule
 
     base = tmp_path_factory.mktemp("pipeline_ckpt")
     register_tiny_clip(base / "clip")
@@ -24,7 +24,7 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
                      objects=("smallbox", "woodchair"))
     trainer = L.Trainer(max_steps=3, accelerator="cpu", logger=False, enable_progress_bar=False,
                         enable_model_summary=False, enable_checkpointing=False, default_root_dir=str(base / "run"))
-    trainer.fit(HOIDiffusionModule(tiny_denoiser(), sample_every_n_epochs=0),
+    trainer.fit(HOIDiffusionModule(tiny_denoiser(), evaluation=EvaluationOptions(sample_every_n_epochs=0)),
                 datamodule=HOIDataModule(str(base / "data"), **LT_DATA))
     trainer.save_checkpoint(base / "tiny.ckpt")
     return base / "tiny.ckpt"

@@ -53,9 +53,10 @@ model:
         waypoint_time_fusion: first  # frame 0's waypoint embedding on the copy's time token (paper Sec. 3.3)
       gapa:
         tokens: global               # one geometry token: the BPS code projected (the paper's mode)
-  contact_weight: 1.0
-  fk_weight: 0.5
-  object_points_weight: 1.0
+  objective:                    # the released training script's loss weights
+    contact_weight: 1.0
+    fk_weight: 0.5
+    object_points_weight: 1.0
   optimizer:
     class_path: torch.optim.Adam
     init_args:
@@ -70,9 +71,11 @@ model:
     init_args:
       sampler: ddpm
       steps: 1000
-  sample_every_n_epochs: 5
-  val_sample_batches: 1
-  release_guidance: false       # true: the released reconstruction guidance at test/predict (paper sampling)
+  evaluation:
+    sample_every_n_epochs: 5
+    val_sample_batches: 1
+  guidance:
+    release: false              # true: the released reconstruction guidance at test/predict (paper sampling)
 data:
   root: data/FullBodyManipulation
   windows:

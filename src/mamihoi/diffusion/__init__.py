@@ -11,7 +11,9 @@ from mamihoi.diffusion.conditions import (
     null_conditions,
 )
 from mamihoi.diffusion.guidance import (
+    GUIDANCE_NAMES,
     FeetOnFloorGuidance,
+    GuidanceOptions,
     HandObjectContactGuidance,
     ObjectAboveFloorGuidance,
     ReconstructionGuidance,
@@ -22,7 +24,7 @@ from mamihoi.diffusion.long_sequence import (
     module_window_sampler,
     sample_long_sequence,
 )
-from mamihoi.diffusion.objective import DiffusionLoss, DiffusionObjective
+from mamihoi.diffusion.objective import DiffusionLoss, DiffusionObjective, ObjectiveOptions
 from mamihoi.diffusion.release_guidance import ReleaseReconstructionGuidance
 from mamihoi.diffusion.samplers import DEFAULT_STEPS, DiffusionSampler, SamplerOptions, guided_x0, sample
 from mamihoi.diffusion.schedule import (
@@ -36,6 +38,7 @@ __all__ = [
     "CONDITION_GROUPS",
     "CONDITION_KEYS",
     "DEFAULT_STEPS",
+    "GUIDANCE_NAMES",
     "NUM_TRAIN_TIMESTEPS",
     "SAMPLERS",
     "DiffusionLoss",
@@ -44,8 +47,10 @@ __all__ = [
     "LongSequence",
     "LongSequenceInputs",
     "FeetOnFloorGuidance",
+    "GuidanceOptions",
     "HandObjectContactGuidance",
     "ObjectAboveFloorGuidance",
+    "ObjectiveOptions",
     "ReconstructionGuidance",
     "ReleaseReconstructionGuidance",
     "SamplerOptions",

@@ -18,6 +18,8 @@ are not differentiated.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor
@@ -26,6 +28,12 @@ from mamihoi.body.skeleton import LEFT_FOOT, LEFT_MIDDLE, NUM_JOINTS, RIGHT_FOOT
 from mamihoi.format.representation import CONTACTS, JOINT_POS
 from mamihoi.diffusion._renamed import renamed_keywords
 from mamihoi.diffusion.objective import Denormalise, object_points_world
+from mamihoi.diffusion.release_guidance import ReleaseReconstructionGuidance
+from mamihoi.diffusion.schedule import NUM_TRAIN_TIMESTEPS
+
+GuidanceName = Literal["hand_contact", "feet_on_floor", "object_above_floor"]
+#: the reconstruction guidance :class:`GuidanceOptions` can name, in the order of :class:`GuidanceName`
+GUIDANCE_NAMES: tuple[str, ...] = ("hand_contact", "feet_on_floor", "object_above_floor")
 
 _LHAND, _RHAND, _LFOOT, _RFOOT = (CONTACTS.start + i for i in range(4))
 
@@ -34,6 +42,52 @@ def _batch_tensor(batch: Mapping[str, object], key: str) -> Tensor:
     if key not in batch or not isinstance(batch[key], Tensor):
         raise KeyError(f"batch[{key!r}] (a tensor) is required by this guidance; the batch has {sorted(batch)}")
     return batch[key]  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class GuidanceOptions:
+    """What steers sampling in test and predict, declared once (``HOIDiffusionModule(guidance=...)``,
+    ``model.guidance`` in a config). Validation samples are never guided.
+
+    Attributes:
+        names: reconstruction guidance to apply in the sampler's last ``guidance_last_k`` steps, in order
+            (``"hand_contact"``, ``"feet_on_floor"``, ``"object_above_floor"``; none by default).
+        release: also apply the released reconstruction guidance
+            (:class:`~mamihoi.diffusion.ReleaseReconstructionGuidance`: its update, its 0 < t < 10 window and
+            weights; with the 1000-step DDPM test sampler it reproduces the paper's sampling).
+        step_size: gradient step of ``names``' guidance on x0 (normalised units).
+        iterations: gradient steps per guided sampling step.
+        inpaint_conditions: also impose the waypoints by inpainting at every step (by default they are only an
+            input, as in the paper).
+    """
+
+    names: tuple[GuidanceName, ...] = ()
+    release: bool = False
+    step_size: float = 0.02
+    iterations: int = 1
+    inpaint_conditions: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "names", tuple(self.names))
+        unknown = [name for name in self.names if name not in GUIDANCE_NAMES]
+        if unknown:
+            raise ValueError(f"guidance: unknown {unknown}; choose from {GUIDANCE_NAMES}")
+        if self.step_size <= 0:
+            raise ValueError(f"guidance step_size must be > 0, got {self.step_size}")
+        if self.iterations < 1:
+            raise ValueError(f"guidance iterations must be >= 1, got {self.iterations}")
+
+    def build(self, batch: Mapping[str, object], denormalise: Denormalise, *,
+              num_train_timesteps: int = NUM_TRAIN_TIMESTEPS) -> list:
+        """The guidance callables for ``batch``: one per name, then the release's when ``release`` (empty: none)."""
+        kinds = {"hand_contact": HandObjectContactGuidance, "feet_on_floor": FeetOnFloorGuidance,
+                 "object_above_floor": ObjectAboveFloorGuidance}
+        out: list = [kinds[name].from_batch(batch, denormalise, step_size=self.step_size,
+                                            num_iterations=self.iterations) for name in self.names]
+        if self.release:
+            out.append(ReleaseReconstructionGuidance.from_batch(batch, denormalise,
+                                                                num_train_timesteps=num_train_timesteps))
+        return out
 
 
 class ReconstructionGuidance:
@@ -51,8 +105,8 @@ class ReconstructionGuidance:
         self,
         denormalise: Denormalise,
         *,
-        step_size: float = 0.02,
-        num_iterations: int = 1,
+        step_size: float = GuidanceOptions.step_size,
+        num_iterations: int = GuidanceOptions.iterations,
         mask: Tensor | None = None,
     ) -> None:
         if step_size <= 0:

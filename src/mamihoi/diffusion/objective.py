@@ -26,7 +26,7 @@ Classifier-free guidance training drops condition groups per sample (see :mod:`m
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import Tensor, nn
@@ -45,6 +45,40 @@ Denormalise = Callable[[Tensor], Tensor]
 FK_JOINTS: tuple[int, ...] = HAND_JOINTS + FOOT_JOINTS
 #: the FK term's joint groups: one mean per group, summed (the release's hand + foot)
 FK_JOINT_GROUPS: tuple[tuple[int, ...], ...] = (tuple(HAND_JOINTS), tuple(FOOT_JOINTS))
+
+
+@dataclass(frozen=True)
+class ObjectiveOptions:
+    """The loss weights, condition dropout and schedule length of :class:`DiffusionObjective`, declared once
+    (``HOIDiffusionModule(objective=...)``, ``model.objective`` in a config).
+
+    Attributes:
+        contact_weight: weight of the contact-label L1 (1, as the release's training script; 0 disables it).
+        fk_weight: weight of the FK hand + foot joint L1, metres (0.5, as the release; 0 disables it).
+        object_points_weight: weight of the object-point L1, metres (1, as the release; 0 disables it).
+        text_dropout: per-sample probability of dropping the text in training (classifier-free guidance).
+        geometry_dropout: the same for the BPS geometry.
+        waypoint_dropout: the same for the waypoints (``waypoints`` and ``waypoint_mask``).
+        num_train_timesteps: diffusion steps T of the cosine schedule (1000).
+    """
+
+    contact_weight: float = 1.0
+    fk_weight: float = 0.5
+    object_points_weight: float = 1.0
+    text_dropout: float = 0.0
+    geometry_dropout: float = 0.0
+    waypoint_dropout: float = 0.0
+    num_train_timesteps: int = NUM_TRAIN_TIMESTEPS
+
+    def __post_init__(self) -> None:
+        for name in ("contact_weight", "fk_weight", "object_points_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("text_dropout", "geometry_dropout", "waypoint_dropout"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.num_train_timesteps < 1:
+            raise ValueError(f"num_train_timesteps must be >= 1, got {self.num_train_timesteps}")
 
 
 @dataclass
@@ -156,7 +190,7 @@ def _require(batch: Mapping[str, object], key: str, shape: tuple[int | None, ...
 class DiffusionObjective(nn.Module):
     """The training loss of the denoiser (see the module docstring for the formulas).
 
-    Args:
+    Args (defaults: :class:`ObjectiveOptions`'s; :meth:`from_options` builds it from one):
         num_train_timesteps: diffusion steps T of the cosine schedule.
         contact_weight: weight of the contact-label L1 (0 disables it).
         fk_weight: weight of the FK term, hand mean + foot mean of the joint L1 in metres (0 disables it).
@@ -171,39 +205,42 @@ class DiffusionObjective(nn.Module):
     def __init__(
         self,
         *,
-        num_train_timesteps: int = NUM_TRAIN_TIMESTEPS,
-        contact_weight: float = 1.0,
-        fk_weight: float = 0.5,
-        object_points_weight: float = 1.0,
+        num_train_timesteps: int = ObjectiveOptions.num_train_timesteps,
+        contact_weight: float = ObjectiveOptions.contact_weight,
+        fk_weight: float = ObjectiveOptions.fk_weight,
+        object_points_weight: float = ObjectiveOptions.object_points_weight,
         fk_joint_indices: Sequence[int] | None = None,
         fk_joint_groups: Sequence[Sequence[int]] = FK_JOINT_GROUPS,
-        text_dropout: float = 0.0,
-        geometry_dropout: float = 0.0,
-        waypoint_dropout: float = 0.0,
+        text_dropout: float = ObjectiveOptions.text_dropout,
+        geometry_dropout: float = ObjectiveOptions.geometry_dropout,
+        waypoint_dropout: float = ObjectiveOptions.waypoint_dropout,
     ) -> None:
         super().__init__()
-        for name, w in (("contact_weight", contact_weight), ("fk_weight", fk_weight),
-                        ("object_points_weight", object_points_weight)):
-            if w < 0:
-                raise ValueError(f"{name} must be >= 0, got {w}")
+        self.options = ObjectiveOptions(  # checks the ranges
+            contact_weight=float(contact_weight), fk_weight=float(fk_weight),
+            object_points_weight=float(object_points_weight), text_dropout=float(text_dropout),
+            geometry_dropout=float(geometry_dropout), waypoint_dropout=float(waypoint_dropout),
+            num_train_timesteps=int(num_train_timesteps))
         groups = [fk_joint_indices] if fk_joint_indices is not None else list(fk_joint_groups)
         for group in groups:
             if not group or any(not 0 <= j < NUM_JOINTS for j in group):
                 raise ValueError(f"FK joint groups must be non-empty lists of joints in [0, 24), got {groups}")
         if not groups:
             raise ValueError("fk_joint_groups must hold at least one group")
-        self.num_train_timesteps = num_train_timesteps
-        self.scheduler = make_train_scheduler(num_train_timesteps)
-        self.contact_weight = float(contact_weight)
-        self.fk_weight = float(fk_weight)
-        self.object_points_weight = float(object_points_weight)
+        self.num_train_timesteps = self.options.num_train_timesteps
+        self.scheduler = make_train_scheduler(self.num_train_timesteps)
+        self.contact_weight = self.options.contact_weight
+        self.fk_weight = self.options.fk_weight
+        self.object_points_weight = self.options.object_points_weight
         self.fk_joint_groups = tuple(tuple(int(j) for j in group) for group in groups)
         self.fk_joint_indices = tuple(j for group in self.fk_joint_groups for j in group)
-        self.dropout = {"text": float(text_dropout), "geometry": float(geometry_dropout),
-                        "waypoints": float(waypoint_dropout)}
-        for group, p in self.dropout.items():
-            if not 0.0 <= p <= 1.0:
-                raise ValueError(f"{group} dropout must be in [0, 1], got {p}")
+        self.dropout = {"text": self.options.text_dropout, "geometry": self.options.geometry_dropout,
+                        "waypoints": self.options.waypoint_dropout}
+
+    @classmethod
+    def from_options(cls, options: ObjectiveOptions, **kwargs: object) -> DiffusionObjective:
+        """The objective of ``options`` (``kwargs``: the FK joint groups, which no option group holds)."""
+        return cls(**asdict(options), **kwargs)
 
     @property
     def cfg_groups(self) -> tuple[str, ...]:

@@ -1,10 +1,12 @@
 """Lightning integration: the LightningModule, the CLI, callbacks (prediction and metrics writers) and the demo.
 
-``from mamihoi.lightning import HOIDiffusionModule, HOIPredictionWriter, MetricsWriter, cli_main``.
+``from mamihoi.lightning import HOIDiffusionModule, EvaluationOptions, HOIPredictionWriter, MetricsWriter,
+cli_main``.
 """
 
 from mamihoi.lightning.callbacks import HOIPredictionWriter, MetricsWriter, metrics_markdown
 from mamihoi.lightning.module import HOIDiffusionModule
+from mamihoi.lightning.options import EvaluationOptions
 from mamihoi.lightning.perceptual import PerceptualMetrics
 
 
@@ -15,5 +17,5 @@ def cli_main(*args, **kwargs):
     return run(*args, **kwargs)
 
 
-__all__ = ["HOIDiffusionModule", "HOIPredictionWriter", "MetricsWriter", "PerceptualMetrics", "cli_main",
+__all__ = ["EvaluationOptions", "HOIDiffusionModule", "HOIPredictionWriter", "MetricsWriter", "PerceptualMetrics", "cli_main",
            "metrics_markdown"]

@@ -20,14 +20,14 @@ from jsonargparse import DefaultHelpFormatter
 from lightning.pytorch.cli import LightningArgumentParser
 
 __all__ = [
-    "ARCHITECTURE_KEYS", "CheckpointError", "MaMiHOIArgumentParser", "architecture_differences", "as_plain",
-    "read_checkpoint",
+    "ARCHITECTURE_KEYS", "CheckpointError", "MaMiHOIArgumentParser", "architecture_differences",
+    "architecture_settings", "as_plain", "read_checkpoint",
     "remove_stray_folder", "short_error", "suggest",
 ]
 
-#: the model arguments a checkpoint decides (its weights only fit them); every other model argument (samplers,
-#: guidance, metric protocol, seeds, loss weights...) comes from the config and the command line
-ARCHITECTURE_KEYS: tuple[str, ...] = ("denoiser", "num_train_timesteps")
+#: the model arguments (dotted: group.option) a checkpoint decides (its weights only fit them); every other model
+#: argument (samplers, guidance, metric protocol, seeds, loss weights...) comes from the config and the command line
+ARCHITECTURE_KEYS: tuple[str, ...] = ("denoiser", "objective.num_train_timesteps")
 #: denoiser arguments (dotted: group.option) set by the data (``data.windows.length`` -> ``backbone.max_frames``),
 #: not by the checkpoint
 LINKED_DENOISER_KEYS: tuple[str, ...] = ("backbone.max_frames",)
@@ -205,16 +205,40 @@ def as_plain(value: Any) -> Any:
     return value
 
 
+def _lookup(args: Mapping[str, Any], key: str) -> Any:
+    """``args["objective"]["num_train_timesteps"]`` for ``key="objective.num_train_timesteps"`` (None if absent)."""
+    value: Any = args
+    for part in key.split("."):
+        value = as_plain(value)
+        value = value.get(part) if isinstance(value, Mapping) else None
+    return value
+
+
+def architecture_settings(stored: Mapping[str, Any]) -> dict[str, Any]:
+    """The :data:`ARCHITECTURE_KEYS` a checkpoint's (upgraded) ``hyper_parameters`` hold, nested as the model
+    config (``{"denoiser": ..., "objective": {"num_train_timesteps": 1000}}``)."""
+    out: dict[str, Any] = {}
+    for key in ARCHITECTURE_KEYS:
+        value = _lookup(stored, key)
+        if value is not None:
+            *groups, name = key.split(".")
+            target = out
+            for group in groups:
+                target = target.setdefault(group, {})
+            target[name] = value
+    return out
+
+
 def architecture_differences(stored: Mapping[str, Any], configured: Mapping[str, Any]) -> list[str]:
     """``key=stored (configured)`` for every architecture argument on which the config disagrees with a checkpoint.
 
-    ``stored``: the checkpoint's ``hyper_parameters``; ``configured``: the parsed ``model`` config.
+    ``stored``: the checkpoint's (upgraded) ``hyper_parameters``; ``configured``: the parsed ``model`` config.
     """
     out = []
     for key in ARCHITECTURE_KEYS:
-        if key not in stored or stored[key] is None:
+        if _lookup(stored, key) is None:
             continue
-        ours, theirs = as_plain(configured.get(key)), as_plain(stored[key])
+        ours, theirs = as_plain(_lookup(configured, key)), as_plain(_lookup(stored, key))
         if key != "denoiser" or not isinstance(ours, Mapping) or not isinstance(theirs, Mapping):
             if ours is not None and ours != theirs:
                 out.append(f"{key}={theirs!r} (config: {ours!r})")

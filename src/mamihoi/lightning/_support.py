@@ -1,4 +1,4 @@
-"""Glue of the LightningModule: step-seeded randomness, datamodule look-ups, baseline checkpoints, guidance.
+"""Glue of the LightningModule: step-seeded randomness, datamodule look-ups, baseline checkpoints, configs.
 
 Kept apart from :mod:`mamihoi.lightning.module` so that file reads as the training/evaluation story only.
 """
@@ -8,24 +8,23 @@ from __future__ import annotations
 import contextlib
 import copy
 import hashlib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import torch
 from torch import Tensor, nn
 
+from mamihoi.diffusion.guidance import GUIDANCE_NAMES, GuidanceName  # their earlier home
 from mamihoi.format.representation import MinMaxStats
 from mamihoi.models.options import is_flat, upgrade_init_args
 
 __all__ = [
-    "GUIDANCE_NAMES", "GuidanceName", "step_seed", "seeded", "build_guidance", "read_baseline_checkpoint",
+    "GUIDANCE_NAMES", "GuidanceName", "step_seed", "seeded", "read_baseline_checkpoint",
     "datamodule_objects", "datamodule_representation", "to_plain_config", "check_batch", "same_stats",
-    "as_sampler", "stored_denoiser_hparams", "upgrade_denoiser_config",
+    "as_sampler", "denoiser_config", "stored_denoiser_hparams", "upgrade_denoiser_config",
 ]
 
-GuidanceName = Literal["hand_contact", "feet_on_floor", "object_above_floor"]
-GUIDANCE_NAMES: tuple[str, ...] = ("hand_contact", "feet_on_floor", "object_above_floor")
 #: where the module keeps its own entries in a Lightning checkpoint
 CHECKPOINT_KEY = "mamihoi"
 
@@ -47,18 +46,6 @@ def seeded(seed: int, device: torch.device) -> Iterator[None]:
     with torch.random.fork_rng(devices=devices, device_type="cuda"):
         torch.manual_seed(seed)
         yield
-
-
-def build_guidance(
-    names: Sequence[str], batch: Mapping[str, Any], denormalise, *, step_size: float, iterations: int,
-) -> list:
-    """Reconstruction-guidance callables for ``batch`` (see :mod:`mamihoi.diffusion.guidance`)."""
-    from mamihoi.diffusion import FeetOnFloorGuidance, HandObjectContactGuidance, ObjectAboveFloorGuidance
-
-    kinds = {"hand_contact": HandObjectContactGuidance, "feet_on_floor": FeetOnFloorGuidance,
-             "object_above_floor": ObjectAboveFloorGuidance}
-    return [kinds[name].from_batch(batch, denormalise, step_size=step_size, num_iterations=iterations)
-            for name in names]
 
 
 def read_baseline_checkpoint(path: str | Path) -> tuple[dict[str, Tensor], MinMaxStats | None]:
@@ -125,6 +112,18 @@ def to_plain_config(value: Any, name: str) -> Any:
                 "init_args": to_plain_config(dict(init_args), name)}
     raise TypeError(f"{name}: a {type(value).__name__} cannot be stored as a hyperparameter; pass an object with "
                     "a `hparams` dict (nn.Module) or `options` dict, or build the module through the CLI config")
+
+
+def denoiser_config(denoiser: nn.Module | None) -> dict[str, Any] | None:
+    """The denoiser as a ``class_path`` config a checkpoint can rebuild (None, with a warning, if it cannot)."""
+    try:
+        return to_plain_config(denoiser, "denoiser")
+    except TypeError:
+        from lightning.pytorch.utilities import rank_zero_warn
+
+        rank_zero_warn(f"HOIDiffusionModule: the {type(denoiser).__name__} denoiser has no `hparams` dict, so "
+                       "checkpoints cannot rebuild it: pass it again, load_from_checkpoint(path, denoiser=...)")
+        return None
 
 
 def same_stats(a: MinMaxStats, b: MinMaxStats) -> bool:

@@ -2,13 +2,13 @@
 HOIDataModule.
 
 Arguments that the data determine are linked, so a config states them once: ``data.windows.waypoint_frames`` sets
-the model's Txy frames and ``data.windows.length`` the denoiser's position table (``backbone.max_frames``). Every run saves its full
+the model's Txy frames (``model.evaluation.waypoint_frames``) and ``data.windows.length`` the denoiser's position table (``backbone.max_frames``). Every run saves its full
 config beside its logs (``config.yaml``, overwritten on a rerun in the same folder); ``--print_config`` shows it.
 
 What a command takes from where:
 
 - ``--ckpt_path``: the weights, the normalisation statistics and the architecture (``model.denoiser`` and
-  ``model.num_train_timesteps``, which the weights only fit). Every other model option (samplers, guidance,
+  ``model.objective.num_train_timesteps``, which the weights only fit). Every other model option (samplers, guidance,
   metric protocol, seeds, loss weights) comes from the config and the command line, as without a checkpoint, and
   the saved ``config.yaml`` (and ``metrics.json``) record what was used. (Plain LightningCLI restores all of a
   checkpoint's hyperparameters over the command line.)
@@ -35,11 +35,11 @@ from lightning.pytorch.utilities import rank_zero_warn
 from mamihoi.config_files import check_overlays
 from mamihoi.data.datamodule import HOIDataModule
 from mamihoi.lightning._cli_support import (
-    ARCHITECTURE_KEYS, LINKED_DENOISER_KEYS, SPECIAL_CKPT_PATHS, CheckpointError, MaMiHOIArgumentParser,
-    as_plain, architecture_differences, read_checkpoint, remove_stray_folder,
+    LINKED_DENOISER_KEYS, SPECIAL_CKPT_PATHS, CheckpointError, MaMiHOIArgumentParser, as_plain,
+    architecture_differences, architecture_settings, read_checkpoint, remove_stray_folder,
 )
-from mamihoi.lightning._support import upgrade_denoiser_config
 from mamihoi.lightning.module import HOIDiffusionModule
+from mamihoi.lightning.options import upgrade_hparams
 
 __all__ = ["MaMiHOICLI", "ModelChoiceCLI", "cli_main", "config_model_class", "EVALUATION_SUBCOMMANDS"]
 
@@ -54,7 +54,7 @@ class MaMiHOICLI(LightningCLI):
     """LightningCLI with the data -> model links, checkpoint-aware options and early, readable checks."""
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
-        parser.link_arguments("data.windows.waypoint_frames", "model.waypoint_frames")
+        parser.link_arguments("data.windows.waypoint_frames", "model.evaluation.waypoint_frames")
         parser.link_arguments("data.windows.length", "model.denoiser.init_args.backbone.max_frames")
 
     def _prepare_subcommand_parser(self, klass: type, subcommand: str, **kwargs: Any) -> LightningArgumentParser:
@@ -81,8 +81,8 @@ class MaMiHOICLI(LightningCLI):
         except CheckpointError as error:
             self._subcommand_error(str(error))
         model = self.config[subcommand].get("model")
-        stored = {**stored, "denoiser": upgrade_denoiser_config(stored.get("denoiser"))}  # earlier releases' keys
-        architecture = {k: stored[k] for k in ARCHITECTURE_KEYS if stored.get(k) is not None}
+        stored = upgrade_hparams(stored)  # earlier releases' flat keys on today's groups
+        architecture = architecture_settings(stored)
         if not architecture or model is None:
             return  # not a HOIDiffusionModule saved with a rebuildable denoiser: the config's architecture
         differences = architecture_differences(stored, model)

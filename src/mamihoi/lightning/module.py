@@ -6,22 +6,27 @@ injected (a ``MaMiHOI`` or another :class:`~mamihoi.models.HOIDenoiser` subclass
 
 - fit: the diffusion objective (x0 L1 + contact / FK / object-point L1, :class:`~mamihoi.diffusion.DiffusionObjective`)
   with step-seeded randomness, so a resumed run repeats the uninterrupted one exactly.
-- validate: losses every epoch; every ``sample_every_n_epochs`` epochs the first ``val_sample_batches`` batches
-  are also sampled with ``val_sampler`` (fast, DPM-Solver++ by default) and scored with ``HOIMetrics``.
+- validate: losses every epoch; every ``evaluation.sample_every_n_epochs`` epochs the first
+  ``evaluation.val_sample_batches`` batches are also sampled with ``val_sampler`` (fast, DPM-Solver++ by
+  default) and scored with ``HOIMetrics``.
 - test: one sample per test window with ``test_sampler`` (the paper's 1000-step DDPM by default), the whole
   paper table logged under ``test/``.
 - predict: samples returned for :class:`~mamihoi.lightning.callbacks.HOIPredictionWriter`.
 
 EMA is Lightning's ``EMAWeightAveraging`` callback (configs add it); validation, test and predict then run on the
 averaged weights. The normalisation statistics come from the datamodule at ``setup("fit")`` and travel in the
-checkpoint (``checkpoint["mamihoi"]``), so ``load_from_checkpoint`` + predict needs no recomputation.
+checkpoint (``checkpoint["mamihoi"]``), so ``load_from_checkpoint`` + predict needs no recomputation. The
+settings come in typed option groups (``objective=``, ``guidance=``, ``evaluation=``, :mod:`mamihoi.lightning.options`).
 """
 
 from __future__ import annotations
 
-import warnings
+import tempfile
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
+
+import yaml
 
 import lightning as L
 import torch
@@ -30,17 +35,16 @@ from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
 from torch import Tensor, nn
 
 from mamihoi.format.batch import HOIMotion
-from mamihoi.format.protocol import WAYPOINT_FRAMES
 from mamihoi.format.representation import MinMaxStats, Representation
 from mamihoi.diffusion import (
-    DiffusionObjective, DiffusionSampler, ReleaseReconstructionGuidance, conditions_from_batch,
+    DiffusionObjective, DiffusionSampler, GuidanceOptions, ObjectiveOptions, conditions_from_batch,
 )
 from mamihoi.diffusion.conditions import with_current_keys
 from mamihoi.lightning._support import (
-    CHECKPOINT_KEY, GUIDANCE_NAMES, GuidanceName, build_guidance, datamodule_objects, datamodule_representation,
-    as_sampler, check_batch, read_baseline_checkpoint, same_stats, seeded, step_seed, stored_denoiser_hparams,
-    to_plain_config, upgrade_denoiser_config,
+    CHECKPOINT_KEY, datamodule_objects, denoiser_config, datamodule_representation, as_sampler, check_batch,
+    read_baseline_checkpoint, same_stats, seeded, step_seed, stored_denoiser_hparams, to_plain_config,
 )
+from mamihoi.lightning.options import EvaluationOptions, group_dicts, resolve_groups, upgrade_hparams
 from mamihoi.metrics import HOIMetrics
 from mamihoi.models.base import HOIDenoiser
 
@@ -54,32 +58,15 @@ class HOIDiffusionModule(L.LightningModule):
 
     Args:
         denoiser: the x0 denoiser; None builds ``MaMiHOI.paper("full")`` (paper sizes).
-        contact_weight: weight of the contact-label L1 (paper 1).
-        fk_weight: weight of the FK hand/foot L1 in metres (paper 0.5).
-        object_points_weight: weight of the object-point L1 in metres (paper 1).
-        text_dropout: per-sample probability of dropping the text in training (classifier-free guidance).
-        geometry_dropout: the same for the BPS geometry.
-        waypoint_dropout: the same for the waypoints.
-        num_train_timesteps: diffusion steps T of the cosine schedule.
+        objective: loss weights, condition dropout and schedule length
+            (:class:`~mamihoi.diffusion.ObjectiveOptions`; paper weights 1 / 0.5 / 1).
+        guidance: what steers test and predict sampling (:class:`~mamihoi.diffusion.GuidanceOptions`:
+            reconstruction guidance, the release's guidance, inpainting; none by default).
+        evaluation: when and how samples are drawn and scored (:class:`~mamihoi.lightning.options.EvaluationOptions`:
+            validation sampling period, seed, metric protocol, waypoint frames).
         val_sampler: sampler of the validation samples (default DPM-Solver++, 20 steps).
         test_sampler: sampler of ``test`` (default ancestral DDPM, 1000 steps: the paper's protocol).
         predict_sampler: sampler of ``predict`` (default: ``test_sampler``).
-        inpaint_conditions: also impose the waypoint condition by inpainting at every step (default: the
-            condition is only an input, as in the paper).
-        guidance: reconstruction guidance used in test and predict (``"hand_contact"``, ``"feet_on_floor"``,
-            ``"object_above_floor"``), applied in the sampler's last ``guidance_last_k`` steps.
-        release_guidance: also apply the released reconstruction guidance in test and predict
-            (:class:`~mamihoi.diffusion.ReleaseReconstructionGuidance`: its update, its 0 < t < 10 window and weights;
-            use it with the 1000-step DDPM test sampler to reproduce the paper's sampling).
-        guidance_step_size: gradient step of the guidance on x0 (normalised units).
-        guidance_iterations: gradient steps per guided sampling step.
-        sample_every_n_epochs: sample and score validation windows every this many epochs (0: never).
-        val_sample_batches: how many validation batches (per process) are sampled when it is time to.
-        sample_seed: seed of sampling noise (combined with stage, batch index and rank) and of training steps.
-        sampling_progress: show a per-step progress bar while sampling in predict.
-        metric_protocol: ``"paper"`` (hand points within 4 mm, summed penetration) or ``"reference"`` (the
-            released code's joint-based contact and mean penetration), see ``HOIMetrics``.
-        waypoint_frames: frames of the xy waypoints (Txy); linked to ``data.windows.waypoint_frames`` by the CLI.
         init_from_baseline: checkpoint of a trained baseline (no adapters) to start from: its weights load into
             every non-adapter module, the adapters start at their identity initialisation
             (``MaMiHOI.from_baseline``, which refuses a baseline whose stored hyperparameters differ in one that no
@@ -88,67 +75,33 @@ class HOIDiffusionModule(L.LightningModule):
         train_only_adapters: freeze every denoiser parameter outside the adapters (KHA, GAPA, geometry tokens).
         optimizer: optimiser factory (``params -> Optimizer``); default Adam, lr 2e-4.
         lr_scheduler: learning-rate scheduler factory (``optimizer -> scheduler``), stepped every step.
+        flat: the flat keywords of earlier releases (``fk_weight``, ``release_guidance``, ``sample_seed``...;
+            ``guidance=[names]``), translated onto the groups with a ``DeprecationWarning``
+            (:data:`~mamihoi.lightning.options.FLAT_NAMES`); giving one with its group is an error.
     """
 
     def __init__(
         self,
         denoiser: HOIDenoiser | None = None,
         *,
-        contact_weight: float = 1.0,
-        fk_weight: float = 0.5,
-        object_points_weight: float = 1.0,
-        text_dropout: float = 0.0,
-        geometry_dropout: float = 0.0,
-        waypoint_dropout: float = 0.0,
-        num_train_timesteps: int = 1000,
+        objective: ObjectiveOptions = ObjectiveOptions(),
+        guidance: GuidanceOptions = GuidanceOptions(),
+        evaluation: EvaluationOptions = EvaluationOptions(),
         val_sampler: DiffusionSampler | None = None,
         test_sampler: DiffusionSampler | None = None,
         predict_sampler: DiffusionSampler | None = None,
-        inpaint_conditions: bool = False,
-        guidance: list[GuidanceName] | None = None,
-        release_guidance: bool = False,
-        guidance_step_size: float = 0.02,
-        guidance_iterations: int = 1,
-        sample_every_n_epochs: int = 5,
-        val_sample_batches: int = 1,
-        sample_seed: int = 0,
-        sampling_progress: bool = True,
-        metric_protocol: Literal["paper", "reference"] = "paper",
-        waypoint_frames: tuple[int, ...] = WAYPOINT_FRAMES,
         init_from_baseline: str | None = None,
         train_only_adapters: bool = False,
         optimizer: OptimizerCallable | None = None,
         lr_scheduler: LRSchedulerCallable | None = None,
+        **flat: Any,
     ) -> None:
         super().__init__()
-        guidance = list(guidance or [])
-        unknown = [g for g in guidance if g not in GUIDANCE_NAMES]
-        if unknown:
-            raise ValueError(f"guidance: unknown {unknown}; choose from {GUIDANCE_NAMES}")
-        for name, value in (("sample_every_n_epochs", sample_every_n_epochs),
-                            ("val_sample_batches", val_sample_batches)):
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}")
-        if metric_protocol not in ("paper", "reference"):
-            raise ValueError(f"metric_protocol must be 'paper' or 'reference', got {metric_protocol!r}")
-        with warnings.catch_warnings():  # the denoiser is stored as its config just below, not pickled
-            warnings.filterwarnings("ignore", message=".*is an instance of `nn.Module`")
-            self.save_hyperparameters()
-        # Objects (a denoiser, samplers) become class_path configs, so load_from_checkpoint can rebuild them;
-        # optimiser factories are code, not data: a reloaded module gets the defaults (they only matter to fit).
-        for key in ("val_sampler", "test_sampler", "predict_sampler"):
-            self.hparams[key] = to_plain_config(self.hparams[key], key)
-        for key in ("optimizer", "lr_scheduler"):
-            if callable(self.hparams.get(key)):
-                self.hparams[key] = None
-        try:
-            self.hparams["denoiser"] = to_plain_config(self.hparams["denoiser"], "denoiser")
-            self.hparams.setdefault("_instantiator", "lightning.pytorch.cli.instantiate_module")
-        except TypeError:
-            rank_zero_warn(f"HOIDiffusionModule: the {type(denoiser).__name__} denoiser has no `hparams` dict, so "
-                           "checkpoints cannot rebuild it: pass it again, load_from_checkpoint(path, denoiser=...)")
-            self.hparams["denoiser"] = None
-
+        self.options: dict[str, Any] = resolve_groups(
+            {"objective": objective, "guidance": guidance, "evaluation": evaluation}, flat,
+            HOIDiffusionModule.__init__.__kwdefaults__)
+        num_train_timesteps = self.options["objective"].num_train_timesteps
+        stored_denoiser = denoiser_config(denoiser)
         if denoiser is None:
             from mamihoi.models import MaMiHOI
 
@@ -156,10 +109,7 @@ class HOIDiffusionModule(L.LightningModule):
         if not isinstance(denoiser, nn.Module):
             raise TypeError(f"denoiser must be an nn.Module, got {type(denoiser).__name__}")
         self.denoiser = denoiser
-        self.objective = DiffusionObjective(
-            num_train_timesteps=num_train_timesteps, contact_weight=contact_weight, fk_weight=fk_weight,
-            object_points_weight=object_points_weight, text_dropout=text_dropout,
-            geometry_dropout=geometry_dropout, waypoint_dropout=waypoint_dropout)
+        self.objective = DiffusionObjective.from_options(self.options["objective"])
         self.val_sampler = as_sampler(val_sampler, "val_sampler") or DiffusionSampler(sampler="dpmpp", steps=20)
         self.test_sampler = as_sampler(test_sampler, "test_sampler") or DiffusionSampler(sampler="ddpm", steps=1000)
         self.predict_sampler = as_sampler(predict_sampler, "predict_sampler") or self.test_sampler
@@ -167,7 +117,17 @@ class HOIDiffusionModule(L.LightningModule):
             if sampler.options.num_train_timesteps != num_train_timesteps:
                 raise ValueError(f"sampler {sampler} uses num_train_timesteps={sampler.options.num_train_timesteps}"
                                  f" but the model is trained with {num_train_timesteps}")
-        self.guidance = guidance
+        # Plain values, so load_from_checkpoint (and jsonargparse) rebuild the module. Optimiser factories are
+        # code, not data: stored as the CLI's class_path configs, else None (they only matter to fit).
+        self.save_hyperparameters("optimizer", "lr_scheduler")
+        self.save_hyperparameters({
+            "denoiser": stored_denoiser, **group_dicts(self.options),
+            **{key: to_plain_config(value, key) for key, value in (
+                ("val_sampler", val_sampler), ("test_sampler", test_sampler), ("predict_sampler", predict_sampler))},
+            "init_from_baseline": init_from_baseline, "train_only_adapters": train_only_adapters,
+            **{key: None for key in ("optimizer", "lr_scheduler") if callable(self.hparams.get(key))}})
+        if stored_denoiser is not None:
+            self.hparams.setdefault("_instantiator", "lightning.pytorch.cli.instantiate_module")
         self.optimizer_factory, self.scheduler_factory = optimizer, lr_scheduler
         self.val_metrics = self.make_metrics("val/")
         self.test_metrics = self.make_metrics("test/")
@@ -178,10 +138,37 @@ class HOIDiffusionModule(L.LightningModule):
         self._objects_key: tuple[int, str] | None = None
         self._val_sampled = 0
 
+    @property
+    def guidance(self) -> list[str]:
+        """The reconstruction guidance names of test and predict (``options["guidance"].names``)."""
+        return list(self.options["guidance"].names)
+
+    @property
+    def sample_seed(self) -> int:
+        """Seed of the sampling noise and of the training steps (``options["evaluation"].sample_seed``)."""
+        return int(self.options["evaluation"].sample_seed)
+
+    @sample_seed.setter
+    def sample_seed(self, seed: int) -> None:
+        self.set_options(evaluation={"sample_seed": int(seed)})
+
+    def set_options(self, **changes: Any) -> None:
+        """Change ``guidance`` or ``evaluation`` options after construction, e.g.
+        ``set_options(guidance={"release": True})`` (a mapping of changed fields, or a whole dataclass); the
+        stored hyperparameters (and so checkpoints) follow. The objective is fixed at construction."""
+        for name, value in changes.items():
+            if name not in ("guidance", "evaluation"):
+                raise ValueError(f"set_options: {name!r} cannot change after construction; choose from "
+                                 "'guidance', 'evaluation'")
+            current = self.options[name]
+            self.options[name] = value if isinstance(value, type(current)) else replace(current, **dict(value))
+            self.hparams[name] = group_dicts(self.options)[name]
+
     def make_metrics(self, prefix: str = "") -> HOIMetrics:
         """A fresh metrics collection with this module's protocol and waypoint frames (keys ``prefix + column``)."""
-        factory = HOIMetrics.reference_protocol if self.hparams.metric_protocol == "reference" else HOIMetrics
-        return factory(waypoint_frames=tuple(self.hparams.waypoint_frames), prefix=prefix or None)
+        evaluation = self.options["evaluation"]
+        factory = HOIMetrics.reference_protocol if evaluation.metric_protocol == "reference" else HOIMetrics
+        return factory(waypoint_frames=evaluation.waypoint_frames, prefix=prefix or None)
 
     # ------------------------------------------------------------------------------ normalisation and data
     @property
@@ -284,7 +271,7 @@ class HOIDiffusionModule(L.LightningModule):
 
     def _seed(self, stage: str, batch_idx: int) -> int:
         epoch = self.current_epoch if stage in ("train", "val") else 0
-        return step_seed(self.hparams.sample_seed, _STAGE_CODES[stage], epoch, batch_idx, self.global_rank)
+        return step_seed(self.sample_seed, _STAGE_CODES[stage], epoch, batch_idx, self.global_rank)
 
     def _loss(self, batch: dict, stage: str, batch_idx: int) -> Tensor:
         with seeded(self._seed(stage, batch_idx), self.device):
@@ -302,7 +289,7 @@ class HOIDiffusionModule(L.LightningModule):
         the decoded ``{"prediction", "target"}``)."""
         check_batch(self.denoiser, batch)
         loss = self._loss(batch, stage, batch_idx) if stage in ("train", "val") else None
-        if stage == "val" and self._sampling_due() and batch_idx < self.hparams.val_sample_batches:
+        if stage == "val" and self._sampling_due() and batch_idx < self.options["evaluation"].val_sample_batches:
             prediction, target = self.sample_motion(batch, self.val_sampler, batch_idx=batch_idx, stage="val")
             self.val_metrics.update(prediction, target, objects=self._objects)
             self._val_sampled += int(batch["motion"].shape[0])
@@ -326,7 +313,7 @@ class HOIDiffusionModule(L.LightningModule):
         """Samples of ``batch`` for the prediction writer: ``prediction`` and ``target`` (HOIMotion, canonical
         frame, on the CPU), the raw normalised ``sample`` [B,T,220], the batch's metadata and the sampler."""
         check_batch(self.denoiser, batch)
-        progress = bool(self.hparams.sampling_progress) and self.trainer.is_global_zero and \
+        progress = self.options["evaluation"].sampling_progress and self.trainer.is_global_zero and \
             self.trainer.progress_bar_callback is not None
         batch = with_current_keys(batch)
         x0 = self.sample(batch, self.predict_sampler, batch_idx=batch_idx, stage="predict", guided=True,
@@ -346,10 +333,10 @@ class HOIDiffusionModule(L.LightningModule):
         """What the samples of ``stage`` (``"val"``, ``"test"``, ``"predict"``) are drawn and scored with: the
         sampler's options, the guidance and the metric protocol (written beside results, e.g. ``metrics.json``)."""
         sampler = {"val": self.val_sampler, "test": self.test_sampler, "predict": self.predict_sampler}[stage]
-        return {**sampler.options.as_dict(), "guidance": list(self.guidance),
-                "release_guidance": bool(self.hparams.get("release_guidance", False)),
-                "inpaint_conditions": bool(self.hparams.inpaint_conditions),
-                "metric_protocol": str(self.hparams.metric_protocol), "sample_seed": int(self.hparams.sample_seed)}
+        guidance = self.options["guidance"]
+        return {**sampler.options.as_dict(), "guidance": list(guidance.names), "release_guidance": guidance.release,
+                "inpaint_conditions": guidance.inpaint_conditions,
+                "metric_protocol": self.options["evaluation"].metric_protocol, "sample_seed": self.sample_seed}
 
     # --------------------------------------------------------------------------------------------- sampling
     def sample(self, batch: dict, sampler: DiffusionSampler, *, batch_idx: int = 0, stage: str = "test",
@@ -363,17 +350,15 @@ class HOIDiffusionModule(L.LightningModule):
         if sampler.options.guidance_scale != 1.0:
             if not self.objective.cfg_groups:
                 raise ValueError("guidance_scale != 1 needs a model trained with condition dropout "
-                                 "(text_dropout / geometry_dropout / waypoint_dropout > 0)")
+                                 "(objective.text_dropout / geometry_dropout / waypoint_dropout > 0)")
             if sampler.options.cfg_groups is None:
                 options["cfg_groups"] = self.objective.cfg_groups
-        if guided and self.guidance:
-            options["guidance"] = build_guidance(self.guidance, batch, self.representation.denormalise,
-                                                 step_size=self.hparams.guidance_step_size,
-                                                 iterations=self.hparams.guidance_iterations)
-        if guided and self.hparams.get("release_guidance", False):
-            options["guidance"] = options.get("guidance", []) + [ReleaseReconstructionGuidance.from_batch(
-                batch, self.representation.denormalise, num_train_timesteps=self.objective.num_train_timesteps)]
-        if self.hparams.inpaint_conditions:
+        guidance = self.options["guidance"]
+        steering = guidance.build(batch, self.representation.denormalise,
+                                  num_train_timesteps=self.objective.num_train_timesteps) if guided else []
+        if steering:
+            options["guidance"] = steering
+        if guidance.inpaint_conditions:
             options["waypoints"], options["waypoint_mask"] = conditions["waypoints"], conditions["waypoint_mask"]
         if generator is None:
             generator = torch.Generator(device=self.device).manual_seed(self._seed(stage, batch_idx))
@@ -392,11 +377,12 @@ class HOIDiffusionModule(L.LightningModule):
         return self.representation.decode(x0, batch), self.representation.decode(batch["motion"], batch)
 
     def _sampling_due(self) -> bool:
-        if self.trainer.sanity_checking or self.hparams.sample_every_n_epochs == 0:
+        every = self.options["evaluation"].sample_every_n_epochs
+        if self.trainer.sanity_checking or every == 0:
             return False
         if self.trainer.state.fn == "validate":
             return True  # `mamihoi validate`: always score
-        return (self.current_epoch + 1) % self.hparams.sample_every_n_epochs == 0
+        return (self.current_epoch + 1) % every == 0
 
     # ---------------------------------------------------------------------------------------- epoch ends
     def on_validation_epoch_start(self) -> None:
@@ -428,15 +414,20 @@ class HOIDiffusionModule(L.LightningModule):
     # ----------------------------------------------------------------------------------------- checkpoints
     @classmethod
     def load_from_checkpoint(cls, checkpoint_path: Any, *args: Any, **kwargs: Any) -> HOIDiffusionModule:
-        """Lightning's ``load_from_checkpoint``; a checkpoint of an earlier release, whose denoiser was stored
-        with flat ``MaMiHOI`` keywords, is rebuilt from them translated to the option groups."""
-        if "denoiser" not in kwargs and isinstance(checkpoint_path, (str, Path)):
-            payload = torch.load(checkpoint_path, map_location="cpu", weights_only=kwargs.get("weights_only") is not False)
-            stored = (payload.get("hyper_parameters") or {}).get("denoiser") if isinstance(payload, dict) else None
-            upgraded = upgrade_denoiser_config(stored)
-            if upgraded is not stored:
-                kwargs["denoiser"] = upgraded
-        return super().load_from_checkpoint(checkpoint_path, *args, **kwargs)
+        """Lightning's ``load_from_checkpoint``; a checkpoint of an earlier release, whose module (or denoiser)
+        settings were stored as flat keywords, is rebuilt from them translated to the option groups
+        (:func:`~mamihoi.lightning.options.upgrade_hparams`, passed on as Lightning's ``hparams_file``)."""
+        if kwargs.get("hparams_file") is not None or not isinstance(checkpoint_path, (str, Path)):
+            return super().load_from_checkpoint(checkpoint_path, *args, **kwargs)
+        payload = torch.load(checkpoint_path, map_location="cpu", weights_only=kwargs.get("weights_only") is not False)
+        stored = payload.get(cls.CHECKPOINT_HYPER_PARAMS_KEY) if isinstance(payload, dict) else None
+        upgraded = upgrade_hparams(stored) if isinstance(stored, dict) else stored
+        if upgraded == stored:
+            return super().load_from_checkpoint(checkpoint_path, *args, **kwargs)
+        with tempfile.TemporaryDirectory() as folder:
+            hparams_file = Path(folder) / "hparams.yaml"
+            hparams_file.write_text(yaml.safe_dump(upgraded, sort_keys=False), encoding="utf-8")
+            return super().load_from_checkpoint(checkpoint_path, *args, hparams_file=hparams_file, **kwargs)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if self._stats is not None:
