@@ -50,15 +50,15 @@ class GuidanceOptions:
     ``model.guidance`` in a config). Validation samples are never guided.
 
     Attributes:
-        names: reconstruction guidance to apply in the sampler's last ``guidance_last_k`` steps, in order
-            (``"hand_contact"``, ``"feet_on_floor"``, ``"object_above_floor"``; none by default).
-        release: also apply the released reconstruction guidance
-            (:class:`~mamihoi.diffusion.ReleaseReconstructionGuidance`: its update, its 0 < t < 10 window and
-            weights; with the 1000-step DDPM test sampler it reproduces the paper's sampling).
-        step_size: gradient step of ``names``' guidance on x0 (normalised units).
+        names: reconstruction guidance to apply, in order. Any of ``"hand_contact"``, ``"feet_on_floor"``,
+            ``"object_above_floor"``, in the sampler's last ``guidance_last_k`` steps; none by default.
+        release: also the release's reconstruction guidance.
+            :class:`~mamihoi.diffusion.ReleaseReconstructionGuidance`: its update, its 0 < t < 10 window and
+            weights; with the 1000-step DDPM test sampler it reproduces the paper's sampling.
+        step_size: gradient step on x0 (normalised units). Of the ``names`` guidance.
         iterations: gradient steps per guided sampling step.
-        inpaint_conditions: also impose the waypoints by inpainting at every step (by default they are only an
-            input, as in the paper).
+        inpaint_conditions: also impose the waypoints by inpainting. At every step; by default they are only an
+            input, as in the paper.
     """
 
     names: tuple[GuidanceName, ...] = ()

@@ -53,13 +53,13 @@ class ObjectiveOptions:
     (``HOIDiffusionModule(objective=...)``, ``model.objective`` in a config).
 
     Attributes:
-        contact_weight: weight of the contact-label L1 (1, as the release's training script; 0 disables it).
-        fk_weight: weight of the FK hand + foot joint L1, metres (0.5, as the release; 0 disables it).
-        object_points_weight: weight of the object-point L1, metres (1, as the release; 0 disables it).
-        text_dropout: per-sample probability of dropping the text in training (classifier-free guidance).
+        contact_weight: weight of the contact-label L1. 1 as the release's training script; 0 disables it.
+        fk_weight: weight of the FK joint L1 (metres). The hand mean + foot mean; 0.5 as the release.
+        object_points_weight: weight of the object-point L1 (metres). 1 as the release.
+        text_dropout: text dropout probability per training sample. For classifier-free guidance.
         geometry_dropout: the same for the BPS geometry.
-        waypoint_dropout: the same for the waypoints (``waypoints`` and ``waypoint_mask``).
-        num_train_timesteps: diffusion steps T of the cosine schedule (1000).
+        waypoint_dropout: the same for the waypoints. Both ``waypoints`` and ``waypoint_mask``.
+        num_train_timesteps: diffusion steps T of the cosine schedule.
     """
 
     contact_weight: float = 1.0

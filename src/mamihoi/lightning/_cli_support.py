@@ -243,7 +243,7 @@ def architecture_differences(stored: Mapping[str, Any], configured: Mapping[str,
             if ours is not None and ours != theirs:
                 out.append(f"{key}={theirs!r} (config: {ours!r})")
             continue
-        if ours.get("class_path") != theirs.get("class_path"):
+        if not _same_class(ours.get("class_path"), theirs.get("class_path")):
             out.append(f"denoiser={theirs.get('class_path')} (config: {ours.get('class_path')})")
             continue
         raw_mine, raw_stored = ours.get("init_args") or {}, theirs.get("init_args") or {}
@@ -255,6 +255,17 @@ def architecture_differences(stored: Mapping[str, Any], configured: Mapping[str,
             if name not in LINKED_DENOISER_KEYS and mine[name] != stored_args[name]:
                 out.append(f"denoiser.{name}={stored_args[name]!r} (config: {mine[name]!r})")
     return out
+
+
+def _same_class(a: Any, b: Any) -> bool:
+    """Whether two class paths name one class (``mamihoi.models.MaMiHOI`` is ``mamihoi.models.mamihoi.MaMiHOI``)."""
+    if a == b:
+        return True
+    try:
+        found = [getattr(importlib.import_module(str(p).rpartition(".")[0]), str(p).rpartition(".")[2]) for p in (a, b)]
+    except (ImportError, AttributeError, ValueError):
+        return False
+    return found[0] is found[1]
 
 
 def _dotted(args: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -58,12 +58,9 @@ class HOIDiffusionModule(L.LightningModule):
 
     Args:
         denoiser: the x0 denoiser; None builds ``MaMiHOI.paper("full")`` (paper sizes).
-        objective: loss weights, condition dropout and schedule length
-            (:class:`~mamihoi.diffusion.ObjectiveOptions`; paper weights 1 / 0.5 / 1).
-        guidance: what steers test and predict sampling (:class:`~mamihoi.diffusion.GuidanceOptions`:
-            reconstruction guidance, the release's guidance, inpainting; none by default).
-        evaluation: when and how samples are drawn and scored (:class:`~mamihoi.lightning.options.EvaluationOptions`:
-            validation sampling period, seed, metric protocol, waypoint frames).
+        objective: loss weights, condition dropout, schedule length (:class:`~mamihoi.diffusion.ObjectiveOptions`).
+        guidance: what steers test and predict sampling (:class:`~mamihoi.diffusion.GuidanceOptions`).
+        evaluation: when and how samples are scored (:class:`~mamihoi.lightning.options.EvaluationOptions`).
         val_sampler: sampler of the validation samples (default DPM-Solver++, 20 steps).
         test_sampler: sampler of ``test`` (default ancestral DDPM, 1000 steps: the paper's protocol).
         predict_sampler: sampler of ``predict`` (default: ``test_sampler``).

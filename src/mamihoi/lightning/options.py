@@ -35,14 +35,14 @@ class EvaluationOptions:
     """When and how samples are drawn and scored (validation, test, predict).
 
     Attributes:
-        sample_every_n_epochs: sample and score validation windows every this many epochs (0: never).
-        val_sample_batches: validation batches (per process) sampled when it is time to.
-        sample_seed: seed of the sampling noise (combined with stage, batch index and rank) and of the training
-            steps' randomness.
-        sampling_progress: a per-step progress bar while sampling in predict.
-        metric_protocol: ``"paper"`` (hand points within 4 mm, summed penetration) or ``"reference"`` (the
-            released code's joint-based contact and mean penetration), see ``HOIMetrics``.
-        waypoint_frames: frames of the xy waypoints (Txy, :data:`mamihoi.format.protocol.WAYPOINT_FRAMES`); the
+        sample_every_n_epochs: validation sampling period in epochs (0: never). Those epochs sample and score
+            validation windows.
+        val_sample_batches: validation batches sampled (per process). When it is time to.
+        sample_seed: seed of sampling noise and training steps. Combined with stage, batch index and rank.
+        sampling_progress: per-step progress bar in predict.
+        metric_protocol: paper or reference (see HOIMetrics). ``"paper"``: hand points within 4 mm, summed
+            penetration; ``"reference"``: the released code's joint-based contact and mean penetration.
+        waypoint_frames: frames of the xy waypoints (Txy). :data:`mamihoi.format.protocol.WAYPOINT_FRAMES`; the
             CLI links it to ``data.windows.waypoint_frames``.
     """
 
