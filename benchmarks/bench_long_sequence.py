@@ -109,7 +109,7 @@ def quality(module, data, *, overlap: int, max_sequences: int, crossfade: bool =
         "start_ratio_max": max(starts), "start_ratio_median": statistics.median(starts),
         "region_ratio_max": max(regions, default=float("nan")),
         "region_ratio_median": statistics.median(regions) if regions else float("nan"),
-        "metric_protocol": str(module.hparams.metric_protocol),
+        "metric_protocol": module.options["evaluation"].metric_protocol,
     }
     print(f"[bench_long_sequence] quality: {len(frames)} sequences done", flush=True)
 

@@ -92,7 +92,7 @@ def run_sampler(module, data, batches: list[dict], sampler: str, steps: int, *, 
 
     config = DiffusionSampler(sampler=sampler, steps=steps, num_train_timesteps=module.objective.num_train_timesteps)
     metrics = module.make_metrics()
-    module.hparams.sample_seed = seed
+    module.sample_seed = seed
     seconds = 0.0
     for index, batch in enumerate(batches):
         start = time.perf_counter()

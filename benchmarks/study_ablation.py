@@ -126,7 +126,7 @@ def run_variant(variant: str, seed: int, data_root: Path, evaluator: Path, work:
     passes = []
     start = time.perf_counter()
     for sample_seed in args.sample_seeds:
-        module.hparams.sample_seed = sample_seed
+        module.sample_seed = sample_seed
         values = trainer.test(module, datamodule, verbose=False)[0]
         passes.append({k.split("/", 1)[1]: float(v) for k, v in values.items() if k.startswith("test/")})
     test_s = time.perf_counter() - start

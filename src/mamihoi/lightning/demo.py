@@ -204,7 +204,7 @@ def run_demo(output: Path, *, config: Path, sequences: int = 80, steps: int = DE
         "parameters": sum(p.numel() for p in module.denoiser.parameters()),
         "train_windows": len(datamodule.datasets["train"]), "test_windows": len(datamodule.datasets["test"]),
         "sampler": f"{options.sampler} ({options.steps} steps)",
-        "metric_protocol": module.hparams.metric_protocol, "config": str(config),
+        "metric_protocol": module.options["evaluation"].metric_protocol, "config": str(config),
         "improved": {k: (rows["trained"][k] < rows["untrained"][k]) if way == "lower"
                      else (rows["trained"][k] > rows["untrained"][k]) for k, way in IMPROVEMENT.items()},
         "previews": sorted(str(p) for p in (output / "samples").glob("*.gif")),
