@@ -90,7 +90,7 @@ def test_mkdocs_build_strict(tmp_path) -> None:
 #: mamihoi's deprecation messages start with the deprecated API's owner and say "deprecated" (``MaMiHOI: flat
 #: keywords are deprecated``, ``sample(): known= is deprecated``); third-party ones (numpy, Lightning) are left alone
 _OUR_DEPRECATION = (r"(MaMiHOI|sample\(\)|CLIPTextEncoder|HOIDataModule|conditions_from_batch|DiffusionObjective|"
-                    r"\w*Guidance|SamplerOptions)[.: ].*\bdeprecated\b")
+                    r"\w*Guidance|SamplerOptions)[.: ].*\bdeprecated\b|HOIDiffusionModule\(\w+=\.\.\.\) is deprecated")
 
 
 #: pages whose examples may still call deprecated names: generate-and-view.md is being rewritten on another branch
@@ -117,6 +117,11 @@ def test_deprecated_names_fail_an_example() -> None:
     with deprecations_as_errors(), pytest.raises(DeprecationWarning, match="flat keywords"):
         with torch.device("meta"):
             MaMiHOI.paper("baseline", depth=1)
+    from mamihoi.lightning import HOIDiffusionModule
+
+    with deprecations_as_errors(), pytest.raises(DeprecationWarning, match="sample_seed"):
+        with torch.device("meta"):
+            HOIDiffusionModule(MaMiHOI.paper("baseline"), sample_seed=1)
     zeros = torch.zeros(1, 2, 220)
     with deprecations_as_errors(), pytest.raises(DeprecationWarning, match="known="):
         sample(lambda x, t, c: x, {}, (1, 2, 220), steps=1, known=zeros, known_mask=zeros.bool())
