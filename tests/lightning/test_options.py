@@ -126,6 +126,9 @@ def test_the_sample_seed_and_options_are_set_in_one_place() -> None:
     assert module.options["guidance"] == GuidanceOptions(release=True) and module.hparams["guidance"]["release"]
     with pytest.raises(ValueError, match="'objective' cannot change after construction"):
         module.set_options(objective={"fk_weight": 0.1})
+    module.hparams.sample_seed = 8  # how earlier releases' callers set it: now an error, not silently ignored
+    with pytest.raises(RuntimeError, match="module.sample_seed = k"):
+        module._seed("test", 4)
 
 
 def _flat_hparams(grouped: dict) -> dict:

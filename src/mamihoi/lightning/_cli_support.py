@@ -103,7 +103,7 @@ class MaMiHOIArgumentParser(LightningArgumentParser):
 
 
 def _options(parser: Any) -> list[str]:
-    """Every long option of ``parser`` (``--model.fk_weight``...)."""
+    """Every long option of ``parser`` (``--model.objective.fk_weight``...)."""
     return [o for o in getattr(parser, "_option_string_actions", {}) if o.startswith("--")]
 
 

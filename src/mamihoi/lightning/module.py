@@ -44,7 +44,7 @@ from mamihoi.lightning._support import (
     CHECKPOINT_KEY, datamodule_objects, denoiser_config, datamodule_representation, as_sampler, check_batch,
     read_baseline_checkpoint, same_stats, seeded, step_seed, stored_denoiser_hparams, to_plain_config,
 )
-from mamihoi.lightning.options import EvaluationOptions, group_dicts, resolve_groups, upgrade_hparams
+from mamihoi.lightning.options import EvaluationOptions, group_dicts, is_flat, resolve_groups, upgrade_hparams
 from mamihoi.metrics import HOIMetrics
 from mamihoi.models.base import HOIDenoiser
 
@@ -267,6 +267,9 @@ class HOIDiffusionModule(L.LightningModule):
         return self.denoiser(x_t, timesteps, conditions)
 
     def _seed(self, stage: str, batch_idx: int) -> int:
+        if is_flat(self.hparams):  # e.g. ``module.hparams.sample_seed = k`` of earlier releases: never read now
+            raise RuntimeError("HOIDiffusionModule: flat hparams set after construction are not read; use "
+                               "module.sample_seed = k or module.set_options(guidance=..., evaluation=...)")
         epoch = self.current_epoch if stage in ("train", "val") else 0
         return step_seed(self.sample_seed, _STAGE_CODES[stage], epoch, batch_idx, self.global_rank)
 
