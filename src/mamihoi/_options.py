@@ -1,16 +1,16 @@
 """Typed option groups from what YAML and checkpoints hold: one dataclass from itself or a mapping of its fields.
 
-Shared by :mod:`mamihoi.models.options` and :mod:`mamihoi.data.options`. Importing it needs only the standard
-library.
+Shared by :mod:`mamihoi.models.options`, :mod:`mamihoi.data.options` and :mod:`mamihoi.lightning.options`.
+Importing it needs only the standard library.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from typing import Any, TypeVar
 
-__all__ = ["options_from"]
+__all__ = ["flat_message", "options_from", "refuse_mixed"]
 
 T = TypeVar("T")
 
@@ -27,3 +27,22 @@ def options_from(cls: type[T], value: Any, name: str) -> T:
     if unknown:
         raise TypeError(f"{name}: {cls.__name__} has no option(s) {unknown}; its options are {sorted(known)}")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+
+
+def flat_message(owner: str, flat: Sequence[str], names: Mapping[str, tuple[str, str]],
+                 groups: Mapping[str, type]) -> str:
+    """The deprecation message of flat keywords ``flat``: ``Owner(key=...) is deprecated: use
+    group=GroupClass(field=...)``, one clause per keyword (``names``: keyword -> (group, field))."""
+    return "; ".join(f"{owner}({key}=...) is deprecated: use {names[key][0]}={groups[names[key][0]].__name__}"
+                     f"({names[key][1]}=...)" for key in sorted(flat) if key in names)
+
+
+def refuse_mixed(owner: str, flat: Sequence[str], given: Mapping[str, Any], defaults: Mapping[str, Any],
+                 names: Mapping[str, tuple[str, str]], groups: Mapping[str, type]) -> None:
+    """A one-line ``ValueError`` when a flat keyword comes with its group: a group that is not the constructor's
+    default object (``defaults``) counts as given."""
+    mixed = sorted(k for k in flat if k in names and given[names[k][0]] is not defaults[names[k][0]])
+    if mixed:
+        group = names[mixed[0]][0]
+        raise ValueError(f"{owner}: {mixed[0]}= and {group}= both given; set "
+                         f"{group}={groups[group].__name__}({names[mixed[0]][1]}=...) alone")

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
+from mamihoi._options import refuse_mixed
 from mamihoi.data.bps import basis_points, load_basis
 from mamihoi.data.cache import KeyedCache, cache_key, fingerprint_files
 from mamihoi.data.dataset import HOIWindowDataset, SplitArrays, WindowGeometry, build_split, collate_hoi
@@ -126,12 +127,7 @@ class HOIDataModule(L.LightningDataModule):
         groups = {name: as_group(name, value) for name, value in given.items()}
         if flat:
             defaults = HOIDataModule.__init__.__kwdefaults__  # a group given is not its default object
-            mixed = sorted(k for k in flat if k in FLAT_NAMES and given[FLAT_NAMES[k][0]] is not defaults[
-                FLAT_NAMES[k][0]])
-            if mixed:
-                group = FLAT_NAMES[mixed[0]][0]
-                raise ValueError(f"HOIDataModule: {mixed[0]}= and {group}= both given; set "
-                                 f"{group}={GROUPS[group].__name__}({FLAT_NAMES[mixed[0]][1]}=...) alone")
+            refuse_mixed("HOIDataModule", list(flat), given, defaults, FLAT_NAMES, GROUPS)
             groups = groups_from_flat(flat, groups)
             warnings.warn(flat_message(flat), DeprecationWarning, stacklevel=2)
         if val_split not in ("test", "holdout", "none"):

@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
+from mamihoi._options import flat_message as shared_flat_message
 from mamihoi._options import options_from
 from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget
 from mamihoi.data.dataset import BPS_FRAMES, BPSFrame
@@ -205,9 +206,7 @@ def groups_from_flat(flat: Mapping[str, Any], base: Mapping[str, Any] | None = N
 def flat_message(flat: Mapping[str, Any]) -> str:
     """The deprecation message of flat keywords: ``HOIDataModule(window=...) is deprecated: use
     windows=WindowOptions(length=...)``, one clause per keyword."""
-    return "; ".join(f"HOIDataModule({key}=...) is deprecated: use {FLAT_NAMES[key][0]}="
-                     f"{GROUPS[FLAT_NAMES[key][0]].__name__}({FLAT_NAMES[key][1]}=...)" for key in sorted(flat)
-                     if key in FLAT_NAMES)
+    return shared_flat_message("HOIDataModule", list(flat), FLAT_NAMES, GROUPS)
 
 
 def group_dicts(groups: Mapping[str, Any]) -> dict[str, dict[str, Any]]:

@@ -16,7 +16,8 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
-from mamihoi._options import options_from
+from mamihoi._options import flat_message as shared_flat_message
+from mamihoi._options import options_from, refuse_mixed
 from mamihoi.diffusion.guidance import GuidanceOptions
 from mamihoi.diffusion.objective import ObjectiveOptions
 from mamihoi.format.protocol import WAYPOINT_FRAMES
@@ -110,9 +111,7 @@ def groups_from_flat(flat: Mapping[str, Any], base: Mapping[str, Any] | None = N
 def flat_message(flat: Mapping[str, Any]) -> str:
     """The deprecation message of flat keywords: ``HOIDiffusionModule(fk_weight=...) is deprecated: use
     objective=ObjectiveOptions(fk_weight=...)``, one clause per keyword."""
-    return "; ".join(f"HOIDiffusionModule({key}=...) is deprecated: use {FLAT_NAMES[key][0]}="
-                     f"{GROUPS[FLAT_NAMES[key][0]].__name__}({FLAT_NAMES[key][1]}=...)" for key in sorted(flat)
-                     if key in FLAT_NAMES)
+    return shared_flat_message("HOIDiffusionModule", list(flat), FLAT_NAMES, GROUPS)
 
 
 def resolve_groups(given: Mapping[str, Any], flat: Mapping[str, Any], defaults: Mapping[str, Any]) -> dict[str, Any]:
@@ -128,12 +127,7 @@ def resolve_groups(given: Mapping[str, Any], flat: Mapping[str, Any], defaults: 
             flat["guidance"] = given["guidance"]
         given["guidance"] = defaults["guidance"]
     if flat:
-        mixed = sorted(k for k in flat if k in FLAT_NAMES and given[FLAT_NAMES[k][0]] is not defaults[
-            FLAT_NAMES[k][0]])
-        if mixed:
-            group = FLAT_NAMES[mixed[0]][0]
-            raise ValueError(f"HOIDiffusionModule: {mixed[0]}= and {group}= both given; set "
-                             f"{group}={GROUPS[group].__name__}({FLAT_NAMES[mixed[0]][1]}=...) alone")
+        refuse_mixed("HOIDiffusionModule", list(flat), given, defaults, FLAT_NAMES, GROUPS)
         groups = groups_from_flat(flat, given)
         warnings.warn(flat_message(flat), DeprecationWarning, stacklevel=3)
         return groups
