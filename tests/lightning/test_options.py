@@ -119,9 +119,13 @@ def test_the_defaults_are_declared_once() -> None:
 
 def test_the_sample_seed_and_options_are_set_in_one_place() -> None:
     module = HOIDiffusionModule(tiny_denoiser())
+    metrics = module.test_metrics
     module.sample_seed = 7
     assert module.options["evaluation"].sample_seed == 7 == module.hparams["evaluation"]["sample_seed"]
     assert module._seed("test", 4) == step_seed(7, 2, 0, 4, 0)  # seed, stage "test", epoch 0, batch 4, rank 0
+    assert module.test_metrics is metrics and metrics["penetration"].reduction == "paper"  # the seed: no change
+    module.set_options(evaluation={"metric_protocol": "reference"})  # the metrics follow the protocol
+    assert module.test_metrics["penetration"].reduction == "reference" == module.val_metrics["penetration"].reduction
     module.set_options(guidance={"release": True})
     assert module.options["guidance"] == GuidanceOptions(release=True) and module.hparams["guidance"]["release"]
     with pytest.raises(ValueError, match="'objective' cannot change after construction"):

@@ -160,6 +160,9 @@ class HOIDiffusionModule(L.LightningModule):
             current = self.options[name]
             self.options[name] = value if isinstance(value, type(current)) else replace(current, **dict(value))
             self.hparams[name] = group_dicts(self.options)[name]
+            scoring = ("metric_protocol", "waypoint_frames")
+            if name == "evaluation" and any(getattr(current, k) != getattr(self.options[name], k) for k in scoring):
+                self.val_metrics, self.test_metrics = (self.make_metrics(p).to(self.device) for p in ("val/", "test/"))
 
     def make_metrics(self, prefix: str = "") -> HOIMetrics:
         """A fresh metrics collection with this module's protocol and waypoint frames (keys ``prefix + column``)."""
