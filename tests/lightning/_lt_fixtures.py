@@ -82,6 +82,19 @@ def earlier_data_hparams(grouped: dict[str, Any]) -> dict[str, Any]:
     return {**{k: v for k, v in grouped.items() if k not in GROUPS}, **flat, "text_normalize": None}
 
 
+def earlier_module_hparams(grouped: dict[str, Any]) -> dict[str, Any]:
+    """Grouped ``HOIDiffusionModule`` hyperparameters as the flat release saved them, written out by hand (not
+    from ``FLAT_NAMES``): every option at the top level, the guidance names a list or None."""
+    out = {k: v for k, v in grouped.items() if k not in ("objective", "guidance", "evaluation")}
+    out.update(grouped["objective"])
+    out.update(grouped["evaluation"])
+    guidance = grouped["guidance"]
+    out.update({"guidance": list(guidance["names"]) or None, "release_guidance": guidance["release"],
+                "guidance_step_size": guidance["step_size"], "guidance_iterations": guidance["iterations"],
+                "inpaint_conditions": guidance["inpaint_conditions"]})
+    return out
+
+
 def tiny_denoiser(variant: str = "full", **overrides: Any):
     from mamihoi.models import MaMiHOI
 

@@ -156,12 +156,13 @@ def test_unknown_key_in_a_config_file_is_named_with_a_suggestion(lt_root, tmp_pa
 
 
 def _as_earlier_release(checkpoint: Path, folder: Path) -> Path:
-    """The checkpoint as an earlier release wrote it: the denoiser's and the datamodule's hyperparameters as flat
-    keywords."""
-    from tests.lightning._lt_fixtures import LT_DENOISER, LT_WINDOW, earlier_data_hparams
+    """The checkpoint as an earlier release wrote it: the module's, the denoiser's and the datamodule's
+    hyperparameters as flat keywords."""
+    from tests.lightning._lt_fixtures import LT_DENOISER, LT_WINDOW, earlier_data_hparams, earlier_module_hparams
 
     payload = torch.load(checkpoint, map_location="cpu", weights_only=True)
     payload["datamodule_hyper_parameters"] = earlier_data_hparams(payload["datamodule_hyper_parameters"])
+    payload["hyper_parameters"] = earlier_module_hparams(payload["hyper_parameters"])
     payload["hyper_parameters"]["denoiser"]["init_args"] = {
         **LT_DENOISER, "max_frames": LT_WINDOW, "use_kha": True, "use_gapa": True, "cond_mask_input": False}
     path = folder / "earlier.ckpt"
@@ -175,10 +176,11 @@ def test_a_checkpoint_of_the_earlier_flat_release_loads(trained, tmp_path) -> No
     config, checkpoint = trained
     earlier = _as_earlier_release(checkpoint, tmp_path)
     today, loaded = (HOIDiffusionModule.load_from_checkpoint(p, map_location="cpu") for p in (checkpoint, earlier))
-    assert loaded.denoiser.hparams == today.denoiser.hparams
+    assert loaded.denoiser.hparams == today.denoiser.hparams and loaded.options == today.options
     assert loaded.denoiser.hparams["backbone"]["dim"] == 32 and loaded.denoiser.hparams["gapa"]["heads"] == 2
     for key, value in today.state_dict().items():
         assert torch.equal(loaded.state_dict()[key], value), key
     # and on the command line: the architecture comes from the upgraded stored config
     assert main(["validate", "--config", str(config), "--ckpt_path", str(earlier), "--trainer.limit_val_batches",
-                 "1", "--model.evaluation.sample_every_n_epochs", "0", "--trainer.default_root_dir", str(tmp_path / "v")]) == 0
+                 "1", "--model.evaluation.sample_every_n_epochs", "0",
+                 "--trainer.default_root_dir", str(tmp_path / "v")]) == 0

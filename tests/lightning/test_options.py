@@ -11,7 +11,7 @@ import lightning as L
 import pytest
 import torch
 
-from tests.lightning._lt_fixtures import FAST_SAMPLER, datamodule, tiny_config, tiny_denoiser
+from tests.lightning._lt_fixtures import FAST_SAMPLER, datamodule, earlier_module_hparams, tiny_config, tiny_denoiser
 from mamihoi.diffusion import (
     DiffusionObjective, DiffusionSampler, GuidanceOptions, ObjectiveOptions, ReconstructionGuidance,
 )
@@ -135,19 +135,6 @@ def test_the_sample_seed_and_options_are_set_in_one_place() -> None:
         module._seed("test", 4)
 
 
-def _flat_hparams(grouped: dict) -> dict:
-    """A checkpoint's hyperparameters as the flat release wrote them (by hand, as the real one at
-    /work/study/.../last.ckpt: every module keyword at the top level, ``guidance`` a list or None)."""
-    out = {k: v for k, v in grouped.items() if k not in ("objective", "guidance", "evaluation")}
-    out.update(grouped["objective"])
-    out.update(grouped["evaluation"])
-    guidance = grouped["guidance"]
-    out.update({"guidance": guidance["names"] or None, "release_guidance": guidance["release"],
-                "guidance_step_size": guidance["step_size"], "guidance_iterations": guidance["iterations"],
-                "inpaint_conditions": guidance["inpaint_conditions"]})
-    return out
-
-
 def test_a_checkpoint_with_flat_hparams_loads_with_the_same_settings(lt_root, tmp_path) -> None:
     dm = datamodule(lt_root)
     module = HOIDiffusionModule(tiny_denoiser(), val_sampler=DiffusionSampler(sampler="dpmpp", steps=2),
@@ -162,7 +149,7 @@ def test_a_checkpoint_with_flat_hparams_loads_with_the_same_settings(lt_root, tm
     grouped_path, flat_path = tmp_path / "grouped.ckpt", tmp_path / "flat.ckpt"
     trainer.save_checkpoint(grouped_path)
     payload = torch.load(grouped_path, map_location="cpu", weights_only=True)
-    payload["hyper_parameters"] = _flat_hparams(payload["hyper_parameters"])
+    payload["hyper_parameters"] = earlier_module_hparams(payload["hyper_parameters"])
     assert "objective" not in payload["hyper_parameters"] and payload["hyper_parameters"]["fk_weight"] == 0.3
     torch.save(payload, flat_path)
     grouped, flat = (HOIDiffusionModule.load_from_checkpoint(p, map_location="cpu") for p in (grouped_path, flat_path))
