@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from typing import Any, TypeVar
 
-__all__ = ["flat_message", "options_from", "refuse_mixed"]
+__all__ = ["flat_message", "keyword_defaults", "options_from", "refuse_mixed"]
 
 T = TypeVar("T")
 
@@ -46,3 +46,14 @@ def refuse_mixed(owner: str, flat: Sequence[str], given: Mapping[str, Any], defa
         group = names[mixed[0]][0]
         raise ValueError(f"{owner}: {mixed[0]}= and {group}= both given; set "
                          f"{group}={groups[group].__name__}({names[mixed[0]][1]}=...) alone")
+
+
+def keyword_defaults(fn: Any) -> dict[str, Any]:
+    """``{name: default}`` of the parameters of ``fn`` (a function or class) that have a default.
+
+    Lets an option dataclass take its field defaults from the class it builds, where that class is the one
+    declaration (a lower layer, such as an adapter, cannot import the dataclass)."""
+    import inspect
+
+    return {name: p.default for name, p in inspect.signature(fn).parameters.items()
+            if p.default is not inspect.Parameter.empty}
