@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
+from dataclasses import asdict
 from typing import Any
 
 import pytest
@@ -18,10 +19,13 @@ from mamihoi.data.objects import ObjectLibrary
 from mamihoi.data.options import SDFOptions, WindowOptions
 from mamihoi.data.sdf_grid import SDF_GRID_DIM, SDF_PADDING, compute_sdf_grid
 from mamihoi.data.windows import waypoint_mask
+from mamihoi.diffusion.guidance import GuidanceOptions, ReconstructionGuidance
 from mamihoi.diffusion.long_sequence import default_waypoint_mask
+from mamihoi.diffusion.objective import DiffusionObjective, ObjectiveOptions
 from mamihoi.diffusion.samplers import DiffusionSampler, SamplerOptions, guided_x0, sample
 from mamihoi.format.protocol import WAYPOINT_FRAMES
 from mamihoi.format.representation import CONTACTS, FEATURE_DIM
+from mamihoi.lightning.options import EvaluationOptions
 from mamihoi.models.conditioning import BPSEncoder, DenseGeometryEncoder, TimestepEncoder
 from mamihoi.models.denoiser import FeedForward, SelfAttention, TransformerBackbone, TransformerBlock
 from mamihoi.models.options import BackboneOptions, GAPAOptions, KHAOptions
@@ -79,7 +83,10 @@ ROWS: list[tuple[Callable[..., Any], str, Any]] = [
     (SDFOptions, "grid_dim", SDF_GRID_DIM),
     # waypoint frames <- the protocol's
     (default_waypoint_mask, "waypoint_frames", WAYPOINT_FRAMES), (waypoint_mask, "waypoint_frames", WAYPOINT_FRAMES),
-    (WindowOptions, "waypoint_frames", WAYPOINT_FRAMES),
+    (WindowOptions, "waypoint_frames", WAYPOINT_FRAMES), (EvaluationOptions, "waypoint_frames", WAYPOINT_FRAMES),
+    # the objective and the guidance <- their option groups
+    *_pairs(DiffusionObjective, ObjectiveOptions(), _same(*asdict(ObjectiveOptions()))),
+    *_pairs(ReconstructionGuidance, GuidanceOptions(), {"step_size": "step_size", "num_iterations": "iterations"}),
 ]
 
 

@@ -82,6 +82,19 @@ def earlier_data_hparams(grouped: dict[str, Any]) -> dict[str, Any]:
     return {**{k: v for k, v in grouped.items() if k not in GROUPS}, **flat, "text_normalize": None}
 
 
+def earlier_module_hparams(grouped: dict[str, Any]) -> dict[str, Any]:
+    """Grouped ``HOIDiffusionModule`` hyperparameters as the flat release saved them, written out by hand (not
+    from ``FLAT_NAMES``): every option at the top level, the guidance names a list or None."""
+    out = {k: v for k, v in grouped.items() if k not in ("objective", "guidance", "evaluation")}
+    out.update(grouped["objective"])
+    out.update(grouped["evaluation"])
+    guidance = grouped["guidance"]
+    out.update({"guidance": list(guidance["names"]) or None, "release_guidance": guidance["release"],
+                "guidance_step_size": guidance["step_size"], "guidance_iterations": guidance["iterations"],
+                "inpaint_conditions": guidance["inpaint_conditions"]})
+    return out
+
+
 def tiny_denoiser(variant: str = "full", **overrides: Any):
     from mamihoi.models import MaMiHOI
 
@@ -106,8 +119,8 @@ def tiny_config(path: Path, root: Path, *, variant: str = "full", trainer: dict 
         "model": {
             "denoiser": {"class_path": "mamihoi.models.MaMiHOI",
                          "init_args": group_dicts(groups_from_flat(LT_DENOISER, PAPER_VARIANTS[variant]))},
-            "val_sampler": FAST_SAMPLER, "test_sampler": FAST_SAMPLER, "sample_every_n_epochs": 1,
-            **(model or {}),
+            "val_sampler": FAST_SAMPLER, "test_sampler": FAST_SAMPLER,
+            **{**(model or {}), "evaluation": {"sample_every_n_epochs": 1, **(model or {}).get("evaluation", {})}},
         },
         "data": {"root": str(root), **with_data(data)},
     }
