@@ -45,6 +45,7 @@ VARIANTS: dict[str, str] = {
     "mamihoi_dense": "MaMi-HOI, dense GAPA",
 }
 BASELINE = "chois"
+FULL = "mamihoi"  # the ablations are also compared with it (paper Table 3)
 DEFAULT_VARIANTS = ("chois", "mamihoi_no_kha", "mamihoi_no_gapa", "mamihoi")  # dense GAPA is opt-in (cost)
 PERCEPTUAL = ("FID", "R_prec_top1", "R_prec_top2", "R_prec_top3", "MM_Dist", "Diversity")
 DEFAULT_FOLDER = RESULTS_DIR / "study-ablation"
@@ -193,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
             done = index + 1
             left = (time.perf_counter() - start) / done * (len(todo) - done)
             print(f"[study] {done}/{len(todo)} runs done, about {math.ceil(left / 60)} min left", flush=True)
-    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES, docs=args.docs)
+    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES, docs=args.docs,
+                 full=FULL)
     return 0
 
 

@@ -101,9 +101,10 @@ def _cell(mean: float, std: float) -> str:
 
 
 def markdown(summary: list[dict], paired: list[dict], columns: list[str], better: dict[str, bool | None],
-             names: dict[str, str], baseline: str) -> str:
+             names: dict[str, str], baseline: str, *, summary_tables: bool = True) -> str:
     """The study as Markdown tables, one row per metric column and one column per variant: mean ± std, the
-    bootstrap interval of the mean, and the paired differences against the baseline."""
+    bootstrap interval of the mean (unless ``summary_tables`` is False), and the paired differences against
+    ``baseline``."""
     arrow = {True: "↑", False: "↓", None: ""}
     variants = list(dict.fromkeys(row["variant"] for row in summary))
     others = [v for v in variants if v != baseline]
@@ -127,9 +128,10 @@ def markdown(summary: list[dict], paired: list[dict], columns: list[str], better
     lines = ["## Mean ± std over seeds", "", f"Seeds: {seeds}. ↑ higher is better, ↓ lower is better.", "",
              *table(variants, lambda v, c: _cell(by_key[v, c]["mean"], by_key[v, c]["std"])), "",
              f"## {CONFIDENCE:.0%} bootstrap intervals of the mean", "",
-             *table(variants, lambda v, c: f"{by_key[v, c]['ci_low']:.4g} – {by_key[v, c]['ci_high']:.4g}"), ""]
+             *table(variants, lambda v, c: f"{by_key[v, c]['ci_low']:.4g} – {by_key[v, c]['ci_high']:.4g}"), ""
+             ] if summary_tables else []
     if others and paired:
-        lines += [f"## Paired differences against {names.get(baseline, baseline)} (same seed; variant − baseline)",
+        lines += [f"## Paired differences against {names.get(baseline, baseline)} (same seed; variant minus it)",
                   "", "Mean difference ± std over seeds [bootstrap interval]; **bold** where the interval excludes "
                   "0; (+) a difference in the better direction, (−) in the worse.", "", *table(others, diff_cell)]
     return "\n".join(lines) + "\n"
@@ -239,9 +241,10 @@ def seeds_needed(mean_diff: float, std_diff: float) -> int | str:
 
 
 def write_report(folder: Path, *, baseline: str, names: dict[str, str], resamples: int = 10_000,
-                 docs: Path | None = None) -> Path | None:
+                 docs: Path | None = None, full: str | None = None) -> Path | None:
     """Aggregate the runs of ``folder`` into ``study.json`` / ``study.md`` / ``study.png`` (and the page ``docs``
-    with the plot beside it in ``docs/assets/``); None if there are no runs yet."""
+    with the plot beside it in ``docs/assets/``); None if there are no runs yet. With ``full`` (the full model's
+    variant) the paired differences are also given against it (the paper's Table 3 reading: ablation − full)."""
     runs = load_runs(folder)
     if not runs:
         print(f"[study] no run records in {folder} yet")
@@ -249,8 +252,15 @@ def write_report(folder: Path, *, baseline: str, names: dict[str, str], resample
     runs = {v: runs[v] for v in [*names, *sorted(set(runs) - set(names))] if v in runs}
     summary, paired, columns = aggregate(runs, baseline, resamples)
     better = directions(columns)
-    body = "\n".join([setup_text(folder, runs, names), markdown(summary, paired, columns, better, names, baseline),
-                      reading_text(paired, better, names, baseline)])
+    sections = [setup_text(folder, runs, names), markdown(summary, paired, columns, better, names, baseline),
+                reading_text(paired, better, names, baseline)]
+    against_full: list[dict] = []
+    if full is not None and full in runs and full != baseline:
+        against_full = aggregate(runs, full, resamples)[1]
+        sections += [f"# Against {names.get(full, full)}\n",
+                     markdown(summary, against_full, columns, better, names, full, summary_tables=False),
+                     reading_text(against_full, better, names, full)]
+    body = "\n".join(sections)
     title = "# Ablation study (synthetic benchmark)\n\n"
     atomic_write(folder / "study.md", title + body)
     plot(runs, summary, columns, better, folder / "study.png")
@@ -269,18 +279,23 @@ def write_report(folder: Path, *, baseline: str, names: dict[str, str], resample
                  ["variant", "column", "seeds", "mean", "std", "ci_low", "ci_high"])
     record.table(f"Paired differences against {baseline}", paired,
                  ["variant", "column", "pairs", "mean_diff", "std_diff", "ci_low", "ci_high", "excludes_0"])
-    record.measurements = {"runs": runs, "baseline": baseline, "resamples": resamples, "confidence": CONFIDENCE}
+    if against_full:
+        record.table(f"Paired differences against {full}", against_full,
+                     ["variant", "column", "pairs", "mean_diff", "std_diff", "ci_low", "ci_high", "excludes_0"])
+    record.measurements = {"runs": runs, "baseline": baseline, "full": full, "resamples": resamples,
+                           "confidence": CONFIDENCE}
     return record.write()
 
 
 def main() -> int:
-    from study_ablation import BASELINE, BOOTSTRAP_RESAMPLES, VARIANTS
+    from study_ablation import BASELINE, BOOTSTRAP_RESAMPLES, FULL, VARIANTS
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="the study's results folder")
     parser.add_argument("--docs", type=Path, default=None, help="also write this docs page (and its plot)")
     args = parser.parse_args()
-    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES, docs=args.docs)
+    write_report(args.folder, baseline=BASELINE, names=VARIANTS, resamples=BOOTSTRAP_RESAMPLES, docs=args.docs,
+                 full=FULL)
     return 0
 
 

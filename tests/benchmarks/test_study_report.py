@@ -83,12 +83,14 @@ def test_report_round_trip_from_records_to_page(tmp_path: Path):
     _write_runs(folder)
     assert study_report.load_runs(folder) == RUNS
     study_report.write_report(folder, baseline="chois", names={"chois": "Base", "mamihoi": "Full"}, resamples=500,
-                              docs=page)
+                              docs=page, full="mamihoi")
     text = page.read_text()
     assert "| Te_cm | ↓ | 11 ± 1 | 9.5 ± 2.1 |" in text  # mean ± std of each variant, rows are columns
     assert "**-1.5 ± 0.71 [-2, -1] (+)**" in text  # lower Te is better: a bold (+) difference
     assert "- Full: better on Te_cm; worse on none." in text
     assert "| variant | Te_cm | CF1 |" in text and "| Full | 2 | " in text  # seeds needed for Te: 1.74 -> 2
+    against_full = text.split("# Against Full", 1)[1]  # the baseline against the full model: the sign flips
+    assert "**1.5 ± 0.71 [1, 2] (−)**" in against_full and "- Base: better on none; worse on Te_cm." in against_full
     assert (page.parent / "assets" / "study-ablation.png").read_bytes()[:4] == b"\x89PNG"
     record = json.loads((folder / "study.json").read_text())
     assert record["measurements"]["runs"]["mamihoi"]["1"]["Te_cm"] == 11.0
