@@ -77,7 +77,9 @@ def main(argv: list[str] | None = None) -> dict:
         probed = probe_module(module, batches, timesteps=args.timesteps, seed=args.seed, folds=args.folds,
                               ridge=args.ridge, components=args.components)
         seconds = time.perf_counter() - start
-        kind = "MaMi-HOI" if getattr(module.denoiser, "use_gapa", False) else "no GAPA"
+        kha, gapa = (bool(getattr(module.denoiser, name, False)) for name in ("use_kha", "use_gapa"))
+        kind = {(True, True): "KHA + GAPA", (True, False): "KHA only", (False, True): "GAPA only",
+                (False, False): "no adapters"}[kha, gapa]
         for step, result in probed.items():
             record.table(f"{label} ({kind}, {path}): t = {step}, {result.windows} {args.split} windows",
                          format_rows(result.rows, COLUMNS), ["layer", *COLUMNS])

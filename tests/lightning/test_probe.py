@@ -114,7 +114,7 @@ def test_benchmark_script_writes_a_record(probe_checkpoint, tmp_path, monkeypatc
                  "--max_windows", "30", "--folds", "3"])
     record = json.loads((tmp_path / "run" / "probe.json").read_text())
     titles = [table["title"] for table in record["tables"]]
-    assert titles[0].startswith("tiny (MaMi-HOI") and "t = 5, 30 train windows" in titles[0]
+    assert titles[0].startswith("tiny (KHA + GAPA") and "t = 5, 30 train windows" in titles[0]
     assert titles[-1].startswith("Paper Table 6")
     rows = record["measurements"]["results"]["tiny"]["timesteps"]["5"]["rows"]
     assert len(rows) == 2 and record["tables"][0]["rows"][1]["layer"] == "Layer_1"
