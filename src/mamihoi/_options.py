@@ -7,10 +7,10 @@ Importing it needs only the standard library.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any, TypeVar
 
-__all__ = ["flat_message", "keyword_defaults", "options_from", "refuse_mixed"]
+__all__ = ["apply_flat", "flat_message", "keyword_defaults", "options_from", "refuse_mixed"]
 
 T = TypeVar("T")
 
@@ -27,6 +27,24 @@ def options_from(cls: type[T], value: Any, name: str) -> T:
     if unknown:
         raise TypeError(f"{name}: {cls.__name__} has no option(s) {unknown}; its options are {sorted(known)}")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+
+
+def apply_flat(owner: str, flat: Mapping[str, Any], names: Mapping[str, tuple[str, str]],
+               groups: Mapping[str, type], base: Mapping[str, Any] | None = None, *, where: str) -> dict[str, Any]:
+    """Flat keywords ``flat`` of earlier releases applied onto option groups (``names``: keyword -> (group, field)).
+
+    ``base``: the groups to start from (name -> dataclass or mapping; missing ones are the defaults); lists become
+    tuples. Raises ``TypeError`` for an unknown keyword, naming the groups and ``where`` they are documented."""
+    built = {name: options_from(cls, (base or {}).get(name, {}), name) for name, cls in groups.items()}
+    unknown = sorted(set(flat) - set(names))
+    if unknown:
+        raise TypeError(f"{owner} got unknown keyword(s) {unknown}; options are grouped as "
+                        f"{', '.join(f'{n}={c.__name__}' for n, c in groups.items())} (see {where})")
+    changes: dict[str, dict[str, Any]] = {name: {} for name in groups}
+    for key, value in flat.items():
+        group, field = names[key]
+        changes[group][field] = tuple(value) if isinstance(value, list) else value
+    return {name: replace(built[name], **values) if values else built[name] for name, values in changes.items()}
 
 
 def flat_message(owner: str, flat: Sequence[str], names: Mapping[str, tuple[str, str]],

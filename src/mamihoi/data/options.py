@@ -16,11 +16,11 @@ by :func:`groups_from_flat`, in one place; :data:`FLAT_NAMES` says where each on
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 from mamihoi._options import flat_message as shared_flat_message
-from mamihoi._options import options_from
+from mamihoi._options import apply_flat, options_from
 from mamihoi.data.bps import BPS_TARGETS, SURFACE_SAMPLES, BPSTarget
 from mamihoi.data.dataset import BPS_FRAMES, BPSFrame
 from mamihoi.data.fullbody import ReaderConfig
@@ -187,20 +187,11 @@ def groups_from_flat(flat: Mapping[str, Any], base: Mapping[str, Any] | None = N
     ``TypeError`` for an unknown keyword. ``text_normalize`` (the earliest spelling) wins over ``text_normalise``
     unless it is None, as the flat constructor had it (whose saved hyperparameters hold both).
     """
-    groups = {name: as_group(name, (base or {}).get(name, {})) for name in GROUPS}
     flat = dict(flat)
     if flat.get("text_normalize") is not None:
         flat["text_normalise"] = flat["text_normalize"]
     flat.pop("text_normalize", None)
-    unknown = sorted(set(flat) - set(FLAT_NAMES))
-    if unknown:
-        raise TypeError(f"HOIDataModule got unknown keyword(s) {unknown}; options are grouped as "
-                        f"{', '.join(f'{n}={c.__name__}' for n, c in GROUPS.items())} (see mamihoi.data.options)")
-    changes: dict[str, dict[str, Any]] = {name: {} for name in GROUPS}
-    for key, value in flat.items():
-        group, field = FLAT_NAMES[key]
-        changes[group][field] = tuple(value) if isinstance(value, list) else value
-    return {name: replace(groups[name], **values) if values else groups[name] for name, values in changes.items()}
+    return apply_flat("HOIDataModule", flat, FLAT_NAMES, GROUPS, base, where="mamihoi.data.options")
 
 
 def flat_message(flat: Mapping[str, Any]) -> str:

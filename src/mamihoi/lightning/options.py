@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 from mamihoi._options import flat_message as shared_flat_message
-from mamihoi._options import options_from, refuse_mixed
+from mamihoi._options import apply_flat, options_from, refuse_mixed
 from mamihoi.diffusion.guidance import GuidanceOptions
 from mamihoi.diffusion.objective import ObjectiveOptions
 from mamihoi.format.protocol import WAYPOINT_FRAMES
@@ -93,19 +93,9 @@ def groups_from_flat(flat: Mapping[str, Any], base: Mapping[str, Any] | None = N
     ``base``: the groups to start from (name -> dataclass or mapping; missing ones are the defaults). ``guidance``
     None means no guidance names. Raises ``TypeError`` for an unknown keyword.
     """
-    groups = {name: as_group(name, (base or {}).get(name, {})) for name in GROUPS}
-    unknown = sorted(set(flat) - set(FLAT_NAMES))
-    if unknown:
-        raise TypeError(f"HOIDiffusionModule got unknown keyword(s) {unknown}; options are grouped as "
-                        f"{', '.join(f'{n}={c.__name__}' for n, c in GROUPS.items())} "
-                        "(see mamihoi.lightning.options)")
-    changes: dict[str, dict[str, Any]] = {name: {} for name in GROUPS}
-    for key, value in flat.items():
-        group, field = FLAT_NAMES[key]
-        if key == "guidance" and value is None:
-            value = ()
-        changes[group][field] = tuple(value) if isinstance(value, list) else value
-    return {name: replace(groups[name], **values) if values else groups[name] for name, values in changes.items()}
+    if "guidance" in flat and flat["guidance"] is None:
+        flat = {**flat, "guidance": ()}
+    return apply_flat("HOIDiffusionModule", flat, FLAT_NAMES, GROUPS, base, where="mamihoi.lightning.options")
 
 
 def flat_message(flat: Mapping[str, Any]) -> str:
