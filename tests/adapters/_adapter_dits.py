@@ -1,23 +1,27 @@
-"""Foreign DiTs the adapters attach to (written for the tests, not part of mamihoi), and shared helpers."""
+"""Foreign DiTs the adapters attach to (not part of mamihoi), and shared helpers.
+
+Five kinds (``DIT_KINDS``), each with ``forward(x [B, T, feat], t [B], padding [B, T] bool | None)``, a ``kind``, the
+path of its block list (``stack_path``) and the options the adapters attach with (``attach_options``):
+``"mdm"`` and ``"adaln"`` below, and ``"chois"``, ``"hf"``, ``"diffusers"`` rebuilt from other people's real code in
+``_foreign_blocks.py`` (blocks returning tuples, taking their tokens by keyword, a time token first).
+"""
 
 from __future__ import annotations
-
-import math
 
 import torch
 from torch import Tensor, nn
 
+from tests.adapters._foreign_blocks import BlockCall, ChoisLike, DiffusersDiT, HFStyleDiT, StackDiT, sinusoid
 
-def sinusoid(t: Tensor, width: int, dtype: torch.dtype = torch.float32) -> Tensor:
-    """[B] timesteps -> [B, width] sinusoidal features of ``dtype``."""
-    half = width // 2
-    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32) / half)
-    angles = t.float()[:, None] * freqs[None]
-    return torch.cat([angles.sin(), angles.cos()], dim=-1).to(dtype)
+DIT_KINDS: tuple[str, ...] = ("mdm", "adaln", "chois", "hf", "diffusers")
 
 
 class MDMLike(nn.Module):
     """Sequence-first nn.TransformerEncoder with a time token prepended (layout "tbd", prefix_tokens=1)."""
+
+    kind = "mdm"
+    stack_path = "encoder.layers"
+    attach_options = {"layout": "tbd", "prefix_tokens": 1}
 
     def __init__(self, feat: int = 10, dim: int = 32, heads: int = 4, layers: int = 3, dropout: float = 0.0) -> None:
         super().__init__()
@@ -59,8 +63,12 @@ class AdaLNBlock(nn.Module):
         return x + gate2 * self.mlp(h)
 
 
-class AdaLNDiT(nn.Module):
+class AdaLNDiT(StackDiT):
     """Batch-first DiT whose blocks take (x, c); no prefix tokens."""
+
+    kind = "adaln"
+    stack_path = "blocks"
+    attach_options = {"layout": "btd", "prefix_tokens": 0}
 
     def __init__(self, feat: int = 10, dim: int = 32, heads: int = 4, layers: int = 3) -> None:
         super().__init__()
@@ -70,12 +78,12 @@ class AdaLNDiT(nn.Module):
         self.blocks = nn.ModuleList(AdaLNBlock(dim, heads) for _ in range(layers))
         self.final = nn.Linear(dim, feat)
 
-    def forward(self, x: Tensor, t: Tensor, padding: Tensor | None = None) -> Tensor:
+    def embed(self, x: Tensor, t: Tensor, padding: Tensor | None) -> tuple[Tensor, BlockCall]:
         c = self.time(sinusoid(t, self.dim, self.inp.weight.dtype))
-        h = self.inp(x)
-        for block in self.blocks:
-            h = block(h, c, key_padding_mask=padding)
-        return self.final(h)
+        return self.inp(x), lambda block, h: block(h, c, key_padding_mask=padding)
+
+    def head(self, tokens: Tensor) -> Tensor:
+        return self.final(tokens)
 
 
 def perturb_(module: nn.Module, *, seed: int, std: float = 0.2) -> nn.Module:
@@ -87,17 +95,18 @@ def perturb_(module: nn.Module, *, seed: int, std: float = 0.2) -> nn.Module:
     return module
 
 
+_CLASSES = {cls.kind: cls for cls in (MDMLike, AdaLNDiT, ChoisLike, HFStyleDiT, DiffusersDiT)}
+
+
 def trained_dit(kind: str, *, seed: int = 0, **kwargs) -> nn.Module:
-    """A small DiT of ``kind`` ("mdm" or "adaln") with non-trivial weights, in eval mode."""
+    """A small DiT of ``kind`` (one of ``DIT_KINDS``) with non-trivial weights, in eval mode."""
     torch.manual_seed(seed)
-    model = MDMLike(**kwargs) if kind == "mdm" else AdaLNDiT(**kwargs)
-    return perturb_(model, seed=seed + 1).eval()
+    return perturb_(_CLASSES[kind](**kwargs), seed=seed + 1).eval()
 
 
 def dit_blocks(model: nn.Module) -> nn.ModuleList:
-    return model.encoder.layers if isinstance(model, MDMLike) else model.blocks
+    return model.get_submodule(model.stack_path)
 
 
 def attach_options(model: nn.Module) -> dict:
-    return {"layout": "tbd", "prefix_tokens": 1} if isinstance(model, MDMLike) else {"layout": "btd",
-                                                                                     "prefix_tokens": 0}
+    return dict(model.attach_options)

@@ -42,7 +42,8 @@ def run(model, kha, gapa, x, t, hint, geometry, padding=None, mask=None):
 
 
 def explicit(model, kha, gapa, x, t, hint, geometry, padding=None):
-    """The same composition without hooks: KHA residuals from its forward, GAPA called directly."""
+    """The same composition without hooks: KHA residuals from its forward (MDM) or its copy blocks run by hand
+    (the others, called the model's way), GAPA called directly on the frame tokens."""
     if isinstance(model, MDMLike):
         time_token = model.time(sinusoid(t, model.dim, model.inp.weight.dtype))[None]
         tokens = torch.cat([time_token, model.inp(x).transpose(0, 1)], dim=0)
@@ -53,12 +54,13 @@ def explicit(model, kha, gapa, x, t, hint, geometry, padding=None):
             tokens = block(tokens, **kwargs) + residual
         frames = gapa(tokens[1:].transpose(0, 1), geometry)
         return model.out(frames)
-    c = model.time(sinusoid(t, model.dim, model.inp.weight.dtype))
-    h = model.inp(x)
-    residuals = kha(h, hint, c, key_padding_mask=padding)
-    for block, residual in zip(model.blocks, residuals):
-        h = block(h, c, key_padding_mask=padding) + residual
-    return model.final(gapa(h, geometry))
+    prefix = model.attach_options["prefix_tokens"]
+    h, call = model.embed(x, t, padding)
+    state = kha.copy_stack_input(h, hint, prefix_tokens=prefix)
+    for index, (block, twin) in enumerate(zip(dit_blocks(model), kha.blocks)):
+        state = call(twin, state)
+        h = call(block, h) + kha.residual(index, state)
+    return model.head(torch.cat([h[:, :prefix], gapa(h[:, prefix:], geometry)], dim=1))
 
 
 @pytest.mark.parametrize("mode", ["eval", "train"])
@@ -100,7 +102,7 @@ def test_one_step_changes_output_and_remove_restores_exactly(dit) -> None:
     kha, gapa, handle_k, handle_g = adapters_for(dit)
     saved = adapter_state_dict(dit)  # the adapters are registered in the model, under their hosts
     assert set(dit.state_dict()) == set(base_state) | set(saved) and not set(base_state) & set(saved)
-    stack = "encoder.layers" if isinstance(dit, MDMLike) else "blocks"
+    stack = dit.stack_path
     assert dit.get_submodule(f"{stack}.0.kha") is kha and dit.get_submodule(f"{stack}.2.gapa") is gapa
     assert all(key.startswith((f"{stack}.0.kha.", f"{stack}.2.gapa.")) for key in saved)
     optimiser = torch.optim.SGD([*kha.parameters(), *gapa.parameters()], lr=0.1)
@@ -178,8 +180,11 @@ def test_errors_name_the_problem(dit) -> None:
     with debug_checks(), pytest.raises(ValueError, match="NaN or inf"):
         run(dit, kha, gapa, x, t, bad, geometry)
     with kha.condition(hint), gapa.condition(geometry), pytest.raises(RuntimeError, match="called in order"):
-        block = dit_blocks(dit)[1]
-        block(torch.randn(6, 2, 32)) if isinstance(dit, MDMLike) else block(torch.randn(2, 5, 32), torch.randn(2, 32))
+        if isinstance(dit, MDMLike):
+            dit_blocks(dit)[1](torch.randn(6, 2, 32))
+        else:
+            tokens, call = dit.embed(x, t, None)
+            call(dit_blocks(dit)[1], tokens)
 
 
 def test_attach_checks_targets(dit) -> None:
@@ -234,7 +239,7 @@ def test_deepcopy_of_attached_model_is_working_and_independent(dit) -> None:
     gapa2.detach()
     with pytest.raises(RuntimeError, match="outside"):
         dit(x, t)  # the original is still attached
-    assert torch.equal(dit2(x, t), trained_dit("mdm" if isinstance(dit, MDMLike) else "adaln")(x, t))
+    assert torch.equal(dit2(x, t), trained_dit(dit.kind)(x, t))
 
 
 def test_bf16_autocast_attached_model_is_finite(dit) -> None:
@@ -254,7 +259,7 @@ def test_deepcopy_of_the_model_alone_copies_its_registered_adapters(dit) -> None
     kha, gapa, _, _ = adapters_for(dit, perturbed=True)
     reference = run(dit, kha, gapa, x, t, hint, geometry).detach()
     dit2 = copy.deepcopy(dit)
-    stack = "encoder.layers" if isinstance(dit, MDMLike) else "blocks"
+    stack = dit.stack_path
     kha2, gapa2 = dit2.get_submodule(f"{stack}.0.kha"), dit2.get_submodule(f"{stack}.2.gapa")
     assert kha2 is not kha and gapa2 is not gapa and kha2.attachment is not None
     assert torch.equal(run(dit2, kha2, gapa2, x, t, hint, geometry), reference)
@@ -267,7 +272,7 @@ def test_deepcopy_of_an_attached_adapter_alone_is_detached(dit) -> None:
     kha2, gapa2 = copy.deepcopy(kha), copy.deepcopy(gapa)
     assert kha2.attachment is None and gapa2.attachment is None  # the model was not copied with them
     assert all(torch.equal(a, b) for a, b in zip(kha2.state_dict().values(), kha.state_dict().values()))
-    other = trained_dit("mdm" if isinstance(dit, MDMLike) else "adaln")
+    other = trained_dit(dit.kind)
     blocks, options = dit_blocks(other), attach_options(other)
     with kha2.attach(blocks, **options), gapa2.attach(blocks[-1], **options):
         assert torch.equal(run(other, kha2, gapa2, x, t, hint, geometry), reference)
@@ -319,8 +324,8 @@ def test_host_and_name_of_the_registration(dit) -> None:
     assert not hasattr(dit, "waypoints")
     with pytest.raises(ValueError, match="inside the container ModuleList"):
         kha.attach(blocks, host=blocks)
-    with pytest.raises(ValueError, match="already has an attribute 'inp'"):
-        kha.attach(blocks, host=dit, name="inp")
+    with pytest.raises(ValueError, match="already has an attribute 'forward'"):
+        kha.attach(blocks, host=dit, name="forward")
     gapa = GAPA(dit.dim, GEO_DIM)
     with pytest.raises(ValueError, match="part of the adapter itself"):
         gapa.attach(gapa.motion_norm)  # would make the module tree a cycle

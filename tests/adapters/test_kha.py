@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from tests.adapters._adapter_dits import AdaLNBlock, perturb_, trained_dit
-from mamihoi.adapters import KHA
+from mamihoi.adapters import KHA, Tokens
 
 
 def adaln_blocks(layers: int = 3, dim: int = 16) -> nn.ModuleList:
@@ -189,18 +189,36 @@ def test_non_finite_hint_and_bad_layout_are_rejected() -> None:
         kha(torch.randn(2, 5, 16), hint.nan_to_num(), torch.randn(2, 16), layout="bdt")
 
 
-def test_blocks_must_return_tensors() -> None:
+def test_forward_keeps_the_tokens_of_structured_outputs_and_names_the_option_otherwise() -> None:
     class TupleBlock(nn.Module):
         def __init__(self) -> None:
             super().__init__()
             self.norm = nn.LayerNorm(8)
 
-        def forward(self, x):
-            return (self.norm(x),)
+        def forward(self, x, gain):
+            return (x + self.norm(x) * gain, "extra")
 
-    kha = KHA.from_blocks([TupleBlock()], hint_dim=2)
-    with pytest.raises(TypeError, match="returned tuple"):
-        kha(torch.randn(1, 3, 8), torch.randn(1, 3, 2))
+    class NoTensorBlock(TupleBlock):
+        def forward(self, x, gain):
+            return ("only", "strings")
+
+    blocks = perturb_(nn.ModuleList([TupleBlock(), TupleBlock()]), seed=3)
+    kha = perturb_(KHA.from_blocks(blocks, hint_dim=2), seed=4)
+    x, hint = torch.randn(1, 3, 8), torch.randn(1, 3, 2)
+    # slow reference: the copy stack written out by hand (Eq. 6), element 0 of each block's output carried on
+    state = x + kha.hint_encoder(hint)
+    expected = []
+    for block, zero in zip(kha.blocks, kha.zero_linears):
+        state = state + block.norm(state) * 0.5
+        expected.append(zero(state))
+    for got, want in zip(kha(x, hint, 0.5), expected):
+        torch.testing.assert_close(got, want, rtol=0, atol=0)
+    for got, want in zip(kha(x, hint, tokens=Tokens(arg="x", out=0), gain=0.5), expected):  # tokens by keyword
+        torch.testing.assert_close(got, want, rtol=0, atol=0)
+    bad = KHA.from_blocks([NoTensorBlock()], hint_dim=2)
+    with pytest.raises(TypeError, match=r"copy block 0 \(NoTensorBlock\) returned tuple holding no tensor; pass "
+                                        r"tokens=Tokens\(out="):
+        bad(x, hint, 0.5)
 
 
 def test_from_blocks_rejects_bad_sequences() -> None:

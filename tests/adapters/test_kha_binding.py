@@ -159,12 +159,9 @@ def test_errors_name_the_problem() -> None:
         kha.attach(blocks, inject_into=[blocks[0].norm1, blocks[1].norm1])
     with pytest.raises(ValueError, match="is block 0 itself"):
         kha.attach(blocks, inject_into=[blocks[0], blocks[1].norm1, blocks[2].norm1])
-    with pytest.raises(TypeError, match="injection point MultiheadAttention of main block 0 returned tuple"):
-        with kha.attach(blocks, inject_into="attn"), kha.condition(torch.randn(2, 6, HINT)):
-            model(*_inputs()[:2])
     with kha.attach(blocks, inject_into=[b.mlp[0] for b in blocks]), kha.condition(torch.randn(2, 6, HINT)):
-        with pytest.raises(ValueError, match=r"residual \(2, 6, 32\) does not match the output \(2, 6, 64\) of "
-                                              r"the injection point Linear of main block 0"):
+        with pytest.raises(ValueError, match=r"residual \(2, 6, 32\) does not match the tokens \(2, 6, 64\) in its "
+                                              r"output of the injection point Linear of main block 0"):
             model(*_inputs()[:2])
     assert kha.attachment is None and all(base_class(b.norm1) is type(b.norm1) for b in blocks)
 

@@ -1,8 +1,10 @@
 """KHA's hooks: the copy branch run block by block inside the main stack's forward (see ``KHA.attach``).
 
 A pre-hook on main block 0 builds the copy stack's input. Residual l is added either by a forward hook on main
-block l (its output) or, with ``inject_into``, by a forward hook on a submodule of block l, with block l's other
-arguments kept by a pre-hook on it. The hooks check that the blocks run in order, once each per forward.
+block l (its output) or, with ``inject_into``, by a forward hook on a submodule of block l, with block l's call
+kept by a pre-hook on it. Copy block l is called as main block l was, with the copy's tokens in place of the main
+tokens (:class:`~mamihoi.adapters.tokens.TokenSlot`); of its output only the tokens are kept. The hooks check that
+the blocks run in order, once each per forward.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from torch import Tensor, nn
 
 from mamihoi.adapters._hooks import HookBinding, module_sequence
 from mamihoi.adapters._surgery import renest, unnest
+from mamihoi.adapters.tokens import Tokens, TokenSlot
 
 if TYPE_CHECKING:
     from mamihoi.adapters.kha import KHA
@@ -46,12 +49,6 @@ def injection_points(main: list[nn.Module], inject_into: str | Sequence[nn.Modul
     return points
 
 
-def block_tensor(output: Any, index: int) -> Tensor:
-    if not isinstance(output, Tensor):
-        raise TypeError(f"KHA: copy block {index} returned {type(output).__name__}; blocks must return a tensor")
-    return output
-
-
 @dataclass
 class _CopyRun:
     """Copy-branch state inside one forward of the hooked stack."""
@@ -60,16 +57,24 @@ class _CopyRun:
     next_block: int
     scale: float | None
     valid: Tensor | None  # [B, N_max] valid tokens when the main stack runs on nested tensors, else None
-    block_call: tuple[tuple, dict] | None = None  # inject_into: the running main block's other arguments
+    block_call: tuple[tuple, dict] | None = None  # inject_into: the running main block's call (args, kwargs)
     injected: bool = False  # inject_into: the residual of the running block went in
 
 
 class KHABinding(HookBinding):
     adapter: KHA
 
-    def __init__(self, adapter: KHA, *, prefix_tokens: int, layout: str, points: list[nn.Module] | None) -> None:
+    def __init__(self, adapter: KHA, main: list[nn.Module], *, prefix_tokens: int, layout: str,
+                 points: list[nn.Module] | None, tokens: Tokens) -> None:
         super().__init__(adapter, prefix_tokens=prefix_tokens, layout=layout)
         self.points = points
+        self.main_slots = [TokenSlot(tokens, block, what=f"KHA: main block {i}") for i, block in enumerate(main)]
+        self.copy_slots = [TokenSlot(tokens, block, what=f"KHA: copy block {i}")
+                           for i, block in enumerate(adapter.blocks)]
+        # an injection point returns the tokens themselves or holds them first (e.g. attention's (out, weights))
+        self.point_slots = None if points is None else [
+            TokenSlot(Tokens(), point, what=f"KHA: the injection point of main block {i}")
+            for i, point in enumerate(points)]
         self.run: _CopyRun | None = None
 
     def reset(self) -> None:
@@ -77,12 +82,7 @@ class KHABinding(HookBinding):
 
     def before_stack(self, module: nn.Module, args: tuple, kwargs: dict) -> None:
         hint, scale, copy_input = self.adapter._current_condition()
-        if not args or not isinstance(args[0], Tensor):
-            raise TypeError(
-                f"KHA: main block 0 ({type(module).__name__}) must receive its input tensor as the first "
-                "positional argument"
-            )
-        stack_input, valid = unnest(args[0])
+        stack_input, valid = unnest(self.main_slots[0].read_input(args, kwargs))
         if valid is not None:
             if self.points is not None:
                 raise RuntimeError(
@@ -111,11 +111,11 @@ class KHABinding(HookBinding):
         return run
 
     def before_block(self, index: int, module: nn.Module, args: tuple, kwargs: dict) -> None:
-        """inject_into: keep main block ``index``'s other arguments for its copy block."""
+        """inject_into: keep main block ``index``'s call for its copy block."""
         run = self._expect(index)
-        run.block_call, run.injected = (args[1:], kwargs), False
+        run.block_call, run.injected = (args, kwargs), False
 
-    def at_injection(self, index: int, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor | None:
+    def at_injection(self, index: int, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Any:
         """inject_into: run copy block ``index`` and add its residual to the injection point's output.
 
         Only while main block ``index`` runs in the hooked stack: a call from anywhere else is left alone."""
@@ -126,13 +126,14 @@ class KHABinding(HookBinding):
             raise RuntimeError(f"KHA: the injection point of block {index} ({type(module).__name__}) ran a second "
                                "time in one call of its block; inject_into modules must run once per block call")
         run.injected = True
-        return self._add_residual(index, module, output, *run.block_call)
+        assert self.point_slots is not None
+        return self._add_residual(index, module, output, *run.block_call, out_slot=self.point_slots[index])
 
-    def after_block(self, index: int, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor | None:
+    def after_block(self, index: int, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Any:
         run = self._expect(index)
         result = None  # None: the output stays as it is
         if self.points is None:
-            result = self._add_residual(index, module, output, args[1:], kwargs)
+            result = self._add_residual(index, module, output, args, kwargs, out_slot=self.main_slots[index])
         elif not run.injected:
             raise RuntimeError(
                 f"KHA: main block {index} ({type(module).__name__}) returned without calling its injection point "
@@ -143,22 +144,25 @@ class KHABinding(HookBinding):
             self.run = None  # free the copy's activations reference
         return result
 
-    def _add_residual(self, index: int, module: nn.Module, output: Any, extra: tuple, kwargs: dict) -> Tensor:
-        """Run copy block ``index`` with the main block's other arguments; return ``output`` + its residual."""
+    def _add_residual(self, index: int, module: nn.Module, output: Any, args: tuple, kwargs: dict, *,
+                      out_slot: TokenSlot) -> Any:
+        """Run copy block ``index`` as main block ``index`` was called (``args``, ``kwargs``), with the copy's
+        tokens; return ``output`` with its residual added to the tokens (``out_slot`` finds them in ``output``)."""
         run = self.run
         assert run is not None
-        what = (f"main block {index} ({type(module).__name__})" if self.points is None
-                else f"the injection point {type(module).__name__} of main block {index}")
-        if not isinstance(output, Tensor):
-            raise TypeError(f"KHA: {what} returned {type(output).__name__}; a tensor is required")
+        tokens, where = out_slot.read_output(output)
+        args, kwargs = self.main_slots[index].replace_input(args, kwargs, run.state)
         if run.valid is not None:  # the copy runs padded, masked as the nested main stack
             kwargs = {**kwargs, "src_key_padding_mask": ~run.valid}
-        run.state = block_tensor(self.adapter.blocks[index](run.state, *extra, **kwargs), index)
+        run.state, _ = self.copy_slots[index].read_output(self.adapter.blocks[index](*args, **kwargs))
         residual = renest(self.adapter.residual(index, run.state, scale=run.scale), run.valid)
-        if not output.is_nested and residual.shape != output.shape:
-            raise ValueError(f"KHA: copy block {index} residual {tuple(residual.shape)} does not match the output "
-                             f"{tuple(output.shape)} of {what}")
-        return output + residual.to(output.dtype)
+        if not tokens.is_nested and residual.shape != tokens.shape:
+            what = (f"main block {index} ({type(module).__name__})" if self.points is None
+                    else f"the injection point {type(module).__name__} of main block {index}")
+            raise ValueError(f"KHA: copy block {index} residual {tuple(residual.shape)} does not match the tokens "
+                             f"{tuple(tokens.shape)} in {out_slot.describe(where)} of {what}; if those are not the "
+                             "tokens, pass tokens=Tokens(out=<the index, key or attribute of the tokens>)")
+        return out_slot.replace_output(output, where, tokens + residual.to(tokens.dtype))
 
 
 class Hook:

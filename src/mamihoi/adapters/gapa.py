@@ -40,6 +40,7 @@ from mamihoi.adapters._hooks import (
     to_batch_first,
 )
 from mamihoi.adapters._surgery import renest, unnest
+from mamihoi.adapters.tokens import Tokens, TokenSlot
 
 
 #: default head width: the released GAPA's ``d_k = d_v = 256`` (DON738110198/MaMi-HOI
@@ -256,19 +257,24 @@ class GAPA(AttachableAdapter):
 
     # -- attach / condition ----------------------------------------------------------------------------------
     def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd",
-               host: nn.Module | None = None, name: str | None = None) -> AttachmentHandle:
+               host: nn.Module | None = None, name: str | None = None, tokens: Tokens = Tokens()) -> AttachmentHandle:
         """Refine the output of ``module_or_blocks`` (a block; for a list/ModuleList of blocks, its last block).
 
-        The hooked module's output must be a tensor of ``layout`` ("btd": [B, N, dim]; "tbd": [N, B, dim]);
-        its first ``prefix_tokens`` tokens are left untouched and the other N - prefix_tokens are refined.
+        The hooked module's output tokens are a tensor of ``layout`` ("btd": [B, N, dim]; "tbd": [N, B, dim]):
+        the output itself, or the entry of a tuple / list / dict / dataclass output that ``tokens.out`` names
+        (:class:`~mamihoi.adapters.Tokens`; default: the first tensor entry, e.g. ``tokens`` of the released
+        CHOIS ``DecoderLayer``'s ``(tokens, attention)``); the other entries pass through unchanged.
+        Of the tokens, the first ``prefix_tokens`` are left untouched and the other N - prefix_tokens are refined.
         Geometry comes from ``with gapa.condition(geometry, geometry_mask): model(...)``.
         The GAPA becomes the submodule ``host.<name>`` (default: the hooked module, ``"gapa"``), so it follows
         the model's train/eval, ``.to()``, ``state_dict`` and ``parameters()``.
         Returns a handle whose ``remove()`` restores the model exactly.
         """
-        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout, host=host, name=name)
+        return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout, host=host, name=name,
+                              tokens=tokens)
 
-    def _make_binding(self, target: Any, prefix_tokens: int, layout: str) -> tuple[HookBinding, str, nn.Module]:
+    def _make_binding(self, target: Any, prefix_tokens: int, layout: str,
+                      tokens: Tokens = Tokens()) -> tuple[HookBinding, str, nn.Module]:
         if isinstance(target, (list, tuple, nn.ModuleList)):
             if len(target) == 0:
                 raise ValueError("GAPA.attach: the block list is empty")
@@ -276,8 +282,11 @@ class GAPA(AttachableAdapter):
         if not isinstance(target, nn.Module):
             raise TypeError(f"GAPA.attach: expected an nn.Module or a list of blocks, got {type(target).__name__}")
         binding = _GAPABinding(self, prefix_tokens=prefix_tokens, layout=layout)
+        binding.slot = TokenSlot(tokens, target, what="GAPA: the hooked module")
         binding.forward_hook(target, binding.after_block)
-        return binding, f"GAPA on {type(target).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}", target
+        where = "" if tokens == Tokens() else f", {tokens}"
+        return (binding, f"GAPA on {type(target).__name__}, layout={layout!r}, prefix_tokens={prefix_tokens}{where}",
+                target)
 
     def _pack_condition(self, geometry: Tensor, geometry_mask: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
         """``condition(geometry [B, K, geometry_dim], geometry_mask [B, K] bool | None = None)``."""
@@ -295,23 +304,23 @@ def _weighted_relu_sum(weights: Tensor, from_motion: Tensor, from_object: Tensor
 
 class _GAPABinding(HookBinding):
     adapter: GAPA
+    slot: TokenSlot
 
-    def after_block(self, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Tensor:
+    def after_block(self, module: nn.Module, args: tuple, kwargs: dict, output: Any) -> Any:
         geometry, geometry_mask = self.adapter._current_condition()
-        if not isinstance(output, Tensor):
-            raise TypeError(
-                f"GAPA: the hooked {type(module).__name__} returned {type(output).__name__}; a tensor is required"
-            )
-        padded, valid = unnest(output)  # nested from nn.TransformerEncoder's padding fast path (batch-first)
-        tokens = to_batch_first(padded, self.layout, what=f"GAPA: output of the hooked {type(module).__name__}")
-        frame_count(tokens, self.prefix_tokens, what=f"GAPA: output of the hooked {type(module).__name__}")
+        found, where = self.slot.read_output(output)
+        padded, valid = unnest(found)  # nested from nn.TransformerEncoder's padding fast path (batch-first)
+        what = f"GAPA: {self.slot.describe(where)} of the hooked {type(module).__name__}"
+        tokens = to_batch_first(padded, self.layout, what=what)
+        frame_count(tokens, self.prefix_tokens, what=what)
         if tokens.shape[-1] != self.adapter.dim:
             raise ValueError(
-                f"GAPA(dim={self.adapter.dim}) hooked on {type(module).__name__} whose tokens have "
-                f"{tokens.shape[-1]} features (output shape {tuple(output.shape)}, layout={self.layout!r})"
+                f"GAPA(dim={self.adapter.dim}) hooked on {type(module).__name__} whose tokens ({self.slot.describe(where)})"
+                f" have {tokens.shape[-1]} features (shape {tuple(found.shape)}, layout={self.layout!r}); if those are "
+                "not the tokens, pass tokens=Tokens(out=<the index, key or attribute of the tokens>)"
             )
         prefix, frames = tokens[:, : self.prefix_tokens], tokens[:, self.prefix_tokens:]
         refined = self.adapter(frames, geometry, geometry_mask)
         if self.prefix_tokens:
             refined = torch.cat([prefix, refined], dim=1)
-        return renest(from_batch_first(refined, self.layout), valid)
+        return self.slot.replace_output(output, where, renest(from_batch_first(refined, self.layout), valid))

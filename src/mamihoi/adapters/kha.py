@@ -40,8 +40,9 @@ from mamihoi.adapters._hooks import (
     module_sequence,
     to_batch_first,
 )
-from mamihoi.adapters._kha_binding import Hook, KHABinding, block_tensor, injection_points
+from mamihoi.adapters._kha_binding import Hook, KHABinding, injection_points
 from mamihoi.adapters._surgery import base_class, hook_free_deepcopy, own_parameters
+from mamihoi.adapters.tokens import Tokens, TokenSlot
 
 #: default conditioning scale of every residual (``KHA(...)``, ``KHA.from_blocks(...)``, ``KHAOptions.scale``)
 KHA_SCALE = 1.0
@@ -228,6 +229,7 @@ class KHA(AttachableAdapter):
         prefix_tokens: int = 0,
         layout: str = "btd",
         scale: float | None = None,
+        tokens: Tokens = Tokens(),
         **block_kwargs: Any,
     ) -> list[Tensor]:
         """Run the copy stack; return one residual per block (scaled, through its zero linear).
@@ -235,43 +237,55 @@ class KHA(AttachableAdapter):
         Args:
             stack_input: the main stack's input (what main block 0 receives), layout as given.
             hint: [B, N - prefix_tokens, hint_dim].
-            *block_args, **block_kwargs: the extra arguments every main block receives (adaLN ``c``, masks...);
-                the names ``prefix_tokens``, ``layout`` and ``scale`` are taken by this method.
+            *block_args, **block_kwargs: the other arguments every main block receives (adaLN ``c``, masks...);
+                the names ``prefix_tokens``, ``layout``, ``scale`` and ``tokens`` are taken by this method.
+            tokens: where the blocks take and return their tokens (:class:`~mamihoi.adapters.Tokens`): the copy's
+                tokens go in at ``tokens.arg`` among ``block_args`` / ``block_kwargs``, and only the output's
+                tokens are kept.
         Returns:
             residuals[l], the same shape as stack_input, to add to main block l's output.
         """
         state = self.copy_stack_input(stack_input, hint, prefix_tokens=prefix_tokens, layout=layout)
         residuals = []
         for index, block in enumerate(self.blocks):
-            state = block_tensor(block(state, *block_args, **block_kwargs), index)
+            slot = TokenSlot(tokens, block, what=f"KHA: copy block {index}")
+            args, kwargs = slot.insert_input(block_args, block_kwargs, state)
+            state, _ = slot.read_output(block(*args, **kwargs))
             residuals.append(self.residual(index, state, scale=scale))
         return residuals
 
     # -- attach / condition ----------------------------------------------------------------------------------
     def attach(self, module_or_blocks: Any, *, prefix_tokens: int = 0, layout: str = "btd",
                host: nn.Module | None = None, name: str | None = None,
-               inject_into: str | Sequence[nn.Module] | None = None) -> AttachmentHandle:
+               inject_into: str | Sequence[nn.Module] | None = None, tokens: Tokens = Tokens()) -> AttachmentHandle:
         """Hook the copy into the main ``blocks`` (the sequence it mirrors, called in order once per forward).
 
-        Each main block's input tensor must be its first positional argument; its other arguments are passed to
-        the copy block unchanged. Hint comes from ``with kha.condition(hint, scale=None, copy_input=None):
-        model(...)``. The KHA becomes the submodule ``host.<name>`` (default: the first block, ``"kha"``), so it
-        follows the model's train/eval, ``.to()``, ``state_dict`` and ``parameters()``.
+        Copy block l is called as main block l was, with the copy's tokens in place of the main tokens (every
+        other argument unchanged); of its output only the tokens are kept. Hint comes from
+        ``with kha.condition(hint, scale=None, copy_input=None): model(...)``. The KHA becomes the submodule
+        ``host.<name>`` (default: the first block, ``"kha"``), so it follows the model's train/eval, ``.to()``,
+        ``state_dict`` and ``parameters()``.
 
         Args:
+            tokens: where the blocks take and return their tokens (:class:`~mamihoi.adapters.Tokens`). Default:
+                the first parameter of the blocks' ``forward``; in the output, the output itself or its first
+                tensor entry (the released CHOIS ``DecoderLayer`` returns ``(tokens, attention)``: the
+                default fits). The residual is added to those tokens; the output's other entries pass through.
             inject_into: where residual l enters main block l. None: added to the block's output. Otherwise one
                 submodule per block, called once per call of its block, whose output gets the residual, so the
                 rest of the block sees it: a name inside every block (``"attn_norm"`` for mamihoi's
                 ``TransformerBlock``, ``"norm1"`` for a post-norm ``nn.TransformerEncoderLayer``: after
                 attention, before the feed-forward, the released MaMi-HOI's injection point) or a list of
-                modules. Copy block l then runs when that submodule returns, with main block l's arguments.
+                modules. Copy block l then runs when that submodule returns, with main block l's arguments. The
+                submodule returns the tokens, or holds them as its first tensor entry.
         Returns a handle whose ``remove()`` restores the model exactly.
         """
         return super().attach(module_or_blocks, prefix_tokens=prefix_tokens, layout=layout, host=host, name=name,
-                              inject_into=inject_into)
+                              inject_into=inject_into, tokens=tokens)
 
     def _make_binding(self, target: Any, prefix_tokens: int, layout: str,
-                      inject_into: str | Sequence[nn.Module] | None = None) -> tuple[HookBinding, str, nn.Module]:
+                      inject_into: str | Sequence[nn.Module] | None = None,
+                      tokens: Tokens = Tokens()) -> tuple[HookBinding, str, nn.Module]:
         main = module_sequence(target, what="KHA.attach(blocks)")
         if len(main) != len(self.blocks):
             raise ValueError(f"KHA.attach: got {len(main)} blocks but the copy has {len(self.blocks)}")
@@ -283,7 +297,7 @@ class KHA(AttachableAdapter):
                     f"({type(twin).__name__}): attach to the blocks KHA was built from"
                 )
         points = injection_points(main, inject_into)
-        binding = KHABinding(self, prefix_tokens=prefix_tokens, layout=layout, points=points)
+        binding = KHABinding(self, main, prefix_tokens=prefix_tokens, layout=layout, points=points, tokens=tokens)
         binding.forward_pre_hook(main[0], binding.before_stack)
         for index, block in enumerate(main):
             if points is not None:
@@ -292,6 +306,7 @@ class KHA(AttachableAdapter):
             # prepend: the residual is part of the layer's own output, before any other forward hook (e.g. GAPA).
             binding.forward_hook(block, Hook(binding, "after_block", index), prepend=True)
         where = "" if points is None else f", inject_into={type(points[0]).__name__}"
+        where += "" if tokens == Tokens() else f", {tokens}"
         description = (f"KHA on {len(main)} x {type(main[0]).__name__}, layout={layout!r}, "
                        f"prefix_tokens={prefix_tokens}{where}")
         return binding, description, main[0]
