@@ -203,7 +203,8 @@ def test_attach_checks_targets(dit) -> None:
     gapa = GAPA(16, GEO_DIM)  # wrong width for these 32-wide blocks
     gapa.attach(blocks, **attach_options(dit))
     x, t, _, geometry = inputs()
-    with gapa.condition(geometry), pytest.raises(ValueError, match=r"GAPA\(dim=16\) hooked on .* 32 features"):
+    with gapa.condition(geometry), pytest.raises(ValueError, match=r"GAPA\(dim=16\) hooked on .* shape \(\d+, \d+, 32\), "
+                                                                  r"not \[B, N, 16\]"):
         dit(x, t)
 
 

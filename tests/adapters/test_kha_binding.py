@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tests.adapters._adapter_dits import perturb_, sinusoid, trained_dit
+from tests.adapters._adapter_dits import attach_options, dit_blocks, perturb_, sinusoid, trained_dit
 from mamihoi.adapters import KHA
 from mamihoi.adapters._surgery import base_class
 
@@ -64,20 +64,26 @@ def test_inject_into_norm1_is_the_released_decoder_layer(grad: bool) -> None:
     assert not torch.allclose(other, hooked, atol=1e-3)  # the injection point matters
 
 
-@pytest.mark.parametrize("kind,point", [("mdm", "norm1"), ("adaln", "norm2")])
+# the points: after attention, before the feed-forward (the release's injection point) in each block structure;
+# CHOIS's attention returns (tokens, weights) and its feed-forward the tokens
+@pytest.mark.parametrize("kind,point", [("mdm", "norm1"), ("adaln", "norm2"), ("chois", "self_attn"),
+                                        ("chois", "pos_ffn"), ("hf", "ln_2"), ("diffusers", "attn1")])
 def test_inject_into_is_exact_identity_at_init_and_remove_restores(kind: str, point: str) -> None:
     model = trained_dit(kind)
-    blocks = model.encoder.layers if kind == "mdm" else model.blocks
-    options = {"layout": "tbd", "prefix_tokens": 1} if kind == "mdm" else {}
+    blocks = dit_blocks(model)
     x, t, hint = _inputs()
     plain = model(x, t)
     kha = KHA.from_blocks(blocks, hint_dim=HINT)
-    handle = kha.attach(blocks, inject_into=point, **options)
-    assert type(blocks[0].get_submodule(point)) is not nn.LayerNorm  # marked while hooked
+    point_class = type(blocks[0].get_submodule(point))
+    handle = kha.attach(blocks, inject_into=point, **attach_options(model))
+    assert type(blocks[0].get_submodule(point)) is not point_class  # marked while hooked
     with kha.condition(hint):
         assert torch.equal(model(x, t), plain)
+    perturb_(kha, seed=2)
+    with kha.condition(hint):
+        assert not torch.allclose(model(x, t), plain, atol=1e-4)  # the residual does reach the block
     handle.remove()
-    assert all(type(block.get_submodule(point)) is nn.LayerNorm for block in blocks)
+    assert all(type(block.get_submodule(point)) is point_class for block in blocks)
     assert all(not block.get_submodule(point)._forward_hooks for block in blocks)
     assert torch.equal(model(x, t), plain)
 

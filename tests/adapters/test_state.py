@@ -13,7 +13,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from tests.adapters._adapter_dits import attach_options, dit_blocks, perturb_, trained_dit
+from tests.adapters._adapter_dits import DIT_KINDS, attach_options, dit_blocks, perturb_, trained_dit
 from mamihoi.adapters import GAPA, KHA, adapter_state_dict, freeze_base, load_adapter_state_dict
 
 HINT_DIM, GEO_DIM = 6, 9
@@ -45,7 +45,7 @@ def run(model, kha, gapa, x, t, hint, geometry):
         return model(x, t)
 
 
-@pytest.mark.parametrize("kind", ["mdm", "adaln"])
+@pytest.mark.parametrize("kind", DIT_KINDS)
 def test_model_state_dict_round_trip_carries_the_adapters(kind: str) -> None:
     source = attached(kind, perturbed=True)
     target = attached(kind, perturbed=False, seed=5)
@@ -57,7 +57,7 @@ def test_model_state_dict_round_trip_carries_the_adapters(kind: str) -> None:
         trained_dit(kind).load_state_dict(source[0].state_dict())  # a plain model has no such submodules
 
 
-@pytest.mark.parametrize("kind", ["mdm", "adaln"])
+@pytest.mark.parametrize("kind", DIT_KINDS)
 def test_adapter_state_dict_holds_only_adapters_and_loads_into_another_copy(kind: str) -> None:
     source, kha, gapa = attached(kind, perturbed=True)
     saved = adapter_state_dict(source)

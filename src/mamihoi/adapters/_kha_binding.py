@@ -49,6 +49,17 @@ def injection_points(main: list[nn.Module], inject_into: str | Sequence[nn.Modul
     return points
 
 
+def run_copy_block(block: nn.Module, slot: TokenSlot, args: tuple, kwargs: dict, state: Tensor) -> Tensor:
+    """Call copy block ``block`` with ``args`` / ``kwargs`` (holding ``state`` as its tokens); its output tokens, which
+    must have the shape of ``state`` (the copy's other outputs are discarded)."""
+    tokens, where = slot.read_output(block(*args, **kwargs))
+    if tokens.shape != state.shape:
+        raise ValueError(f"{slot.what} ({slot.block_name}) returned tokens of shape {tuple(tokens.shape)} "
+                         f"({slot.describe(where)}) for tokens of shape {tuple(state.shape)}; if those are not the "
+                         "tokens, pass tokens=Tokens(out=<the index, key or attribute of the tokens>)")
+    return tokens
+
+
 @dataclass
 class _CopyRun:
     """Copy-branch state inside one forward of the hooked stack."""
@@ -154,7 +165,7 @@ class KHABinding(HookBinding):
         args, kwargs = self.main_slots[index].replace_input(args, kwargs, run.state)
         if run.valid is not None:  # the copy runs padded, masked as the nested main stack
             kwargs = {**kwargs, "src_key_padding_mask": ~run.valid}
-        run.state, _ = self.copy_slots[index].read_output(self.adapter.blocks[index](*args, **kwargs))
+        run.state = run_copy_block(self.adapter.blocks[index], self.copy_slots[index], args, kwargs, run.state)
         residual = renest(self.adapter.residual(index, run.state, scale=run.scale), run.valid)
         if not tokens.is_nested and residual.shape != tokens.shape:
             what = (f"main block {index} ({type(module).__name__})" if self.points is None

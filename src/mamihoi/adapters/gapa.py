@@ -310,15 +310,16 @@ class _GAPABinding(HookBinding):
         geometry, geometry_mask = self.adapter._current_condition()
         found, where = self.slot.read_output(output)
         padded, valid = unnest(found)  # nested from nn.TransformerEncoder's padding fast path (batch-first)
+        if padded.dim() != 3 or padded.shape[-1] != self.adapter.dim:
+            raise ValueError(
+                f"GAPA(dim={self.adapter.dim}) hooked on {type(module).__name__} whose tokens "
+                f"({self.slot.describe(where)}) have shape {tuple(padded.shape)}, not [B, N, {self.adapter.dim}] "
+                f"features (layout={self.layout!r}); if those are not the tokens, pass "
+                "tokens=Tokens(out=<the index, key or attribute of the tokens>)"
+            )
         what = f"GAPA: {self.slot.describe(where)} of the hooked {type(module).__name__}"
         tokens = to_batch_first(padded, self.layout, what=what)
         frame_count(tokens, self.prefix_tokens, what=what)
-        if tokens.shape[-1] != self.adapter.dim:
-            raise ValueError(
-                f"GAPA(dim={self.adapter.dim}) hooked on {type(module).__name__} whose tokens ({self.slot.describe(where)})"
-                f" have {tokens.shape[-1]} features (shape {tuple(found.shape)}, layout={self.layout!r}); if those are "
-                "not the tokens, pass tokens=Tokens(out=<the index, key or attribute of the tokens>)"
-            )
         prefix, frames = tokens[:, : self.prefix_tokens], tokens[:, self.prefix_tokens:]
         refined = self.adapter(frames, geometry, geometry_mask)
         if self.prefix_tokens:

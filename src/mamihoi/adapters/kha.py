@@ -40,7 +40,7 @@ from mamihoi.adapters._hooks import (
     module_sequence,
     to_batch_first,
 )
-from mamihoi.adapters._kha_binding import Hook, KHABinding, injection_points
+from mamihoi.adapters._kha_binding import Hook, KHABinding, injection_points, run_copy_block
 from mamihoi.adapters._surgery import base_class, hook_free_deepcopy, own_parameters
 from mamihoi.adapters.tokens import Tokens, TokenSlot
 
@@ -250,7 +250,7 @@ class KHA(AttachableAdapter):
         for index, block in enumerate(self.blocks):
             slot = TokenSlot(tokens, block, what=f"KHA: copy block {index}")
             args, kwargs = slot.insert_input(block_args, block_kwargs, state)
-            state, _ = slot.read_output(block(*args, **kwargs))
+            state = run_copy_block(block, slot, args, kwargs, state)
             residuals.append(self.residual(index, state, scale=scale))
         return residuals
 
