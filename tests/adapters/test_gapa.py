@@ -8,6 +8,7 @@ import pytest
 import torch
 from torch import nn
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.adapters._adapter_dits import perturb_
 from mamihoi.adapters import GAPA, debug_checks
 
@@ -73,8 +74,8 @@ def test_matches_naive_reference(chunk_size, tokens: int) -> None:
     out, attention = gapa(motion, geometry, return_attention=True)
     expected, expected_attention = naive_gapa(gapa, motion, geometry)
     assert not torch.allclose(out, motion, atol=1e-3)  # the residual is non-trivial
-    torch.testing.assert_close(out, expected, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(attention, expected_attention, atol=1e-5, rtol=1e-5)
+    assert_rounding_close(out, expected, n=fan_in(gapa) + tokens)
+    assert_rounding_close(attention, expected_attention, n=fan_in(gapa) + tokens)
 
 
 def test_matches_naive_reference_with_mask_and_auto_chunks() -> None:
@@ -84,7 +85,7 @@ def test_matches_naive_reference_with_mask_and_auto_chunks() -> None:
     mask = torch.tensor([[True, False, True, True, False], [False, False, True, False, False]])
     out, attention = gapa(motion, geometry, mask, return_attention=True)
     expected, _ = naive_gapa(gapa, motion, geometry, mask)
-    torch.testing.assert_close(out, expected, atol=1e-5, rtol=1e-5)
+    assert_rounding_close(out, expected, n=fan_in(gapa) + geometry.shape[1])
     assert torch.all(attention[~mask[:, None, None, :].expand_as(attention)] == 0)
 
 
@@ -99,8 +100,10 @@ def test_chunked_gradients_match_unchunked() -> None:
         motion.grad = None
         gapa(motion, geometry).pow(2).sum().backward()
         grads.append([motion.grad.clone()] + [p.grad.clone() for p in gapa.parameters()])
+    # backward retraces the forward, and parameter gradients also sum over the B * T frames
+    n = 2 * (fan_in(gapa) + geometry.shape[1]) + motion.shape[0] * motion.shape[1]
     for a, b in zip(*grads):
-        torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-9)
+        assert_rounding_close(a, b, n=n)
 
 
 def test_one_token_mode_weights_are_exactly_one() -> None:
@@ -175,7 +178,7 @@ def test_bf16_autocast_runs_with_fp32_attention() -> None:
     assert out.dtype == motion.dtype
     assert torch.isfinite(out).all()
     assert all(torch.isfinite(p.grad).all() for p in gapa.parameters() if p.grad is not None)
-    torch.testing.assert_close(out, gapa(motion, geometry), atol=0.1, rtol=0.05)
+    assert_rounding_close(out, gapa(motion, geometry), n=fan_in(gapa) + geometry.shape[1], dtype=torch.bfloat16)
 
 
 def test_gradients_at_init_and_gamma_gradient_in_dense_mode() -> None:
@@ -284,5 +287,6 @@ def test_is_plain_module_inside_other_models() -> None:
     fresh.load_state_dict(model.state_dict())
     fresh.eval()
     assert torch.equal(fresh.gapa(motion, geometry), out)
-    model.double()
-    torch.testing.assert_close(model.gapa(motion.double(), geometry.double()), out.double(), atol=1e-5, rtol=1e-5)
+    model.double()  # float64 against the float32 result: float32's rounding
+    assert_rounding_close(model.gapa(motion.double(), geometry.double()), out.double(),
+                          n=fan_in(model) + geometry.shape[1], dtype=torch.float32)

@@ -8,6 +8,7 @@ import pytest
 import torch
 from torch import nn
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.adapters._adapter_dits import AdaLNBlock, perturb_, trained_dit
 from mamihoi.adapters import KHA
 
@@ -157,7 +158,7 @@ def test_works_on_transformer_encoder_layers_sequence_first() -> None:
     twin_residuals = twin_kha(tokens.transpose(0, 1), hint, prefix_tokens=1, layout="btd")
     for a, b in zip(residuals, twin_residuals, strict=True):
         assert a.abs().max() > 1e-3  # perturbed: the residuals are not the zero init
-        torch.testing.assert_close(a, b.transpose(0, 1), atol=1e-5, rtol=1e-5)
+        assert_rounding_close(a, b.transpose(0, 1), n=fan_in(kha) + len(batch_first) * tokens.shape[0])
 
 
 @pytest.mark.parametrize(

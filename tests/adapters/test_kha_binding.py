@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.adapters._adapter_dits import perturb_, sinusoid, trained_dit
 from mamihoi.adapters import KHA
 from mamihoi.adapters._surgery import base_class
@@ -60,7 +61,8 @@ def test_inject_into_norm1_is_the_released_decoder_layer(grad: bool) -> None:
             hooked = model(x, t)
         with kha.attach(layers, layout="tbd", prefix_tokens=1), kha.condition(hint):
             other = model(x, t)
-    torch.testing.assert_close(hooked, expected, rtol=0, atol=1e-5)
+    # the released layer written out (F.layer_norm, no fused fast path) against the hooked nn.TransformerEncoderLayer
+    assert_rounding_close(hooked, expected, n=fan_in(model) + fan_in(kha) + len(layers) * (1 + x.shape[1]))
     assert not torch.allclose(other, hooked, atol=1e-3)  # the injection point matters
 
 
@@ -110,7 +112,7 @@ def test_copy_input_replaces_the_copy_stack_input() -> None:
             hooked = model(x, t)
         with kha.condition(hint):
             default = model(x, t)
-    torch.testing.assert_close(hooked, expected, rtol=0, atol=1e-5)
+    assert_rounding_close(hooked, expected, n=fan_in(model) + fan_in(kha) + len(model.blocks) * x.shape[1])
     assert not torch.allclose(default, hooked, atol=1e-3)
     with kha.attach(model.blocks), kha.condition(hint, copy_input=z[:, :5]):
         with pytest.raises(ValueError, match=r"copy_input has shape \(2, 5, 32\) but main block 0's input"):

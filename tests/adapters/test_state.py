@@ -13,6 +13,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.adapters._adapter_dits import attach_options, dit_blocks, perturb_, trained_dit
 from mamihoi.adapters import GAPA, KHA, adapter_state_dict, freeze_base, load_adapter_state_dict
 
@@ -117,9 +118,18 @@ def test_ddp_all_reduces_the_gradients_of_attached_adapters(tmp_path: Path, run_
     both = _adapter_grads([100, 101], ddp=False)  # the average over the two ranks' batches, in one process
     alone = _adapter_grads([100], ddp=False)
     assert any(".kha." in name for name in both) and any(".gapa." in name for name in both)
+    # The ranks ran one thread, this process two (other blockings), and the sums are ordered differently.
+    # Reductions: forward and backward through the attached model, the tokens of a batch, the two batches.
+    model, _, _ = attached("mdm", perturbed=True)
+    x, _, _, geometry = inputs(100)
+    tokens = 1 + x.shape[1]
+    n = 2 * (fan_in(model) + len(dit_blocks(model)) * tokens + geometry.shape[1]) + x.shape[0] * tokens + 2
+    # Norm-wise over the whole gradient: gapa.to_k.bias's gradient is 0 in exact arithmetic (softmax ignores a
+    # shift shared by all keys), so its computed value is the rounding noise of terms as large as the others.
+    scale = max(grad.abs().max().item() for grad in both.values())
     for rank in (0, 1):
         got = torch.load(tmp_path / f"rank{rank}.pt")
         assert got.keys() == both.keys()
         for name, grad in both.items():
-            torch.testing.assert_close(got[name], grad, rtol=1e-5, atol=1e-7, msg=name)
+            assert_rounding_close(got[name], grad, n=n, scale=scale, msg=name)
     assert any(not torch.allclose(alone[k], both[k]) for k in both)  # the reduction really happened

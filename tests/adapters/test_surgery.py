@@ -11,6 +11,7 @@ import pytest
 import torch
 from torch import nn
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.adapters._adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, trained_dit
 from mamihoi.adapters import GAPA, KHA
 from mamihoi.adapters._surgery import HOOK_DICTS, base_class
@@ -98,7 +99,8 @@ def test_padding_fast_path_with_nested_tensors() -> None:
         dense = model(x, padding)
     valid = ~padding
     assert not torch.allclose(nested[valid], plain[valid], atol=1e-2)  # the adapters act
-    torch.testing.assert_close(nested[valid], dense[valid], atol=1e-5, rtol=1e-5)
+    layers = len(model.encoder.layers)  # attached: fan_in(model) counts the adapters; + the attended tokens
+    assert_rounding_close(nested[valid], dense[valid], n=fan_in(model) + layers * x.shape[1] + geometry.shape[1])
     assert torch.equal(nested[padding], torch.zeros_like(nested[padding]))
 
 
@@ -119,14 +121,15 @@ def _compile_case(backend: str) -> None:
             eager = model(x, t)
             after = compiled(x, t)  # compiled before attach
         assert not torch.allclose(eager, plain, atol=1e-3)
-        torch.testing.assert_close(after, eager, atol=1e-5, rtol=1e-5)
+        n = fan_in(model) + len(blocks) * (1 + x.shape[1]) + geometry.shape[1]  # adapters attached: counted
+        assert_rounding_close(after, eager, n=n)
         kha.detach(), gapa.detach()
         torch.testing.assert_close(compiled(x, t), plain, atol=0, rtol=0)
         torch._dynamo.reset()
         kha.attach(blocks, **options), gapa.attach(blocks, **options)
         compiled = torch.compile(model, backend=backend)  # compiled after attach
         with kha.condition(hint), gapa.condition(geometry):
-            torch.testing.assert_close(compiled(x, t), eager, atol=1e-5, rtol=1e-5)
+            assert_rounding_close(compiled(x, t), eager, n=n)
     torch._dynamo.reset()
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.diffusion._diffusion_toys import RecordingModel, TinyDenoiser, make_batch
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.format.representation import CONTACTS, JOINT_POS, JOINT_ROT6D, OBJ_COM, OBJ_ROT
@@ -36,9 +37,11 @@ def test_simple_and_contact_terms_are_means_over_valid_frames() -> None:
     zeros = torch.zeros_like(batch["motion"])
     out = run(DiffusionObjective(fk_weight=0, object_points_weight=0), constant_model(zeros), batch, rep)
     valid = batch["motion"][batch["mask"]]  # [11, 220]
-    assert out.terms["simple"].item() == pytest.approx(valid.abs().mean().item(), rel=1e-6)
-    assert out.terms["contact"].item() == pytest.approx(valid[:, CONTACTS].abs().mean().item(), rel=1e-6)
-    assert out.total.item() == pytest.approx(out.terms["simple"].item() + out.terms["contact"].item(), rel=1e-6)
+    # masked means (per sequence, then over the batch) against one mean over the valid rows
+    n = valid.numel() + len(batch["lengths"])
+    assert_rounding_close(out.terms["simple"], valid.abs().mean(), n=n)
+    assert_rounding_close(out.terms["contact"], valid[:, CONTACTS].abs().mean(), n=n)
+    assert_rounding_close(out.total, out.terms["simple"] + out.terms["contact"], n=2)
 
 
 def shifted(batch, rep, channels: slice, delta: torch.Tensor) -> torch.Tensor:
@@ -109,7 +112,9 @@ def test_object_point_term_matches_a_slow_reference() -> None:
                 points = (rot @ batch["object_points"][b].T).T + x[b, t, OBJ_COM]
                 errors.append(sign * points)
     diffs = torch.stack(errors[0::2]) + torch.stack(errors[1::2])
-    assert out.terms["object_points"].item() == pytest.approx(diffs.abs().mean().item(), rel=1e-5)
+    # the points are differences of metre-scale positions, so their rounding is relative to those positions
+    scale = max(e.abs().max().item() for e in errors)
+    assert_rounding_close(out.terms["object_points"], diffs.abs().mean(), n=2 * 3 + 3 + diffs.numel(), scale=scale)
 
 
 def test_padding_does_not_change_the_loss() -> None:
@@ -132,9 +137,11 @@ def test_padding_does_not_change_the_loss() -> None:
     objective = DiffusionObjective()
     short = objective(model, batch, denormalise=rep.denormalise, timesteps=t, noise=noise[:, :8])
     long = objective(model, padded, denormalise=rep.denormalise, timesteps=t, noise=noise)
+    # the model sees 12 frames instead of 8 (other blockings); the masked means sum other zeros
+    n = fan_in(model) + noise.numel()
     for name in short.terms:
-        torch.testing.assert_close(long.terms[name], short.terms[name], rtol=1e-6, atol=1e-7)
-    torch.testing.assert_close(long.total, short.total, rtol=1e-6, atol=1e-7)
+        assert_rounding_close(long.terms[name], short.terms[name], n=n, msg=name)
+    assert_rounding_close(long.total, short.total, n=n + len(short.terms))
 
 
 def test_weights_scale_and_disable_terms() -> None:

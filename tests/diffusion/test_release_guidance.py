@@ -12,6 +12,7 @@ import math
 
 import torch
 
+from tests._tolerance import assert_rounding_close
 from tests.diffusion._diffusion_toys import condition_keys, make_batch
 from mamihoi.format.representation import CONTACTS
 from mamihoi.diffusion import ReleaseReconstructionGuidance, make_sampling_scheduler, sample
@@ -78,12 +79,17 @@ def test_update_is_the_release_step() -> None:
     guide = ReleaseReconstructionGuidance.from_batch(batch, rep.denormalise)
     x = x0.clone().requires_grad_(True)
     reference = release_loss(x, batch, rep)
-    assert torch.allclose(guide.loss(x0), reference.detach(), rtol=1e-4)
+    # vectorised against per-sequence, per-frame loops: forward kinematics (3-term products along <= 24 joints),
+    # the consistency sum over frame pairs and the means over sequences and frames
+    bsz, frames, _ = x0.shape
+    n = 3 * 24 + frames * frames + bsz * frames
+    assert_rounding_close(guide.loss(x0), reference.detach(), n=n)
     (grad,) = torch.autograd.grad(reference, x)
     for t in (1, 5, 9):
-        expected = (x0 - 1e3 * release_posterior_variance(t) * grad).clamp(-1, 1)
-        # float32 gradients of a loss of size ~1e4 agree to ~1e-5 relative; the update itself is far larger
-        assert torch.allclose(guide(x0, t), expected, atol=5e-4), t
+        step = 1e3 * release_posterior_variance(t) * grad
+        expected = (x0 - step).clamp(-1, 1)
+        # the gradient's rounding is relative to the step's size (up to ~100 here), not to the clamped result
+        assert_rounding_close(guide(x0, t), expected, n=2 * n, scale=step.abs().max().item(), msg=f"t={t}")
         assert (expected - x0).abs().max() > 0.05
     assert not torch.equal(guide(x0, 9), x0)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.diffusion._diffusion_toys import RecordingModel, TinyDenoiser, condition_keys, make_batch
 from mamihoi.format.representation import NORMALISED_CHANNELS
 from mamihoi.diffusion.conditions import null_conditions
@@ -80,7 +81,8 @@ def test_ddim_matches_the_closed_form_update() -> None:
         ab, ab_prev = ALPHAS_CUMPROD[t], ALPHAS_CUMPROD[timesteps[i + 1]] if i + 1 < len(timesteps) else 1.0
         eps = (x - ab.sqrt() * x0) / (1 - ab).sqrt()
         x = ab_prev**0.5 * x0 + (1 - ab_prev) ** 0.5 * eps
-    torch.testing.assert_close(out, x.float(), atol=1e-5, rtol=1e-5)
+    # float32 sampler against the float64 recurrence: about six operations per step
+    assert_rounding_close(out.double(), x, n=6 * len(timesteps), dtype=torch.float32)
 
 
 def test_respaced_ddpm_matches_the_posterior_mean_and_variance() -> None:
@@ -98,7 +100,7 @@ def test_respaced_ddpm_matches_the_posterior_mean_and_variance() -> None:
         x = mean
         if t > 0:
             x = x + ((1 - ab_prev) / (1 - ab) * beta).sqrt() * torch.randn(SHAPE, generator=g).double()
-    torch.testing.assert_close(out, x.float(), atol=1e-5, rtol=1e-5)
+    assert_rounding_close(out.double(), x, n=10 * len(timesteps), dtype=torch.float32)  # ~10 operations a step
 
 
 @pytest.mark.parametrize(("sampler", "kwargs"), [("ddpm", {"steps": 10}), ("ddim", {"steps": 5, "eta": 0.5}),
@@ -128,7 +130,8 @@ def test_guided_x0_is_the_cfg_combination(setup) -> None:
         got = guided_x0(model, x_t, t, conditions, guidance_scale=2.5, null=null)
         cond, uncond = model(x_t, t, conditions), model(x_t, t, null)
         one = guided_x0(model, x_t, t, conditions, guidance_scale=1.0, null=null)
-    torch.testing.assert_close(got, uncond + 2.5 * (cond - uncond), atol=1e-5, rtol=1e-5)
+    # one batched call (conditional and null halves together) against two calls, then the combination
+    assert_rounding_close(got, uncond + 2.5 * (cond - uncond), n=fan_in(model) + 3)
     assert torch.equal(one, cond)
 
 
@@ -138,7 +141,7 @@ def test_guidance_scale_zero_is_unconditional_sampling(setup) -> None:
     zero = sample(model, conditions, SHAPE, sampler="dpmpp", steps=5, generator=gen(0), guidance_scale=0.0,
                   cfg_groups=["geometry"])
     uncond = sample(model, null, SHAPE, sampler="dpmpp", steps=5, generator=gen(0))
-    torch.testing.assert_close(zero, uncond, atol=1e-5, rtol=1e-5)
+    assert_rounding_close(zero, uncond, n=5 * (fan_in(model) + 10))  # batched CFG calls against plain ones
 
 
 def test_cfg_drops_the_chosen_groups_in_the_second_half_of_the_batch(setup) -> None:
@@ -209,7 +212,7 @@ def test_guidance_runs_in_the_last_k_steps_only(setup) -> None:
     shifted = sample(model, conditions, SHAPE, sampler="ddim", steps=5, guidance=[lambda x0: x0 + 0.5],
                      guidance_last_k=1, generator=gen(0), clamp=False)
     plain = sample(model, conditions, SHAPE, sampler="ddim", steps=5, generator=gen(0), clamp=False)
-    torch.testing.assert_close(shifted, plain + 0.5, atol=1e-5, rtol=0)  # final DDIM step returns x0
+    assert_rounding_close(shifted, plain + 0.5, n=2)  # final DDIM step returns x0; + 0.5 inside or outside
 
 
 def test_progress_bar_and_sampler_object(setup) -> None:
@@ -284,7 +287,7 @@ def test_per_sample_generators_make_a_sample_independent_of_its_batch(sampler: s
     for b, seed in enumerate((11, 12)):
         alone = sample(nonlinear_model, {"mask": conditions["mask"][b:b + 1]}, tuple(rows[b].shape), sampler=sampler,
                        steps=steps, generator=[gen(seed)])
-        torch.testing.assert_close(both[b:b + 1], alone, atol=1e-6, rtol=0)
+        assert_rounding_close(both[b:b + 1], alone, n=10 * steps)  # batched against per-sample
     assert not torch.allclose(both[0], both[1])
     with pytest.raises(ValueError, match="got 1 generators for a batch of 2"):
         sample(nonlinear_model, conditions, (2, 6, 220), sampler=sampler, steps=steps, generator=[gen(1)])

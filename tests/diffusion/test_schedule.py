@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.diffusion.schedule import (
     NUM_TRAIN_TIMESTEPS,
     add_noise,
@@ -29,8 +30,9 @@ def reference_alphas_cumprod(steps: int, s: float = 0.008) -> torch.Tensor:
 @pytest.mark.parametrize("steps", [NUM_TRAIN_TIMESTEPS, 100])
 def test_alphas_cumprod_match_the_cosine_formula(steps: int) -> None:
     scheduler = make_train_scheduler(steps)
-    torch.testing.assert_close(scheduler.alphas_cumprod.double(), reference_alphas_cumprod(steps),
-                               atol=1e-6, rtol=0)
+    # diffusers' float32 cumulative product of `steps` factors against the float64 formula
+    assert_rounding_close(scheduler.alphas_cumprod.double(), reference_alphas_cumprod(steps), n=steps + 4,
+                          dtype=torch.float32)
     assert scheduler.config.prediction_type == "sample"
     assert not scheduler.config.clip_sample
 
@@ -46,8 +48,9 @@ def test_add_noise_is_the_closed_form_forward_process() -> None:
     x0, noise = torch.randn(3, 5, 7), torch.randn(3, 5, 7)
     t = torch.tensor([0, 500, 999])
     ab = reference_alphas_cumprod(NUM_TRAIN_TIMESTEPS).float()[t][:, None, None]
-    torch.testing.assert_close(add_noise(scheduler, x0, noise, t), ab.sqrt() * x0 + (1 - ab).sqrt() * noise,
-                               atol=1e-6, rtol=1e-6)
+    # the scheduler's float32 alpha_bar (a product of up to 1000 factors) against the float64 one, rounded
+    assert_rounding_close(add_noise(scheduler, x0, noise, t), ab.sqrt() * x0 + (1 - ab).sqrt() * noise,
+                          n=NUM_TRAIN_TIMESTEPS + 8)
     with pytest.raises(ValueError, match="timesteps must be"):
         add_noise(scheduler, x0, noise, t[:2])
     with pytest.raises(ValueError, match="noise must have the shape"):

@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.models._release_sizes import decoder, decoder_layer, linear
 
 from mamihoi.adapters import KHA
@@ -39,7 +40,7 @@ def test_attention_matches_reference(masked: bool) -> None:
     attn = SelfAttention(12, heads=3, dim_head=5, dropout=0.5).eval()
     x = torch.randn(2, 7, 12)
     mask = torch.tensor([[True] * 7, [True] * 4 + [False] * 3]) if masked else None
-    assert torch.allclose(attn(x, mask), reference_attention(attn, x, mask), atol=1e-5)
+    assert_rounding_close(attn(x, mask), reference_attention(attn, x, mask), n=fan_in(attn) + x.shape[1])
 
 
 def _layer_norm(x: torch.Tensor, norm: torch.nn.LayerNorm) -> torch.Tensor:
@@ -70,7 +71,7 @@ def test_block_is_post_layernorm() -> None:
     with torch.no_grad():
         h = _layer_norm(reference_attention(block.attn, x, None) + x, block.attn_norm)
         expected = _layer_norm(ff(h) + h, block.ff_norm)
-        torch.testing.assert_close(block(x), expected, atol=1e-5, rtol=1e-5)
+        assert_rounding_close(block(x), expected, n=fan_in(block) + x.shape[1])
         pre = x + reference_attention(block.attn, _layer_norm(x, block.attn_norm), None)
         pre = pre + ff(_layer_norm(pre, block.ff_norm))
         assert (block(x) - pre).abs().max() > 0.1
@@ -113,7 +114,7 @@ def test_positions_are_the_release_rows_from_one() -> None:
         for j in range(dim):
             angle = (k + 1) / 10000 ** (2 * (j // 2) / dim)
             expected[k, j] = math.sin(angle) if j % 2 == 0 else math.cos(angle)
-    assert torch.allclose(backbone.positions.double(), expected, atol=1e-6)
+    assert_rounding_close(backbone.positions.double(), expected, n=1, dtype=torch.float32)  # float64, rounded
     zero = TransformerBackbone(3, 3, dim=dim, depth=1, heads=2, dim_head=4, ff_dim=8, max_tokens=length,
                                position_offset=0)
     assert torch.allclose(zero.positions[1:], backbone.positions[:-1])
@@ -139,7 +140,7 @@ def test_kha_injected_at_attn_norm_enters_before_the_feed_forward() -> None:
     expected = torch.nn.functional.layer_norm(y + ff, (12,), block.ff_norm.weight, block.ff_norm.bias)
     with kha.attach(blocks, inject_into="attn_norm"), kha.condition(hint):
         injected = block(x)
-    assert torch.allclose(injected, expected, atol=1e-6)
+    assert_rounding_close(injected, expected, n=fan_in(blocks) + fan_in(kha) + 2 * x.shape[1])
     assert not torch.allclose(plain + control, expected, atol=1e-3)  # not the same as after the block
     assert torch.equal(block(x), plain)  # removed: the plain block again
 
@@ -155,7 +156,7 @@ def test_padded_frames_do_not_reach_valid_outputs() -> None:
     changed = frames.clone()
     changed[0, 5:] = 1e3
     out2 = backbone(changed, prefix, mask)
-    assert torch.allclose(out[0, :5], out2[0, :5], atol=1e-6)
+    assert_rounding_close(out[0, :5], out2[0, :5], n=fan_in(backbone) + len(backbone.blocks) * (1 + 9))
     assert torch.equal(out[1], out2[1])
     assert not torch.allclose(backbone(changed, prefix, None)[0, :5], out[0, :5])  # the mask is what protects them
 

@@ -6,6 +6,7 @@ import copy
 
 import pytest
 import torch
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.models._model_fixtures import TINY, make_inputs, tiny_basis
 from tests.models._release_sizes import decoder, linear, release_components
 
@@ -141,7 +142,8 @@ def test_hooked_baseline_equals_own_forward(tokens: str) -> None:
                                                                             prefix_tokens=1):
         with kha.condition(full.hint(conditions)), gapa.condition(geometry):
             hooked = baseline(x_t, t, conditions)
-    assert torch.allclose(hooked, own, atol=1e-6)
+    tokens = 1 + x_t.shape[1] + geometry.shape[1]  # attended per layer: time token, frames; GAPA: geometry
+    assert_rounding_close(hooked, own, n=fan_in(full) + TINY["depth"] * tokens)
     assert not torch.allclose(own, baseline(x_t, t, conditions), atol=1e-3)  # the adapters do act
 
 
@@ -158,7 +160,8 @@ def test_padded_frames_do_not_influence_valid_outputs(variant: str) -> None:
     waypoints = torch.where(valid[..., None], conditions["waypoints"], torch.full_like(x_t, -7.0))
     changed = dict(conditions, waypoints=waypoints, waypoint_mask=given)
     out2 = model(x_changed, t, changed)
-    assert torch.allclose(out[valid], out2[valid], atol=1e-5)
+    n = fan_in(model) + TINY["depth"] * (1 + x_t.shape[1]) + TINY["bps_points"]  # + attended tokens
+    assert_rounding_close(out[valid], out2[valid], n=n)
     assert not torch.allclose(out[~valid], out2[~valid])
 
 

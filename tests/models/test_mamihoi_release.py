@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.models._model_fixtures import TINY, make_inputs
 
 from mamihoi.models import MaMiHOI
@@ -63,7 +64,8 @@ def test_forward_is_the_released_data_flow(fusion: str) -> None:
     expected = _release_forward(model, x_t, t, conditions, fusion)
     out = model(x_t, t, conditions)
     valid = conditions["mask"]
-    assert torch.allclose(out[valid], expected[valid], atol=1e-5)
+    n = fan_in(model) + TINY["depth"] * (1 + x_t.shape[1]) + 1  # + the attended tokens (GAPA: one)
+    assert_rounding_close(out[valid], expected[valid], n=n)
 
 
 def test_injection_point_and_fusion_matter() -> None:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.format.batch import HOIMotion
 from mamihoi.models.chois_evaluator import POS_TAGS, GloveVocabulary, load_chois_evaluator
@@ -123,7 +124,7 @@ def test_chois_loader_takes_sizes_weights_and_statistics_from_the_files(tmp_path
         assert set(loaded) == set(state[part])
         for key, value in state[part].items():
             torch.testing.assert_close(loaded[key], value, msg=f"{part}.{key}")
-    np.testing.assert_allclose(model.jpos_std.numpy(), std, rtol=1e-6)
+    assert_rounding_close(model.jpos_std.double(), torch.from_numpy(std), n=1, dtype=torch.float32)
     joints = torch.randn(2, 16, 24, 3)
     lengths = torch.tensor([16, 12])
     got = model.encode_joints(joints, lengths)
