@@ -59,6 +59,8 @@ def tolerances(*dtypes: torch.dtype, n: int, scale: float = 1.0) -> dict[str, fl
     eps of the lowest precision among ``dtypes``; ``n`` terms accumulated, terms of magnitude ``scale``."""
     if n < 1:
         raise ValueError(f"tolerances: n (terms accumulated) must be >= 1, got {n}")
+    if not math.isfinite(scale) or scale < 0:
+        raise ValueError(f"tolerances: scale must be finite and >= 0, got {scale}")
     rtol = n * eps(*dtypes)
     return {"rtol": rtol, "atol": rtol * float(scale)}
 

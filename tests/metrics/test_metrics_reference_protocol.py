@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tests._tolerance import assert_rounding_close
 from mamihoi.metrics._testing import random_motion_pair, slow_floor
 
 from mamihoi.metrics import HOIMetrics
@@ -105,12 +106,18 @@ def test_reference_protocol_reproduces_the_released_formulas(boxes, scene) -> No
     ref = _released_values(boxes, prediction, target, body)
     assert ref["dhand_rows"][NO_CONTACT] == 0.0 and sum(v > 0 for v in ref["dhand_rows"]) == len(LENGTHS) - 1
     assert 0.0 < ref["Cprec"] < 1.0 and 0.0 < ref["Crec"] < 1.0 and ref["floor_m"] != 0.0
-    assert got["FS_cm"] * 10 == pytest.approx(ref["FS_mm"], rel=1e-9)  # the release reports FS x1000
+    def f64(value: float) -> torch.Tensor:
+        return torch.tensor(value, dtype=torch.float64)
+
+    frames = int(prediction.mask.sum())  # FS: vectorised sums over 4 foot joints and all frames vs per sequence
+    assert_rounding_close(f64(got["FS_cm"] * 10), f64(ref["FS_mm"]), n=4 * frames + 16)  # the release: FS x1000
     assert got["Hfeet_cm"] / 100 == pytest.approx(ref["floor_m"], rel=1e-12)
     for key in ("Cprec", "Crec", "CF1", "Cpct"):
         assert got[key] == pytest.approx(ref[key], rel=1e-12), key
-    # the release reports mm; rel 1e-6: the library holds rest vertices in float32, this test in float64
-    assert got["Dhand_cm"] * 10 == pytest.approx(ref["Dhand_mm"], rel=1e-6)
+    # the release reports mm. The library holds rest vertices in float32, this test in float64: a distance of a
+    # few mm rounds relative to the coordinates it is the difference of (in mm); the pose and a 3-term norm
+    assert_rounding_close(f64(got["Dhand_cm"] * 10), f64(ref["Dhand_mm"]), n=3 + 3 + 3,
+                          dtype=torch.float32, scale=1000 * float(body.nan_to_num(0.0).abs().max()))
     assert metric.body_points["Dhand_cm"] == "minimum over all body vertices (body_vertices)"
 
 

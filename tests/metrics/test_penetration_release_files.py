@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.format.batch import HOIMotion
 from mamihoi.data.objects import ObjectLibrary
@@ -38,7 +39,8 @@ def _first_record(root, name):
 
 
 def _released_penetration(root, name, points, rot, com, bug):
-    """The released metric on one sequence: points [T, N, 3], rot [T, 3, 3], com [T, 3] -> metres."""
+    """The released metric on one sequence: points [T, N, 3], rot [T, 3, 3], com [T, 3] -> (metres, the grid's
+    half extent in metres)."""
     first = _first_record(root, name)
     rel = rot @ np.asarray(first["obj_rot"][0]).T  # the channels' rotation, relative to the rest_object_geo pose
     local = points - com[:, None]
@@ -51,7 +53,7 @@ def _released_penetration(root, name, points, rot, com, bug):
     norm = torch.from_numpy((q - np.asarray(meta["centroid"])) / half).float()[..., [2, 1, 0]]
     d = torch.nn.functional.grid_sample(values[None, None], norm.reshape(1, 1, 1, -1, 3), padding_mode="border",
                                         align_corners=True).reshape(-1).double() * half
-    return float(torch.clamp(d, max=0).abs().mean())
+    return float(torch.clamp(d, max=0).abs().mean()), half
 
 
 @pytest.mark.parametrize("bug", [False, True])
@@ -79,7 +81,13 @@ def test_phand_from_release_files_equals_the_released_metric(release_root, bug):
     metric = HandPenetration(lib, reduction="reference", released_rotation_bug=bug)
     metric.update(motion)
     got = float(metric.compute()["Phand_cm"])
-    expected = 100 * _released_penetration(release_root, lib.names[obj], points.numpy(), rot[0].numpy(),
+    released, half = _released_penetration(release_root, lib.names[obj], points.numpy(), rot[0].numpy(),
                                            com[0].numpy(), bug)
+    expected = 100 * released
     assert expected > 0.1  # the test puts hand points well inside
-    assert got == pytest.approx(expected, rel=1e-4, abs=1e-5)
+    # The release samples in float32: its grid coordinates round relative to the grid's half extent, and an SDF
+    # changes by at most that distance (|grad| <= 1), in cm. Reductions: two 3-term rotations, the trilinear
+    # weights of 8 corners, the mean over the points.
+    n = 3 + 3 + 8 + points.numel() // 3
+    assert_rounding_close(torch.tensor(got, dtype=torch.float64), torch.tensor(expected, dtype=torch.float64), n=n,
+                          dtype=torch.float32, scale=100 * half)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.metrics.functional import nearest_vertex_distance, world_to_object
 
@@ -62,7 +63,8 @@ def test_nearest_vertex_distance_matches_numpy_with_padding(backend: str, chunk_
         torch.from_numpy(points), torch.from_numpy(vertices), torch.from_numpy(mask), groups=groups,
         backend=backend, chunk_elements=max(chunk_elements, 1),
     )
-    np.testing.assert_allclose(got.numpy(), expected, rtol=0, atol=1e-12)
+    # a 3-term norm of coordinate differences (rounding relative to the coordinates) against NumPy's
+    assert_rounding_close(got, expected, n=4, scale=float(np.abs(points).max() + np.abs(vertices).max()))
 
 
 @pytest.mark.parametrize("backend", ["brute", "kdtree"])
@@ -74,7 +76,7 @@ def test_nearest_vertex_distance_is_exact_close_to_a_vertex(backend: str) -> Non
     points = torch.tensor([[[1.0, 1.0, 1.0 + 3e-6], [1.0, 1.0 + 1e-3, 1.0]]])
     got = nearest_vertex_distance(points, vertices, backend=backend)
     exact = torch.linalg.vector_norm(points.double() - vertices[:, :1].double(), dim=-1)  # the fp32 inputs
-    torch.testing.assert_close(got.double(), exact, rtol=1e-6, atol=1e-12)
+    assert_rounding_close(got.double(), exact, n=4, dtype=torch.float32)  # relative to the distance itself
     plain = torch.cdist(points, vertices, compute_mode="use_mm_for_euclid_dist").amin(dim=-1)
     assert (plain.double() - exact).abs().max() > 100 * (got.double() - exact).abs().max()
 

@@ -13,6 +13,7 @@ import pytest
 import scipy.linalg
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.metrics.functional.perceptual import (
     diversity, feature_statistics, frechet_distance, frechet_distance_from_statistics, matching_distance,
     multimodality, r_precision, r_precision_pools,
@@ -49,8 +50,10 @@ def test_fid_of_sample_sets_matches_the_scipy_sqrtm_formula() -> None:
     expected = np.sum((mu1 - mu2) ** 2) + np.trace(s1) + np.trace(s2) - 2 * np.trace(covmean)
     assert frechet_distance(torch.from_numpy(x), torch.from_numpy(y)).item() == pytest.approx(expected, rel=1e-9)
     mu, cov = feature_statistics(torch.from_numpy(x))
-    np.testing.assert_allclose(cov.numpy(), s1, rtol=1e-12)
-    np.testing.assert_allclose(mu.numpy(), mu1, rtol=1e-12)
+    # torch against NumPy: means and covariances are sums over the samples (covariance: of products of
+    # centred values, whose rounding is relative to the features' size)
+    assert_rounding_close(cov, s1, n=2 * len(x) + 2, scale=float(np.abs(x).max()) ** 2)
+    assert_rounding_close(mu, mu1, n=len(x), scale=float(np.abs(x).max()))
 
 
 def _slow_r_precision(queries: np.ndarray, candidates: np.ndarray, pools: np.ndarray, top_k: int) -> np.ndarray:
