@@ -7,6 +7,7 @@ import pytest
 import torch
 from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
 from mamihoi.diffusion import DiffusionSampler, GuidanceOptions, ObjectiveOptions
 from mamihoi.lightning import EvaluationOptions, HOIDiffusionModule
@@ -248,4 +249,8 @@ def _check_guided_sample(module: HOIDiffusionModule, batch: dict, scale: float) 
     for channels in (slice(0, 3), slice(12, 84)):
         expected[..., channels] = expected[..., channels].clamp(-1.0, 1.0)
     expected = expected * batch["mask"][..., None]
-    torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
+    # one batched call with both branches against two calls; the attention layers add the window's tokens
+    from mamihoi.models.denoiser import SelfAttention
+
+    attentions = sum(isinstance(m, SelfAttention) for m in module.denoiser.modules())
+    assert_rounding_close(got, expected, n=fan_in(module.denoiser) + attentions * (1 + x_t.shape[1]) + 3)

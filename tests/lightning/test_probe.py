@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from tests.lightning._lt_fixtures import datamodule, tiny_denoiser
 
 
@@ -82,7 +83,8 @@ def test_recorded_hidden_states_are_the_last_blocks_output(probed):
     pooled_output = (x0_hat.double() * mask[..., None]).sum(1) / mask.sum(1, keepdim=True)
     head = module.denoiser.backbone.output_proj
     from_hidden = results[10].hidden[-1][: x0.shape[0]] @ head.weight.double().T + head.bias.double()
-    torch.testing.assert_close(from_hidden, pooled_output, rtol=1e-4, atol=1e-5)
+    # float32 hidden states and x0_hat (the head's dim-term sums; the pooling over frames) against float64 here
+    assert_rounding_close(from_hidden, pooled_output, n=head.in_features + x0.shape[1] + 2, dtype=torch.float32)
 
 
 def test_probe_is_deterministic_and_checks_its_timesteps(probed):

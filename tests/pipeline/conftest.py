@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from tests._tolerance import fan_in
 from tests.lightning._lt_fixtures import LT_DATA, register_tiny_clip, tiny_denoiser
 
 
@@ -36,3 +37,17 @@ def pipe(tiny_checkpoint, tmp_path_factory):
 
     cache = tmp_path_factory.mktemp("pipeline_cache")
     return HOIPipeline.from_checkpoint(tiny_checkpoint, cache_dir=cache / "objects", text_cache_dir=cache / "text")
+
+
+@pytest.fixture(scope="session")
+def sampling_terms(pipe):
+    """``n(steps, windows=1)`` for tests/_tolerance.py: the reductions along a sampling chain of ``steps``
+    denoiser calls per window (every layer of the denoiser, each attention over the window's tokens, the
+    guidance's forward kinematics along <= 24 joints and its sum over frame pairs), ``windows`` windows chained
+    through their known frames, then forward kinematics and the canonical-to-world transform of the decoding."""
+    from mamihoi.models.denoiser import SelfAttention
+
+    denoiser, frames = pipe.module.denoiser, pipe.window
+    attentions = sum(isinstance(m, SelfAttention) for m in denoiser.modules())
+    per_step = fan_in(denoiser) + attentions * (frames + 1) + 3 * 24 + frames * frames
+    return lambda steps, windows=1: windows * steps * per_step + 3 * 24 + 3

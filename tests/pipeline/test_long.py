@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.data.windows import from_canonical
 from mamihoi.diffusion.long_sequence import plan_windows
 
@@ -79,15 +80,17 @@ def test_waypoints_reach_the_windows_at_their_frames(pipe, recorded):
                 np.testing.assert_allclose(value[:2], want[f], atol=1e-4)
 
 
-def test_same_seed_same_long_sequence(pipe, recorded):
+def test_same_seed_same_long_sequence(pipe, recorded, sampling_terms):
     result, _ = recorded
     alone = pipe("push the box along the path", "smallbox", waypoints=WAYPOINTS, num_frames=N, seed=6, **FAST)
-    np.testing.assert_allclose(alone.arrays[0]["global_jpos"], result.arrays[1]["global_jpos"], atol=1e-4)
-    np.testing.assert_allclose(alone.arrays[0]["obj_com"], result.arrays[1]["obj_com"], atol=1e-4)
+    # alone against in a batch of two, window after window
+    n = sampling_terms(FAST["steps"], windows=len(plan_windows(N, pipe.window, result.inputs[1]["overlap"])[0]))
+    assert_rounding_close(alone.arrays[0]["global_jpos"], result.arrays[1]["global_jpos"], n=n)
+    assert_rounding_close(alone.arrays[0]["obj_com"], result.arrays[1]["obj_com"], n=n)
     assert np.abs(result.arrays[0]["global_jpos"] - result.arrays[1]["global_jpos"]).max() > 1e-3
 
 
-def test_one_window_takes_the_single_window_path_and_the_long_one_agrees(pipe, monkeypatch):
+def test_one_window_takes_the_single_window_path_and_the_long_one_agrees(pipe, monkeypatch, sampling_terms):
     """N <= window never reaches the long path; the long path on one window builds the same conditioning and
     noise, so it gives the same sample (its conditioning is the single window's)."""
     from mamihoi.pipeline import HOIPipeline
@@ -109,8 +112,9 @@ def test_one_window_takes_the_single_window_path_and_the_long_one_agrees(pipe, m
     assert single.sample.shape == (1, pipe.window, 220)
     long = pipe.sample_long(*captured["args"], **captured["kwargs"])
     world = long["prediction"]
-    np.testing.assert_allclose(world.joints[0].numpy(), single.arrays[0]["global_jpos"], atol=1e-4)
-    np.testing.assert_allclose(world.object_com[0].numpy(), single.arrays[0]["obj_com"], atol=1e-4)
+    n = sampling_terms(FAST["steps"])  # the long path's decoding (another order of the same transforms)
+    assert_rounding_close(world.joints[0].numpy(), single.arrays[0]["global_jpos"], n=n)
+    assert_rounding_close(world.object_com[0].numpy(), single.arrays[0]["obj_com"], n=n)
 
 
 def test_bad_overlap_is_a_one_line_error(pipe):

@@ -9,6 +9,7 @@ import torch
 import trimesh
 from PIL import Image
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.lightning._cli_support import CheckpointError
 from mamihoi.pipeline import HOIPipeline
 
@@ -52,14 +53,15 @@ def test_library_object_and_seeds(pipe):
     assert np.abs(one.arrays[0]["global_jpos"] - other.arrays[0]["global_jpos"]).max() > 1e-3
 
 
-def test_batched_call_equals_separate_calls(pipe):
+def test_batched_call_equals_separate_calls(pipe, sampling_terms):
     batched = pipe(["lift the box", "push the box away"], "smallbox", waypoints=WAYPOINTS, seed=[3, 4], **FAST)
     assert len(batched) == 4 and [i["seed"] for i in batched.inputs] == [3, 4, 3, 4]
     alone = pipe("push the box away", "smallbox", waypoints=WAYPOINTS, seed=4, **FAST)
-    np.testing.assert_allclose(batched.sample[3], alone.sample[0], atol=1e-5)
-    np.testing.assert_allclose(batched.arrays[3]["global_jpos"], alone.arrays[0]["global_jpos"], atol=1e-5)
+    n = sampling_terms(FAST["steps"])  # batched against per-sample kernels
+    assert_rounding_close(batched.sample[3], alone.sample[0], n=n)
+    assert_rounding_close(batched.arrays[3]["global_jpos"], alone.arrays[0]["global_jpos"], n=n)
     several = pipe("lift the box", "smallbox", waypoints=WAYPOINTS, seed=3, num_samples=2, **FAST)
-    np.testing.assert_allclose(several.sample, batched.sample[:2], atol=1e-5)
+    assert_rounding_close(several.sample, batched.sample[:2], n=n)
 
 
 def test_continue_from_a_previous_result(pipe, result):
