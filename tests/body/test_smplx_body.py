@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body import skeleton as S
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.body.smplx_body import SMPLX_JOINTS24, SMPLXBody, smplx_model_file
@@ -75,7 +76,8 @@ def test_our_fk_matches_smplx_joints(body):
     offsets = rest - rest[parents]
     local = axis_angle_to_matrix(torch.cat([root_orient[:, None], pose_body.reshape(3, 21, 3)], dim=1))
     global_rot, ours = S.forward_kinematics(local, offsets, trans + rest[0])
-    assert torch.allclose(ours, joints24, atol=1e-5)
+    # our FK chain against smplx's (linear blend skinning): 3-term products along <= 24 joints, each side
+    assert_rounding_close(ours, joints24, n=2 * 3 * 2 * 24)
     # and back: global rotations + root position -> the same SMPL-X inputs
     ro, pb, tr = body.pose_from_global(global_rot[:, :22], ours[:, 0])
     assert torch.allclose(body(ro, pb, tr), body(root_orient, pose_body, trans), atol=1e-4)

@@ -3,6 +3,7 @@ import pytest
 import torch
 import trimesh
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.data.bps import (RestFrameBPS, basis_points, bps_offsets, bps_offsets_posed,
                               dense_surface_sample)
@@ -35,7 +36,9 @@ def test_offsets_match_brute_force():
     got = bps_offsets(surface, basis, centre)
     query = (basis + centre).double()
     nearest = surface[torch.cdist(query, surface).argmin(dim=1)]
-    assert torch.allclose(got.double(), nearest - query, atol=1e-6)
+    # float32 offsets against float64: differences of coordinates, rounded relative to the coordinates
+    scale = max(query.abs().max().item(), surface.abs().max().item())
+    assert_rounding_close(got.double(), nearest - query, n=3, dtype=torch.float32, scale=scale)
     # a mesh works too (dense sample)
     mesh = trimesh.creation.box(extents=(0.4, 0.3, 0.2))
     off = bps_offsets(mesh, basis, mesh.vertices.mean(0))
@@ -60,7 +63,9 @@ def test_rest_frame_trick_equals_direct_posing():
     for w in range(W):
         posed = scale[w] * torch.from_numpy(rest) @ rot[w].T + trans[w]
         direct = bps_offsets(posed, basis, centre[w])
-        assert torch.allclose(got[w], direct, atol=1e-5)
+        # float32 offsets, posed another way: basis into the rest frame (3-term rotations, scale) and back
+        scale_w = max(posed.abs().max().item(), centre[w].abs().max().item())
+        assert_rounding_close(got[w], direct, n=3 + 3 + 3 + 2, scale=scale_w)
     # chunking does not change the answer
     chunked = RestFrameBPS(rest, chunk_windows=4).posed(basis, rot, trans, centre, scale)
     assert torch.equal(chunked, got)

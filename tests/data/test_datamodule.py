@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from tests.data._fullbody_fake import write_fake_dataset
 from mamihoi.data import datamodule as dm_module
 from mamihoi.format.batch import validate_batch
@@ -72,9 +73,12 @@ def test_decoded_windows_match_the_records_in_world(fb_prepared):
         rec, n = records[name], int(batch["lengths"][i])
         assert n == min(120, rec.num_frames)
         world = from_canonical(motion.joints[i:i + 1, :n], batch["canon_rot"][i:i + 1], batch["canon_trans"][i:i + 1])
-        np.testing.assert_allclose(world[0, :, 0].numpy(), rec.trans[:n] - rec.trans2joint, atol=1e-4)
+        # float32 through normalise, decode (min-max: 2 operations each way) and the canonical transform
+        # (3-term products), against the float64 records
+        assert_rounding_close(world[0, :, 0].double(), rec.trans[:n] - rec.trans2joint, n=4 + 3 + 3 + 1,
+                              dtype=torch.float32)
         obj_world = batch["canon_rot"][i].T @ motion.object_rot[i, :n]
-        np.testing.assert_allclose(obj_world.numpy(), rec.obj_rot[:n], atol=1e-4)
+        assert_rounding_close(obj_world.double(), rec.obj_rot[:n], n=4 + 3 * 3, dtype=torch.float32)
 
 
 def _posed_vertices_canonical(dm, batch, i, frame):
@@ -104,8 +108,12 @@ def test_bps_is_the_nearest_vertex_at_the_reference_frame(fb_prepared, split):
         centre = verts.mean(0)
         query = basis_points().double().numpy() + centre
         nearest = verts[((query[:, None] - verts[None]) ** 2).sum(-1).argmin(1)]
-        np.testing.assert_allclose(batch["bps"][i].numpy(), nearest - query, atol=2e-5)
-        np.testing.assert_allclose(batch["bps_centre"][i].numpy(), centre, atol=2e-5)
+        # float32 against float64: posed vertices (3-term rotation, scale, shift), their mean, the offsets
+        # (coordinate differences: rounding relative to the coordinates)
+        coordinates = float(np.abs(verts).max() + np.abs(query).max())
+        assert_rounding_close(batch["bps"][i].double(), nearest - query, n=3 + 2 + 2, dtype=torch.float32,
+                              scale=coordinates)
+        assert_rounding_close(batch["bps_centre"][i].double(), centre, n=3 + 2 + len(verts), dtype=torch.float32)
         rel = batch["motion"][i, :, 3:12].reshape(-1, 3, 3)  # not normalised
         torch.testing.assert_close(rel[frame], torch.eye(3), atol=1e-5, rtol=0)
 
@@ -316,7 +324,8 @@ def test_release_basis_file_and_eval_frame_seed(fb_prepared, fb_tiny_clip, tmp_p
     verts = _posed_vertices_canonical(dm, batch, 0, int(batch["ref_frame"][0]))
     query = basis[0].float().double().numpy() + verts.mean(0)
     nearest = verts[((query[:, None] - verts[None]) ** 2).sum(-1).argmin(1)]
-    np.testing.assert_allclose(batch["bps"][0].numpy(), nearest - query, atol=2e-5)
+    assert_rounding_close(batch["bps"][0].double(), nearest - query, n=3 + 2 + 2, dtype=torch.float32,
+                          scale=float(np.abs(verts).max() + np.abs(query).max()))  # as in the test above
     other_seed = _make(fb_prepared.root, fb_tiny_clip, seed=7, cache_dir=tmp_path / "c2")
     other_seed.setup("test")
     assert torch.equal(other_seed.datasets["test"].split.ref_frame, fb_prepared.datasets["test"].split.ref_frame)

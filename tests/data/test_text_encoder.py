@@ -11,6 +11,7 @@ import torch
 
 open_clip = pytest.importorskip("open_clip")
 
+from tests._tolerance import assert_rounding_close, fan_in  # noqa: E402
 from mamihoi.data import text_encoder as text_encoder_module  # noqa: E402
 from mamihoi.data.text_encoder import CLIPTextEncoder, TextEncoderWeightsError  # noqa: E402
 
@@ -63,7 +64,8 @@ def test_file_weights_give_the_models_own_features(tiny_clip, weights_file, tmp_
     tokens = open_clip.get_tokenizer(tiny_clip)(SENTENCES)
     with torch.no_grad():
         expected = reference.encode_text(tokens)
-    assert torch.allclose(out, expected, atol=1e-6)
+    # the encoder runs the unique texts (a smaller batch: other blockings); attention over the context tokens
+    assert_rounding_close(out, expected, n=fan_in(reference) + len(reference.transformer.resblocks) * tokens.shape[1])
     assert torch.equal(out[0], out[2])
     assert encoder.weights_id.startswith("file-sha256:")
     assert not hasattr(encoder._model, "visual")  # image tower dropped

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rotation_z
 from mamihoi.body.skeleton import LEFT_HIP, forward_kinematics
 from mamihoi.data.fullbody import read_fullbody
@@ -115,10 +116,13 @@ def test_frames_root_and_com_are_exact(fb_windows):
     rec = records[0]
     first = int(store.seq_offset[0])
     joints = store.joints[first:first + rec.num_frames].double()
-    torch.testing.assert_close(joints[:, 0], torch.from_numpy(rec.trans - rec.trans2joint), atol=1e-5, rtol=0)
+    # the float32 store against float64 here
+    assert_rounding_close(joints[:, 0], torch.from_numpy(rec.trans - rec.trans2joint), n=2, dtype=torch.float32)
     vertices = np.asarray(meshes[rec.object_name].vertices)
     posed = rec.obj_scale * np.einsum("tij,vj->tvi", rec.obj_rot, vertices) + rec.obj_trans[:, None]
-    np.testing.assert_allclose(store.object_com[first:first + rec.num_frames], posed.mean(1), atol=1e-5)
+    # the store poses the vertex mean (3-term rotation, scale, shift); here the mean of the posed vertices
+    assert_rounding_close(store.object_com[first:first + rec.num_frames].double(), posed.mean(1),
+                          n=len(vertices) + 3 + 2, dtype=torch.float32)
 
 
 def test_gathered_features_match_slow_reference(fb_windows):
@@ -136,11 +140,15 @@ def test_gathered_features_match_slow_reference(fb_windows):
         glob, joints = forward_kinematics(local, torch.from_numpy(rec.rest_offsets), root)
         R, c = index.canon_rot[w].double(), index.canon_trans[w].double()
         parts = unpack_features(out["features"][w].double())
-        torch.testing.assert_close(parts["joints"][:n], joints @ R.T + c, atol=1e-4, rtol=0)
-        torch.testing.assert_close(parts["joint_rot6d"][:n], matrix_to_rot6d(R @ glob[:, :22]), atol=1e-5, rtol=0)
+        # float32 features against float64 forward kinematics (3-term products along <= 24 joints, positions
+        # and rotations) and the canonical transform (3-term products, a shift)
+        fk = 3 * 2 * 24
+        assert_rounding_close(parts["joints"][:n], joints @ R.T + c, n=fk + 3 + 1, dtype=torch.float32)
+        assert_rounding_close(parts["joint_rot6d"][:n], matrix_to_rot6d(R @ glob[:, :22]), n=fk + 3,
+                              dtype=torch.float32)
         obj_canon = R @ torch.from_numpy(rec.obj_rot[frames])
-        torch.testing.assert_close(parts["object_rot_rel"][:n] @ out["obj_rot_ref"][w].double(), obj_canon,
-                                   atol=1e-5, rtol=0)
+        assert_rounding_close(parts["object_rot_rel"][:n] @ out["obj_rot_ref"][w].double(), obj_canon, n=3 * 3,
+                              dtype=torch.float32)
         torch.testing.assert_close(parts["object_rot_rel"][0], torch.eye(3, dtype=torch.float64), atol=1e-6, rtol=0)
         torch.testing.assert_close(parts["contacts"][:n], torch.from_numpy(rec.contacts[frames]).double())
         torch.testing.assert_close(out["object_com0"][w].double(), parts["object_com"][0])
@@ -242,8 +250,9 @@ def test_root_x_canonical_frame_equals_the_release(fb_windows):
         com = store.object_com[store.seq_offset[s] + start:store.seq_offset[s] + start + n].double().numpy()
         want_joints, want_com = _release_canonical(joints.numpy(), local[0, 0].numpy(), rec.trans2joint, com)
         parts = unpack_features(out["features"][w].double())
-        np.testing.assert_allclose(parts["joints"][:n].numpy(), want_joints, atol=2e-5)
-        np.testing.assert_allclose(parts["object_com"][:n].numpy(), want_com, atol=2e-5)
+        # float32 features against the release's steps in float64: forward kinematics, the canonical transform
+        assert_rounding_close(parts["joints"][:n], want_joints, n=3 * 2 * 24 + 3 + 3, dtype=torch.float32)
+        assert_rounding_close(parts["object_com"][:n], want_com, n=3 + 3, dtype=torch.float32)
 
 
 def test_root_x_and_left_hip_headings_differ_on_a_turned_pelvis():
