@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body.rotations import axis_angle_to_matrix
 from mamihoi.format.batch import HOIMotion
 from mamihoi.format.representation import (
@@ -135,10 +136,13 @@ def test_decode_recovers_ground_truth():
              "object_index": torch.tensor([0, 1]), "object_scale": torch.tensor([1.0, 0.9])}
     motion = rep.decode(rep.normalise(pack_features(**parts)), batch)
     assert isinstance(motion, HOIMotion) and motion.hand_points is None
-    torch.testing.assert_close(motion.joints, parts["joints"], atol=1e-5, rtol=0)
-    torch.testing.assert_close(motion.joint_rot, parts["joint_rot"], atol=1e-5, rtol=0)
-    torch.testing.assert_close(motion.object_rot, parts["object_rot_rel"] @ obj_ref[:, None], atol=1e-5, rtol=0)
-    torch.testing.assert_close(motion.object_com, parts["object_com"], atol=1e-5, rtol=0)
+    # float32 round trip: min-max normalise and back (2 operations each way, rounding relative to the range's
+    # bounds) for positions; rotations through 6D and Gram-Schmidt (norms, a dot and a cross product)
+    bounds = max(rep.stats.min.abs().max().item(), rep.stats.max.abs().max().item())
+    assert_rounding_close(motion.joints, parts["joints"], n=4, scale=bounds)
+    assert_rounding_close(motion.object_com, parts["object_com"], n=4, scale=bounds)
+    assert_rounding_close(motion.joint_rot, parts["joint_rot"], n=3 * 3)
+    assert_rounding_close(motion.object_rot, parts["object_rot_rel"] @ obj_ref[:, None], n=3 * 3 + 3)
     assert torch.equal(motion.object_scale, batch["object_scale"])
     with pytest.raises(ValueError, match=r"obj_rot_ref'\]: expected shape \[2, 3, 3\]"):
         rep.decode(torch.zeros(B, T, 220), {**batch, "obj_rot_ref": obj_ref[:1]})

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests._tolerance import assert_rounding_close
 from mamihoi.body.rotations import axis_angle_to_matrix, rotation_z
 from mamihoi.body.skeleton import DEFAULT_REST_OFFSETS, forward_kinematics
 from mamihoi.format.batch import HOIMotion
@@ -58,7 +59,7 @@ def test_motion_to_world_inverts_canonicalisation_and_gives_smpl_pose() -> None:
     out = motion_to_world(motion, canon_rot, canon_trans)
     for key, ref in (("global_jpos", "joints"), ("joint_rot", "joint_rot"), ("obj_com", "object_com"),
                      ("obj_rot", "object_rot")):
-        torch.testing.assert_close(out[key], world[ref], atol=1e-5, rtol=0)
+        assert_rounding_close(out[key], world[ref], n=2 * 3 + 2, msg=key)  # float32 to canonical and back
     # root_orient + pose_body (axis-angle, SMPL order) drive FK back to the exported joints
     local = axis_angle_to_matrix(torch.cat([out["root_orient"][..., None, :],
                                             out["pose_body"].reshape(2, 6, 21, 3)], dim=-2))
