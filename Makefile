@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo bench install clean
+.PHONY: test test-suite test-kernels demo bench install clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -17,8 +17,25 @@ $(STAMP): pyproject.toml | $(PY)
 
 install: $(STAMP)
 
-test: $(STAMP)
-	$(PY) -m pytest -q
+# The whole suite on this CPU's own kernels, then the numeric packages again on ATen's baseline and AVX2 kernels:
+# their float comparisons (tests/_tolerance.py) must hold whichever kernels a user's CPU selects. Each capability
+# gets its own inductor cache (one compiled under another vector ISA does not build).
+NUMERIC_TESTS := tests/adapters tests/models tests/diffusion tests/metrics
+CPU_CAPABILITIES := default avx2
+
+KERNEL_RUNS := $(CPU_CAPABILITIES:%=test-kernels-%)
+INDUCTOR_CACHE = $${TMPDIR:-/tmp}/torchinductor_$$(id -un)_$(1)
+.PHONY: $(KERNEL_RUNS)
+
+test: test-suite test-kernels
+
+test-suite: $(STAMP)
+	TORCHINDUCTOR_CACHE_DIR=$(call INDUCTOR_CACHE,$${ATEN_CPU_CAPABILITY:-native}) $(PY) -m pytest -q
+
+test-kernels: $(KERNEL_RUNS)
+
+$(KERNEL_RUNS): test-kernels-%: $(STAMP)
+	ATEN_CPU_CAPABILITY=$* TORCHINDUCTOR_CACHE_DIR=$(call INDUCTOR_CACHE,$*) $(PY) -m pytest -q $(NUMERIC_TESTS)
 
 # Offline demo: synthetic data, a small model trained for a few minutes on the CPU, metrics and previews in outputs/demo.
 demo: $(STAMP)
