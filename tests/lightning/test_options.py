@@ -126,6 +126,9 @@ def test_the_sample_seed_and_options_are_set_in_one_place() -> None:
     assert module.test_metrics is metrics and metrics["penetration"].reduction == "paper"  # the seed: no change
     module.set_options(evaluation={"metric_protocol": "reference"})  # the metrics follow the protocol
     assert module.test_metrics["penetration"].reduction == "reference" == module.val_metrics["penetration"].reduction
+    # joints only (no body meshes): the reference protocol with D_hand asked for from the hands, explicitly
+    interaction = module.test_metrics["interaction"]
+    assert (interaction.contact_definition, interaction.dhand_definition) == ("reference", "hand")
     module.set_options(guidance={"release": True})
     assert module.options["guidance"] == GuidanceOptions(release=True) and module.hparams["guidance"]["release"]
     with pytest.raises(ValueError, match="'objective' cannot change after construction"):

@@ -30,8 +30,9 @@ def test_reference_protocol_sets_the_released_options(boxes, pair) -> None:
     a = HOIMetrics.reference_protocol(boxes)
     b = HOIMetrics(boxes, contact_definition="reference", penetration_reduction="reference",
                    released_rotation_bug=True, foot_height_definition="reference", dhand_definition="reference")
-    a.update(*pair)
-    b.update(*pair)
+    body = pair[0].hand_points.flatten(2, 3)  # some body points: the reference D_hand requires them
+    a.update(*pair, body_vertices=body)
+    b.update(*pair, body_vertices=body)
     _assert_same(_values(a), _values(b), rel=0, abs_=0)
     assert a.hand_points_source == "contact: joints 22/23 (middle fingers); penetration: smplx"
 

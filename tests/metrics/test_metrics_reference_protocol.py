@@ -132,14 +132,45 @@ def test_reference_dhand_differs_from_the_hand_definition(boxes, scene) -> None:
     assert float(released.compute()["Dhand_cm"]) < float(hands.compute()["Dhand_cm"])
 
 
-def test_reference_dhand_without_body_vertices_uses_the_hand_points(boxes, scene) -> None:
-    prediction, target, _ = scene
+def test_reference_protocol_refuses_a_batch_without_body_vertices(boxes, scene) -> None:
+    """No silent stand-in for the body: one line naming body_vertices and the explicit alternative; the refused
+    batch leaves nothing behind (the next batch with body vertices gives a fresh metric's values)."""
+    prediction, target, body = scene
     metric = HOIMetrics.reference_protocol(boxes)
+    message = (r"^D_hand with dhand_definition='reference' \(as in HOIMetrics.reference_protocol\) needs "
+               r"update\(\.\.\., body_vertices=\[B, T, N, 3\]\).*construct it with dhand_definition='hand'$")
+    with pytest.raises(ValueError, match=message) as refused:
+        metric.update(prediction, target)
+    assert "\n" not in str(refused.value)
+    assert metric.hand_points_source is None and metric.body_points["Dhand_cm"].endswith("not yet seen")
+    metric.update(prediction, target, body_vertices=body)
+    fresh = HOIMetrics.reference_protocol(boxes)
+    fresh.update(prediction, target, body_vertices=body)
+    assert {k: float(v) for k, v in metric.compute().items()} == {k: float(v) for k, v in fresh.compute().items()}
+
+
+def test_the_hand_definition_is_the_explicit_path_without_body_vertices(boxes, scene) -> None:
+    """reference_protocol(dhand_definition="hand") needs no body vertices: D_hand is the CHOIS release's
+    contact_dist (lijiaman/chois_release evaluation_metrics.py compute_metrics), the closer middle-finger
+    joint's distance to the predicted object on the ground-truth contact frames, averaged per sequence and then
+    over the sequences that have such frames."""
+    prediction, target, _ = scene
+    metric = HOIMetrics.reference_protocol(boxes, dhand_definition="hand")
     metric.update(prediction, target)
-    with_hands = HOIMetrics.reference_protocol(boxes)
-    with_hands.update(prediction, target, body_vertices=prediction.hand_points.flatten(2, 3))
-    assert float(metric.compute()["Dhand_cm"]) == float(with_hands.compute()["Dhand_cm"])
-    assert metric.body_points["Dhand_cm"] == "minimum over hand points: smplx (no body_vertices given)"
+    values = []
+    for b, length in enumerate(LENGTHS):
+        fingers = {m: motion.joints[b, :length, [22, 23]].numpy() for m, motion in (("p", prediction), ("t", target))}
+        near = {m: np.linalg.norm(fingers[m][:, :, None] - verts[:, None], axis=-1).min(-1)  # [T, 2]
+                for m, verts in (("p", _posed_vertices(boxes, prediction, b, length)),
+                                 ("t", _posed_vertices(boxes, target, b, length)))}
+        contact = (near["t"] < 0.05).any(1)
+        if contact.any():
+            values.append(near["p"][contact].min(1).mean())
+    assert len(values) == len(LENGTHS) - 1  # the NO_CONTACT sequence is left out
+    # float32 rest vertices: distances round relative to the coordinates (cm); the pose, a 3-term norm, the mean
+    coordinates = 100 * float(prediction.joints.nan_to_num(0.0).abs().max())
+    assert_rounding_close(metric.compute()["Dhand_cm"].double(), torch.tensor(100 * np.mean(values)),
+                          n=3 + 3 + 3 + len(values), dtype=torch.float32, scale=coordinates)
 
 
 def test_body_vertices_are_checked(boxes, scene) -> None:

@@ -167,8 +167,11 @@ class HOIDiffusionModule(L.LightningModule):
     def make_metrics(self, prefix: str = "") -> HOIMetrics:
         """A fresh metrics collection with this module's protocol and waypoint frames (keys ``prefix + column``)."""
         evaluation = self.options["evaluation"]
-        factory = HOIMetrics.reference_protocol if evaluation.metric_protocol == "reference" else HOIMetrics
-        return factory(waypoint_frames=evaluation.waypoint_frames, prefix=prefix or None)
+        options: dict[str, Any] = {"waypoint_frames": evaluation.waypoint_frames, "prefix": prefix or None}
+        if evaluation.metric_protocol == "paper":
+            return HOIMetrics(**options)
+        # The module decodes joints, not body meshes: D_hand from the middle-finger joints (see EvaluationOptions)
+        return HOIMetrics.reference_protocol(dhand_definition="hand", **options)
 
     # ------------------------------------------------------------------------------ normalisation and data
     @property

@@ -42,7 +42,9 @@ class EvaluationOptions:
         sample_seed: seed of sampling noise and training steps. Combined with stage, batch index and rank.
         sampling_progress: per-step progress bar in predict.
         metric_protocol: paper or reference (see HOIMetrics). ``"paper"``: hand points within 4 mm, summed
-            penetration; ``"reference"``: the released code's joint-based contact and mean penetration.
+            penetration; ``"reference"``: the released code's joint-based contact and mean penetration, with
+            D_hand from the closer middle-finger joint on the ground-truth contact frames (the module has no body
+            vertices for the MaMi-HOI release's whole-body minimum; the CHOIS release computes this one).
         waypoint_frames: frames of the xy waypoints (Txy). :data:`mamihoi.format.protocol.WAYPOINT_FRAMES`; the
             CLI links it to ``data.windows.waypoint_frames``.
     """

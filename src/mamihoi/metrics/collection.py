@@ -28,8 +28,8 @@ class HOIMetrics(MetricCollection):
     """The paper's metric suite as one torchmetrics collection (DDP-synchronised, padding-safe).
 
     ``update(prediction, target, objects=None, body_vertices=None)`` takes decoded
-    :class:`~mamihoi.format.batch.HOIMotion` batches (same frame, same mask) and, optionally, the prediction's
-    body vertices ``[B, T, N, 3]`` (read only by ``dhand_definition="reference"``); ``compute()`` returns the
+    :class:`~mamihoi.format.batch.HOIMotion` batches (same frame, same mask) and the prediction's body vertices
+    ``[B, T, N, 3]`` (required by ``dhand_definition="reference"``, ignored otherwise); ``compute()`` returns the
     columns of :data:`COLUMNS` in that order, in the paper's units (cm for positions, heights, sliding and
     penetration), in the dtype of the prediction's joints.
 
@@ -50,7 +50,8 @@ class HOIMetrics(MetricCollection):
         foot_height_definition: ``"paper"`` (mean toe height above the ground plane) or ``"reference"`` (the
             released code's estimated floor height), see :class:`FootQuality`.
         dhand_definition: ``"hand"`` (closest hand point) or ``"reference"`` (the MaMi-HOI release's minimum
-            over all body vertices, sequences with a value > 0), see :class:`HandObjectInteraction`.
+            over all body vertices, sequences with a value > 0; ``update`` then needs ``body_vertices``), see
+            :class:`HandObjectInteraction`.
         waypoint_frames: frames of the xy waypoints (Txy).
         prefix, postfix: added to every output key (e.g. ``prefix="test/"``).
         **metric_kwargs: torchmetrics ``Metric`` options passed to every member (``sync_on_compute``, ...).
@@ -102,7 +103,13 @@ class HOIMetrics(MetricCollection):
     def reference_protocol(cls, objects: ObjectGeometry | None = None, **kwargs: Any) -> HOIMetrics:
         """The released code's protocol, to match published numbers: joint contact (22/23, 5 cm), per-sequence
         averaging, mean penetration over hand points with the released rotation bug, estimated (DBSCAN) floor,
-        Hfeet as that floor's height, D_hand over all body vertices (pass ``body_vertices`` to ``update``)."""
+        Hfeet as that floor's height, D_hand as the minimum over all body vertices.
+
+        ``update`` needs ``body_vertices`` ``[B, T, N, 3]`` (the prediction's body vertices, metres) and raises a
+        ``ValueError`` without them: the release measures D_hand on the whole body, and no other points stand in
+        for it. Without body vertices, ask for the hand definition explicitly,
+        ``reference_protocol(objects, dhand_definition="hand")`` (the closer middle-finger joint, as the CHOIS
+        release computes it); ``kwargs`` override any option."""
         options: dict[str, Any] = {
             "contact_definition": "reference",
             "contact_averaging": "sequence",
@@ -123,8 +130,8 @@ class HOIMetrics(MetricCollection):
         objects: ObjectGeometry | None = None,
         body_vertices: Tensor | None = None,
     ) -> None:
-        """Add one decoded batch: predictions, their ground truth, optionally this batch's object geometry and
-        the prediction's body vertices ``[B, T, N, 3]`` (for ``dhand_definition="reference"``)."""
+        """Add one decoded batch: predictions, their ground truth, optionally this batch's object geometry, and
+        the prediction's body vertices ``[B, T, N, 3]`` (required by ``dhand_definition="reference"``)."""
         super().update(prediction, target, **_optional(objects=objects, body_vertices=body_vertices))
 
     def forward(

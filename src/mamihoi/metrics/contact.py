@@ -14,7 +14,6 @@ from mamihoi.metrics._inputs import (
     ObjectGeometry,
     check_motion_pair,
     check_values,
-    hand_points,
     paired_hand_points,
     record_source,
     resolve_objects,
@@ -67,11 +66,12 @@ class HandObjectInteraction(SequenceMeanMetric):
       the ground-truth object's vertices, the minimum over *all* predicted body vertices (``body_vertices``
       given to ``update``, e.g. the 10,475 SMPL-X vertices) of the distance to the nearest predicted object
       vertex; averaged over the sequences whose value is > 0 (``train/trainer_control_GAPA_chois.py``). The
-      release reports mm; ``Dhand_cm`` x 10 compares with it. Without ``body_vertices`` the minimum runs over
-      the paper definition's hand points (SMPL-X hand vertices or proxies), which on contact frames is nearly
-      always where the body minimum lies; ``body_points["Dhand_cm"]`` says which. The whole-body minimum is
-      the weaker measure: any body part touching the object (a belly against a carried box) scores 0 while
-      the hands float.
+      release reports mm; ``Dhand_cm`` x 10 compares with it. ``update`` refuses a batch without
+      ``body_vertices``: no other points stand in for the body. The whole-body minimum is the weaker measure:
+      any body part touching the object (a belly against a carried box) scores 0 while the hands float. (The
+      CHOIS release, lijiaman/chois_release ``evaluation_metrics.py`` ``compute_metrics``, computes its
+      ``contact_dist`` from the middle-finger joints 22/23 instead, the closer hand per ground-truth contact
+      frame, and does not return it: ``"hand"`` with ``contact_definition="reference"`` is that value.)
 
     Args:
         objects: object geometry (an ``ObjectLibrary``); may instead be passed to ``update``.
@@ -166,10 +166,16 @@ class HandObjectInteraction(SequenceMeanMetric):
         Args:
             prediction, target: :class:`HOIMotion` over the same batch (same mask and objects).
             objects: object geometry for this batch, overriding the one given at construction.
-            body_vertices: ``[B, T, N, 3]`` the prediction's body vertices, metres (only read by
-                ``dhand_definition="reference"``).
+            body_vertices: ``[B, T, N, 3]`` the prediction's body vertices, metres (required by
+                ``dhand_definition="reference"``, ignored otherwise).
         """
         check_motion_pair(prediction, target)
+        if self.dhand_definition == "reference" and body_vertices is None:
+            raise ValueError(
+                "D_hand with dhand_definition='reference' (as in HOIMetrics.reference_protocol) needs "
+                "update(..., body_vertices=[B, T, N, 3]), the prediction's body vertices in metres (e.g. the 10,475 "
+                "SMPL-X vertices); without body vertices construct it with dhand_definition='hand'"
+            )
         geometry = resolve_objects(self.objects, objects)
         fields = ("joints", "object_com", "object_rot", "object_scale")
         check_values(prediction, fields)
@@ -222,11 +228,8 @@ class HandObjectInteraction(SequenceMeanMetric):
         self.pooled += torch.stack([counts[k].sum() for k in _POOLED]).to(self.pooled)
 
     @staticmethod
-    def _body_points(prediction: HOIMotion, body_vertices: Tensor | None) -> tuple[Tensor, str]:
-        """The points of the reference D_hand, ``[B, T, N, 3]``, and their description."""
-        if body_vertices is None:
-            points, source = hand_points(prediction, "paper")
-            return points.flatten(2, 3), f"hand points: {source} (no body_vertices given)"
+    def _body_points(prediction: HOIMotion, body_vertices: Tensor) -> tuple[Tensor, str]:
+        """The points of the reference D_hand, ``[B, T, N, 3]`` (checked), and their description."""
         if not isinstance(body_vertices, Tensor) or not body_vertices.is_floating_point():
             raise TypeError("body_vertices: expected a floating-point torch.Tensor [B, T, N, 3]")
         want = (prediction.batch_size, prediction.num_frames)
