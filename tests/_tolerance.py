@@ -1,4 +1,4 @@
-"""The tests' one tolerance policy for floating-point comparisons: ``from tests._tolerance import assert_rounding_close``.
+"""The tests' one tolerance policy for float comparisons (``from tests._tolerance import assert_rounding_close``).
 
 Which assertion:
 
@@ -22,7 +22,11 @@ operations the first-order bounds add (gamma_a + gamma_b <= gamma_(a+b)). Hence
 
 - ``n``: the number of terms accumulated along the deepest path from the inputs to a compared element: the sum
   of the reduction lengths on the way (each linear layer's fan-in, a normalisation's width, an attention's key
-  count, a loss's element count, the items summed by an all-reduce). :func:`fan_in` adds up a module's layers.
+  count, a loss's element count, the items summed by an all-reduce). :func:`fan_in` adds up a module's layers:
+  every branch counted, an upper bound of the deepest path. Operations that amplify relative error (a softmax
+  turns its logits' absolute error into relative error of the weights; a normalisation divides by a spread) are
+  not sums; in the models tested here the slack of the worst-case n covers them (GAPA: float32 against float64,
+  checked on many seeds), and a test whose inputs are ill-conditioned says so and passes ``scale``.
 - Linear in n, not sqrt(n): sqrt(n) u is the *typical* error of independent random roundings (a rule of thumb, not
   a bound). Two kernels differ systematically (another blocking, FMA contraction), and a test on another CPU must
   not flake, so the worst-case bound is used. It still catches bugs: wrong code is off by O(1) relative amounts,
@@ -35,7 +39,9 @@ operations the first-order bounds add (gamma_a + gamma_b <= gamma_(a+b)). Hence
 
 What this module is not for: tolerances that are a property of the thing tested rather than of rounding (a
 physical error bound in metres, a voxel size, an analytic or interpolation approximation error, a statistical
-margin on a sampled quantity, an optimiser's stopping criterion) stay where they are, stated in their own units.
+margin on a sampled quantity, an optimiser's stopping criterion) stay where they are, stated in their own units;
+so do comparisons with a closed form (an identity matrix, a constant, a rotation-conversion round trip), whose
+error is the accuracy of an algorithm near its ill-conditioned inputs rather than a sum's rounding.
 """
 
 from __future__ import annotations

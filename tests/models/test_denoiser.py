@@ -156,7 +156,7 @@ def test_padded_frames_do_not_reach_valid_outputs() -> None:
     changed = frames.clone()
     changed[0, 5:] = 1e3
     out2 = backbone(changed, prefix, mask)
-    assert_rounding_close(out[0, :5], out2[0, :5], n=fan_in(backbone) + len(backbone.blocks) * (1 + 9))
+    assert_rounding_close(out[0, :5], out2[0, :5], n=fan_in(backbone) + len(backbone.blocks) * (1 + frames.shape[1]))
     assert torch.equal(out[1], out2[1])
     assert not torch.allclose(backbone(changed, prefix, None)[0, :5], out[0, :5])  # the mask is what protects them
 
