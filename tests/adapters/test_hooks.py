@@ -9,6 +9,7 @@ import pytest
 import torch
 from torch import nn
 
+from tests._tolerance import assert_rounding_close, fan_in
 from tests.adapters._adapter_dits import MDMLike, attach_options, dit_blocks, perturb_, sinusoid, trained_dit
 from mamihoi.adapters import GAPA, KHA, adapter_state_dict, debug_checks, freeze_base
 from mamihoi.adapters._surgery import base_class
@@ -90,7 +91,8 @@ def test_hooks_equal_explicit_composition_and_forward_block_kwargs(dit) -> None:
     kha.detach(), gapa.detach()
     with torch.no_grad():
         expected = explicit(dit, kha, gapa, x, t, hint, geometry, padding)
-    torch.testing.assert_close(hooked, expected, atol=1e-5, rtol=1e-5)
+    # another kernel: the explicit run takes the no-grad (fused) paths of the blocks
+    assert_rounding_close(hooked, expected, n=fan_in(dit) + fan_in(kha) + fan_in(gapa) + x.shape[1] + 1)
     assert not torch.allclose(hooked, dit(x, t, padding), atol=1e-3)
 
 
@@ -216,7 +218,8 @@ def test_gapa_refines_frame_tokens_only_in_sequence_first_layout() -> None:
     with gapa.condition(geometry):
         out = identity(tokens)
     assert torch.equal(out[:2], tokens[:2])
-    torch.testing.assert_close(out[2:], gapa(tokens[2:].transpose(0, 1), geometry).transpose(0, 1))
+    assert_rounding_close(out[2:], gapa(tokens[2:].transpose(0, 1), geometry).transpose(0, 1),
+                          n=fan_in(gapa) + geometry.shape[1])  # another memory layout: kernels may block differently
     with gapa.condition(geometry), pytest.raises(ValueError, match="no frame tokens"):
         identity(tokens[:2])
     gapa.detach()
@@ -296,7 +299,7 @@ def test_eval_train_and_dtype_of_the_model_reach_attached_adapters() -> None:
     assert out.dtype == torch.float64
     kha.detach(), gapa.detach()
     explicit_out = explicit(model, kha, gapa, x.double(), t, hint.double(), geometry.double())
-    torch.testing.assert_close(out, explicit_out, rtol=1e-12, atol=1e-12)
+    assert_rounding_close(out, explicit_out, n=fan_in(model) + fan_in(kha) + fan_in(gapa) + x.shape[1] + 1)
 
 
 def test_identity_at_init_in_train_mode_needs_the_same_random_draws() -> None:
