@@ -61,6 +61,10 @@ def test_library_from_root_with_cache(root, tmp_path, monkeypatch):
     monkeypatch.setattr(objects, "code_fingerprint", lambda modules: "changed-sdf-code")
     ObjectLibrary.from_root(root, ["smallbox"], sdf_grid_dim=10, cache_dir=tmp_path)
     assert calls == [1, 1, 1, 1]  # the SDF code changed: rebuilt
+    monkeypatch.setattr(objects, "sdf_backend", lambda: "libigl 99.0: another backend")
+    ObjectLibrary.from_root(root, ["smallbox"], sdf_grid_dim=10, cache_dir=tmp_path)
+    assert calls == [1, 1, 1, 1, 1]  # another SDF backend (or its version): rebuilt
+    assert len(list(tmp_path.glob("smallbox_*.ply.npy"))) == 4
 
     assert lib.names == ["smallbox", "smallcyl"] and lib.index_of("smallcyl") == 1
     assert torch.allclose(lib.rest_means[0], torch.tensor([0.1, 0.0, 0.1]), atol=1e-6)

@@ -6,8 +6,9 @@ import torch
 import trimesh
 
 from mamihoi.body.rotations import axis_angle_to_matrix
-from mamihoi.data.sdf_grid import (ReferencePose, SDFGrid, SDFLayoutError, check_sdf_grid, compute_sdf_grid,
-                                   grid_points, load_sdf_grid, save_release_sdf_grid, save_sdf_grid)
+from mamihoi.data.sdf_grid import (SDF_TOLERANCE, ReferencePose, SDFGrid, SDFLayoutError, check_sdf_grid,
+                                   compute_sdf_grid, grid_points, load_sdf_grid, mesh_signed_distance,
+                                   save_release_sdf_grid, save_sdf_grid)
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +57,118 @@ def test_computed_grid_matches_trimesh_within_half_voxel(make):
     assert grid.query(torch.zeros(1, 3)).item() < -0.1  # centre of the box / cylinder is inside
     side = float((grid.bounds_max - grid.bounds_min)[0])
     assert side == pytest.approx(float(mesh.extents.max()) * 1.2, rel=1e-5)
+
+
+def _samples(grid: SDFGrid) -> np.ndarray:
+    return grid_points(grid.bounds_min.double(), grid.bounds_max.double(), grid.grid_dim).reshape(-1, 3).numpy()
+
+
+def _float32_slack(values: np.ndarray) -> float:
+    """Rounding of float32 samples: a few ulps of the largest magnitude."""
+    return 4 * float(np.finfo(np.float32).eps) * float(np.abs(values).max())
+
+
+def _box_sdf(points: np.ndarray, half: np.ndarray) -> np.ndarray:
+    q = np.abs(points) - half
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+
+def test_grid_equals_the_analytic_sdf_of_a_box_within_the_tolerance():
+    half = np.array([0.3, 0.2, 0.15])
+    grid = compute_sdf_grid(trimesh.creation.box(extents=2 * half), 33)
+    truth = _box_sdf(_samples(grid), half)
+    got = grid.values.double().numpy().ravel()
+    voxel = float(grid.voxel_size.max())
+    assert np.abs(got - truth).max() <= SDF_TOLERANCE * voxel + _float32_slack(truth)
+    assert (got < 0).sum() == (truth < -1e-9).sum()  # every inside sample negative, no other
+
+
+def test_grid_equals_the_analytic_sdf_of_a_sphere_within_tolerance_and_facets():
+    radius = 0.4
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    normals = np.asarray(mesh.face_normals)
+    facet_gap = radius - float(np.min(np.einsum("ij,ij->i", normals, mesh.triangles[:, 0])))  # sphere - inscribed
+    grid = compute_sdf_grid(mesh, 40)
+    truth = np.linalg.norm(_samples(grid), axis=1) - radius
+    got = grid.values.double().numpy().ravel()
+    voxel = float(grid.voxel_size.max())
+    assert facet_gap < 0.1 * voxel
+    assert np.abs(got - truth).max() <= SDF_TOLERANCE * voxel + facet_gap + _float32_slack(truth)
+
+
+def _meshes() -> dict[str, trimesh.Trimesh]:
+    box = trimesh.creation.box(extents=(0.5, 0.3, 0.4))
+    other = trimesh.creation.box(extents=(0.3, 0.3, 0.3))
+    other.apply_translation([0.4, 0.0, 0.35])  # touches the first only along an edge: non-manifold once merged
+    fins = np.array([[0, 0, 0], [0.3, 0, 0], [0, 0.3, 0], [0, 0, 0.3], [0, -0.3, 0]], float)
+    overlap = trimesh.creation.box(extents=(0.3, 0.3, 0.3))
+    overlap.apply_translation([0.15, 0.1, 0.0])
+    return {
+        "torus": trimesh.creation.torus(0.3, 0.08, major_sections=48, minor_sections=16),
+        "capsule": trimesh.creation.capsule(height=0.6, radius=0.1, count=[24, 24]),
+        "open box": trimesh.Trimesh(box.vertices, box.faces[:-2], process=False),
+        "edge-sharing boxes": trimesh.util.concatenate([box, other]),
+        "fins": trimesh.Trimesh(fins, [[0, 1, 2], [0, 1, 3], [0, 1, 4]], process=False),
+        "self-intersecting soup": trimesh.util.concatenate([box, overlap]),
+        "one triangle": trimesh.Trimesh(fins[:3], [[0, 1, 2]], process=False),
+    }
+
+
+@pytest.mark.parametrize("name", list(_meshes()))
+def test_grid_equals_the_exact_signed_distance_at_every_sample(name):
+    """The coarse-to-fine shortcuts stay within the tolerance of a libigl query at every sample, on closed, open,
+    non-manifold and self-intersecting meshes; tolerance 0 queries every sample."""
+    mesh = _meshes()[name]
+    for tolerance in (SDF_TOLERANCE, 0.0):
+        grid = compute_sdf_grid(mesh, 24, tolerance=tolerance)
+        truth = mesh_signed_distance(mesh, _samples(grid))
+        got = grid.values.double().numpy().ravel()
+        voxel = float(grid.voxel_size.max())
+        assert np.abs(got - truth).max() <= tolerance * voxel + _float32_slack(truth), tolerance
+
+
+def test_winding_number_gives_open_and_non_manifold_meshes_an_inside():
+    meshes = _meshes()
+    open_box = compute_sdf_grid(meshes["open box"], 24)
+    assert open_box.query(torch.zeros(1, 3)).item() < -0.1  # 2 of 12 faces missing: still inside at the centre
+    pair = compute_sdf_grid(meshes["edge-sharing boxes"], 32)
+    inside = pair.query(torch.tensor([[0.0, 0.0, 0.0], [0.4, 0.0, 0.35]]))
+    assert (inside < -0.1).all()
+    flat = compute_sdf_grid(meshes["one triangle"], 16)
+    assert (flat.values >= 0).all()  # a lone triangle has no inside
+
+
+def test_exact_signed_distance_equals_trimesh_on_a_watertight_mesh():
+    mesh = trimesh.creation.cylinder(radius=0.2, height=0.5, sections=16)
+    p = np.random.default_rng(3).uniform(-0.4, 0.4, size=(500, 3))
+    np.testing.assert_allclose(mesh_signed_distance(mesh, p), -trimesh.proximity.signed_distance(mesh, p),
+                               atol=1e-9)
+
+
+def test_grid_matches_the_former_trimesh_grid_within_a_voxel():
+    """The grid this module computed before libigl (trimesh's proximity query at every sample, kept here as the
+    slow reference) and today's agree within the tolerance on a small watertight mesh."""
+    mesh = trimesh.creation.cylinder(radius=0.2, height=0.5, sections=16)
+    grid = compute_sdf_grid(mesh, 16)
+    former = -trimesh.proximity.signed_distance(mesh, _samples(grid))
+    got = grid.values.double().numpy().ravel()
+    assert np.abs(got - former).max() <= SDF_TOLERANCE * float(grid.voxel_size.max()) + _float32_slack(former)
+
+
+@pytest.mark.parametrize("mesh, message", [
+    (trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int), process=False), r"the mesh is empty \(0 vertices"),
+    (trimesh.Trimesh(np.array([[0, 0, 0], [1, 0, 0], [np.nan, 1, 0]]), [[0, 1, 2]], process=False),
+     "1 vertices are NaN or infinite"),
+    (trimesh.Trimesh(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.0]]), [[0, 1, 2], [2, 1, 0]], process=False),
+     "all 2 faces have zero area"),
+    (trimesh.PointCloud(np.random.default_rng(0).normal(size=(20, 3))), r"the mesh is empty \(20 vertices, 0 faces"),
+])
+def test_meshes_without_a_surface_are_one_line_errors(mesh, message):
+    with pytest.raises(ValueError, match=message) as error:
+        compute_sdf_grid(mesh, 8)
+    assert "\n" not in str(error.value)
+    with pytest.raises(ValueError, match="tolerance must be >= 0"):
+        compute_sdf_grid(trimesh.creation.box(), 8, tolerance=-0.1)
 
 
 def test_save_load_round_trip(tmp_path, box, box_grid):

@@ -1,6 +1,7 @@
 """User meshes: validation messages, unit guessing, canonicalisation, up axis, and the content-hash cache."""
 
 import os
+import warnings
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import torch
 import trimesh
 
 import mamihoi.data.objects as data_objects
-from mamihoi.pipeline.objects import load_object, object_assets
+from mamihoi.pipeline.objects import TRAINING_SIZE_RANGE_M, UNITS, guess_unit, load_object, object_assets
 
 
 def _box_file(tmp_path, size=(0.4, 0.3, 0.5), offset=(2.0, -1.0, 0.7), name="box.obj"):
@@ -29,15 +30,67 @@ def test_canonical_frame_floor_and_footprint_centre(tmp_path):
 
 def test_millimetre_mesh_is_scaled_with_a_warning_and_object_scale_overrides(tmp_path):
     path = _box_file(tmp_path, size=(400.0, 300.0, 2000.0), offset=(0, 0, 0), name="chair.ply")
-    with pytest.warns(UserWarning, match=r"2,000 units across, read as millimetres \(scaled by 0.001 to 2.00 m\)"):
+    with pytest.warns(UserWarning, match=r"2,000 units across, read as mm \(2.00 m, the nearest any unit gets to the "
+                                         r"training objects' 0.32-1.83 m\); pass --object_scale"):
         obj = load_object(path)
-    assert obj.scale == 0.001
+    assert obj.scale == 0.001 and obj.unit == "mm" and obj.describe()["unit"] == "mm"
     np.testing.assert_allclose(obj.extents, [0.4, 0.3, 2.0], atol=1e-9)
     explicit = load_object(path, scale=0.0005)
     np.testing.assert_allclose(explicit.extents, [0.2, 0.15, 1.0], atol=1e-9)
     assert explicit.warnings == [] and explicit.content_hash != obj.content_hash
-    with pytest.raises(ValueError, match="too large for any unit; pass object_scale"):
-        load_object(_box_file(tmp_path, size=(1e6, 1, 1), offset=(0, 0, 0), name="huge.obj"))
+    assert explicit.unit is None and explicit.describe()["scale"] == 0.0005  # given, not guessed
+    with pytest.warns(UserWarning, match="2 m across after object_scale=0.001; the training objects are 0.32-1.83 m"):
+        load_object(path, scale=0.001)  # given, yet outside the range: said, not refused
+    for size in (1e6, 0.01):
+        with pytest.raises(ValueError, match=r"no unit \(m, cm, mm, inch\) brings it within 10x of the training "
+                                             "objects' 0.32-1.83 m; pass --object_scale"):
+            load_object(_box_file(tmp_path, size=(size, size / 2, size / 2), offset=(0, 0, 0), name="odd.obj"))
+
+
+def test_training_size_range_is_the_catalogue_objects_sizes():
+    from mamihoi.synthetic import CATALOG
+
+    sizes = [float(np.ptp(spec.bounds(), axis=0).max()) for spec in CATALOG.values()]
+    low = min(sizes) * min(spec.scale_range[0] for spec in CATALOG.values())
+    high = max(sizes) * max(spec.scale_range[1] for spec in CATALOG.values())
+    assert TRAINING_SIZE_RANGE_M == (round(low, 2), round(high, 2))
+
+
+_PRIMITIVES = {  # a mesh whose largest bounding-box extent is `size`
+    "box": lambda size: trimesh.creation.box(extents=(size, 0.6 * size, 0.3 * size)),
+    "cylinder": lambda size: trimesh.creation.cylinder(radius=0.2 * size, height=size, sections=24),
+    "sphere": lambda size: trimesh.creation.icosphere(subdivisions=2, radius=size / 2),
+    "capsule": lambda size: trimesh.creation.capsule(height=0.6 * size, radius=0.2 * size, count=[12, 12]),
+}
+
+
+@pytest.mark.parametrize("size, unit, shape", [(2, "m", "box"), (5, "inch", "cylinder"), (8, "inch", "capsule"),
+                                               (12, "inch", "cylinder"), (40, "cm", "box"), (300, "mm", "sphere"),
+                                               (2000, "mm", "box")])
+def test_the_unit_brings_the_size_closest_to_the_training_range(tmp_path, size, unit, shape):
+    mesh = _PRIMITIVES[shape](float(size))
+    mesh.export(tmp_path / "part.stl")
+    with pytest.warns(UserWarning, match=f"read as {unit} .*pass --object_scale") as caught:
+        obj = load_object(tmp_path / "part.stl")
+    assert obj.unit == unit and obj.scale == UNITS[unit] and guess_unit(float(size)) == unit
+    assert float(obj.extents.max()) == pytest.approx(size * UNITS[unit], rel=1e-6)
+    record = obj.describe()
+    assert record["unit"] == unit and any("read as" in w for w in record["warnings"])
+    assert len([w for w in caught if "read as" in str(w.message)]) == 1
+    low, high = TRAINING_SIZE_RANGE_M
+    others = [abs(np.log(np.clip(size * f, low, high) / (size * f))) for f in UNITS.values()]
+    assert abs(np.log(np.clip(size * UNITS[unit], low, high) / (size * UNITS[unit]))) == pytest.approx(min(others))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # 0.30 m and 2 m given are outside the range: said, not the point here
+        given = load_object(mesh, scale=UNITS[unit])
+    assert given.unit is None and not any("read as" in w for w in given.warnings)
+
+
+def test_unit_table_boundaries_and_metres_in_range_are_silent():
+    assert [guess_unit(e) for e in (4.7, 4.9, 31.0, 33.0, 71.0, 240.0, 245.0, 18000.0)] == [
+        "m", "inch", "inch", "cm", "cm", "cm", "mm", "mm"]
+    obj = load_object(trimesh.creation.box(extents=(0.5, 0.4, 0.3)), name="box")
+    assert obj.unit == "m" and obj.warnings == []
 
 
 def test_gltf_is_y_up(tmp_path):

@@ -5,9 +5,10 @@ Meshes are read from ``{root}/captured_objects/{name}_cleaned_simplified.obj`` w
 ``apply_transformation_to_obj_geometry``: ``trimesh.load_mesh(path)``); the vertex mean, the BPS targets and the
 metrics all use those vertices. ``process=False`` keeps the file's vertices as they are.
 SDF grids come from ``{root}/rest_object_sdf_256_npy_files`` when shipped (read in their own frame and unit, then
-checked against the mesh), otherwise they are computed with trimesh and cached, keyed by the mesh content, the
-grid settings and the source of :mod:`mamihoi.data.sdf_grid` (:func:`mamihoi.data.cache.code_fingerprint`), whose
-docstring gives the grid conventions.
+checked against the mesh), otherwise they are computed (:func:`mamihoi.data.sdf_grid.compute_sdf_grid`, libigl)
+and cached, keyed by the mesh content, the grid settings, the backend and its version
+(:func:`mamihoi.data.sdf_grid.sdf_backend`) and the source of :mod:`mamihoi.data.sdf_grid`
+(:func:`mamihoi.data.cache.code_fingerprint`), whose docstring gives the grid conventions.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from mamihoi.data.sdf_grid import (
     load_sdf_grid,
     read_sdf_metadata,
     save_sdf_grid,
+    sdf_backend,
 )
 
 __all__ = [
@@ -81,10 +83,18 @@ def _default_cache_dir() -> Path:
     return Path(base) / "mamihoi" / "sdf"
 
 
-def cached_sdf_grid(mesh, name: str, cache_dir: str | os.PathLike, *, grid_dim: int, padding: float) -> SDFGrid:
-    """Load the cached grid of ``mesh`` for these settings, or compute and cache it (atomic write)."""
+def sdf_cache_key(mesh, *, grid_dim: int, padding: float) -> str:
+    """16 hex digits keying a cached grid: the mesh's content, the settings, :func:`sdf_backend` (a new libigl
+    rebuilds) and the code of :data:`_SDF_BUILDERS` (:func:`mamihoi.data.cache.code_fingerprint`)."""
     code = code_fingerprint(_SDF_BUILDERS)
-    key = hashlib.sha256(f"{code}|{mesh_hash(mesh)}|{grid_dim}|{padding!r}".encode()).hexdigest()[:16]
+    text = f"{code}|{sdf_backend()}|{mesh_hash(mesh)}|{grid_dim}|{padding!r}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def cached_sdf_grid(mesh, name: str, cache_dir: str | os.PathLike, *, grid_dim: int, padding: float) -> SDFGrid:
+    """Load the cached grid of ``mesh`` for these settings (:func:`sdf_cache_key`), or compute and cache it
+    (atomic write)."""
+    key = sdf_cache_key(mesh, grid_dim=grid_dim, padding=padding)
     file_name = f"{name}_{key}"
     npy = Path(cache_dir) / f"{file_name}.ply.npy"
     if npy.is_file():
@@ -94,7 +104,8 @@ def cached_sdf_grid(mesh, name: str, cache_dir: str | os.PathLike, *, grid_dim: 
         except (OSError, ValueError, KeyError):
             pass  # unreadable or stale entry: rebuild it below
     grid = compute_sdf_grid(mesh, grid_dim, padding=padding)
-    save_sdf_grid(grid, cache_dir, file_name, extra={"cache_key": key, "object": name, "padding": padding})
+    save_sdf_grid(grid, cache_dir, file_name, extra={"cache_key": key, "object": name, "padding": padding,
+                                                     "backend": sdf_backend()})
     return grid
 
 

@@ -39,13 +39,16 @@ import torch.nn.functional as F
 from mamihoi._io import atomic_write
 
 __all__ = ["SDFGrid", "ReferencePose", "compute_sdf_grid", "save_sdf_grid", "save_release_sdf_grid", "load_sdf_grid",
-           "check_sdf_grid", "SDFLayoutError", "MESH_FRAME", "SDF_GRID_DIM", "SDF_PADDING"]
+           "check_sdf_grid", "SDFLayoutError", "MESH_FRAME", "SDF_GRID_DIM", "SDF_PADDING", "SDF_TOLERANCE",
+           "mesh_signed_distance", "mesh_arrays", "sdf_backend"]
 
 MESH_FRAME = "mesh"  # json "frame" value of files in the mesh frame, in metres
 #: samples per axis of the SDF grids computed here (the release ships 256)
 SDF_GRID_DIM = 64
 #: margin of a computed grid on each side, a fraction of the mesh's largest extent
 SDF_PADDING = 0.1
+#: largest error of a computed sample, a fraction of the voxel size (:func:`compute_sdf_grid`)
+SDF_TOLERANCE = 0.25
 
 
 class SDFLayoutError(ValueError):
@@ -154,33 +157,175 @@ def grid_points(bounds_min: torch.Tensor, bounds_max: torch.Tensor, grid_dim: in
     return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1)
 
 
+def sdf_backend() -> str:
+    """What computes the signed distances here (part of the SDF cache key): libigl and its version."""
+    from importlib.metadata import version
+
+    return f"libigl {version('libigl')}: AABB distances, fast winding number sign"
+
+
+def mesh_arrays(mesh, what: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
+    """``(vertices [V, 3] float64, faces [F, 3] int64)`` of ``mesh`` (anything with ``vertices`` and ``faces``),
+    keeping the faces of non-zero area. Raises a one-line ValueError for an empty mesh, non-finite vertices, faces
+    indexing missing vertices, or no face of non-zero area (a point cloud or a degenerate mesh)."""
+    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), np.float64).reshape(-1, 3)
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), np.int64).reshape(-1, 3)
+    if len(faces) == 0 or len(vertices) == 0:
+        raise ValueError(f"{what}: the mesh is empty ({len(vertices)} vertices, {len(faces)} faces); a signed "
+                         "distance needs a surface")
+    if not np.isfinite(vertices).all():
+        raise ValueError(f"{what}: {int((~np.isfinite(vertices)).any(axis=1).sum())} vertices are NaN or infinite")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError(f"{what}: faces index vertices outside 0..{len(vertices) - 1}")
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    size = float(np.ptp(vertices, axis=0).max())
+    keep = np.linalg.norm(np.cross(b - a, c - a), axis=1) > np.finfo(np.float64).eps * size ** 2
+    if not keep.any():
+        raise ValueError(f"{what}: all {len(faces)} faces have zero area (a point cloud or a degenerate mesh); a "
+                         "signed distance needs a surface")
+    return vertices, faces[keep]
+
+
+def mesh_signed_distance(mesh, points: np.ndarray) -> np.ndarray:
+    """Exact signed distance of ``points [N, 3]`` to ``mesh``, ``[N]`` float64, mesh units, negative inside.
+
+    With libigl: the distance to the nearest face (``point_mesh_squared_distance``, an AABB tree), negated where
+    the fast winding number exceeds 1/2. The winding number gives open, non-manifold and self-intersecting meshes
+    an inside too (libigl's own ``signed_distance`` scales the distance by ``1 - 2|w|`` instead, which shrinks it
+    near a hole).
+    """
+    import igl
+
+    vertices, faces = mesh_arrays(mesh)
+    points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    distance = np.sqrt(np.maximum(igl.point_mesh_squared_distance(points, vertices, faces)[0], 0.0))
+    return np.where(igl.fast_winding_number(vertices, faces, points) > 0.5, -distance, distance)
+
+
+def _is_closed(faces: np.ndarray, num_vertices: int) -> bool:
+    """Every directed edge matched by its reverse: the faces bound a volume, so the winding number is an integer
+    and constant on every ball that holds no face."""
+    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    forward = np.sort(directed[:, 0] * num_vertices + directed[:, 1])
+    return bool(np.array_equal(forward, np.sort(directed[:, 1] * num_vertices + directed[:, 0])))
+
+
+def _level_indices(grid_dim: int, stride: int) -> np.ndarray:
+    return np.unique(np.r_[np.arange(0, grid_dim, stride), grid_dim - 1])
+
+
 def compute_sdf_grid(mesh, grid_dim: int = SDF_GRID_DIM, *, padding: float = SDF_PADDING,
-                     chunk_size: int = 20000) -> SDFGrid:
-    """SDF grid of a trimesh mesh with ``trimesh.proximity.signed_distance`` (sign flipped: negative inside).
+                     tolerance: float = SDF_TOLERANCE) -> SDFGrid:
+    """SDF grid of a mesh (negative inside), every sample within ``tolerance`` voxels of the exact signed distance.
 
     The grid is a cube centred on the mesh's bounding-box centre, side ``max(extents) * (1 + 2 * padding)``.
+    Exact values are :func:`mesh_signed_distance`'s (libigl: nearest face, fast-winding-number sign; faces of
+    zero area dropped). Far from the surface most samples need no query of their own: the grid is filled coarse
+    to fine (every 8th sample per axis, then every 4th, 2nd, 1st), and a new sample ``x`` takes
+    ``U = min_i |x - p_i|`` over the closest surface points ``p_i`` of its 8 enclosing coarser samples ``c_i``
+    (a distance to a surface point, so an upper bound) when a lower bound ``L`` proves ``U - L <= tolerance *
+    voxel``. ``L`` is the
+    larger of ``max_i (lo_i - |x - c_i|)`` (distances are 1-Lipschitz) and ``sqrt(sum_i w_i (lo_i^2 - |x - c_i|^2))``
+    with ``w_i`` the trilinear weights (``d(y)^2 - |y - x|^2`` is a minimum of affine functions of ``y``, hence
+    concave), ``lo_i`` the corners' own lower bounds. Other samples are queried exactly. On a closed mesh (every
+    edge matched by its reverse) the winding number is constant on each ball that holds no face, so ``x`` takes
+    the sign of a corner whose ball of radius ``lo_i`` contains it; on open meshes, and where no ball contains
+    it, the sign is the winding number's at ``x``. So the result equals the exact SDF within the tolerance (tested
+    against libigl at every sample, against analytic spheres and boxes, and against trimesh's proximity query).
 
     Args:
-        mesh: a ``trimesh.Trimesh`` (watertight for a meaningful sign).
+        mesh: anything with ``vertices [V, 3]`` and ``faces [F, 3]`` (a ``trimesh.Trimesh``); open,
+            non-manifold and self-intersecting meshes work (their inside is where the winding number exceeds 1/2).
         grid_dim: samples per axis G.
         padding: margin on each side as a fraction of the largest bounding-box extent.
-        chunk_size: points per ``signed_distance`` call (memory bound).
+        tolerance: largest error of a sample, in voxels (0: every sample queried exactly).
+
+    Raises:
+        ValueError: ``grid_dim < 2``, ``padding < 0``, ``tolerance < 0``, or a mesh without a surface
+        (:func:`mesh_arrays`).
     """
-    import trimesh
+    import igl
 
     if grid_dim < 2:
         raise ValueError(f"compute_sdf_grid: grid_dim must be >= 2, got {grid_dim}")
     if padding < 0:
         raise ValueError(f"compute_sdf_grid: padding must be >= 0, got {padding}")
-    bmin, bmax = np.asarray(mesh.bounds[0], np.float64), np.asarray(mesh.bounds[1], np.float64)
+    if not tolerance >= 0:
+        raise ValueError(f"compute_sdf_grid: tolerance must be >= 0 voxels, got {tolerance}")
+    vertices, faces = mesh_arrays(mesh, "compute_sdf_grid")
+    surface = vertices[np.unique(faces)]
+    bmin, bmax = surface.min(0), surface.max(0)
     centre, side = (bmin + bmax) / 2.0, float((bmax - bmin).max()) * (1.0 + 2.0 * padding)
-    lo, hi = torch.from_numpy(centre - side / 2.0), torch.from_numpy(centre + side / 2.0)
-    points = grid_points(lo, hi, grid_dim).reshape(-1, 3).numpy()
-    out = np.empty(len(points), dtype=np.float64)
-    for start in range(0, len(points), chunk_size):
-        out[start:start + chunk_size] = -trimesh.proximity.signed_distance(mesh, points[start:start + chunk_size])
-    values = torch.from_numpy(out.reshape(grid_dim, grid_dim, grid_dim).astype(np.float32))
-    return SDFGrid(values, lo.float(), hi.float())
+    lo_t, hi_t = torch.from_numpy(centre - side / 2.0), torch.from_numpy(centre + side / 2.0)
+    axes = np.stack([np.linspace(centre[d] - side / 2.0, centre[d] + side / 2.0, grid_dim) for d in range(3)])
+    slack = tolerance * side / (grid_dim - 1)
+    closed = _is_closed(faces, len(vertices))
+    tree = igl.AABB()
+    tree.init(vertices, faces)
+
+    n = grid_dim ** 3
+    lower, upper = np.zeros(n), np.zeros(n)  # bounds of the unsigned distance at the samples filled so far
+    closest = np.zeros((n, 3))  # a surface point at distance `upper`
+    sign_of = np.arange(n)  # the sample whose winding number gives this one's sign
+
+    def flat(ijk: np.ndarray) -> np.ndarray:
+        return (ijk[..., 0] * grid_dim + ijk[..., 1]) * grid_dim + ijk[..., 2]
+
+    def position(ijk: np.ndarray) -> np.ndarray:
+        return np.stack([axes[d][ijk[..., d]] for d in range(3)], axis=-1)
+
+    stride = 1
+    while (grid_dim - 1) // (2 * stride) >= 4:
+        stride *= 2
+    previous = None
+    while True:
+        level = _level_indices(grid_dim, stride)
+        ijk = np.stack(np.meshgrid(level, level, level, indexing="ij"), axis=-1).reshape(-1, 3)
+        if previous is not None:
+            ijk = ijk[~np.isin(ijk, previous).all(axis=1)]
+        x, index = position(ijk), flat(ijk)
+        exact = np.ones(len(ijk), bool)
+        if previous is not None:
+            above = np.searchsorted(previous, ijk, side="right")  # previous[above - 1] <= i
+            low_c = previous[above - 1]
+            high_c = np.where(low_c == ijk, low_c, previous[np.minimum(above, len(previous) - 1)])
+            t = (ijk - low_c) / np.maximum(high_c - low_c, 1)
+            up, best = np.full(len(ijk), np.inf), np.zeros((len(ijk), 3))
+            lipschitz, concave = np.zeros(len(ijk)), np.zeros(len(ijk))
+            signed = np.zeros(len(ijk), bool)
+            for corner in np.ndindex(2, 2, 2):
+                pick = np.array(corner, bool)
+                c_ijk = np.where(pick, high_c, low_c)
+                c = flat(c_ijk)
+                r = np.linalg.norm(x - position(c_ijk), axis=1)
+                lipschitz = np.maximum(lipschitz, lower[c] - r)
+                concave += np.prod(np.where(pick, t, 1.0 - t), axis=1) * (lower[c] ** 2 - r ** 2)
+                u = np.linalg.norm(x - closest[c], axis=1)
+                nearer = u < up
+                up[nearer], best[nearer] = u[nearer], closest[c[nearer]]
+                if closed:
+                    free = (r < lower[c]) & ~signed
+                    sign_of[index[free]] = sign_of[c[free]]
+                    signed |= free
+            low = np.maximum(lipschitz, np.sqrt(np.maximum(concave, 0.0)))
+            exact = up - low > slack
+            accepted = index[~exact]
+            lower[accepted], upper[accepted], closest[accepted] = low[~exact], up[~exact], best[~exact]
+        if exact.any():
+            squared, _, points = tree.squared_distance(vertices, faces, x[exact])
+            distance = np.sqrt(np.maximum(squared, 0.0))
+            lower[index[exact]], upper[index[exact]], closest[index[exact]] = distance, distance, points
+        previous = level
+        if stride == 1:
+            break
+        stride //= 2
+    own = np.flatnonzero(sign_of == np.arange(n))  # one winding number query for every sample not signed by a ball
+    inside = np.zeros(n, bool)
+    inside[own] = igl.fast_winding_number(vertices, faces, position(np.stack(np.unravel_index(own, (grid_dim,) * 3),
+                                                                             axis=-1))) > 0.5
+    inside = inside[sign_of]
+    values = np.where(inside, -upper, upper).reshape(grid_dim, grid_dim, grid_dim)
+    return SDFGrid(torch.from_numpy(values.astype(np.float32)), lo_t.float(), hi_t.float())
 
 
 def _paths(folder: str | os.PathLike, name: str) -> tuple[Path, Path]:
@@ -295,19 +440,18 @@ def check_sdf_grid(grid: SDFGrid, mesh, *, source: str = "SDF grid", num_probe: 
 
     1. Frame: the mesh vertices must lie on the zero level set: median ``|sdf|`` below one voxel, 90th percentile
        below three.
-    2. Sign: signs must agree with trimesh at probe points far from the surface (``|d| >`` 2 voxels): at least
-       80 % of them, where there are negative probes (a point well inside reads negative).
-    3. Unit: at those probes the median ratio ``|sdf| / |trimesh distance|`` must lie in [0.8, 1.25] (a release
+    2. Sign: signs must agree with the exact signed distance (:func:`mesh_signed_distance`) at probe points far
+       from the surface (``|d| >`` 2 voxels): at least 80 % of them, where there are negative probes (a point well
+       inside reads negative).
+    3. Unit: at those probes the median ratio ``|sdf| / |exact distance|`` must lie in [0.8, 1.25] (a release
        grid read as metres is off by ``2 / max(extents)``, e.g. 5x for a 40 cm box).
     """
-    import trimesh
-
     voxel = float(grid.voxel_size.max())
     verts = torch.as_tensor(np.asarray(mesh.vertices), dtype=torch.float32)
     at_vertices = grid.query(verts).abs()
     rng = np.random.default_rng(seed)
     probes = rng.uniform(np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1]), size=(num_probe, 3))
-    truth = -trimesh.proximity.signed_distance(mesh, probes)
+    truth = mesh_signed_distance(mesh, probes)
     far = np.abs(truth) > 2 * voxel
     got = grid.query(torch.from_numpy(probes[far]).float()).numpy().astype(np.float64)
     ratio = float(np.median(np.abs(got) / np.abs(truth[far]))) if far.any() else 1.0

@@ -1,8 +1,9 @@
 """The object of a generation: any mesh trimesh reads (``.obj``, ``.ply``, ``.glb``...) or a library object by name.
 
 :func:`load_object` validates the mesh (a clear one-line error for a file that is not a mesh, an empty or a
-non-finite one; warnings for holes and non-manifold edges), checks its unit (a 2,000-unit chair is millimetres:
-it is scaled by 0.001 with a warning saying so, unless ``scale`` is given), turns it z up (glTF files are y up) and
+non-finite one; warnings for holes and non-manifold edges), picks its unit (:func:`guess_unit`: a 2,000-unit
+chair is millimetres, scaled by 0.001 with a warning saying so, unless ``scale`` is given), turns it z up (glTF
+files are y up) and
 canonicalises it like the synthetic library's objects: metres, resting on ``z = 0``, its footprint (bounding-box
 x, y centre) on the z axis. :func:`object_assets` then computes what the model and the metrics need of it, the BPS
 target points and the SDF grid, once per mesh content: both are cached under a folder named by the mesh's hash.
@@ -24,16 +25,21 @@ from mamihoi._io import atomic_write
 from mamihoi.data.bps import SURFACE_SAMPLES, BPSTarget, bps_target_points
 from mamihoi.data.cache import code_fingerprint
 from mamihoi.data.objects import cached_sdf_grid, mesh_hash, mesh_path
-from mamihoi.data.sdf_grid import SDF_GRID_DIM, SDF_PADDING, SDFGrid
+from mamihoi.data.sdf_grid import SDF_GRID_DIM, SDF_PADDING, SDFGrid, mesh_arrays
 
 __all__ = ["GenerationObject", "ObjectAssets", "load_object", "object_assets", "default_object_cache_dir",
-           "library_object_names", "MESH_SUFFIXES"]
+           "library_object_names", "guess_unit", "MESH_SUFFIXES", "UNITS", "TRAINING_SIZE_RANGE_M"]
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
-#: largest plausible size of a hand-held or pushed object, metres: anything larger is read in another unit
-MAX_EXTENT_M = 5.0
-MIN_EXTENT_M = 0.05
-_UNIT_GUESSES = ((0.001, "millimetres"), (0.01, "centimetres"))
+#: The sizes (largest bounding-box extent, metres) of the objects the models are trained on: the synthetic
+#: catalogue (:data:`mamihoi.synthetic.CATALOG`, named and sized after the FullBodyManipulation objects, the real
+#: meshes not being shipped) from its smallest, ``smallbox`` (0.34 m), to its largest, ``clothesstand``
+#: (1.74 m), times the per-sequence object scale range 0.95-1.05; tests/pipeline derives it from the catalogue.
+TRAINING_SIZE_RANGE_M = (0.32, 1.83)
+#: the units :func:`guess_unit` considers, metres per unit, in the order preferred when several fit the range
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254}
+#: a mesh whose best unit still leaves it more than this factor outside the range is refused
+_REFUSE_FACTOR = 10.0
 
 
 @dataclass
@@ -45,6 +51,8 @@ class GenerationObject:
         vertices: ``[V, 3]`` float64, metres. faces: ``[F, 3]`` int64.
         source: the file it came from, or ``library:<name>``.
         scale: factor applied to the source's units (1 for metres, 0.001 for millimetres).
+        unit: the unit :func:`guess_unit` chose (``"m"``, ``"cm"``, ``"mm"``, ``"inch"``); None when ``scale`` was
+            given.
         content_hash: SHA-256 of the canonical vertices and faces (names the cache entry).
         warnings: what validation found (also issued as ``UserWarning`` s).
     """
@@ -54,6 +62,7 @@ class GenerationObject:
     faces: np.ndarray
     source: str
     scale: float = 1.0
+    unit: str | None = None
     content_hash: str = ""
     warnings: list[str] = field(default_factory=list)
 
@@ -75,7 +84,9 @@ class GenerationObject:
 
     def describe(self) -> dict[str, Any]:
         """What a result records about the object (JSON-ready)."""
-        return {"name": self.name, "source": self.source, "scale": self.scale, "content_hash": self.content_hash,
+        return {"name": self.name, "source": self.source, "scale": self.scale,
+                "unit": self.unit,
+                "content_hash": self.content_hash,
                 "extents_m": [round(float(e), 4) for e in self.extents], "warnings": list(self.warnings)}
 
 
@@ -137,28 +148,58 @@ def _non_manifold_edges(faces: np.ndarray) -> int:
     return int((counts > 2).sum())
 
 
-def _unit_scale(extent: float, label: str, scale: float | None, notes: list[str]) -> float:
-    """The factor that brings the mesh to metres (``scale`` when given, else a guess from its size)."""
+def _range_distance(size_m: float) -> float:
+    """How far ``size_m`` lies outside :data:`TRAINING_SIZE_RANGE_M`, as ``|log(size / nearest bound)|``."""
+    low, high = TRAINING_SIZE_RANGE_M
+    return max(np.log(low / size_m), np.log(size_m / high), 0.0)
+
+
+def guess_unit(extent: float) -> str:
+    """The unit of :data:`UNITS` that puts a mesh whose largest bounding-box extent is ``extent`` units closest to
+    :data:`TRAINING_SIZE_RANGE_M` (distance: the log ratio to the nearest bound, 0 inside; ties, as centimetres
+    and inches both fitting 30-70 units, go to the earlier unit of :data:`UNITS`).
+
+    ======================  =======  ==================================================
+    largest extent (units)  unit     size, metres
+    ======================  =======  ==================================================
+    below 0.032             refused  (under 1/10 of the range as metres)
+    0.032 to 4.8            m        0.032-4.8 (warned outside 0.32-1.83, e.g. 2 units)
+    4.8 to 32               inch     0.12-0.81 (5, 8, 12 units)
+    32 to 242               cm       0.32-2.42 (40 units; inches fit too up to 72)
+    242 to 18,300           mm       0.24-18.3 (300, 2,000 units)
+    above 18,300            refused  (over 10x the range as millimetres)
+    ======================  =======  ==================================================
+
+    The boundaries are where two units are equally far from the range (4.8 = sqrt(1.83 * 0.32 / 0.0254), 242 =
+    sqrt(183 * 320)); every guess other than metres inside the range is warned about (:func:`load_object`).
+    """
+    return min(UNITS, key=lambda unit: (round(_range_distance(extent * UNITS[unit]), 12), list(UNITS).index(unit)))
+
+
+def _unit_scale(extent: float, label: str, scale: float | None, notes: list[str]) -> tuple[float, str | None]:
+    """``(factor to metres, unit name or None when given)``: ``scale`` when given, else :func:`guess_unit`'s, with
+    a note whenever the unit is a guess that is not metres inside the training range."""
+    low, high = TRAINING_SIZE_RANGE_M
     if scale is not None:
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"object_scale must be a positive number, got {scale}")
         size = extent * scale
-        if not MIN_EXTENT_M <= size <= MAX_EXTENT_M:
-            notes.append(f"object {label}: {size:.3g} m across after object_scale={scale:g}; objects of the training "
-                         f"data are {MIN_EXTENT_M:g}-{MAX_EXTENT_M:g} m")
-        return float(scale)
-    if extent <= MAX_EXTENT_M:
-        if extent < MIN_EXTENT_M:
-            notes.append(f"object {label}: only {extent:.3g} units across; read as metres. If it is in another unit "
-                         "pass object_scale (--object_scale)")
-        return 1.0
-    for factor, unit in _UNIT_GUESSES:
-        if extent * factor <= MAX_EXTENT_M:
-            notes.append(f"object {label}: {extent:,.0f} units across, read as {unit} (scaled by {factor:g} to "
-                         f"{extent * factor:.2f} m); pass object_scale (--object_scale) to choose the unit")
-            return factor
-    raise ValueError(f"object {label}: {extent:.3g} units across, too large for any unit; pass object_scale "
-                     "(--object_scale) to bring it to metres")
+        if _range_distance(size) > 0:
+            notes.append(f"object {label}: {size:.3g} m across after object_scale={scale:g}; the training objects "
+                         f"are {low:g}-{high:g} m")
+        return float(scale), None
+    unit = guess_unit(extent)
+    factor, size = UNITS[unit], extent * UNITS[unit]
+    if _range_distance(size) > np.log(_REFUSE_FACTOR):
+        raise ValueError(f"object {label}: {extent:.3g} units across, and no unit ({', '.join(UNITS)}) brings it "
+                         f"within {_REFUSE_FACTOR:g}x of the training objects' {low:g}-{high:g} m; pass "
+                         "--object_scale (object_scale=, metres per unit)")
+    if unit != "m" or _range_distance(size) > 0:
+        where = "inside" if _range_distance(size) == 0 else "the nearest any unit gets to"
+        notes.append(f"object {label}: {extent:,.4g} units across, read as {unit} ({size:.2f} m, {where} the "
+                     f"training objects' {low:g}-{high:g} m); pass --object_scale (object_scale=, metres per unit) "
+                     "if that is not its unit")
+    return factor, unit
 
 
 def load_object(
@@ -174,14 +215,15 @@ def load_object(
     Args:
         source: a mesh file, a library object name (the synthetic catalogue, or an object of ``dataset_root``),
             a ``trimesh.Trimesh`` or a :class:`GenerationObject` (returned as it is).
-        scale: factor to metres (0.001 for millimetres); None guesses from the size (with a warning).
+        scale: factor to metres (0.001 for millimetres); None guesses the unit from the size (:func:`guess_unit`,
+            with a warning unless it is metres inside the training objects' range).
         up: the file's up axis; None: ``"y"`` for glTF (``.glb``/``.gltf``, y up by the format), else ``"z"``.
         dataset_root: a FullBodyManipulation folder whose ``captured_objects`` names resolve too.
         name: the object's name (default: the file stem or library name, letters and digits only).
 
     Raises:
         FileNotFoundError: ``source`` is neither a file nor a library name. ValueError: not a mesh, empty,
-        non-finite vertices, or no plausible unit.
+        non-finite vertices, no face of non-zero area, or no plausible unit.
     """
     if isinstance(source, GenerationObject):
         return source
@@ -215,15 +257,16 @@ def load_object(
     notes: list[str] = []
     if (up or ("y" if suffix in (".glb", ".gltf") else "z")) == "y":
         vertices = np.stack([vertices[:, 0], -vertices[:, 2], vertices[:, 1]], axis=1)  # y up -> z up
-    extent = float(np.ptp(vertices, axis=0).max())
+    extent = float(np.ptp(vertices[np.unique(faces)], axis=0).max())  # of the vertices the faces use
     if extent == 0:
         raise ValueError(f"object {label}: all vertices coincide (the mesh has no size)")
-    factor = _unit_scale(extent, label, scale, notes)
+    factor, unit = _unit_scale(extent, label, scale, notes)
     import trimesh
 
     mesh = trimesh.Trimesh(vertices=vertices * factor, faces=faces, process=True)  # merged, as the library loads
     if len(mesh.faces) == 0:
         raise ValueError(f"object {label}: no faces left after removing degenerate ones (is it a point cloud?)")
+    mesh_arrays(mesh, f"object {label}")  # a surface to take the SDF of: some face of non-zero area
     if not mesh.is_watertight:
         notes.append(f"object {label}: not watertight (holes): the SDF sign, penetration scores and contact "
                      "guidance are unreliable inside it")
@@ -235,7 +278,8 @@ def load_object(
     for note in notes:
         warnings.warn(note, UserWarning, stacklevel=2)
     return GenerationObject(name=_short_name(name or label), vertices=canonical,
-                            faces=np.asarray(mesh.faces, np.int64), source=origin, scale=factor, warnings=notes)
+                            faces=np.asarray(mesh.faces, np.int64), source=origin, scale=factor, unit=unit,
+                            warnings=notes)
 
 
 #: the modules whose code builds the BPS target points (their source is part of the points' cache key)
