@@ -57,6 +57,8 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str], list[str]]] = {
                  ["--full"]),
     "long_sequence": ("bench_long_sequence.py", [], ["--train_steps", "10", "--max_sequences", "2",
                                                      "--cost_frames", "240", "--repeats", "2"], ["--repeats", "5"]),
+    "meshes": ("bench_meshes.py", [], ["--only", "box 12", "CAD", "empty", "--old-points", "500"],
+               ["--repeats", "3", "--backends"]),
     "training": ("bench_training.py", [], ["--steps", "6", "--warmup", "2", "--repeats", "2", "--sequences", "8"],
                  ["--steps", "100", "--repeats", "7"]),
 }
