@@ -18,11 +18,12 @@ SDF seconds per accepted mesh, the two ways interleaved (random order per round,
   the grid points, timed on ``--old-points`` random grid points and scaled to the grid (``old s (est.)``: its
   cost is per point); a ``MemoryError`` there is the crash the old way had.
 
-``max err / voxel`` compares the new grid with the exact signed distance
+``max err / voxel`` compares the new grid (trilinear queries) with the exact signed distance
 (:func:`mamihoi.data.sdf_grid.mesh_signed_distance`) at those points. ``--backends`` adds the two libraries that
-were measured to choose one, each on every grid point with no shortcut: libigl's ``signed_distance`` (fast winding
-number sign) and Open3D's ``RaycastingScene.compute_signed_distance`` (when ``open3d`` is installed; it is not a
-dependency). Writes a run record (``_results.Record``) with the CPU seconds of the process too: on a shared
+were measured to choose one, each on every grid point with no shortcut, with their largest error at those points:
+libigl's ``signed_distance`` (fast winding number sign; it scales distances by ``1 - 2|w|``, so near holes they
+shrink) and Open3D's ``RaycastingScene.compute_signed_distance`` (sign by ray parity; float32; when ``open3d`` is
+installed, which it is not as a dependency). Writes a run record (``_results.Record``) with the CPU seconds of the process too: on a shared
 machine, wall time grows with the load, CPU time much less.
 """
 
@@ -134,22 +135,27 @@ def load(path: Path) -> tuple[str, object, str, list[str]]:
     return "accepted", obj, "", [str(w.message) for w in caught]
 
 
-def _backends(mesh: trimesh.Trimesh, points: np.ndarray) -> dict[str, Callable[[], object]]:
-    """The two libraries, every point queried (``--backends``)."""
+def _backends(mesh: trimesh.Trimesh, points: np.ndarray, out: dict[str, np.ndarray]) -> dict[str, Callable]:
+    """The two libraries, every point queried (``--backends``); each call leaves its values in ``out``."""
     import igl
 
     vertices, faces = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
-    calls: dict[str, Callable[[], object]] = {"libigl signed_distance": lambda: igl.signed_distance(
-        points, vertices, faces, sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER)}
+
+    def libigl_sdf() -> None:
+        out["libigl signed_distance"] = igl.signed_distance(
+            points, vertices, faces, sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER)[0]
+
+    calls: dict[str, Callable] = {"libigl signed_distance": libigl_sdf}
     try:
         import open3d as o3d
     except ImportError:
         return calls
 
-    def open3d_sdf():
+    def open3d_sdf() -> None:
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
-        return scene.compute_signed_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+        out["open3d compute_signed_distance"] = scene.compute_signed_distance(
+            o3d.core.Tensor(points.astype(np.float32))).numpy().astype(np.float64)
 
     calls["open3d compute_signed_distance"] = open3d_sdf
     return calls
@@ -188,8 +194,8 @@ def main() -> None:
             row["faces"], row["unit"] = len(mesh.faces), f"{obj.unit} (x{obj.scale:g})"
             probe = compute_sdf_grid(mesh, 2, padding=0.1)  # the grid's bounds, cheaply
             every = grid_points(probe.bounds_min.double(), probe.bounds_max.double(), g).reshape(-1, 3).numpy()
-            sample = every[np.random.default_rng(args.seed).choice(len(every), min(args.old_points, len(every)),
-                                                                    replace=False)]
+            pick = np.random.default_rng(args.seed).choice(len(every), min(args.old_points, len(every)), replace=False)
+            sample = every[pick]
             out: dict[str, object] = {}
 
             def new() -> float:
@@ -222,10 +228,14 @@ def main() -> None:
                                        "old_s_sample": samples["old"], "old_points": len(sample),
                                        "old_error": out.get("old_error"), "max_err_voxels": error})
             if args.backends:
-                timed = interleaved(_backends(mesh, every), repeats=args.repeats, warmup=0, seed=args.seed)
+                values: dict[str, np.ndarray] = {}
+                timed = interleaved(_backends(mesh, every, values), repeats=args.repeats, warmup=0, seed=args.seed)
+                voxel = float(grid.voxel_size.max())
+                errors = {k: float(np.abs(v[pick] - exact).max() / voxel) for k, v in values.items()}
                 backend_rows.append({"mesh": name, "faces": len(mesh.faces), "compute_sdf_grid s": round(new_s, 2),
-                                     **{k: round(float(np.median(v)), 2) for k, v in timed.items()}})
-                measurements[name]["backends_s"] = timed
+                                     "max err / voxel": round(error, 3),
+                                     **{k: f"{np.median(timed[k]):.2f} s, {errors[k]:.3g}" for k in timed}})
+                measurements[name].update({"backends_s": timed, "backends_max_err_voxels": errors})
             rows.append(row)
             print(f"{name}: {row}", flush=True)
         counts = {s: sum(r["status"] == s for r in rows) for s in ("accepted", "refused", "crashed")}
@@ -235,8 +245,9 @@ def main() -> None:
                      ["mesh", "file", "faces", "status", "unit", "new s", "new CPU s", "old s (est.)", "speedup",
                       "max err / voxel", "message"])
         if backend_rows:
-            record.table(f"The libraries on every one of the {g}^3 grid points, no shortcut (seconds)", backend_rows,
-                         list(backend_rows[0]))
+            record.table(f"The libraries on every one of the {g}^3 grid points, no shortcut: seconds, and the largest "
+                         f"error at the {args.old_points} points in voxels (exact: distance to the nearest face, "
+                         "negative where the winding number exceeds 1/2)", backend_rows, list(backend_rows[0]))
         big = [r for r in rows if r["status"] == "accepted" and isinstance(r["faces"], int)
                and 80_000 <= r["faces"] <= 210_000]
         if big and g == 64:

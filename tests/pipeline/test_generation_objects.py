@@ -103,9 +103,14 @@ def test_bad_meshes_are_one_line_errors(tmp_path):
     (tmp_path / "notes.obj").write_text("hello\nthis is not a mesh\n")
     (tmp_path / "garbage.ply").write_bytes(b"garbage\x00\x01")
     (tmp_path / "nan.obj").write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")
+    (tmp_path / "cloud.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                                        "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n")
+    (tmp_path / "flat.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\nf 3 2 1\n")
     cases = [(tmp_path / "notes.obj", ValueError, r"the mesh is empty \(0 vertices, 0 faces\)"),
              (tmp_path / "garbage.ply", ValueError, "not a mesh trimesh can read"),
              (tmp_path / "nan.obj", ValueError, "1 of 3 vertices are NaN or infinite"),
+             (tmp_path / "cloud.ply", ValueError, r"a point cloud \(3 points, no faces\), not a triangle mesh"),
+             (tmp_path / "flat.obj", ValueError, "all 2 faces have zero area"),
              ("nosuchthing", FileNotFoundError, "no such file and not a library object"),
              (tmp_path / "missing.obj", FileNotFoundError, "no such file")]
     for source, kind, message in cases:

@@ -127,6 +127,9 @@ def _read_mesh_file(path: Path):
                          "file") from None
     if not isinstance(mesh, trimesh.Trimesh):
         raise ValueError(f"object {path}: holds a {type(mesh).__name__}, not a triangle mesh")
+    if len(mesh.faces) == 0 and isinstance(points := trimesh.load(str(path), process=False), trimesh.PointCloud):
+        raise ValueError(f"object {path}: a point cloud ({len(points.vertices)} points, no faces), not a triangle "
+                         "mesh; mesh it first (an SDF and contacts need a surface)")
     return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
 
 
@@ -159,16 +162,14 @@ def guess_unit(extent: float) -> str:
     :data:`TRAINING_SIZE_RANGE_M` (distance: the log ratio to the nearest bound, 0 inside; ties, as centimetres
     and inches both fitting 30-70 units, go to the earlier unit of :data:`UNITS`).
 
-    ======================  =======  ==================================================
-    largest extent (units)  unit     size, metres
-    ======================  =======  ==================================================
-    below 0.032             refused  (under 1/10 of the range as metres)
-    0.032 to 4.8            m        0.032-4.8 (warned outside 0.32-1.83, e.g. 2 units)
-    4.8 to 32               inch     0.12-0.81 (5, 8, 12 units)
-    32 to 242               cm       0.32-2.42 (40 units; inches fit too up to 72)
-    242 to 18,300           mm       0.24-18.3 (300, 2,000 units)
-    above 18,300            refused  (over 10x the range as millimetres)
-    ======================  =======  ==================================================
+    | largest extent (units) | unit    | size, metres                                      |
+    |------------------------|---------|---------------------------------------------------|
+    | below 0.032            | refused | under 1/10 of the range as metres                 |
+    | 0.032 to 4.8           | m       | 0.032-4.8 (warned outside 0.32-1.83, e.g. 2 units) |
+    | 4.8 to 32              | inch    | 0.12-0.81 (5, 8, 12 units)                        |
+    | 32 to 242              | cm      | 0.32-2.42 (40 units; inches fit too up to 72)     |
+    | 242 to 18,300          | mm      | 0.24-18.3 (300, 2,000 units)                      |
+    | above 18,300           | refused | over 10x the range as millimetres                 |
 
     The boundaries are where two units are equally far from the range (4.8 = sqrt(1.83 * 0.32 / 0.0254), 242 =
     sqrt(183 * 320)); every guess other than metres inside the range is warned about (:func:`load_object`).
