@@ -20,8 +20,10 @@ conventions share that layout:
 * **Mesh frame, metres** (what this library computes, caches and its synthetic generator writes when asked;
   json with ``"frame": "mesh"``): grid point = p, value_scale 1.
 
-Outside the box a query returns the value at the nearest box point plus the distance to the box (an upper bound of
-the true distance that stays continuous and positive far away). :func:`check_sdf_grid` catches a grid read in the
+:func:`compute_sdf_grid` computes grids with libigl (nearest-face distances, the fast winding number's sign), every
+sample within :data:`SDF_TOLERANCE` voxels of :func:`mesh_signed_distance`. Outside the box a query returns the
+value at the nearest box point plus the distance to the box (an upper bound of the true distance that stays
+continuous and positive far away). :func:`check_sdf_grid` catches a grid read in the
 wrong frame (mesh vertices off its zero level set) or the wrong unit (distances not those of the mesh).
 """
 
@@ -224,9 +226,8 @@ def compute_sdf_grid(mesh, grid_dim: int = SDF_GRID_DIM, *, padding: float = SDF
     to fine (every 8th sample per axis, then every 4th, 2nd, 1st), and a new sample ``x`` takes
     ``U = min_i |x - p_i|`` over the closest surface points ``p_i`` of its 8 enclosing coarser samples ``c_i``
     (a distance to a surface point, so an upper bound) when a lower bound ``L`` proves ``U - L <= tolerance *
-    voxel``. ``L`` is the
-    larger of ``max_i (lo_i - |x - c_i|)`` (distances are 1-Lipschitz) and ``sqrt(sum_i w_i (lo_i^2 - |x - c_i|^2))``
-    with ``w_i`` the trilinear weights (``d(y)^2 - |y - x|^2`` is a minimum of affine functions of ``y``, hence
+    voxel``. ``L`` is the larger of ``max_i (lo_i - |x - c_i|)`` (distances are 1-Lipschitz) and
+    ``sqrt(sum_i w_i (lo_i^2 - |x - c_i|^2))`` with ``w_i`` the trilinear weights (``d(y)^2 - |y - x|^2`` is a minimum of affine functions of ``y``, hence
     concave), ``lo_i`` the corners' own lower bounds. Other samples are queried exactly. On a closed mesh (every
     edge matched by its reverse) the winding number is constant on each ball that holds no face, so ``x`` takes
     the sign of a corner whose ball of radius ``lo_i`` contains it; on open meshes, and where no ball contains

@@ -223,8 +223,9 @@ def load_object(
         name: the object's name (default: the file stem or library name, letters and digits only).
 
     Raises:
-        FileNotFoundError: ``source`` is neither a file nor a library name. ValueError: not a mesh, empty,
-        non-finite vertices, no face of non-zero area, or no plausible unit.
+        FileNotFoundError: ``source`` is neither a file nor a library name.
+        ValueError: not a mesh (a point cloud included), empty, non-finite vertices, no face of non-zero area, or
+            no plausible unit.
     """
     if isinstance(source, GenerationObject):
         return source
