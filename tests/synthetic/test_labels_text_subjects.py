@@ -54,6 +54,21 @@ def test_sentences_name_the_action_and_object():
         describe("throw", "box", np.zeros(2), 0.0, 0.0, rng)
 
 
+def test_a_carry_that_keeps_its_heading_says_how_the_person_walks():
+    """Sideways or behind without turning: the sentence says "stepping sideways" / "walking backwards" next to the
+    direction; a pull is a pull whatever the gait argument (its templates say so)."""
+    rng = np.random.default_rng(0)
+    for _ in range(6):  # every phrasing
+        side = describe("carry", "large box", np.array([-1.0, 0.0]), 0.0, 0.0, rng, gait="sideways")
+        assert "to the right stepping sideways" in side, side
+        back = describe("carry", "large box", np.array([0.0, 1.0]), 0.0, 0.0, rng, gait="backwards")
+        assert "backward walking backwards" in back, back
+        pull = describe("pull", "white chair", np.array([0.0, 1.0]), 0.0, 0.0, rng, gait="backwards")
+        assert pull.split()[0] in ("Pull", "Walk", "Drag") and "stepping" not in pull, pull
+    with pytest.raises(ValueError, match="unknown gait"):
+        describe("carry", "box", np.zeros(2), 0.0, 0.0, rng, gait="hopping")
+
+
 def test_subjects_are_deterministic_and_varied():
     a, b = make_subject(3, seed=0), make_subject(3, seed=0)
     np.testing.assert_array_equal(a.rest_offsets, b.rest_offsets)

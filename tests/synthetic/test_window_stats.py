@@ -14,7 +14,10 @@ from mamihoi.data.fullbody import read_fullbody
 from mamihoi.data.objects import mesh_path
 from mamihoi.synthetic import generate_dataset, get_object
 from mamihoi.synthetic.text import describe, direction_phrase, turn_phrase
-from mamihoi.synthetic.window_stats import dataset_window_stats, main, summarize, window_interaction
+from mamihoi.synthetic.window_stats import (
+    SECTORS, WindowInteraction, dataset_window_stats, directions, main, max_sector_share, summarize,
+    window_interaction,
+)
 
 WINDOW, STRIDE, MIN_LENGTH = 120, 30, 30  # WindowConfig defaults
 
@@ -56,12 +59,22 @@ def test_window_measures_match_a_loop_over_windows(root, data):
             for start, length in _windows(record.num_frames, split == "train"):
                 c = centre[start:start + length]
                 distance = max(float(np.linalg.norm(p - c[0])) for p in c)
-                expected.append((i, start, length, hand[start:start + length].mean(), distance))
-        got = list(zip(s.seq_index, s.start, s.length, s.contact_fraction, s.displacement))
+                floor = [float(np.linalg.norm(p[:2] - c[0, :2])) for p in c]
+                move = c[int(np.argmax(floor)), :2] - c[0, :2]
+                # the release's heading rule: the floor direction of the pelvis' x axis (its left); forward is
+                # that turned by -90 degrees
+                left = Rotation.from_rotvec(record.root_orient[start]).apply([1.0, 0.0, 0.0])[:2]
+                forward = np.array([left[1], -left[0]])
+                angle = np.degrees(np.arctan2(move @ left, move @ forward))  # from forward, counter-clockwise
+                expected.append((i, start, length, hand[start:start + length].mean(), distance, max(floor), angle))
+        got = list(zip(s.seq_index, s.start, s.length, s.contact_fraction, s.displacement, s.floor_displacement,
+                       s.direction))
         assert len(got) == len(expected)
         for g, e in zip(got, expected):
             assert g[:3] == e[:3]
-            np.testing.assert_allclose(g[3:], e[3:], atol=1e-5)
+            np.testing.assert_allclose(g[3:6], e[3:6], atol=1e-5)
+            if e[5] > 0.05:  # the angle of a window that moves the object on the floor
+                assert abs((g[6] - e[6] + 180.0) % 360.0 - 180.0) < 0.01, (g, e)
 
 
 def test_most_windows_show_contact_and_a_moving_object(root):
@@ -157,11 +170,15 @@ def test_sentences_match_what_the_motion_does(root, data):
         angle = np.degrees(np.arctan2(move @ left, move @ forward))
         assert np.linalg.norm(move) > 0.3, text
         assert abs(centre[-1, 2] - centre[0, 2]) < 0.01, text  # put down / left on the floor where it stood
+        pelvis = record.trans[last, :2] - record.trans[first, :2]
         if action == "carry":
             assert centre[:, 2].max() - centre[0, 2] > 0.10, text  # lifted
+            if "stepping sideways" in text:  # the person moves within 45 degrees of their own side (+ slack)
+                assert abs(pelvis @ forward) < 0.75 * np.linalg.norm(pelvis), text
+            if "walking backwards" in text:
+                assert pelvis @ forward < -0.3, text
         else:
             assert np.ptp(centre[:, 2]) < 0.01, text  # stays on the floor
-            pelvis = record.trans[last, :2] - record.trans[first, :2]
             assert (pelvis @ forward > 0.2) == (action == "push"), text  # pulling: the person walks backwards
             assert (abs(angle) < 90) == (action == "push"), text
         turn = _TURN.search(text)
@@ -176,6 +193,8 @@ def test_sentences_match_what_the_motion_does(root, data):
         else:
             assert abs(change) > 25.0 and (change > 0) == (turn.group(1) == "left"), (text, change)
     assert actions == {"carry", "push", "pull"}
+    texts = " ".join(r.text for r in data.splits["train"] + data.splits["test"])
+    assert "stepping sideways" in texts and "walking backwards" in texts
 
 
 def test_first_windows_show_the_action_named(root, data):
@@ -201,6 +220,53 @@ def test_command_line_prints_a_row_per_split(root, capsys):
         row = summarize(stats[split])
         line = next(line for line in out.splitlines() if line.startswith(split))
         assert line.split()[1:3] == [str(row.windows), f"{100 * row.contact_share:.1f}"]
+
+
+def test_max_sector_share_is_the_best_placement_of_the_sector():
+    """Against a brute force over placements every 0.1 degree (the best sector starts at an angle, so 0.1-degree
+    angles make the grid exact), on the circle: a cluster across +-180 counts as one."""
+    rng = np.random.default_rng(0)
+    for angles in (np.round(rng.uniform(-180, 180, 50), 1), np.round(rng.normal(175, 20, 40), 1),
+                   np.array([-179.0, 179.0, 0.0]), np.array([10.0])):
+        starts = np.arange(0.0, 360.0, 0.1)
+        off = np.mod(angles[None] - starts[:, None] + 1e-9, 360.0)
+        brute = float((off <= 90.0 + 2e-9).sum(1).max() / len(angles))
+        assert max_sector_share(angles) == pytest.approx(brute), angles
+    assert max_sector_share(np.array([-179.0, 179.0, 0.0])) == pytest.approx(2 / 3)
+    assert max_sector_share(np.array([])) == 0.0
+
+
+def test_direction_shares_count_the_windows_that_move_on_the_floor():
+    """Only windows moving > 30 cm across the floor count (a lift does not); each sector is centred on its
+    direction (+-45 degrees)."""
+    floor = np.array([0.5, 0.5, 0.5, 0.5, 0.1, 0.9])
+    angle = np.array([10.0, -40.0, 90.0, 180.0, 90.0, -100.0])
+    stats = WindowInteraction(seq_index=np.zeros(6, int), start=np.zeros(6, int), length=np.full(6, 120),
+                              contact_fraction=np.ones(6), displacement=np.maximum(floor, 0.6),
+                              floor_displacement=floor, direction=angle, seq_names=["s"])
+    d = directions(stats, displacement=0.3)
+    assert d.moving == 5 and list(d.shares) == list(SECTORS)
+    assert d.shares == pytest.approx({"forward": 0.4, "left": 0.2, "backward": 0.2, "right": 0.2})
+    assert d.max_sector == pytest.approx(0.4)
+
+
+@pytest.fixture(scope="module")
+def windows48(tmp_path_factory):
+    root = tmp_path_factory.mktemp("windows48")
+    generate_dataset(root, num_sequences=48, seed=0, sdf_grid_dim=8)
+    return dataset_window_stats(root)
+
+
+def test_objects_move_in_every_direction_relative_to_the_body(windows48):
+    """No 90-degree sector holds more than 40 % of the windows that move the object > 30 cm on the floor (a data
+    set where nearly every window moved it ahead of the body taught a model to push forward whatever the path);
+    pulls and backward carries, sideways carries to either side each hold at least 10 %."""
+    moving = np.concatenate([s.direction[s.floor_displacement > 0.3] for s in windows48.values()])
+    assert len(moving) > 250
+    assert max_sector_share(moving) <= 0.40
+    for split, s in windows48.items():
+        shares = directions(s).shares
+        assert min(shares.values()) >= 0.10 or split == "test", (split, shares)
 
 
 def test_an_empty_split_is_a_clear_error(data):

@@ -81,8 +81,11 @@ def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[s
     held_out = {s.name: s for s in make_unseen_objects(unseen_objects, seed)}
     unseen_names = tuple(held_out)
     is_test = _split_plan(num_sequences, test_fraction, seed)
-    # Objects in a seeded round robin, so that every object appears once there are enough sequences.
+    # Objects in a seeded round robin, so that every object appears once there are enough sequences; carry
+    # bearings likewise, each block of four sequences dealing the four quadrants around the body once.
     order = np.random.default_rng([int(seed), 15485863]).permutation(len(names))
+    quadrants = np.random.default_rng([int(seed), 32452843]).permuted(np.tile(np.arange(4), (num_sequences + 3) // 4
+                                                                               ).reshape(-1, 4), axis=1).ravel()
     bodies: dict[int, tuple] = {}
     out = []
     test_count = 0
@@ -100,7 +103,7 @@ def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[s
                 first, pool_names = unseen_names[(test_count // 2) % len(unseen_names)], unseen_names
             test_count += 1
         out.append(generate_sequence(i, subject, body, rng, pool_names, first_object=first, fps=fps,
-                                     specs=held_out or None))
+                                     specs=held_out or None, quadrant=int(quadrants[i])))
     return out
 
 

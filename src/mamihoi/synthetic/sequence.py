@@ -13,7 +13,7 @@ from mamihoi.synthetic.body import BodyGeometry
 from mamihoi.synthetic.labels import contact_labels
 from mamihoi.synthetic.motion import SynthesizedMotion, synthesize_motion
 from mamihoi.synthetic.objects import ObjectSpec, get_object
-from mamihoi.synthetic.plan import SequencePlan, plan_sequence
+from mamihoi.synthetic.plan import SequencePlan, plan_sequence, sample_transport
 from mamihoi.synthetic.posture import PlacementError
 from mamihoi.synthetic.subjects import Subject
 from mamihoi.synthetic.text import describe
@@ -61,17 +61,19 @@ def to_record(seq_name: str, subject: Subject, plan: SequencePlan, motion: Synth
 
 def generate_sequence(seq_name_index: int, subject: Subject, body: BodyGeometry, rng: np.random.Generator,
                       objects: tuple[str, ...], *, first_object: str | None = None, fps: int = 30,
-                      specs: Mapping[str, ObjectSpec] | None = None) -> GeneratedSequence:
+                      specs: Mapping[str, ObjectSpec] | None = None, quadrant: int | None = None) -> GeneratedSequence:
     """Synthesize one sequence for ``subject`` with ``first_object`` (default: drawn from ``objects``) and a
     random action it supports; when the body cannot perform the draw (no reachable placement for the sampled
     scale and step length), it draws again: three times with ``first_object``, then among all ``objects``.
-    ``specs`` resolves names outside the catalogue (the held-out shapes of ``unseen_objects``)."""
+    ``specs`` resolves names outside the catalogue (the held-out shapes of ``unseen_objects``); ``quadrant`` is
+    the bearing quadrant of a carry (:func:`~mamihoi.synthetic.plan.sample_transport`)."""
     for attempt in range(_MAX_ATTEMPTS):
         name = first_object if (first_object is not None and attempt < 3) else objects[int(rng.integers(len(objects)))]
         spec = specs[name] if specs is not None and name in specs else get_object(name)
         action = spec.actions[int(rng.integers(len(spec.actions)))]
         try:
-            plan = plan_sequence(spec, action, body, rng, fps=fps)
+            plan = plan_sequence(spec, action, body, rng, fps=fps,
+                                 transport=sample_transport(action, rng, quadrant=quadrant))
         except PlacementError:
             continue
         break
@@ -84,7 +86,8 @@ def generate_sequence(seq_name_index: int, subject: Subject, body: BodyGeometry,
     held = np.flatnonzero(plan.channels.attached)
     displacement = motion.obj_trans[held[-1], :2] - motion.obj_trans[held[0], :2]
     yaw_change = float(plan.transport_end[2] - plan.transport_start[2])
-    text = describe(action, spec.display, displacement, float(plan.transport_start[2]), yaw_change, rng)
+    text = describe(action, spec.display, displacement, float(plan.transport_start[2]), yaw_change, rng,
+                    gait=plan.transport.gait)
     return GeneratedSequence(seq_name=seq_name, split=subject.split, object_name=spec.name, action=action,
                              record=to_record(seq_name, subject, plan, motion), text=text, contacts=contacts,
                              plan=plan, motion=motion)

@@ -2,7 +2,9 @@
 
 Directions are the person's own, at the moment the object starts moving: the object's displacement in that body
 frame gives "forward" / "to the left" / "to the right" / "backward" (or combinations), and the change of the
-body's heading over the transport gives "turning left / right" when it exceeds 30 degrees.
+body's heading over the transport gives "turning left / right" when it exceeds 30 degrees. A carry that keeps
+its heading while the object goes sideways or behind says how the person walks ("stepping sideways", "walking
+backwards"); a pull always says that the person pulls (or drags) it.
 """
 
 from __future__ import annotations
@@ -11,12 +13,15 @@ import numpy as np
 
 from mamihoi.synthetic.gait import forward_of_heading, left_of_heading
 
-__all__ = ["direction_phrase", "turn_phrase", "describe"]
+__all__ = ["direction_phrase", "turn_phrase", "describe", "GAITS"]
+
+#: how the person walks the transport -> the words added to a carry's sentence
+GAITS = {"forward": "", "sideways": " stepping sideways", "backwards": " walking backwards"}
 
 _TEMPLATES = {
-    "carry": ("Lift the {obj}, carry it {dir} and put it down.",
-              "Pick up the {obj}, move it {dir}, then set it down.",
-              "Carry the {obj} {dir} and put it back on the floor."),
+    "carry": ("Lift the {obj}, carry it {dir}{how} and put it down.",
+              "Pick up the {obj}, move it {dir}{how}, then set it down.",
+              "Carry the {obj} {dir}{how} and put it back on the floor."),
     "push": ("Push the {obj} {dir}.", "Push the {obj} {dir}, then let go of it.",
              "Walk while pushing the {obj} {dir}."),
     "pull": ("Pull the {obj} {dir}.", "Walk backwards and pull the {obj} {dir}.",
@@ -57,18 +62,21 @@ def turn_phrase(yaw_change: float, threshold_deg: float = 30.0) -> str | None:
 
 
 def describe(action: str, object_display: str, displacement: np.ndarray, start_yaw: float, yaw_change: float,
-             rng: np.random.Generator) -> str:
+             rng: np.random.Generator, gait: str = "forward") -> str:
     """A sentence for ``action`` on the object named ``object_display``.
 
     Args:
         displacement: ``[2]`` the object's floor displacement over the sequence, metres.
         start_yaw: the body's yaw when the object starts moving; yaw_change: its heading change while moving.
         rng: picks one of the phrasings.
+        gait: how the person walks a carry (a key of :data:`GAITS`; pushes walk forward, pulls backwards).
     """
     if action not in _TEMPLATES:
         raise ValueError(f"describe: unknown action {action!r}; expected one of {sorted(_TEMPLATES)}")
+    if gait not in GAITS:
+        raise ValueError(f"describe: unknown gait {gait!r}; expected one of {sorted(GAITS)}")
     direction = direction_phrase(np.asarray(displacement, np.float64), float(start_yaw))
     side = turn_phrase(float(yaw_change))
     options = _TEMPLATES[action] if side is None else _TURNING[action]
     template = options[int(rng.integers(len(options)))]
-    return template.format(obj=object_display, dir=direction, side=side)
+    return template.format(obj=object_display, dir=direction, side=side, how=GAITS[gait] if action == "carry" else "")

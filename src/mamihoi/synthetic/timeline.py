@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mamihoi.synthetic.body import POSTURE_SIZE
-from mamihoi.synthetic.gait import GaitChannels, Path, left_of_heading, plan_walk
+from mamihoi.synthetic.gait import GaitChannels, Path, Travel, left_of_heading, plan_walk
 from mamihoi.synthetic.ik import keyframes
 
 __all__ = ["Timeline", "Channels"]
@@ -93,18 +93,18 @@ class Timeline:
         ))
         return self._advance(n, name)
 
-    def walk(self, path: Path, num_frames: int, num_steps: int, *, first_foot: int, backward: bool,
+    def walk(self, path: Path, num_frames: int, num_steps: int, *, first_foot: int, travel: Travel,
              name: str) -> tuple[int, int]:
-        """Walk along ``path`` (which must start at the current body origin, tangent matching the current
-        yaw, reversed when ``backward``); returns the frame range."""
+        """Walk along ``path`` (which must start at the current body origin, its tangent at ``travel``'s start
+        angle in the current body frame); returns the frame range."""
         if np.linalg.norm(path.points[0] - self.xy) > 1e-6:
             raise ValueError(f"walk {name!r}: path starts at {path.points[0]}, body is at {self.xy}")
-        start_yaw = path.angle[0] + np.pi / 2.0 + (np.pi if backward else 0.0)
+        start_yaw = path.angle[0] + np.pi / 2.0 - travel.start
         yaw_offset = 2.0 * np.pi * np.round((self.yaw - start_yaw) / (2.0 * np.pi))
         if abs(start_yaw + yaw_offset - self.yaw) > 1e-6:
             raise ValueError(f"walk {name!r}: path heading {start_yaw:.4f} does not continue yaw {self.yaw:.4f}")
         tracks = plan_walk(path, num_frames, num_steps, first_foot=first_foot, half_width=self.half_width,
-                           backward=backward, yaw_offset=yaw_offset)
+                           travel=travel, yaw_offset=yaw_offset)
         self._pieces.append(tracks.gait())
         self.xy = tracks.body_xy[-1].copy()
         self.yaw = float(tracks.body_yaw[-1])  # the last frame stands at the path end, feet together
