@@ -40,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--object_pose", default=None, metavar="X,Y[,YAW]", help="object's frame-0 footprint centre (m) and yaw "
         "(degrees); default 0,0,0")
     add("--start", default=None, metavar="X,Y[,HEADING]", help="body's frame-0 position (m) and heading "
-        "(degrees from +x); default in front of the object, facing it")
+        "(degrees from +x; without it: facing the object); default: behind the object on the line from it to the "
+        "first waypoint, 35 cm from its footprint, facing along that line (inputs.json records the start used)")
     add("--waypoints", default=None, help="JSON or CSV file of frame,x,y rows (see --print_example)")
     add("--frames", type=int, default=None, help="frames to generate at 30 fps (default: the model's window; "
         "longer: overlapping windows)")

@@ -29,12 +29,12 @@ from mamihoi.pipeline.inputs import Pose, check_text, check_waypoints, parse_pos
 from mamihoi.pipeline.long import DEFAULT_OVERLAP, PosedBPS, long_inputs, long_output
 from mamihoi.pipeline.objects import GenerationObject, load_object, object_assets
 from mamihoi.pipeline.result import HOIResult, result_arrays
+from mamihoi.pipeline.start import RULES, default_start
 from mamihoi.pipeline.window import WindowRequest, standing_pose, window_batch
 
-__all__ = ["HOIPipeline", "DEFAULT_SAMPLER", "START_DISTANCE"]
+__all__ = ["HOIPipeline", "DEFAULT_SAMPLER"]
 
 DEFAULT_SAMPLER = "dpmpp"
-START_DISTANCE = 0.35  # metres between the object's bounding box and a default start position
 
 
 def _check_checkpoint(payload: Mapping[str, Any], path: str) -> dict[str, Any]:
@@ -138,17 +138,20 @@ class HOIPipeline:
         rot = _rot_z(pose.yaw or 0.0)
         return rot, rot @ obj.vertices.mean(0) + np.array([pose.x, pose.y, pose.z])
 
-    def _body_start(self, obj: GenerationObject, obj_rot: np.ndarray, obj_com: np.ndarray,
-                    start: Pose | None) -> tuple[np.ndarray, np.ndarray]:
-        if start is None:  # in front of the object (its +y side, as the synthetic data stand), facing it
-            distance = float(obj.vertices[:, 1].max()) + START_DISTANCE
-            xy = obj_com[:2] + (obj_rot @ np.array([0.0, distance, 0.0]))[:2]
-            start = Pose(float(xy[0]), float(xy[1]))
-        heading = start.yaw
-        if heading is None:
+    def _body_start(self, obj: GenerationObject, obj_rot: np.ndarray, obj_com: np.ndarray, start: Pose | None,
+                    path_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """Frame-0 joints and joint rotations of the body, and the start used (``inputs.json``'s ``start`` and
+        ``start_rule``): ``start``, or :func:`~mamihoi.pipeline.start.default_start` from the object's path."""
+        if start is None:
+            vertices = obj.vertices @ obj_rot.T + (obj_com - obj_rot @ obj.vertices.mean(0))
+            start, rule = default_start(vertices, obj_com, obj_rot, path_xy)
+        elif start.yaw is None:
             to_object = obj_com[:2] - np.array([start.x, start.y])
-            heading = math.degrees(math.atan2(to_object[1], to_object[0]))
-        return standing_pose(start.x, start.y, heading)
+            start, rule = Pose(start.x, start.y, math.degrees(math.atan2(to_object[1], to_object[0]))), "given_position"
+        else:
+            rule = "given"
+        joints, joint_rot = standing_pose(start.x, start.y, start.yaw)
+        return joints, joint_rot, {"start": start.to_dict(), "start_rule": RULES[rule]}
 
     # ---------------------------------------------------------------------------------------------- sampling
     def __call__(
@@ -181,8 +184,10 @@ class HOIPipeline:
             num_frames: valid frames (30 fps); default the model's window. Longer: windows that overlap by
                 ``overlap`` frames (:mod:`mamihoi.pipeline.long`), each conditioned on the waypoints inside it.
             overlap: frames shared by consecutive windows of a long sequence (paper: 10 of 120).
-            start: the body's frame-0 ``(x, y[, heading_degrees])`` (facing the object by default) or a previous
-                :class:`HOIResult` to continue from its last frame (one sample, or one per sample of this call).
+            start: the body's frame-0 ``(x, y[, heading_degrees])`` (without a heading: facing the object) or a
+                previous :class:`HOIResult` to continue from its last frame (one sample, or one per sample of this
+                call). Default: behind the object on the line of the path's first leg, facing along it
+                (:func:`~mamihoi.pipeline.start.default_start`); ``inputs.json`` records the start used.
             sampler: ``"dpmpp"``, ``"ddim"`` or ``"ddpm"``. steps: denoising steps (None: the sampler's default).
             guidance: classifier-free guidance scale (1: off; needs a model trained with condition dropout).
             seed: one seed (with ``num_samples``: seeds ``seed, seed + 1, ...``) or a list of seeds.
@@ -206,8 +211,8 @@ class HOIPipeline:
         if object is None and previous is None:
             raise ValueError("object is missing: give a mesh file (.obj, .ply, .glb) or a library object name")
         obj = previous.objects[0] if object is None else self.load_object(object, scale=object_scale)
-        requests = self._requests(prompts, seeds, obj, parse_pose(object_pose), read_waypoints(waypoints),
-                                  int(num_frames), previous, None if previous else parse_pose(start, "start"))
+        requests, starts = self._requests(prompts, seeds, obj, parse_pose(object_pose), read_waypoints(waypoints),
+                                          int(num_frames), previous, None if previous else parse_pose(start, "start"))
         settings = {"sampler": sampler, "steps": steps, "guidance": guidance}
         diffusion = DiffusionSampler(sampler=sampler, steps=steps, guidance_scale=guidance,
                                      num_train_timesteps=self.module.objective.num_train_timesteps)
@@ -225,13 +230,12 @@ class HOIPipeline:
         else:
             output = self.sample_window(requests, library, [assets.bps_points], embedding[rows], all_seeds,
                                         diffusion, names=names)
-        start_used = "previous result" if previous else start and parse_pose(start, "start").to_dict()
         inputs = [{"text": r.text, "seed": s, "object": obj.describe(), "num_frames": int(num_frames),
-                   "object_pose": object_pose and parse_pose(object_pose).to_dict(), "start": start_used,
+                   "object_pose": object_pose and parse_pose(object_pose).to_dict(), **used,
                    "waypoints": [[int(f), float(x), float(y)] for f, (x, y) in zip(r.waypoint_frames, r.waypoint_xy)],
                    "end": r.end_com.tolist(), **settings, "checkpoint": self.checkpoint,
                    **({"overlap": int(overlap)} if num_frames > self.window else {})}
-                  for r, s in zip(requests, all_seeds)]
+                  for r, s, used in zip(requests, all_seeds, starts)]
         return HOIResult(motion=output["prediction"], arrays=result_arrays(output), inputs=inputs,
                          objects=[obj] * len(requests), sample=output["sample"])
 
@@ -249,30 +253,34 @@ class HOIPipeline:
 
     def _requests(self, prompts: list[str], seeds: list[int], obj: GenerationObject, pose: Pose | None,
                   waypoints: np.ndarray, num_frames: int, previous: HOIResult | None,
-                  start: Pose | None) -> list[WindowRequest]:
+                  start: Pose | None) -> tuple[list[WindowRequest], list[dict[str, Any]]]:
         count = len(prompts) * len(seeds)
         if previous is not None and len(previous) not in (1, count):
             raise ValueError(f"start: the previous result has {len(previous)} samples; continue from one or from "
                              f"{count} (one per prompt and seed)")
-        requests = []
+        requests, starts = [], []
         for i in range(count):
             if previous is not None:
                 state = previous.last_state(i if len(previous) == count else 0)
                 obj_rot, obj_com = ((state["object_rot"], state["object_com"]) if pose is None
                                     else self._object_start(obj, pose))
-                joints, joint_rot, rest = state["joints"], state["joint_rot"], state["rest_offsets"]
             else:
                 obj_rot, obj_com = self._object_start(obj, pose)
-                joints, joint_rot = self._body_start(obj, obj_rot, obj_com, start)
-                rest = _default_rest_offsets()
             frames, xy = check_waypoints(waypoints, num_frames, obj_com[:2]) if i == 0 or previous else (frames, xy)
             end_xy = xy[-1] if len(xy) else obj_com[:2]
+            if previous is not None:
+                joints, joint_rot, rest = state["joints"], state["joint_rot"], state["rest_offsets"]
+                starts.append({"start": "previous result"})
+            else:
+                joints, joint_rot, used = self._body_start(obj, obj_rot, obj_com, start, xy)
+                rest = _default_rest_offsets()
+                starts.append(used)
             inner = frames < num_frames - 1
             requests.append(WindowRequest(
                 text=prompts[i // len(seeds)], object_index=0, joints0=joints, joint_rot0=joint_rot,
                 object_com0=obj_com, object_rot0=obj_rot, waypoint_frames=frames[inner], waypoint_xy=xy[inner],
                 end_com=np.array([end_xy[0], end_xy[1], obj_com[2]]), num_frames=num_frames, rest_offsets=rest))
-        return requests
+        return requests, starts
 
     def sample_window(self, requests: Sequence[WindowRequest], library: ObjectLibrary,
                       bps_points: Sequence[np.ndarray], text_embedding: torch.Tensor, seeds: Sequence[int],

@@ -84,8 +84,8 @@ def generate_sequences(num_sequences: int, *, seed: int = 0, objects: Sequence[s
     # Objects in a seeded round robin, so that every object appears once there are enough sequences; carry
     # bearings likewise, each block of four sequences dealing the four quadrants around the body once.
     order = np.random.default_rng([int(seed), 15485863]).permutation(len(names))
-    quadrants = np.random.default_rng([int(seed), 32452843]).permuted(np.tile(np.arange(4), (num_sequences + 3) // 4
-                                                                               ).reshape(-1, 4), axis=1).ravel()
+    blocks = np.tile(np.arange(4), ((num_sequences + 3) // 4, 1))
+    quadrants = np.random.default_rng([int(seed), 32452843]).permuted(blocks, axis=1).ravel()
     bodies: dict[int, tuple] = {}
     out = []
     test_count = 0

@@ -119,7 +119,8 @@ def window_interaction(data: FullBodyData, split: str, rest_means: dict[str, tor
     hand = (store.contacts[frames][..., :2] > 0.5).any(dim=-1) & valid
     return WindowInteraction(seq_index=seq_index, start=start, length=length,
                              contact_fraction=hand.sum(dim=1).numpy() / length, displacement=distance.numpy(),
-                             floor_displacement=floor.numpy(), direction=direction.numpy(), seq_names=[r.seq_name for r in records])
+                             floor_displacement=floor.numpy(), direction=direction.numpy(),
+                             seq_names=[r.seq_name for r in records])
 
 
 def summarize(stats: WindowInteraction, *, contact_fraction: float = 0.2, displacement: float = 0.3) -> SplitSummary:
@@ -194,10 +195,11 @@ def main(argv: list[str] | None = None) -> int:
         row = summarize(s, contact_fraction=args.contact_fraction, displacement=args.displacement)
         print(f"{split:<6} {row.windows:>8} {100 * row.contact_share:>10.1f} {100 * row.displaced_share:>12.1f} "
               f"{row.median_displacement_cm:>15.1f} {row.median_contact_fraction:>15.2f}")
-    print(f"\ndirections of the object in the windows that move it > {100 * args.displacement:.0f} cm across the floor, "
-          "relative to the body at the window's first frame (90-degree sectors centred on each; max: the largest "
-          "share any 90-degree sector holds)")
-    print(f"{'split':<6} {'moving':>8} " + " ".join(f"{name + ' %':>11}" for name in SECTORS) + f" {'max sector %':>13}")
+    print(f"\ndirections of the object in the windows that move it > {100 * args.displacement:.0f} cm across the "
+          "floor, relative to the body at the window's first frame (90-degree sectors centred on each; max: the "
+          "largest share any 90-degree sector holds)")
+    print(f"{'split':<6} {'moving':>8} " + " ".join(f"{name + ' %':>11}" for name in SECTORS)
+          + f" {'max sector %':>13}")
     for split, s in stats.items():
         d = directions(s, displacement=args.displacement)
         print(f"{split:<6} {d.moving:>8} " + " ".join(f"{100 * d.shares[name]:>11.1f}" for name in SECTORS)
