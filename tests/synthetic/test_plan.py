@@ -92,3 +92,23 @@ def test_a_planned_transport_leaves_at_its_bearing_and_scores_like_captured_data
     assert q["contact_recall"] == 1.0 and q["max_penetration_cm"] < 0.1
     lateral = np.sum((motion.joints[:, 7, :2] - motion.joints[:, 8, :2]) * motion.global_rot[:, 0, :2, 0], axis=-1)
     assert lateral.min() > 0.05  # left ankle 5 cm or more to the left of the right one: legs never cross
+
+
+def test_a_sequence_that_cannot_fit_is_a_placement_error(body):
+    """Too little time for the draw: the caller (generate_sequence) draws again, so it is a PlacementError."""
+    from mamihoi.synthetic.posture import PlacementError
+
+    with pytest.raises(PlacementError, match="cannot fit a carry of largebox into 3.0 s"):
+        plan_sequence(get_object("largebox"), "carry", body, np.random.default_rng(1), max_seconds=3.0,
+                      transport=TRANSPORTS["turning round"])
+
+
+def test_pushable_objects_are_pushed_ahead_pulled_behind_and_carried_sideways():
+    from mamihoi.synthetic.plan import choose_action
+
+    rng = np.random.default_rng(0)
+    both = ("carry", "push", "pull")
+    assert [choose_action(both, rng, q) for q in range(4)] == ["push", "carry", "pull", "carry"]
+    assert {choose_action(("carry",), rng, q) for q in range(4)} == {"carry"}
+    assert {choose_action(("push", "pull"), rng, 1) for _ in range(50)} == {"push", "pull"}  # no carry: any
+    assert {choose_action(both, rng) for _ in range(100)} == set(both)  # no quadrant: any

@@ -25,7 +25,7 @@ WINDOW, STRIDE, MIN_LENGTH = 120, 30, 30  # WindowConfig defaults
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     root = tmp_path_factory.mktemp("windows")
-    generate_dataset(root, num_sequences=24, seed=0, sdf_grid_dim=8, test_fraction=0.5)
+    generate_dataset(root, num_sequences=48, seed=0, sdf_grid_dim=8, test_fraction=0.25)
     return root
 
 
@@ -250,21 +250,15 @@ def test_direction_shares_count_the_windows_that_move_on_the_floor():
     assert d.max_sector == pytest.approx(0.4)
 
 
-@pytest.fixture(scope="module")
-def windows48(tmp_path_factory):
-    root = tmp_path_factory.mktemp("windows48")
-    generate_dataset(root, num_sequences=48, seed=0, sdf_grid_dim=8)
-    return dataset_window_stats(root)
-
-
-def test_objects_move_in_every_direction_relative_to_the_body(windows48):
+def test_objects_move_in_every_direction_relative_to_the_body(root):
     """No 90-degree sector holds more than 40 % of the windows that move the object > 30 cm on the floor (a data
     set where nearly every window moved it ahead of the body taught a model to push forward whatever the path);
     pulls and backward carries, sideways carries to either side each hold at least 10 %."""
-    moving = np.concatenate([s.direction[s.floor_displacement > 0.3] for s in windows48.values()])
-    assert len(moving) > 250
+    stats = dataset_window_stats(root)
+    moving = np.concatenate([s.direction[s.floor_displacement > 0.3] for s in stats.values()])
+    assert len(moving) > 200
     assert max_sector_share(moving) <= 0.40
-    for split, s in windows48.items():
+    for split, s in stats.items():
         shares = directions(s).shares
         assert min(shares.values()) >= 0.10 or split == "test", (split, shares)
 

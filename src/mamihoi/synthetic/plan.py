@@ -9,6 +9,8 @@ bearing is uniform around the body and its distance uniform in ``TRANSPORT_LENGT
 they walk forward. To the side or behind, a short move (up to ``STEPPING_LENGTH``) keeps the heading, stepping
 sideways or walking backwards, and a longer one turns while walking until the body faces along the path
 (turning around with the object). A push goes ahead (within 20 degrees), a pull behind, walking backwards.
+An object that can be pushed and pulled is pushed when it must go ahead, pulled when it must go behind and carried
+when it must go to a side (:func:`choose_action`), so every direction keeps its share whatever the object.
 """
 
 from __future__ import annotations
@@ -21,10 +23,10 @@ from mamihoi.synthetic.body import BodyGeometry
 from mamihoi.synthetic.gait import Path, Travel, forward_of_heading, steps_for_walk
 from mamihoi.synthetic.ik import rot_z
 from mamihoi.synthetic.objects import Grasp, ObjectSpec
-from mamihoi.synthetic.posture import LIFT_VIA, LiftPlan, Placement, solve_lift, solve_pick
+from mamihoi.synthetic.posture import LIFT_VIA, LiftPlan, Placement, PlacementError, solve_lift, solve_pick
 from mamihoi.synthetic.timeline import Channels, Timeline
 
-__all__ = ["SequencePlan", "Transport", "plan_sequence", "sample_transport", "NEAR_START_SHARE", "APPROACH_DISTANCE",
+__all__ = ["SequencePlan", "Transport", "plan_sequence", "sample_transport", "choose_action", "NEAR_START_SHARE", "APPROACH_DISTANCE",
            "WALK_STEP", "STEP_SECONDS", "TRANSPORT_LENGTH", "STEPPING_LENGTH", "MAX_TURN", "DURATIONS",
            "FORWARD_BEARING", "PUSH_PULL_SPREAD", "TURN_DISTANCE"]
 
@@ -36,7 +38,7 @@ APPROACH_DISTANCE = (0.4, 0.9)  # from the pick stance, behind it
 WALK_STEP = {"carry": (0.36, 0.44), "push": (0.32, 0.40), "pull": (0.28, 0.36)}  # times the subject's size
 STEP_SECONDS = {"carry": (0.55, 0.68), "push": (0.55, 0.68), "pull": (0.6, 0.72)}
 TRANSPORT_LENGTH = {"carry": (0.8, 3.2), "push": (1.4, 2.8), "pull": (1.1, 2.2)}
-STEPPING_LENGTH = 2.6  # a carry to the side or behind up to this long keeps the heading (steps); longer: turns
+STEPPING_LENGTH = 2.8  # a carry to the side or behind up to this long keeps the heading (steps); longer: turns
 MAX_TURN = {"carry": 2.0 * np.pi / 3.0, "push": np.pi / 2.0, "pull": np.pi / 2.0}
 # Bearings of the transport in the person's frame at the grasp (radians; see the module docstring).
 FORWARD_BEARING = np.pi / 4.0  # a carry within this of straight ahead walks forward
@@ -80,6 +82,17 @@ class Transport:
 def _wrap(angle: float) -> float:
     """``angle`` in (-pi, pi]."""
     return float(np.pi - (np.pi - angle) % (2.0 * np.pi))
+
+
+def choose_action(actions: tuple[str, ...], rng: np.random.Generator, quadrant: int | None = None) -> str:
+    """One of an object's ``actions`` for a transport into bearing ``quadrant`` (0 ahead, 1 left, 2 behind,
+    3 right): push ahead, pull behind and carry to the sides where the object supports them, carry otherwise
+    (any of ``actions`` for an object that supports neither, or without a quadrant)."""
+    wanted = {0: "push", 2: "pull"}.get(quadrant, "carry") if quadrant is not None else None
+    for action in (wanted, "carry"):
+        if wanted is not None and action in actions:
+            return action
+    return actions[int(rng.integers(len(actions)))]
 
 
 def sample_transport(action: str, rng: np.random.Generator, *, quadrant: int | None = None) -> Transport:

@@ -13,7 +13,7 @@ from mamihoi.synthetic.body import BodyGeometry
 from mamihoi.synthetic.labels import contact_labels
 from mamihoi.synthetic.motion import SynthesizedMotion, synthesize_motion
 from mamihoi.synthetic.objects import ObjectSpec, get_object
-from mamihoi.synthetic.plan import SequencePlan, plan_sequence, sample_transport
+from mamihoi.synthetic.plan import SequencePlan, choose_action, plan_sequence, sample_transport
 from mamihoi.synthetic.posture import PlacementError
 from mamihoi.synthetic.subjects import Subject
 from mamihoi.synthetic.text import describe
@@ -62,15 +62,17 @@ def to_record(seq_name: str, subject: Subject, plan: SequencePlan, motion: Synth
 def generate_sequence(seq_name_index: int, subject: Subject, body: BodyGeometry, rng: np.random.Generator,
                       objects: tuple[str, ...], *, first_object: str | None = None, fps: int = 30,
                       specs: Mapping[str, ObjectSpec] | None = None, quadrant: int | None = None) -> GeneratedSequence:
-    """Synthesize one sequence for ``subject`` with ``first_object`` (default: drawn from ``objects``) and a
-    random action it supports; when the body cannot perform the draw (no reachable placement for the sampled
-    scale and step length), it draws again: three times with ``first_object``, then among all ``objects``.
+    """Synthesize one sequence for ``subject`` with ``first_object`` (default: drawn from ``objects``) and an
+    action it supports; when the body cannot perform the draw (no reachable placement for the sampled scale and
+    step length, or no time), it draws again: three times with ``first_object``, then among all ``objects``.
     ``specs`` resolves names outside the catalogue (the held-out shapes of ``unseen_objects``); ``quadrant`` is
-    the bearing quadrant of a carry (:func:`~mamihoi.synthetic.plan.sample_transport`)."""
+    where the object must go (0 ahead, 1 left, 2 behind, 3 right; None: anywhere): it picks the action
+    (:func:`~mamihoi.synthetic.plan.choose_action`) and a carry's bearing
+    (:func:`~mamihoi.synthetic.plan.sample_transport`)."""
     for attempt in range(_MAX_ATTEMPTS):
         name = first_object if (first_object is not None and attempt < 3) else objects[int(rng.integers(len(objects)))]
         spec = specs[name] if specs is not None and name in specs else get_object(name)
-        action = spec.actions[int(rng.integers(len(spec.actions)))]
+        action = choose_action(spec.actions, rng, quadrant)
         try:
             plan = plan_sequence(spec, action, body, rng, fps=fps,
                                  transport=sample_transport(action, rng, quadrant=quadrant))
