@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import socket
 import threading
 
@@ -92,7 +93,7 @@ def test_cache_hits_never_re_encode(tiny_clip, weights_file, tmp_path) -> None:
 
 def test_cache_key_depends_on_weights_and_normalisation(tiny_clip, weights_file, tmp_path) -> None:
     path, _ = weights_file
-    with pytest.warns(UserWarning, match="NOT be semantic"):
+    with pytest.warns(UserWarning, match="prompts do not steer the motion"):
         random_tower = CLIPTextEncoder(tiny_clip, pretrained=None, cache_dir=tmp_path)
     from_file = CLIPTextEncoder(tiny_clip, pretrained=path, cache_dir=tmp_path)
     normalised = CLIPTextEncoder(tiny_clip, pretrained=path, cache_dir=tmp_path, normalize=True)
@@ -109,6 +110,23 @@ def test_random_tower_is_seeded(tiny_clip, tmp_path) -> None:
         b = CLIPTextEncoder(tiny_clip, use_cache=False, cache_dir=tmp_path).encode(SENTENCES[:1])
     assert torch.equal(a, b)
     assert not list(tmp_path.iterdir())  # use_cache=False writes nothing
+
+
+def test_random_tower_says_so_once_and_short(tiny_clip, tmp_path, caplog, recwarn) -> None:
+    """One warning of one line naming the docs page (which exists), and open_clip's own notice silenced."""
+    from pathlib import Path
+
+    caplog.set_level("DEBUG")
+    CLIPTextEncoder(tiny_clip, use_cache=False, cache_dir=tmp_path).encode(SENTENCES[:1])
+    messages = [str(w.message) for w in recwarn if issubclass(w.category, UserWarning)]
+    assert len(messages) == 1 and "\n" not in messages[0] and len(messages[0]) < 250, messages
+    page, anchor = text_encoder_module.WEIGHTS_DOCS.split("#")
+    assert messages[0].endswith(text_encoder_module.WEIGHTS_DOCS)
+    heading = "## 1. Get the data and the CLIP weights"  # the mkdocs anchor the message links to
+    assert anchor == "1-get-the-data-and-the-clip-weights" and heading in (
+        Path(__file__).parents[2] / page).read_text().splitlines()
+    assert not [r.getMessage() for r in caplog.records if "pretrained weights" in r.getMessage().lower()]
+    assert not logging.getLogger("open_clip.factory").filters  # the filter is removed again
 
 
 def test_hub_tag_offline_fails_fast(monkeypatch, tmp_path) -> None:

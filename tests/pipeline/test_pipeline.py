@@ -14,6 +14,7 @@ from mamihoi.pipeline import HOIPipeline
 
 WAYPOINTS = [(10, 0.3, 0.1), (20, 0.6, 0.2)]
 FAST = {"steps": 2, "num_frames": 24}
+STEM = "a-person-pushes-the-chair_mychair_seed7"  # the name of the `result` fixture's sample
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,7 @@ def result(pipe, chair_file):
 
 def test_user_mesh_inputs_reach_the_condition(result):
     a = result.arrays[0]
-    assert str(a["object_name"]) == "mychair" and str(a["seq_name"]) == "sub0_mychair_000"
+    assert str(a["object_name"]) == "mychair" and str(a["seq_name"]) == STEM
     assert a["global_jpos"].shape == (24, 24, 3) and a["obj_rot"].shape == (24, 3, 3)
     np.testing.assert_array_equal(a["waypoint_frames"], [0, 10, 20, 23])
     # frame 0: the box's centre at the pose (its vertex mean is its centre, 0.4 m up); the end set down there too
@@ -41,6 +42,19 @@ def test_user_mesh_inputs_reach_the_condition(result):
     np.testing.assert_allclose(a["waypoints"], expected, atol=1e-5)
     assert result.inputs[0]["object"]["content_hash"] == result.objects[0].content_hash
     assert json.loads(str(a["sampler"]))["seed"] == 7
+    assert result.inputs[0]["name"] == STEM and result.inputs[0]["steps"] == 2
+
+
+def test_names_say_prompt_and_seed_and_the_default_steps_are_recorded(pipe):
+    from mamihoi.diffusion import DEFAULT_STEPS
+
+    batched = pipe(["Lift the box!", "push the box away", "lift the box"], "smallbox", seed=[3, 4], num_frames=24)
+    assert batched.seq_names == ["lift-the-box_smallbox_seed3", "lift-the-box_smallbox_seed4",
+                                 "push-the-box-away_smallbox_seed3", "push-the-box-away_smallbox_seed4",
+                                 "lift-the-box_smallbox_seed3_2", "lift-the-box_smallbox_seed4_2"]
+    assert [i["name"] for i in batched.inputs] == batched.seq_names
+    assert {i["steps"] for i in batched.inputs} == {DEFAULT_STEPS["dpmpp"]} == {20}  # the sampler's, not null
+    assert {json.loads(str(a["sampler"]))["steps"] for a in batched.arrays} == {20}
 
 
 def test_library_object_and_seeds(pipe):
@@ -75,25 +89,25 @@ def test_save_round_trip(result, tmp_path):
     out = tmp_path / "out"
     paths = result.save(out, gif_stride=3)
     a, obj = result.arrays[0], result.objects[0]
-    with np.load(out / "sub0_mychair_000.npz") as saved:
+    with np.load(out / f"{STEM}.npz") as saved:
         assert set(saved.files) == set(a) and not any(k.startswith("gt_") for k in saved.files)
         for key in a:
             np.testing.assert_array_equal(saved[key], a[key])
-    plys = sorted((out / "sub0_mychair_000_ply").glob("object_*.ply"))
+    plys = sorted((out / f"{STEM}_ply").glob("object_*.ply"))
     assert len(plys) == 24
     mesh = trimesh.load(plys[5], process=False)
     assert len(mesh.vertices) == len(obj.vertices)
     np.testing.assert_allclose(mesh.vertices, result.object_vertices(0)[5], atol=1e-5)
-    with Image.open(out / "sub0_mychair_000.gif") as gif:
+    with Image.open(out / f"{STEM}.gif") as gif:
         assert gif.n_frames == math.ceil(24 / 3)
     assert json.loads((out / "inputs.json").read_text())[0]["text"] == "a person pushes the chair"
-    assert {p.name for p in paths} == {"sub0_mychair_000.npz", "sub0_mychair_000_object.ply", "sub0_mychair_000_ply",
-                                       "sub0_mychair_000.gif", "inputs.json"}
+    assert {p.name for p in paths} == {f"{STEM}.npz", f"{STEM}_object.ply", f"{STEM}_ply",
+                                       f"{STEM}.gif", "inputs.json"}
     with pytest.raises(FileExistsError, match="exists; choose another or pass overwrite=True"):
         result.save(out)
     result.save(out, overwrite=True, gif=False, ply=False)
-    assert sorted(p.name for p in out.iterdir()) == ["inputs.json", "sub0_mychair_000.npz",
-                                                     "sub0_mychair_000_object.ply"]
+    assert sorted(p.name for p in out.iterdir()) == ["inputs.json", f"{STEM}.npz",
+                                                     f"{STEM}_object.ply"]
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no staging folder left behind
 
 
@@ -133,9 +147,20 @@ def test_generate_command(tiny_checkpoint, chair_file, tmp_path, capsys):
     (tmp_path / "path.csv").write_text("frame,x,y\n10,0.2,0.0\n20,0.4,0.1\n")
     args = ["generate", "--ckpt_path", str(tiny_checkpoint), "--text", "push the chair", "--object",
             str(chair_file), "--waypoints", str(tmp_path / "path.csv"), "--frames", "24", "--steps", "2",
-            "--num_samples", "2", "--out", str(out), "--no_gif", "--cache_dir", str(tmp_path / "cache")]
+            "--num_samples", "2", "--out", str(out), "--no_gif", "--cache_dir", str(tmp_path / "cache"),
+            "--start", "-0.6,0.1,-15", "--object_pose", "-0.25,-0.5,-30"]  # negative numbers as the help writes them
+    capsys.readouterr()
     assert main(args) == 0
-    assert sorted(p.name for p in out.glob("*.npz")) == ["sub0_mychair_000.npz", "sub0_mychair_001.npz"]
+    err = capsys.readouterr().err
+    assert sorted(p.name for p in out.glob("*.npz")) == ["push-the-chair_mychair_seed0.npz",
+                                                         "push-the-chair_mychair_seed1.npz"]
+    inputs = json.loads((out / "inputs.json").read_text())
+    assert inputs[0]["start"] == {"x": -0.6, "y": 0.1, "z": 0.0, "yaw": -15.0}
+    assert inputs[0]["object_pose"] == {"x": -0.25, "y": -0.5, "z": 0.0, "yaw": -30.0}
+    assert inputs[0]["steps"] == 2 and [i["name"] for i in inputs] == [p.stem for p in sorted(out.glob("*.npz"))]
+    # the tiny checkpoint has a random text tower: said once, in one short line naming the docs page
+    notices = [line for line in err.splitlines() if "pretrained weights" in line.lower()]
+    assert len(notices) == 1 and len(notices[0]) < 300 and "docs/tutorials/train-fullbody.md" in notices[0], err
     assert main(args) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         f"mamihoi generate: error: output folder {out} exists; choose another --out or pass --overwrite")

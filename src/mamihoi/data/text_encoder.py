@@ -8,7 +8,7 @@ Weights (``pretrained``):
 - an open_clip tag (``"laion2b_s34b_b79k"``, ``"openai"``...): taken from the local Hugging Face cache when
   present, downloaded only when the hub is reachable; offline it fails at once (never open_clip's ~46 s retry)
   with a message saying where to get the file;
-- ``None``: a randomly initialised tower (seeded, so still deterministic) and a loud warning: the embeddings
+- ``None``: a randomly initialised tower (seeded, so still deterministic) and a one-line warning: the embeddings
   then carry no meaning, which is fine for tests and the offline demo, not for real training.
 
 Embeddings are cached one ``.npy`` file per sentence under ``cache_dir/<key>/``, the key hashing the model
@@ -50,6 +50,17 @@ _WEIGHTS_HELP = (
     "that file), then CLIPTextEncoder(pretrained='/path/to/open_clip_pytorch_model.bin'). "
     "pretrained=None builds a random tower (text conditioning is then not semantic)."
 )
+
+
+#: the docs page saying where to get CLIP weights and how to pass them
+WEIGHTS_DOCS = "docs/tutorials/train-fullbody.md#1-get-the-data-and-the-clip-weights"
+
+
+class _DropRandomInitNotice(logging.Filter):
+    """Drops open_clip's "No pretrained weights loaded ... initialized randomly" (the warning above says it)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("No pretrained weights loaded")
 
 
 class TextEncoderWeightsError(RuntimeError):
@@ -160,13 +171,10 @@ class CLIPTextEncoder:
             sort_keys=True,
         )
         self.cache_key = hashlib.sha256(key_source.encode()).hexdigest()[:20]
-        if pretrained is None:
-            message = (
-                f"CLIPTextEncoder({model_name!r}) has NO pretrained weights: using a randomly initialised text "
-                f"tower (seed {random_init_seed}). Text conditioning will NOT be semantic. " + _WEIGHTS_HELP
-            )
-            warnings.warn(message, UserWarning, stacklevel=2)
-            log.warning(message)
+        if pretrained is None:  # one short line; open_clip's own "No pretrained weights loaded" is silenced
+            warnings.warn(f"CLIPTextEncoder({model_name!r}) has NO pretrained weights: a random text tower (seed "
+                          f"{random_init_seed}), so prompts do not steer the motion; the weights file: {WEIGHTS_DOCS}",
+                          UserWarning, stacklevel=2)
 
     # -- weights ---------------------------------------------------------------------------------------------
     def _resolve_weights(self, pretrained: str | Path | None) -> tuple[Path | None, bool, str]:
@@ -232,14 +240,19 @@ class CLIPTextEncoder:
     def _load_model(self) -> torch.nn.Module:
         import open_clip
 
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(self.random_init_seed)
-            model = open_clip.create_model(
-                self.model_name,
-                pretrained=str(self._weights_file) if self._weights_file is not None else None,
-                force_quick_gelu=self._quick_gelu,
-                device="cpu",
-            )
+        notice, factory_log = _DropRandomInitNotice(), logging.getLogger("open_clip.factory")
+        factory_log.addFilter(notice)
+        try:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(self.random_init_seed)
+                model = open_clip.create_model(
+                    self.model_name,
+                    pretrained=str(self._weights_file) if self._weights_file is not None else None,
+                    force_quick_gelu=self._quick_gelu,
+                    device="cpu",
+                )
+        finally:
+            factory_log.removeFilter(notice)
         if hasattr(model, "visual"):
             del model.visual  # the image tower is never used; drop its memory
         model.eval().requires_grad_(False).to(self.device)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from mamihoi._io import atomic_write
 
-__all__ = ["main", "run_demo", "find_demo_config", "DEFAULT_STEPS"]
+__all__ = ["main", "run_demo", "find_demo_config", "remaining_seconds", "DEFAULT_STEPS"]
 
 #: training steps of the demo: about 4 minutes on a quiet 2-core CPU with the shipped demo.yaml
 DEFAULT_STEPS = 1200
@@ -42,18 +42,35 @@ def find_demo_config() -> Path:
     return config_path("demo")
 
 
+def remaining_seconds(marks: Sequence[tuple[int, float]], total: int) -> tuple[float, float]:
+    """``(steps per second, seconds left)`` of a run of ``total`` steps from its progress marks.
+
+    ``marks``: ``(step, seconds since the start)`` pairs in order, the first one ``(0, 0.0)``. The rate is the one
+    measured between the last two marks (the most recent 10 % in the demo), not the average since the start: when
+    the machine's load changes mid-run (other jobs on a shared CPU), the estimate follows the speed of now.
+    """
+    if len(marks) < 2:
+        raise ValueError(f"remaining_seconds: need at least two (step, seconds) marks, got {len(marks)}")
+    (step0, time0), (step1, time1) = marks[-2], marks[-1]
+    rate = (step1 - step0) / max(time1 - time0, 1e-9)
+    return rate, max(total - step1, 0) / max(rate, 1e-9)
+
+
 def _progress_callback(total: int, every: float = 0.1):
-    """A Lightning callback printing ``[demo] train: step 120/1200 (10 %), 24 s elapsed, about 3 min 36 s left``
-    each time another ``every`` fraction of ``total`` optimizer steps is done (and at the last step)."""
+    """A Lightning callback printing ``[demo] train: step 120/1200 (10 %), 1 min 2 s elapsed, 1.9 steps/s, about
+    9 min 16 s of training left`` each time another ``every`` fraction of ``total`` optimizer steps is done (and at the last
+    step); the rate and the time left are measured over the steps since the previous line
+    (:func:`remaining_seconds`)."""
     from lightning.pytorch.callbacks import Callback
 
     class TrainProgress(Callback):
         def __init__(self) -> None:
             self.total, self.marks = total, sorted({max(1, round(total * every * k)) for k in range(1, 11)} | {total})
-            self.start = 0.0
+            self.start, self.history = 0.0, [(0, 0.0)]
 
         def on_train_start(self, trainer, pl_module) -> None:
             self.start, self.marks_left = time.perf_counter(), [m for m in self.marks if m > trainer.global_step]
+            self.history = [(trainer.global_step, 0.0)]
 
         def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
             done = trainer.global_step
@@ -62,11 +79,17 @@ def _progress_callback(total: int, every: float = 0.1):
             while self.marks_left and self.marks_left[0] <= done:
                 self.marks_left.pop(0)
             elapsed = time.perf_counter() - self.start
-            left = elapsed / max(done, 1) * max(self.total - done, 0)
+            self.history.append((done, elapsed))
+            rate, left = remaining_seconds(self.history, self.total)
             print(f"[demo] train: step {done}/{self.total} ({100 * done / self.total:.0f} %), "
-                  f"{_clock(elapsed)} elapsed, about {_clock(left)} left", flush=True)
+                  f"{_clock(elapsed)} elapsed, {_rate(rate)} steps/s, about {_clock(left)} of training left",
+                  flush=True)
 
     return TrainProgress()
+
+
+def _rate(steps_per_second: float) -> str:
+    return f"{steps_per_second:.1f}" if steps_per_second >= 1 else f"{steps_per_second:.2f}"
 
 
 def _clock(seconds: float) -> str:

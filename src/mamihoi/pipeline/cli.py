@@ -14,6 +14,7 @@ millimetres, a path too fast to walk) one line each. Nothing is written unless t
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -28,8 +29,34 @@ def example_path(kind: str = "json") -> Path:
     return Path(str(resources.files("mamihoi.pipeline") / "examples" / f"waypoints.{kind}"))
 
 
+#: a value that starts with a minus sign and a digit or point: ``-0.6,0,0``, ``-1.5 2``, ``-.5``
+_NEGATIVE_VALUE = re.compile(r"-\.?\d")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, except that a value starting with a negative number is taken as the value of the option before
+    it: ``--start -0.6,0,0`` parses as ``--start=-0.6,0,0``.
+
+    argparse treats any word starting with ``-`` as an option unless the whole word is one number, so
+    ``-0.6,0,0`` ends ``--start`` with "expected one argument". The ``--option=value`` form is argparse's own
+    way to pass such a value; :meth:`parse_known_args` writes the words in that form before parsing.
+    """
+
+    def parse_known_args(self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None):
+        words = list(sys.argv[1:] if args is None else args)
+        takes_value = {option for action in self._actions if action.nargs is None and action.option_strings
+                       for option in action.option_strings}
+        joined: list[str] = []
+        for word in words:
+            if joined and joined[-1] in takes_value and _NEGATIVE_VALUE.match(word):
+                joined[-1] = f"{joined[-1]}={word}"
+            else:
+                joined.append(word)
+        return super().parse_known_args(joined, namespace)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mamihoi generate", description=__doc__.split("\n\n")[0],
+    parser = _Parser(prog="mamihoi generate", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     add = parser.add_argument
     add("--ckpt_path", help="checkpoint of a `mamihoi fit` (HOIDiffusionModule)")

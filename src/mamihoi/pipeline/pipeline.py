@@ -28,7 +28,7 @@ from mamihoi.format.representation import Representation
 from mamihoi.pipeline.inputs import Pose, check_text, check_waypoints, parse_pose, read_waypoints
 from mamihoi.pipeline.long import DEFAULT_OVERLAP, PosedBPS, long_inputs, long_output
 from mamihoi.pipeline.objects import GenerationObject, load_object, object_assets
-from mamihoi.pipeline.result import HOIResult, result_arrays
+from mamihoi.pipeline.result import HOIResult, result_arrays, sample_names
 from mamihoi.pipeline.window import WindowRequest, standing_pose, window_batch
 
 __all__ = ["HOIPipeline", "DEFAULT_SAMPLER", "START_DISTANCE"]
@@ -189,7 +189,7 @@ class HOIPipeline:
             num_samples: samples per prompt (default 1, or the number of seeds given).
             object_scale: factor of the mesh's unit to metres (None: guessed, with a warning when not metres).
         """
-        from mamihoi.diffusion import DiffusionSampler
+        from mamihoi.diffusion import DEFAULT_STEPS, DiffusionSampler
         from mamihoi.diffusion.schedule import SAMPLERS
 
         prompts = check_text(text)
@@ -208,6 +208,7 @@ class HOIPipeline:
         obj = previous.objects[0] if object is None else self.load_object(object, scale=object_scale)
         requests = self._requests(prompts, seeds, obj, parse_pose(object_pose), read_waypoints(waypoints),
                                   int(num_frames), previous, None if previous else parse_pose(start, "start"))
+        steps = DEFAULT_STEPS[sampler] if steps is None else steps  # recorded as used, never null
         settings = {"sampler": sampler, "steps": steps, "guidance": guidance}
         diffusion = DiffusionSampler(sampler=sampler, steps=steps, guidance_scale=guidance,
                                      num_train_timesteps=self.module.objective.num_train_timesteps)
@@ -218,7 +219,7 @@ class HOIPipeline:
         embedding = self.text_encoder.encode(prompts)
         rows = [p for p in range(len(prompts)) for _ in seeds]
         all_seeds = [s for _ in prompts for s in seeds]
-        names = [f"sub0_{obj.name}_{i:03d}" for i in range(len(requests))]
+        names = sample_names(prompts, seeds, obj.name)
         if num_frames > self.window:
             output = self.sample_long(requests, library, [assets.bps_points], embedding[rows], all_seeds, diffusion,
                                       names=names, overlap=int(overlap))
@@ -226,12 +227,12 @@ class HOIPipeline:
             output = self.sample_window(requests, library, [assets.bps_points], embedding[rows], all_seeds,
                                         diffusion, names=names)
         start_used = "previous result" if previous else start and parse_pose(start, "start").to_dict()
-        inputs = [{"text": r.text, "seed": s, "object": obj.describe(), "num_frames": int(num_frames),
+        inputs = [{"name": n, "text": r.text, "seed": s, "object": obj.describe(), "num_frames": int(num_frames),
                    "object_pose": object_pose and parse_pose(object_pose).to_dict(), "start": start_used,
                    "waypoints": [[int(f), float(x), float(y)] for f, (x, y) in zip(r.waypoint_frames, r.waypoint_xy)],
                    "end": r.end_com.tolist(), **settings, "checkpoint": self.checkpoint,
                    **({"overlap": int(overlap)} if num_frames > self.window else {})}
-                  for r, s in zip(requests, all_seeds)]
+                  for n, r, s in zip(names, requests, all_seeds)]
         return HOIResult(motion=output["prediction"], arrays=result_arrays(output), inputs=inputs,
                          objects=[obj] * len(requests), sample=output["sample"])
 

@@ -1,5 +1,6 @@
 """What a generation returns: :class:`HOIResult` (motion, per-frame world arrays, the inputs used) and its files.
 
+A sample's ``seq_name`` says what it is: ``{prompt slug}_{object}_seed{seed}`` (:func:`sample_names`).
 ``save(folder)`` writes, per sample ``{seq_name}``: ``{seq_name}.npz`` (the keys of :mod:`mamihoi.viz.export`
 without the ``gt_*`` ones: ``seq_name`` and ``global_jpos`` are what the CHOIS text-motion evaluator reads),
 ``{seq_name}_object.ply`` (the object's rest mesh, which ``obj_com``/``obj_rot`` pose; what ``mamihoi view``
@@ -15,6 +16,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +29,41 @@ from mamihoi._io import atomic_folder
 from mamihoi.format.batch import HOIMotion
 from mamihoi.pipeline.objects import GenerationObject
 
-__all__ = ["HOIResult", "result_arrays"]
+__all__ = ["HOIResult", "result_arrays", "sample_names", "prompt_slug"]
+
+#: longest prompt part of a sample name, characters (cut at a word boundary)
+SLUG_CHARS = 32
+
+
+def prompt_slug(prompt: str, max_chars: int = SLUG_CHARS) -> str:
+    """``"A person pushes the chair, slowly!"`` -> ``"a-person-pushes-the-chair-slowly"``: lower-case letters and
+    digits, words joined by ``-``, cut to ``max_chars`` at a word boundary (``"prompt"`` when nothing is left)."""
+    words = re.findall(r"[a-z0-9]+", prompt.lower())
+    slug = ""
+    for word in words:
+        longer = f"{slug}-{word}" if slug else word
+        if len(longer) > max_chars:
+            slug = slug or word[:max_chars]
+            break
+        slug = longer
+    return slug or "prompt"
+
+
+def sample_names(prompts: Sequence[str], seeds: Sequence[int], object_name: str) -> list[str]:
+    """The name of every sample of a call, prompt-major (as :class:`~mamihoi.pipeline.HOIPipeline` orders them):
+    ``{prompt slug}_{object}_seed{seed}``, e.g. ``push-the-chair-to-the-table_chair_seed0``. Names are unique
+    within a call: a repeated one (the same prompt and seed twice, or two prompts cut to one slug) gets ``_2``,
+    ``_3``..."""
+    names: list[str] = []
+    for prompt in prompts:
+        for seed in seeds:
+            base = name = f"{prompt_slug(prompt)}_{object_name}_seed{int(seed)}"
+            copy = 1
+            while name in names:
+                copy += 1
+                name = f"{base}_{copy}"
+            names.append(name)
+    return names
 
 
 def result_arrays(output: dict[str, Any]) -> list[dict[str, np.ndarray]]:
@@ -51,8 +88,8 @@ class HOIResult:
             ``canon_rot`` is the identity).
         arrays: per sample, the world-frame arrays of its npz (``global_jpos [T, 24, 3]``, ``joint_rot``,
             ``obj_com [T, 3]``, ``obj_rot [T, 3, 3]``, ``contacts [T, 4]``, ``waypoints``...), T its valid frames.
-        inputs: per sample, the inputs it was generated from (JSON-ready: text, object, poses, waypoints, seed,
-            sampler settings, checkpoint).
+        inputs: per sample, its name and the inputs it was generated from (JSON-ready: text, object, poses,
+            waypoints, seed, sampler settings with the steps used, checkpoint).
         objects: per sample, its :class:`GenerationObject` (the rest mesh the arrays pose).
         sample: ``[B, T, 220]`` the raw normalised samples (None for sequences longer than the window: each of
             their windows has its own).

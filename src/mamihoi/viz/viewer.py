@@ -24,18 +24,43 @@ from typing import Any
 import numpy as np
 
 from mamihoi._io import atomic_write
-from mamihoi.viz.viewer_data import ViewerResult, list_results, load_result, result_from_arrays, result_from_motion
+from mamihoi.viz.viewer_data import (ViewerResult, describe_result, list_results, load_result, result_from_arrays,
+                                     result_from_motion)
 from mamihoi.viz.viewer_scene import SceneNode, build_scene, camera_pose, ground_truth_offset
 
 __all__ = ["HOIViewer", "main", "load_result", "result_from_arrays", "result_from_motion", "require_viser"]
 
 _FOV = np.deg2rad(50.0)
-# Runs in the page after the recording is loaded: ``?frame=N`` pauses playback at frame N. It reaches into the
-# viser4d runtime's player (pinned by the viewer extra; tests/viz/test_viewer_browser.py drives it).
+_AMBIENT = 1.0  # fill light beside viser's two directional lights (in place of its environment map)
+# Runs in the page after the recording is loaded. ``?frame=N`` pauses playback at frame N and draws it at once: the
+# 3D canvas renders on demand, on animation frames, and headless chromium with --virtual-time-budget runs the page's
+# timers through the budget in a fraction of a real second, often with no animation frame after the step is applied
+# (its screenshot then shows the floor alone). So the frame is also drawn on timers, through react-three-fiber's
+# own ``advance`` (one frame: message queue, poses, render), 24 times 25 ms apart. A headless browser also gets no
+# "Software WebGL rendering detected" notice over the corner (it always renders in software). Reaches into the
+# viser4d runtime and the viser client (both pinned by the viewer extra; tests/viz/test_viewer_browser.py runs it).
 _URL_FRAME = """(() => {
+  if (/Headless/.test(navigator.userAgent) || navigator.webdriver) {
+    const style = document.createElement("style");
+    style.textContent = "#webgl-software-rendering { display: none !important; }";
+    document.head.appendChild(style);
+  }
   const frame = new URLSearchParams(window.location.search).get("frame");
-  const player = window.__VISER4D__ && window.__VISER4D__.controller && window.__VISER4D__.controller.player;
-  if (frame !== null && player) { player.pause(); player.seek(Math.max(0, parseInt(frame, 10) || 0)); }
+  const runtime = window.__VISER4D__;
+  const player = runtime && runtime.controller && runtime.controller.player;
+  if (frame === null || !player) return;
+  player.pause();
+  player.seek(Math.max(0, parseInt(frame, 10) || 0));
+  const viewer = runtime.viser && runtime.viser.viewer;
+  const scene = viewer && viewer.mutable.current.scene;
+  const root = scene && scene.__r3f && scene.__r3f.root;
+  if (!root) return;
+  let left = 24;
+  const draw = () => {
+    root.getState().advance(performance.now());
+    if (--left > 0) setTimeout(draw, 25);
+  };
+  setTimeout(draw, 0);
 })();"""
 
 
@@ -94,6 +119,11 @@ class HOIViewer:
             raise ValueError(f"HOIViewer.record: the server has {server.num_steps} steps, the result "
                              f"{self.frames} frames")
         server.scene.set_up_direction("+z")
+        # No environment map: viser's default one is an HDR image the browser decodes in the background, and until
+        # it is decoded the whole 3D canvas is drawn at 5 % opacity, fading in after; a screenshot taken meanwhile
+        # (headless chromium's --virtual-time-budget) shows an empty floor. An ambient light gives the fill instead.
+        server.scene.configure_environment_map(hdri=None)
+        server.scene.add_light_ambient("/fill_light", intensity=_AMBIENT)
         position, look_at = camera_pose(self.result, self.gt_offset, _FOV)
         server.initial_camera.fov = float(_FOV)
         server.initial_camera.position = tuple(float(x) for x in position)
@@ -176,7 +206,8 @@ def _parser() -> argparse.ArgumentParser:
                                      "folder) in the browser, or export it as one offline HTML page.")
     parser.add_argument("path", type=Path, help="an .npz result or a results folder")
     parser.add_argument("--sequence", help="which result of a folder (file stem; default: the first)")
-    parser.add_argument("--list", action="store_true", help="list the results of a folder and exit")
+    parser.add_argument("--list", action="store_true", help="list the results of a folder (name, frames, seed, "
+                        "sampler and steps, prompt) and exit")
     parser.add_argument("--export", type=Path, metavar="OUT.html", help="write a self-contained HTML page "
                         "instead of serving")
     parser.add_argument("--host", default="127.0.0.1", help="live server address (0.0.0.0: reachable from "
@@ -192,6 +223,23 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _listing(folder: Path) -> str:
+    """``mamihoi view --list``: one row per result, ``name  frames  seed  sampler  text`` (``-`` where unknown)."""
+    rows = [describe_result(f) for f in list_results(folder)]
+    if not rows:
+        raise FileNotFoundError(f"{folder} holds no .npz result; give a folder written by `mamihoi generate` or "
+                                "`mamihoi predict`")
+
+    def cell(value: Any) -> str:
+        return "-" if value is None or value == "" else str(value)
+
+    table = [("name", "frames", "seed", "sampler", "text")] + [
+        (r["name"], cell(r["frames"]), cell(r["seed"]),
+         "-" if r["sampler"] is None else f"{r['sampler']} {cell(r['steps'])}", cell(r["text"])) for r in rows]
+    widths = [max(len(row[i]) for row in table) for i in range(4)]
+    return "".join("  ".join(c.ljust(w) for c, w in zip(row[:4], widths)) + f"  {row[4]}\n" for row in table)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``mamihoi view``: returns the exit code."""
     args = _parser().parse_args(argv)
@@ -199,7 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.list:
             if not args.path.is_dir():
                 raise FileNotFoundError(f"--list needs a results folder; {args.path} is not one")
-            sys.stdout.write("".join(f"{f.stem}\n" for f in list_results(args.path)))
+            sys.stdout.write(_listing(args.path))
             return 0
         require_viser()
         viewer = HOIViewer.from_path(args.path, sequence=args.sequence, mesh=args.mesh, data_root=args.data_root,

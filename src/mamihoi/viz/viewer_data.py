@@ -22,7 +22,7 @@ import numpy as np
 from mamihoi.body.skeleton import NUM_JOINTS
 
 __all__ = ["ViewerMotion", "ViewerResult", "load_result", "result_from_arrays", "result_from_motion",
-           "list_results"]
+           "list_results", "describe_result"]
 
 
 @dataclass
@@ -185,6 +185,22 @@ def result_from_arrays(
 def list_results(folder: str | os.PathLike) -> list[Path]:
     """The ``.npz`` results in a folder, sorted by name."""
     return sorted(Path(folder).glob("*.npz"))
+
+
+def describe_result(path: str | os.PathLike) -> dict[str, Any]:
+    """What one exported ``.npz`` holds, without its motion: ``name`` (file stem), ``frames``, ``seed``,
+    ``sampler``, ``steps`` (None where the file does not say), ``object`` and ``text``."""
+    import json
+
+    path = Path(path)
+    with np.load(path, allow_pickle=False) as data:
+        frames = int(data["global_jpos"].shape[0]) if "global_jpos" in data.files else None
+        settings = json.loads(str(data["sampler"])) if "sampler" in data.files else {}
+        text = str(data["text"]) if "text" in data.files else ""
+        object_name = str(data["object_name"]) if "object_name" in data.files else ""
+    seed = settings.get("seed")
+    return {"name": path.stem, "frames": frames, "seed": seed if isinstance(seed, int) else None,
+            "sampler": settings.get("sampler"), "steps": settings.get("steps"), "object": object_name, "text": text}
 
 
 def load_result(
