@@ -11,7 +11,7 @@ import torch
 import yaml
 
 from tests.lightning._lt_fixtures import FAST_SAMPLER, LT_DATA, LT_DENOISER
-from mamihoi.lightning.demo import find_demo_config, run_demo
+from mamihoi.lightning.demo import find_demo_config, remaining_seconds, run_demo
 from mamihoi.models.options import group_dicts, groups_from_flat
 
 
@@ -57,7 +57,27 @@ def test_demo_prints_progress_with_an_eta(lt_root, tmp_path, capsys) -> None:
     run_demo(tmp_path / "out", config=config, steps=10, previews=0, data_root=lt_root)
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("[demo] train: step")]
     assert [line.split()[3] for line in lines] == [f"{k}/10" for k in range(1, 11)]  # every 10 %
-    assert lines[0].endswith("left") and "(100 %)" in lines[-1] and lines[-1].endswith("about 0 s left")
+    assert lines[0].endswith("of training left") and "(100 %)" in lines[-1]
+    assert lines[-1].endswith("about 0 s of training left") and " steps/s, " in lines[0]
+
+
+def test_the_time_left_follows_the_current_step_rate() -> None:
+    """2 steps/s for 600 steps, then 0.5 steps/s (another job took the cores): the estimate is the time the 600
+    steps left take at the rate of now (1200 s), not at the average since the start (0.8 steps/s: 750 s)."""
+    marks = [(0, 0.0), (120, 60.0), (600, 300.0), (720, 540.0)]
+    rate, left = remaining_seconds(marks, 1200)
+    assert rate == pytest.approx(0.5) and left == pytest.approx(480 / 0.5)
+    assert remaining_seconds(marks[:3], 1200) == pytest.approx((2.0, 300.0))  # steady: the plain average
+    assert remaining_seconds([(0, 0.0), (1200, 10.0)], 1200)[1] == 0.0
+    with pytest.raises(ValueError, match="at least two"):
+        remaining_seconds([(0, 0.0)], 1200)
+
+
+def test_the_first_progress_line_comes_early() -> None:
+    from mamihoi.lightning.demo import _progress_callback
+
+    assert _progress_callback(1200).marks[:3] == [24, 120, 240]  # 2 %, then every 10 %
+    assert _progress_callback(10).marks == list(range(1, 11))
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [({"steps": 0}, "steps must be a positive"),

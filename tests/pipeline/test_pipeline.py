@@ -106,8 +106,7 @@ def test_save_round_trip(result, tmp_path):
     with pytest.raises(FileExistsError, match="exists; choose another or pass overwrite=True"):
         result.save(out)
     result.save(out, overwrite=True, gif=False, ply=False)
-    assert sorted(p.name for p in out.iterdir()) == ["inputs.json", f"{STEM}.npz",
-                                                     f"{STEM}_object.ply"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(["inputs.json", f"{STEM}.npz", f"{STEM}_object.ply"])
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no staging folder left behind
 
 
@@ -181,3 +180,13 @@ def test_a_checkpoint_with_the_earlier_flat_data_settings_loads(pipe, tiny_check
                                           text_cache_dir=tmp_path / "text")
     assert earlier.data_options == pipe.data_options and earlier.window == pipe.window == 32
     assert torch.equal(earlier.basis, pipe.basis) and earlier.text_encoder.model_name == pipe.text_encoder.model_name
+
+
+def test_prompt_slugs_are_short_readable_and_safe():
+    from mamihoi.pipeline.result import SLUG_CHARS, prompt_slug, sample_names
+
+    assert prompt_slug("A person pushes the chair, slowly!") == "a-person-pushes-the-chair-slowly"
+    long = prompt_slug("a person slowly carries the big wooden chair across the whole room")
+    assert long == "a-person-slowly-carries-the-big-wooden" and len(long) <= SLUG_CHARS  # cut between words
+    assert prompt_slug("x" * 60) == "x" * SLUG_CHARS and prompt_slug("抬起箱子") == "prompt"
+    assert sample_names(["抬起箱子", "把椅子推开"], [5], "box") == ["prompt_box_seed5", "prompt_box_seed5_2"]

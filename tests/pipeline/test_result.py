@@ -56,10 +56,11 @@ def test_generate_viewer_flag_and_view_of_the_folder(tiny_checkpoint, tmp_path, 
     assert main(["generate", "--ckpt_path", str(tiny_checkpoint), "--text", "lift the box", "--object", "smallbox",
                  "--frames", "16", "--steps", "2", "--out", str(out), "--no_gif", "--no_ply", "--viewer",
                  "--cache_dir", str(tmp_path / "cache")]) == 0
-    assert (out / "sub0_smallbox_000.html").is_file()
+    assert (out / "lift-the-box_smallbox_seed0.html").is_file()
     capsys.readouterr()
     assert main(["view", str(out), "--list"]) == 0
-    assert capsys.readouterr().out.split() == ["sub0_smallbox_000"]
+    assert capsys.readouterr().out.splitlines()[1].split() == ["lift-the-box_smallbox_seed0", "16", "0", "dpmpp",
+                                                               "2", "lift", "the", "box"]
     assert main(["view", str(out), "--export", str(tmp_path / "page.html")]) == 0
     _, steps = read_page((tmp_path / "page.html").read_text())
     assert "vertices" in steps[0]["/sample/object"] and len(steps) == 16

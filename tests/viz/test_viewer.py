@@ -116,8 +116,12 @@ def test_mamihoi_view_cli(tmp_path, result, capsys) -> None:
     write_npz(tmp_path / "res" / "seq.npz", {
         "seq_name": np.array("seq"), "global_jpos": s.joints, "obj_com": s.obj_com, "obj_rot": s.obj_rot,
         "contacts": s.contacts, "gt_global_jpos": g.joints, "gt_obj_com": g.obj_com, "gt_obj_rot": g.obj_rot})
+    write_npz(tmp_path / "res" / "said.npz", {
+        "seq_name": np.array("said"), "global_jpos": s.joints[:5], "obj_com": s.obj_com[:5], "obj_rot": s.obj_rot[:5],
+        "text": np.array("push the box"), "sampler": np.array('{"sampler": "dpmpp", "steps": 20, "seed": 3}')})
     assert main(["view", str(tmp_path / "res"), "--list"]) == 0
-    assert capsys.readouterr().out == "seq\n"
+    assert capsys.readouterr().out.splitlines() == [  # what each file says; "-" where it does not
+        "name  frames  seed  sampler   text", "said  5       3     dpmpp 20  push the box", "seq   24      -     -         -"]
     assert main(["view", str(tmp_path / "res"), "--export", str(tmp_path / "out.html")]) == 0
     assert "wrote" in capsys.readouterr().out
     _, steps = read_page((tmp_path / "out.html").read_text())

@@ -1,6 +1,8 @@
 """The exported viewer page in a real headless browser (Debian's chromium, software WebGL): it loads offline with
 no console error, shows the body and the object (pixels of their colours), and the timeline moves the body
-(``?frame=N`` opens the page paused at frame N; the body's pixels move with the frame).
+(``?frame=N`` opens the page paused at frame N; the body's pixels move with the frame). The same holds for a plain
+``chromium --headless --screenshot --virtual-time-budget=15000 'page.html?frame=N'``, with no wait of ours, and the
+software-WebGL notice stays off the screenshot.
 
 Chromium is driven over the DevTools protocol on a pipe (``--remote-debugging-pipe``: commands on fd 3, replies
 on fd 4, NUL-separated JSON), with the network switched off (``Network.emulateNetworkConditions``) and every
@@ -173,3 +175,55 @@ def test_exported_page_shows_body_and_object_and_the_timeline_moves_them(tmp_pat
     assert np.linalg.norm(centroid[1] - centroid[0]) > 40, centroid
     floor = (first[TOP:BOTTOM] == last[TOP:BOTTOM]).all(axis=-1).mean()
     assert floor > 0.7  # same camera: most of the scene (floor, background) is unchanged
+
+
+# the plain command a user runs for a still of a frame (the flags keep chromium offline and its profile fresh)
+PLAIN = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _plain_screenshot(url: str, out: Path, profile: Path) -> np.ndarray:
+    """RGB pixels of the plain command's screenshot of ``url``. A chromium that hangs (seen now and then on a loaded
+    2-core machine, with or without this page) is killed with its children and run once more."""
+    import signal
+
+    from PIL import Image
+
+    for attempt in (1, 2):
+        command = [CHROMIUM, *PLAIN, f"--user-data-dir={profile / str(attempt)}", f"--screenshot={out}",
+                   "--virtual-time-budget=15000", url]  # a fresh profile each time
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                   start_new_session=True)
+        try:
+            _, stderr = process.communicate(timeout=150)
+            break
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
+            print(f"chromium hung on {url} (attempt {attempt}); killed")
+    else:
+        pytest.fail(f"chromium hung twice on {url}")
+    assert out.is_file(), f"chromium wrote no screenshot (exit {process.returncode}): {stderr[-2000:]}"
+    return np.asarray(Image.open(out).convert("RGB")).astype(int)
+
+
+def test_a_plain_headless_screenshot_shows_the_requested_frame(tmp_path, make_result) -> None:
+    result = make_result(ground_truth=False)
+    path = HOIViewer(result).export_html(tmp_path / "view.html")
+    frames = [0, result.frames // 2, result.frames - 1]
+    images = [_plain_screenshot(f"{path.as_uri()}?frame={f}", tmp_path / f"plain{f}.png", tmp_path / f"profile{f}")
+              for f in frames]
+    centroids = []
+    for frame, image in zip(frames, images):
+        scene = image[:-100]  # above viser4d's playback bar (its slider is blue)
+        r, g, b = scene[..., 0], scene[..., 1], scene[..., 2]
+        blue = (b - r > 40) & (b - g > 15) & (b > 150)
+        orange = (r - b > 60) & (r > 180) & (g > b)
+        assert blue.sum() > 150 and orange.sum() > 1000, (
+            f"frame {frame}: body {blue.sum()} / object {orange.sum()} pixels (an empty floor?); see {tmp_path}")
+        centroids.append(np.argwhere(blue).mean(axis=0))
+        corner = image[:160, :320]  # where viser shows "Software WebGL rendering detected" (orange bar, grey text)
+        bar = (corner[..., 0] > 220) & (corner[..., 1] > 90) & (corner[..., 1] < 160) & (corner[..., 2] < 80)
+        assert bar.sum() < 50, f"frame {frame}: the software-WebGL notice covers the corner; see {tmp_path}"
+    steps = [np.linalg.norm(b - a) for a, b in zip(centroids, centroids[1:])]
+    assert min(steps) > 15, f"the body does not move with ?frame: centroids {centroids}"

@@ -1,8 +1,9 @@
 """The offline demo (``make demo``, ``mamihoi demo``, ``python -m mamihoi.lightning.demo``).
 
 On a laptop CPU, with no download: write a synthetic dataset in the real FullBodyManipulation format, train the
-small MaMi-HOI of the shipped ``demo.yaml`` for a fixed number of steps (``--steps``, default 1200: about
-4 minutes on a quiet 2-core CPU; progress and an ETA are printed every 10 %), then score three rows on the test
+small MaMi-HOI of the shipped ``demo.yaml`` for a fixed number of steps (``--steps``, default 1200; how long that
+takes depends on the free CPU cores, see ``docs/quickstart.md``; progress, the measured step rate and the time left
+are printed at 2 % and every 10 %), then score three rows on the test
 windows with the paper's metrics: the ground truth itself, the untrained initialisation and the trained model
 (EMA weights), sampled with DPM-Solver++ (20 steps). Writes to ``--output`` (default ``outputs/demo``):
 
@@ -28,7 +29,7 @@ from mamihoi._io import atomic_write
 
 __all__ = ["main", "run_demo", "find_demo_config", "remaining_seconds", "DEFAULT_STEPS"]
 
-#: training steps of the demo: about 4 minutes on a quiet 2-core CPU with the shipped demo.yaml
+#: training steps of the demo (the shipped demo.yaml); their time is the machine's: docs/quickstart.md
 DEFAULT_STEPS = 1200
 
 #: columns the trained model must improve on over the untrained one (lower, lower, higher is better)
@@ -46,7 +47,7 @@ def remaining_seconds(marks: Sequence[tuple[int, float]], total: int) -> tuple[f
     """``(steps per second, seconds left)`` of a run of ``total`` steps from its progress marks.
 
     ``marks``: ``(step, seconds since the start)`` pairs in order, the first one ``(0, 0.0)``. The rate is the one
-    measured between the last two marks (the most recent 10 % in the demo), not the average since the start: when
+    measured between the last two marks (the last 10 % in the demo), not the average since the start: when
     the machine's load changes mid-run (other jobs on a shared CPU), the estimate follows the speed of now.
     """
     if len(marks) < 2:
@@ -56,16 +57,17 @@ def remaining_seconds(marks: Sequence[tuple[int, float]], total: int) -> tuple[f
     return rate, max(total - step1, 0) / max(rate, 1e-9)
 
 
-def _progress_callback(total: int, every: float = 0.1):
+def _progress_callback(total: int, every: float = 0.1, first: float = 0.02):
     """A Lightning callback printing ``[demo] train: step 120/1200 (10 %), 1 min 2 s elapsed, 1.9 steps/s, about
-    9 min 16 s of training left`` each time another ``every`` fraction of ``total`` optimizer steps is done (and at the last
-    step); the rate and the time left are measured over the steps since the previous line
-    (:func:`remaining_seconds`)."""
+    9 min 16 s of training left`` once the ``first`` fraction of ``total`` optimizer steps is done, then each time
+    another ``every`` fraction is (and at the last step); the rate and the time left are measured over the steps
+    since the previous line (:func:`remaining_seconds`), so they follow the machine's load as it changes."""
     from lightning.pytorch.callbacks import Callback
 
     class TrainProgress(Callback):
         def __init__(self) -> None:
-            self.total, self.marks = total, sorted({max(1, round(total * every * k)) for k in range(1, 11)} | {total})
+            marks = {max(1, round(total * every * k)) for k in range(1, 11)} | {max(1, round(total * first)), total}
+            self.total, self.marks = total, sorted(marks)
             self.start, self.history = 0.0, [(0, 0.0)]
 
         def on_train_start(self, trainer, pl_module) -> None:
@@ -242,7 +244,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--config", type=Path, default=None, help="demo config (default configs/demo.yaml)")
     parser.add_argument("--sequences", type=int, default=80, help="synthetic sequences to generate")
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
-                        help=f"training steps (default {DEFAULT_STEPS}: about 4 minutes on a quiet 2-core CPU)")
+                        help=f"training steps (default {DEFAULT_STEPS}; the progress lines measure their rate here)")
     parser.add_argument("--max-minutes", "--train-minutes", type=float, default=None, dest="max_minutes",
                         help="optional wall-time cap on training, minutes (default: none; the step count bounds it)")
     parser.add_argument("--previews", type=int, default=4, help="GIF previews to render")

@@ -32,7 +32,7 @@ from mamihoi.pipeline.objects import GenerationObject
 __all__ = ["HOIResult", "result_arrays", "sample_names", "prompt_slug"]
 
 #: longest prompt part of a sample name, characters (cut at a word boundary)
-SLUG_CHARS = 32
+SLUG_CHARS = 40
 
 
 def prompt_slug(prompt: str, max_chars: int = SLUG_CHARS) -> str:

@@ -32,35 +32,56 @@ __all__ = ["HOIViewer", "main", "load_result", "result_from_arrays", "result_fro
 
 _FOV = np.deg2rad(50.0)
 _AMBIENT = 1.0  # fill light beside viser's two directional lights (in place of its environment map)
-# Runs in the page after the recording is loaded. ``?frame=N`` pauses playback at frame N and draws it at once: the
-# 3D canvas renders on demand, on animation frames, and headless chromium with --virtual-time-budget runs the page's
-# timers through the budget in a fraction of a real second, often with no animation frame after the step is applied
-# (its screenshot then shows the floor alone). So the frame is also drawn on timers, through react-three-fiber's
-# own ``advance`` (one frame: message queue, poses, render), 24 times 25 ms apart. A headless browser also gets no
-# "Software WebGL rendering detected" notice over the corner (it always renders in software). Reaches into the
-# viser4d runtime and the viser client (both pinned by the viewer extra; tests/viz/test_viewer_browser.py runs it).
+# Runs in the page after the recording is loaded: ``?frame=N`` pauses playback at frame N. It reaches into the
+# viser4d runtime's player (pinned by the viewer extra; tests/viz/test_viewer_browser.py drives it).
 _URL_FRAME = """(() => {
-  if (/Headless/.test(navigator.userAgent) || navigator.webdriver) {
-    const style = document.createElement("style");
-    style.textContent = "#webgl-software-rendering { display: none !important; }";
-    document.head.appendChild(style);
-  }
   const frame = new URLSearchParams(window.location.search).get("frame");
-  const runtime = window.__VISER4D__;
-  const player = runtime && runtime.controller && runtime.controller.player;
-  if (frame === null || !player) return;
-  player.pause();
-  player.seek(Math.max(0, parseInt(frame, 10) || 0));
-  const viewer = runtime.viser && runtime.viser.viewer;
-  const scene = viewer && viewer.mutable.current.scene;
-  const root = scene && scene.__r3f && scene.__r3f.root;
-  if (!root) return;
-  let left = 24;
-  const draw = () => {
-    root.getState().advance(performance.now());
-    if (--left > 0) setTimeout(draw, 25);
+  const player = window.__VISER4D__ && window.__VISER4D__.controller && window.__VISER4D__.controller.player;
+  if (frame !== null && player) { player.pause(); player.seek(Math.max(0, parseInt(frame, 10) || 0)); }
+})();"""
+# First in the page's <head>, for headless browsers only. The "Software WebGL rendering detected" notice is hidden
+# (a headless browser always renders in software; the notice covers the corner). And with ``?frame=N``: everything
+# the page draws waits for animation frames (the recording is applied in the render loop, which runs on demand),
+# and headless chromium with --virtual-time-budget runs the page's timers through the budget in a fraction of a
+# real second with few or no animation frames, so its screenshot showed the floor alone. Until frame N is applied
+# and 12 more frames are drawn, every animation frame is therefore also requested from a timer (whichever comes
+# first runs), which virtual time does run; then animation frames are the browser's own again (each frame costs
+# real time in software rendering: no more of them than needed). Reaches into the viser4d runtime and the viser
+# client (both pinned by the viewer extra; tests/viz/test_viewer_browser.py takes the plain screenshot).
+_HEADLESS = """(() => {
+  if (!/Headless/.test(navigator.userAgent) && !navigator.webdriver) return;
+  document.head.appendChild(document.createElement("style")).textContent =
+    "#webgl-software-rendering { display: none !important; }";
+  const frame = new URLSearchParams(window.location.search).get("frame");
+  if (frame === null) return;
+  const wanted = Math.max(0, parseInt(frame, 10) || 0);
+  const applied = () => {
+    const runtime = window.__VISER4D__;
+    const debug = runtime && runtime.debug;
+    const viewer = runtime && runtime.viser && runtime.viser.viewer;
+    return !!(debug && viewer) && !debug.playing && debug.appliedStep === Math.min(wanted, debug.numSteps - 1)
+      && viewer.mutable.current.messageQueue.length === 0;
   };
-  setTimeout(draw, 0);
+  const nativeRequest = window.requestAnimationFrame.bind(window);
+  const nativeCancel = window.cancelAnimationFrame.bind(window);
+  const pending = new Map();
+  let next = 1, settle = 12;
+  const cancel = (id) => {
+    const entry = pending.get(id);
+    if (entry) { pending.delete(id); nativeCancel(entry.frame); clearTimeout(entry.timer); }
+    return entry;
+  };
+  window.requestAnimationFrame = (callback) => {
+    const id = -next++;
+    const run = () => {
+      if (!cancel(id)) return;
+      if (applied() && --settle <= 0) window.requestAnimationFrame = nativeRequest;
+      callback(performance.now());
+    };
+    pending.set(id, { frame: nativeRequest(run), timer: setTimeout(run, 16) });
+    return id;
+  };
+  window.cancelAnimationFrame = (id) => { if (!cancel(id)) nativeCancel(id); };
 })();"""
 
 
@@ -172,9 +193,13 @@ class HOIViewer:
                 script = f"document.title = {json.dumps(self._title())};\n{_URL_FRAME}"
                 bridge.append_serializer_message(serializer,
                                                  bridge.run_javascript_message(script).as_serializable_dict())
-                return serializer.as_html(dark_mode=dark_mode)
+                page = serializer.as_html(dark_mode=dark_mode)
             finally:
                 server.stop()
+        if "<head>" not in page:
+            raise RuntimeError("HOIViewer.html: viser's page has no <head> (another viser version?); the viewer "
+                               "extra pins viser>=1.1.1,<1.2")
+        return page.replace("<head>", f"<head>\n    <script>{_HEADLESS}</script>", 1)
 
     def export_html(self, path: str | os.PathLike, *, dark_mode: bool = False) -> Path:
         """Write the page to ``path`` atomically: a single HTML file holding viser's client, the scene and the
