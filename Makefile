@@ -20,7 +20,8 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-# Offline demo: synthetic data, a small model trained for a few minutes on the CPU, metrics and previews in outputs/demo.
+# Offline demo: synthetic data, a small model trained 1200 steps on the CPU (about 6 min on a quiet 2-core machine,
+# far longer on shared cores: docs/quickstart.md#how-long-it-takes), metrics and previews in outputs/demo.
 demo: $(STAMP)
 	$(PY) -m mamihoi.lightning.demo --output outputs/demo
 

@@ -30,7 +30,7 @@ subcommands:
   predict    write samples (npz/GIF):  mamihoi predict --config configs/base.yaml --ckpt_path best.ckpt
   generate   your own interaction:  mamihoi generate --ckpt_path best.ckpt --text "..." --object chair.obj --out DIR
   view       a result in the browser: mamihoi view DIR [--export page.html]  (pip install 'mamihoi[viewer]')
-  demo       offline demo on synthetic data (CPU, a few minutes): mamihoi demo --output outputs/demo
+  demo       offline demo on synthetic data (CPU, 1200 steps): mamihoi demo --output outputs/demo
   config     the shipped configs:      mamihoi config list | print NAME | copy NAME DEST
 
 configs/base.yaml is the paper's full model; every other config is an overlay on it (give both, base first).

@@ -121,7 +121,9 @@ def test_mamihoi_view_cli(tmp_path, result, capsys) -> None:
         "text": np.array("push the box"), "sampler": np.array('{"sampler": "dpmpp", "steps": 20, "seed": 3}')})
     assert main(["view", str(tmp_path / "res"), "--list"]) == 0
     assert capsys.readouterr().out.splitlines() == [  # what each file says; "-" where it does not
-        "name  frames  seed  sampler   text", "said  5       3     dpmpp 20  push the box", "seq   24      -     -         -"]
+        "name  frames  seed  sampler   text",
+        "said  5       3     dpmpp 20  push the box",
+        "seq   24      -     -         -"]
     assert main(["view", str(tmp_path / "res"), "--export", str(tmp_path / "out.html")]) == 0
     assert "wrote" in capsys.readouterr().out
     _, steps = read_page((tmp_path / "out.html").read_text())

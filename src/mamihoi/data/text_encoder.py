@@ -172,9 +172,9 @@ class CLIPTextEncoder:
         )
         self.cache_key = hashlib.sha256(key_source.encode()).hexdigest()[:20]
         if pretrained is None:  # one short line; open_clip's own "No pretrained weights loaded" is silenced
-            warnings.warn(f"CLIPTextEncoder({model_name!r}) has NO pretrained weights: a random text tower (seed "
-                          f"{random_init_seed}), so prompts do not steer the motion; the weights file: {WEIGHTS_DOCS}",
-                          UserWarning, stacklevel=2)
+            warnings.warn(f"CLIPTextEncoder({model_name!r}) has NO pretrained weights: a random text tower "
+                          f"(seed {random_init_seed}), so prompts do not steer the motion; to give weights see "
+                          f"{WEIGHTS_DOCS}", UserWarning, stacklevel=2)
 
     # -- weights ---------------------------------------------------------------------------------------------
     def _resolve_weights(self, pretrained: str | Path | None) -> tuple[Path | None, bool, str]:

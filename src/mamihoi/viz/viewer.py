@@ -142,7 +142,7 @@ class HOIViewer:
         server.scene.set_up_direction("+z")
         # No environment map: viser's default one is an HDR image the browser decodes in the background, and until
         # it is decoded the whole 3D canvas is drawn at 5 % opacity, fading in after; a screenshot taken meanwhile
-        # (headless chromium's --virtual-time-budget) shows an empty floor. An ambient light gives the fill instead.
+        # (headless chromium's --virtual-time-budget) shows the scene faded to white. An ambient light fills instead.
         server.scene.configure_environment_map(hdri=None)
         server.scene.add_light_ambient("/fill_light", intensity=_AMBIENT)
         position, look_at = camera_pose(self.result, self.gt_offset, _FOV)
