@@ -37,7 +37,8 @@ test-kernels: $(KERNEL_RUNS)
 $(KERNEL_RUNS): test-kernels-%: $(STAMP)
 	ATEN_CPU_CAPABILITY=$* TORCHINDUCTOR_CACHE_DIR=$(call INDUCTOR_CACHE,$*) $(PY) -m pytest -q $(NUMERIC_TESTS)
 
-# Offline demo: synthetic data, a small model trained for a few minutes on the CPU, metrics and previews in outputs/demo.
+# Offline demo: synthetic data, a small model trained 1200 steps on the CPU (about 6 min on a quiet 2-core machine,
+# far longer on shared cores: docs/quickstart.md#how-long-it-takes), metrics and previews in outputs/demo.
 demo: $(STAMP)
 	$(PY) -m mamihoi.lightning.demo --output outputs/demo
 

@@ -24,18 +24,64 @@ from typing import Any
 import numpy as np
 
 from mamihoi._io import atomic_write
-from mamihoi.viz.viewer_data import ViewerResult, list_results, load_result, result_from_arrays, result_from_motion
+from mamihoi.viz.viewer_data import (ViewerResult, describe_result, list_results, load_result, result_from_arrays,
+                                     result_from_motion)
 from mamihoi.viz.viewer_scene import SceneNode, build_scene, camera_pose, ground_truth_offset
 
 __all__ = ["HOIViewer", "main", "load_result", "result_from_arrays", "result_from_motion", "require_viser"]
 
 _FOV = np.deg2rad(50.0)
+_AMBIENT = 1.0  # fill light beside viser's two directional lights (in place of its environment map)
 # Runs in the page after the recording is loaded: ``?frame=N`` pauses playback at frame N. It reaches into the
 # viser4d runtime's player (pinned by the viewer extra; tests/viz/test_viewer_browser.py drives it).
 _URL_FRAME = """(() => {
   const frame = new URLSearchParams(window.location.search).get("frame");
   const player = window.__VISER4D__ && window.__VISER4D__.controller && window.__VISER4D__.controller.player;
   if (frame !== null && player) { player.pause(); player.seek(Math.max(0, parseInt(frame, 10) || 0)); }
+})();"""
+# First in the page's <head>, for headless browsers only. The "Software WebGL rendering detected" notice is hidden
+# (a headless browser always renders in software; the notice covers the corner). And with ``?frame=N``: everything
+# the page draws waits for animation frames (the recording is applied in the render loop, which runs on demand),
+# and headless chromium with --virtual-time-budget runs the page's timers through the budget in a fraction of a
+# real second with few or no animation frames, so its screenshot showed the floor alone. Until frame N is applied
+# and 12 more frames are drawn, every animation frame is therefore also requested from a timer (whichever comes
+# first runs), which virtual time does run; then animation frames are the browser's own again (each frame costs
+# real time in software rendering: no more of them than needed). Reaches into the viser4d runtime and the viser
+# client (both pinned by the viewer extra; tests/viz/test_viewer_browser.py takes the plain screenshot).
+_HEADLESS = """(() => {
+  if (!/Headless/.test(navigator.userAgent) && !navigator.webdriver) return;
+  document.head.appendChild(document.createElement("style")).textContent =
+    "#webgl-software-rendering { display: none !important; }";
+  const frame = new URLSearchParams(window.location.search).get("frame");
+  if (frame === null) return;
+  const wanted = Math.max(0, parseInt(frame, 10) || 0);
+  const applied = () => {
+    const runtime = window.__VISER4D__;
+    const debug = runtime && runtime.debug;
+    const viewer = runtime && runtime.viser && runtime.viser.viewer;
+    return !!(debug && viewer) && !debug.playing && debug.appliedStep === Math.min(wanted, debug.numSteps - 1)
+      && viewer.mutable.current.messageQueue.length === 0;
+  };
+  const nativeRequest = window.requestAnimationFrame.bind(window);
+  const nativeCancel = window.cancelAnimationFrame.bind(window);
+  const pending = new Map();
+  let next = 1, settle = 12;
+  const cancel = (id) => {
+    const entry = pending.get(id);
+    if (entry) { pending.delete(id); nativeCancel(entry.frame); clearTimeout(entry.timer); }
+    return entry;
+  };
+  window.requestAnimationFrame = (callback) => {
+    const id = -next++;
+    const run = () => {
+      if (!cancel(id)) return;
+      if (applied() && --settle <= 0) window.requestAnimationFrame = nativeRequest;
+      callback(performance.now());
+    };
+    pending.set(id, { frame: nativeRequest(run), timer: setTimeout(run, 16) });
+    return id;
+  };
+  window.cancelAnimationFrame = (id) => { if (!cancel(id)) nativeCancel(id); };
 })();"""
 
 
@@ -94,6 +140,11 @@ class HOIViewer:
             raise ValueError(f"HOIViewer.record: the server has {server.num_steps} steps, the result "
                              f"{self.frames} frames")
         server.scene.set_up_direction("+z")
+        # No environment map: viser's default one is an HDR image the browser decodes in the background, and until
+        # it is decoded the whole 3D canvas is drawn at 5 % opacity, fading in after; a screenshot taken meanwhile
+        # (headless chromium's --virtual-time-budget) shows the scene faded to white. An ambient light fills instead.
+        server.scene.configure_environment_map(hdri=None)
+        server.scene.add_light_ambient("/fill_light", intensity=_AMBIENT)
         position, look_at = camera_pose(self.result, self.gt_offset, _FOV)
         server.initial_camera.fov = float(_FOV)
         server.initial_camera.position = tuple(float(x) for x in position)
@@ -142,9 +193,13 @@ class HOIViewer:
                 script = f"document.title = {json.dumps(self._title())};\n{_URL_FRAME}"
                 bridge.append_serializer_message(serializer,
                                                  bridge.run_javascript_message(script).as_serializable_dict())
-                return serializer.as_html(dark_mode=dark_mode)
+                page = serializer.as_html(dark_mode=dark_mode)
             finally:
                 server.stop()
+        if "<head>" not in page:
+            raise RuntimeError("HOIViewer.html: viser's page has no <head> (another viser version?); the viewer "
+                               "extra pins viser>=1.1.1,<1.2")
+        return page.replace("<head>", f"<head>\n    <script>{_HEADLESS}</script>", 1)
 
     def export_html(self, path: str | os.PathLike, *, dark_mode: bool = False) -> Path:
         """Write the page to ``path`` atomically: a single HTML file holding viser's client, the scene and the
@@ -176,7 +231,8 @@ def _parser() -> argparse.ArgumentParser:
                                      "folder) in the browser, or export it as one offline HTML page.")
     parser.add_argument("path", type=Path, help="an .npz result or a results folder")
     parser.add_argument("--sequence", help="which result of a folder (file stem; default: the first)")
-    parser.add_argument("--list", action="store_true", help="list the results of a folder and exit")
+    parser.add_argument("--list", action="store_true", help="list the results of a folder (name, frames, seed, "
+                        "sampler and steps, prompt) and exit")
     parser.add_argument("--export", type=Path, metavar="OUT.html", help="write a self-contained HTML page "
                         "instead of serving")
     parser.add_argument("--host", default="127.0.0.1", help="live server address (0.0.0.0: reachable from "
@@ -192,6 +248,23 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _listing(folder: Path) -> str:
+    """``mamihoi view --list``: one row per result, ``name  frames  seed  sampler  text`` (``-`` where unknown)."""
+    rows = [describe_result(f) for f in list_results(folder)]
+    if not rows:
+        raise FileNotFoundError(f"{folder} holds no .npz result; give a folder written by `mamihoi generate` or "
+                                "`mamihoi predict`")
+
+    def cell(value: Any) -> str:
+        return "-" if value is None or value == "" else str(value)
+
+    table = [("name", "frames", "seed", "sampler", "text")] + [
+        (r["name"], cell(r["frames"]), cell(r["seed"]),
+         "-" if r["sampler"] is None else f"{r['sampler']} {cell(r['steps'])}", cell(r["text"])) for r in rows]
+    widths = [max(len(row[i]) for row in table) for i in range(4)]
+    return "".join("  ".join(c.ljust(w) for c, w in zip(row[:4], widths)) + f"  {row[4]}\n" for row in table)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``mamihoi view``: returns the exit code."""
     args = _parser().parse_args(argv)
@@ -199,7 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.list:
             if not args.path.is_dir():
                 raise FileNotFoundError(f"--list needs a results folder; {args.path} is not one")
-            sys.stdout.write("".join(f"{f.stem}\n" for f in list_results(args.path)))
+            sys.stdout.write(_listing(args.path))
             return 0
         require_viser()
         viewer = HOIViewer.from_path(args.path, sequence=args.sequence, mesh=args.mesh, data_root=args.data_root,
