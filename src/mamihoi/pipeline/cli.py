@@ -7,8 +7,8 @@
 also writes each sample's interactive viewer page ``{name}.html`` (off by default: about 1 MB per sample, and it
 needs ``pip install 'mamihoi[viewer]'``); ``mamihoi view OUT`` opens the folder in the browser either way.
 Waypoints are a JSON or CSV file of ``frame, x, y`` rows (examples ship in ``mamihoi/pipeline/examples/``:
-``mamihoi generate --print_example json``). Errors are one line on stderr (exit code 2); warnings (a mesh in
-millimetres, a path too fast to walk) one line each. Nothing is written unless the whole generation succeeds.
+``mamihoi generate --print_example json``). Errors are one line on stderr (exit code 2); warnings (a mesh unit
+guessed, a path too fast to walk) one line each. Nothing is written unless the whole generation succeeds.
 """
 
 from __future__ import annotations
@@ -63,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--text", action="append", help="the interaction; repeat for several prompts in one batch")
     add("--object", help="mesh file (.obj, .ply, .glb...) or a library object name (e.g. largebox)")
     add("--object_scale", type=float, default=None, help="factor of the mesh's unit to metres (0.001 for mm); "
-        "default: guessed from its size, with a warning")
+        "default: the unit (m, cm, mm, inch) that brings its largest extent nearest the training objects' "
+        "0.32-1.83 m, with a warning whenever it is a guess")
     add("--object_pose", default=None, metavar="X,Y[,YAW]", help="object's frame-0 footprint centre (m) and yaw "
         "(degrees); default 0,0,0")
     add("--start", default=None, metavar="X,Y[,HEADING]", help="body's frame-0 position (m) and heading "

@@ -192,7 +192,8 @@ class HOIPipeline:
             guidance: classifier-free guidance scale (1: off; needs a model trained with condition dropout).
             seed: one seed (with ``num_samples``: seeds ``seed, seed + 1, ...``) or a list of seeds.
             num_samples: samples per prompt (default 1, or the number of seeds given).
-            object_scale: factor of the mesh's unit to metres (None: guessed, with a warning when not metres).
+            object_scale: factor of the mesh's unit to metres (None: :func:`~mamihoi.pipeline.objects.guess_unit`,
+                with a warning naming ``object_scale`` whenever it is a guess).
         """
         from mamihoi.diffusion import DEFAULT_STEPS, DiffusionSampler
         from mamihoi.diffusion.schedule import SAMPLERS
