@@ -1,4 +1,4 @@
-# The offline demo (`make demo`, `mamihoi demo`): a small MaMi-HOI (KHA + GAPA) trained for a few minutes on the
+# The offline demo (`make demo`, `mamihoi demo`): a small MaMi-HOI (KHA + GAPA) trained 1200 steps on the
 # CPU on synthetic data in the real FullBodyManipulation format (generated into outputs/demo/data first).
 # Overlay on base.yaml: CPU, small sizes, short training, and the library defaults where base.yaml has the
 # paper's (gradient accumulation, tail windows, workers). Shipped with the package:
@@ -10,7 +10,7 @@
 trainer:
   accelerator: cpu
   devices: 1
-  max_steps: 1200               # about 4 minutes on a quiet 2-core CPU; the step count, not the clock, bounds training
+  max_steps: 1200               # 3.7 min at 5.4 steps/s (a quiet 2-core CPU), far longer on shared cores; the step count bounds training
   accumulate_grad_batches: 1
   check_val_every_n_epoch: 1
   limit_val_batches: 0          # no validation during the demo's short training
@@ -39,7 +39,7 @@ model:
         heads: 4
         dim_head: 32
         ff_dim: 256
-        dropout: 0.0             # a few minutes of training: no regularisation needed, and dropout is slow on CPU
+        dropout: 0.0             # a short training: no regularisation needed, and dropout is slow on CPU
         bps_hidden: 256
         bps_code_dim: 64
         time_hidden_dim: 128
