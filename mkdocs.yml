@@ -86,7 +86,6 @@ nav:
       - Samplers, training, long sequences: benchmarks-sampling.md
       - Ablation study (synthetic): benchmarks-ablation.md
       - Samplers and probe on the study's models: benchmarks-study-models.md
-      - Paths in every direction: benchmarks-directions.md
   - Metrics: metrics.md
   - Perceptual metrics: metrics-perceptual.md
   - Differences from the release: differences-from-release.md
