@@ -137,21 +137,20 @@ class TokenSlot:
         out = self.tokens.out
         if out is None and isinstance(output, Tensor):
             return None
-        entries = self._entries(output)
         if out is None:
-            found = next((key for key, value in entries or () if isinstance(value, Tensor)), None)
+            found = next((key for key, value in self._entries(output) or () if isinstance(value, Tensor)), None)
             if found is None:
                 raise TypeError(f"{self.what} ({self.block_name}) returned {type(output).__name__} holding no "
                                 "tensor; pass tokens=Tokens(out=<the index, key or attribute of its tokens>)")
             return found
-        value = self._get(output, out, entries)
+        value = self._get(output, out)
         if not isinstance(value, Tensor):
             raise TypeError(f"{self.what} ({self.block_name}) returned {type(output).__name__} whose entry {out!r} "
                             f"is {type(value).__name__}, not the tokens; pass tokens=Tokens(out=<the index, key or "
                             "attribute of its tokens>)")
         return out
 
-    def _get(self, output: Any, out: int | str, entries: list | None) -> Any:
+    def _get(self, output: Any, out: int | str) -> Any:
         missing = TypeError(f"{self.what} ({self.block_name}) returned {type(output).__name__}, which has no entry "
                             f"{out!r} (tokens=Tokens(out={out!r})); pass the index, key or attribute of its tokens")
         if isinstance(output, (tuple, list)) and isinstance(out, int):
@@ -171,7 +170,7 @@ class TokenSlot:
         where = self.locate_output(output)
         if where is None:
             return output, None
-        return self._get(output, where, None), where
+        return self._get(output, where), where
 
     def replace_output(self, output: Any, where: int | str | None, tokens: Tensor) -> Any:
         """``output`` with ``tokens`` at ``where``; every other entry is the same object as before."""
